@@ -1,0 +1,63 @@
+"""``vishard7-qp`` subcommands write the files of SPEC.md section 6."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+
+import vishard7_qp as v7
+from vishard7_qp.cli import main
+
+
+def test_scenarios_lists_all(capsys):
+    assert main(["scenarios"]) == 0
+    out = capsys.readouterr().out
+    for name in v7.scenarios.names():
+        assert name in out
+
+
+def test_run_writes_summary_log_and_plots(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["run", "man_machine_yaw", "--resolver", "gp", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(v7.simulation.SUMMARY_KEYS) <= set(summary)
+    assert summary["scenario"] == "man_machine_yaw" and summary["resolver"] == "gp"
+    with (out / "log.csv").open() as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0][:2] == ["t", "q1"] and "distance_human" in rows[0] and "residual" in rows[0]
+    assert len(rows) == 1 + summary["ticks"]
+    assert {p.name for p in out.glob("*.png")} >= {"criteria.png", "yaw_split.png", "top_view.png"}
+    assert "min distance" in capsys.readouterr().out
+
+
+def test_compare_writes_table(tmp_path, capsys):
+    out = tmp_path / "cmp"
+    config = tmp_path / "c.toml"
+    config.write_text("[compare]\nsolvers = ['proxsuite']\n")
+    assert main(["compare", "man_machine_yaw", "--config", str(config), "--out", str(out)]) == 0
+    rows = json.loads((out / "comparison.json").read_text())
+    kinds = [r["resolver"] for r in rows]
+    assert kinds[:2] == ["gp-sa", "gp"]
+    assert all(r["scenario"] == "man_machine_yaw" for r in rows)
+    table = (out / "comparison.md").read_text()
+    assert "| man_machine_yaw | gp-sa |" in table and "| man_machine_yaw | gp |" in table
+    assert (out / "man_machine_yaw_distance.png").is_file()
+    assert "gp-sa" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv, fragment", [
+    (["run", "nowhere"], "unknown scenario 'nowhere'"),
+    (["run", "man_machine_yaw", "--solver", "nosuch"], "unknown or unavailable QP solver 'nosuch'"),
+])
+def test_errors_exit_2_with_a_message(argv, fragment, capsys, tmp_path):
+    assert main(argv + ["--out", str(tmp_path)]) == 2
+    assert fragment in capsys.readouterr().err
+
+
+def test_bad_config_file(tmp_path, capsys):
+    config = tmp_path / "bad.toml"
+    config.write_text("[criteria]\ndist_min = 0.3\n")
+    assert main(["run", "man_machine_yaw", "--config", str(config), "--out", str(tmp_path)]) == 2
+    assert "criteria.dist_min" in capsys.readouterr().err

@@ -1,0 +1,113 @@
+"""The URDF against the closed forms of SPEC.md section 1 and paper eq. 17."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from conftest import random_posture
+
+from vishard7_qp.vishard7 import link4_point_jacobian
+
+
+def test_forward_kinematics_matches_closed_form(robot, rng):
+    for _ in range(50):
+        q = rng.uniform(robot.q_min, robot.q_max)
+        robot.update(q)
+        np.testing.assert_allclose(robot.position(), robot.closed_form_handle_position(q), atol=1e-12)
+        np.testing.assert_allclose(robot.rotation(), robot.closed_form_handle_rotation(q), atol=1e-12)
+
+
+def test_handle_position_depends_on_q1_to_q4_only(robot, rng):
+    q = random_posture(robot, rng)
+    robot.update(q)
+    p = robot.position().copy()
+    q2 = q.copy()
+    q2[4:] = rng.uniform(robot.q_min[4:], robot.q_max[4:])
+    robot.update(q2)
+    np.testing.assert_allclose(robot.position(), p, atol=1e-12)
+
+
+def test_yaw_is_heading_plus_q6_when_q5_is_zero(robot, rng):
+    q = random_posture(robot, rng)
+    q[4] = 0.0
+    q[6] = 0.0
+    robot.update(q)
+    R = robot.rotation()
+    yaw = math.atan2(R[1, 0], R[0, 0])
+    expected = robot.heading(q) + q[5]
+    assert math.isclose(math.remainder(yaw - expected, 2 * math.pi), 0.0, abs_tol=1e-12)
+
+
+def test_jacobian_matches_finite_differences(robot, rng):
+    eps = 1e-6
+    for _ in range(10):
+        q = random_posture(robot, rng)
+        robot.update(q)
+        J = robot.jacobian().copy()
+        p0, R0 = robot.position().copy(), robot.rotation().copy()
+        num = np.empty((6, 7))
+        for j in range(7):
+            dq = np.zeros(7)
+            dq[j] = eps
+            robot.update(q + dq)
+            num[:3, j] = (robot.position() - p0) / eps
+            num[3:, j] = pin.log3(robot.rotation() @ R0.T) / eps
+        np.testing.assert_allclose(J, num, atol=1e-5)
+
+
+@pytest.mark.parametrize("s", [0.0, 0.25, 0.5, 0.9, 1.0])
+def test_j42_matches_pinocchio_point_jacobian(robot, rng, s):
+    # An independent frame at parameter s on link 4, added to a copy of the model.
+    model = pin.Model(robot.model)
+    joint4 = model.getJointId("q4")
+    fid = model.addFrame(pin.Frame("cp", joint4, pin.SE3(np.eye(3), np.array([s * 0.33, 0.0, 0.0])),
+                                   pin.FrameType.OP_FRAME))
+    data = model.createData()
+    for _ in range(10):
+        q = rng.uniform(robot.q_min, robot.q_max)
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        J_pin = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:2]
+        np.testing.assert_allclose(link4_point_jacobian(q, s), J_pin, atol=1e-12)
+        robot.update(q)
+        robot.link4.refresh(robot)
+        np.testing.assert_allclose(robot.link4.point_jacobian(s), J_pin, atol=1e-12)
+
+
+@pytest.mark.parametrize("q6, singular", [(0.0, True), (math.pi, True), (math.pi / 2, False), (1.0, False)])
+def test_wrist_singularity(robot, q6, singular):
+    q = robot.posture_from_handle((0.3, 0.1), -1.2, q6=q6)  # q5 = 0 as in the scenarios
+    robot.update(q)
+    sv = np.linalg.svd(robot.jacobian(), compute_uv=False)
+    assert (sv[-1] < 1e-10) == singular
+    if not singular:
+        assert sv[-1] > 0.05
+    # whatever q5, the wrist's own three columns lose rank where the q5 and q7 axes align
+    q[4] = 0.4
+    robot.update(q)
+    wrist = robot.jacobian()[3:, 4:]
+    assert (np.linalg.svd(wrist, compute_uv=False)[-1] < 1e-10) == singular
+
+
+def test_null_space_is_one_dimensional_and_is_link4_swinging_about_the_handle(robot, rng):
+    q = random_posture(robot, rng)
+    robot.update(q)
+    J = robot.jacobian()
+    _, sv, vt = np.linalg.svd(J)
+    assert sv[-1] > 1e-3
+    n = vt[-1]  # the null-space direction
+    assert abs(n[0]) < 1e-12  # q1 does not take part
+    theta_rate = n[1] + n[2] + n[3]
+    # q6 compensates the heading change of link 4 (yaw = θ + q6 with q5 = 0 is held)
+    assert abs(theta_rate) > 1e-6
+
+
+def test_posture_from_handle_round_trip(robot):
+    q = robot.posture_from_handle((0.2, -0.4), math.radians(10.0))
+    robot.update(q)
+    np.testing.assert_allclose(robot.position()[:2], (0.2, -0.4), atol=1e-12)
+    assert math.isclose(robot.heading(q), math.radians(10.0), abs_tol=1e-12)
+    assert q[2] > 0.0

@@ -1,0 +1,93 @@
+"""The paper's outcomes (SPEC.md section 5) from ``simulate``."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import vishard7_qp as v7
+
+D_m = v7.Config().criteria.dist_min
+SCENARIOS = v7.scenarios.names()
+
+
+@pytest.fixture(scope="module")
+def runs(robot):
+    out = {}
+    for name in SCENARIOS:
+        for kind in ("gp-sa", "gp"):
+            out[name, kind] = v7.simulate(robot, v7.make_resolver(robot, kind=kind), v7.scenarios.get(name))
+    return out
+
+
+def _pair_distance(result, name):
+    pair = v7.scenarios.get(name).pair
+    return result.log["distance"][:, result.pair_names.index(pair)]
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_former_scheme_reaches_the_obstacle(runs, name):
+    assert _pair_distance(runs[name, "gp-sa"], name).min() < D_m
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_proposed_scheme_keeps_the_margin_and_tracks(runs, name):
+    res = runs[name, "gp"]
+    assert res.log["distance"].min() > D_m
+    s = res.summary
+    assert s["max_position_error"] < 1e-3
+    assert s["max_orientation_error"] < 0.01
+    assert s["max_task_residual"] < 1e-9
+    assert s["relaxed_ticks"] == 0
+
+
+def _theta_q6(result):
+    q = result.log["q"]
+    return q[:, 1] + q[:, 2] + q[:, 3], q[:, 5]
+
+
+def test_man_machine_joint6_takes_over_part_of_the_rotation(runs):
+    theta, q6 = _theta_q6(runs["man_machine_yaw", "gp"])
+    assert abs(q6[-1] - q6[0]) > math.radians(20.0)
+    total = (theta[-1] + q6[-1]) - (theta[0] + q6[0])
+    assert total == pytest.approx(math.radians(-115.0), abs=math.radians(1.0))
+    _, q6_sa = _theta_q6(runs["man_machine_yaw", "gp-sa"])
+    excursion = np.abs(q6 - math.pi / 2).max()
+    excursion_sa = np.abs(q6_sa - math.pi / 2).max()
+    assert excursion >= 2.0 * excursion_sa
+
+
+def test_translation_weights_rise_at_the_column_and_recover(runs):
+    res = runs["machine_machine_translation", "gp"]
+    i = res.pair_names.index("machine")
+    c_ca = res.log["c_ca"][:, i]
+    c_sa = res.log["c_sa"]
+    assert c_ca.max() > 0.5
+    k = int(np.argmax(c_ca))
+    assert c_sa[k] < 0.5
+    assert c_sa[-1] == pytest.approx(1.0)  # singularity avoidance active again after the column
+    np.testing.assert_allclose(c_sa, 1.0 - res.log["c_ca"].max(axis=1))
+
+
+def test_summary_has_exactly_the_contract_keys(runs):
+    s = runs["man_machine_yaw", "gp"].summary
+    assert set(v7.simulation.SUMMARY_KEYS) <= set(s)
+    assert s["ticks"] == 4000 and s["dt"] == 0.001
+    assert s["resolver"] == "gp" and s["solver"] == "none"
+    for key in ("min_distance_machine", "min_distance_human", "tick_us_median", "tick_us_p99"):
+        assert isinstance(s[key], float) and math.isfinite(s[key])
+
+
+def test_reference_profiles():
+    p = v7.scenarios.Profile(2.0, 3.0)
+    assert p.at(0.0) == (0.0, 0.0)
+    assert p.at(1.5)[0] == pytest.approx(1.0)
+    assert p.at(3.0) == (2.0, 0.0) and p.at(5.0) == (2.0, 0.0)
+    eps = 1e-6
+    for t in (0.3, 1.0, 2.2):
+        assert p.at(t)[1] == pytest.approx((p.at(t + eps)[0] - p.at(t - eps)[0]) / (2 * eps), rel=1e-6)
+    ramp = v7.scenarios.Profile(0.8, 8.0, "ramp")
+    assert ramp.at(0.0) == (0.0, 0.1)
+    assert ramp.at(4.0)[0] == pytest.approx(0.4)

@@ -1,0 +1,54 @@
+"""vishard7_qp: redundancy resolution of the VISHARD7 haptic interface with collision
+and singularity avoidance — the gradient projection of Komoguchi, Yano, Peer and Buss
+(IROS 2008) and the same criteria as a weighted QP.
+
+Quick start::
+
+    import vishard7_qp as v7
+    robot = v7.Vishard7()
+    resolver = v7.make_resolver(robot, v7.Config())
+    result = v7.simulate(robot, resolver, v7.scenarios.get("man_machine_yaw"))
+    result.summary
+"""
+
+from __future__ import annotations
+
+from . import scenarios
+from .config import Config, available_solvers, load_config
+from .criteria import EscapeVelocity, Preference, PreferredVelocity, SingularityCriterion, collision_weight
+from .errors import ConfigError, InputError, ModelError, UnknownNameError, UnknownSolverError, Vishard7QPError
+from .proximity import DistancePair, Proximity
+from .resolvers import GradientProjectionResolver, Resolver, StepResult, make_resolver
+from .robot import Robot
+from .simulation import SimulationResult, simulate
+from .vishard7 import Vishard7
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Config",
+    "ConfigError",
+    "DistancePair",
+    "EscapeVelocity",
+    "GradientProjectionResolver",
+    "InputError",
+    "ModelError",
+    "Preference",
+    "PreferredVelocity",
+    "Proximity",
+    "Resolver",
+    "Robot",
+    "SimulationResult",
+    "SingularityCriterion",
+    "StepResult",
+    "UnknownNameError",
+    "UnknownSolverError",
+    "Vishard7",
+    "Vishard7QPError",
+    "available_solvers",
+    "collision_weight",
+    "load_config",
+    "make_resolver",
+    "scenarios",
+    "simulate",
+]

@@ -1,0 +1,130 @@
+"""Command line: ``vishard7-qp scenarios | run | compare`` (SPEC.md section 6)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from . import scenarios as scenario_registry
+from .config import RESOLVER_KINDS, Config, load_config
+from .errors import Vishard7QPError
+
+__all__ = ["main"]
+
+
+def _config(args: argparse.Namespace) -> Config:
+    config = load_config(args.config) if args.config else Config()
+    overrides = {}
+    if getattr(args, "resolver", None):
+        overrides["kind"] = args.resolver
+    if getattr(args, "solver", None):
+        overrides["solver"] = args.solver
+    return config.with_overrides(resolver=overrides) if overrides else config
+
+
+def _cmd_scenarios(args: argparse.Namespace) -> int:
+    for s in scenario_registry.all_scenarios():
+        print(f"{s.name:30s} {s.figure:12s} {s.description}")
+    return 0
+
+
+def _print_summary(summary: dict) -> None:
+    def f(key: str, fmt: str = ".4f") -> str:
+        v = summary.get(key)
+        return "–" if v is None else format(v, fmt)
+
+    print(f"{summary['scenario']} with {summary['resolver']}"
+          f"{' (' + summary['solver'] + ')' if summary['solver'] != 'none' else ''}: {summary['ticks']} ticks")
+    print(f"  min distance machine {f('min_distance_machine')} m, human {f('min_distance_human')} m")
+    print(f"  max task residual {f('max_task_residual', '.2e')}, position error "
+          f"{f('max_position_error', '.2e')} m, orientation error {f('max_orientation_error', '.2e')} rad")
+    print(f"  min singularity margin {f('min_singularity_margin', '.3f')} rad, joint-limit ticks "
+          f"{summary['joint_limit_violations']}, damper violations {summary['damper_violations']}, "
+          f"relaxed ticks {summary['relaxed_ticks']}")
+    print(f"  tick {f('tick_us_median', '.1f')} µs median, {f('tick_us_p99', '.1f')} µs p99")
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from . import plots
+    from .resolvers import make_resolver
+    from .simulation import simulate
+    from .vishard7 import Vishard7
+
+    config = _config(args)
+    scenario = scenario_registry.get(args.scenario)
+    robot = Vishard7()
+    resolver = make_resolver(robot, config)
+    result = simulate(robot, resolver, scenario, config=config)
+    out = Path(args.out or f"results/{scenario.name}-{config.resolver.kind}")
+    out.mkdir(parents=True, exist_ok=True)
+    result.write_summary(out / "summary.json")
+    result.write_csv(out / "log.csv")
+    c = config.criteria
+    plots.plot_criteria(result, out / "criteria.png", c.dist_min, c.dist_max)
+    plots.plot_yaw_split([result], out / "yaw_split.png")
+    plots.plot_top_view([result], robot, out / "top_view.png")
+    plots.plot_distances([result], scenario.pair, out / "distance.png", c.dist_min, config.damper.safety)
+    _print_summary(result.summary)
+    print(f"  written to {out}/ (summary.json, log.csv, *.png)")
+    return 0
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from .comparison import markdown_table, run_all, write_outputs
+    from .vishard7 import Vishard7
+
+    config = _config(args)
+    chosen = [scenario_registry.get(n) for n in args.scenarios] if args.scenarios \
+        else list(scenario_registry.all_scenarios())
+    robot = Vishard7()
+    results = run_all(robot, chosen, config, progress=lambda m: print(f"running {m}", file=sys.stderr))
+    out = Path(args.out or "results/compare")
+    write_outputs(results, robot, config, out)
+    print(markdown_table([r.summary for r in results]))
+    print(f"written to {out}/ (comparison.json, comparison.md, *.png)")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``vishard7-qp``."""
+    parser = argparse.ArgumentParser(
+        prog="vishard7-qp",
+        description="Redundancy resolution of the VISHARD7 haptic interface: gradient projection "
+                    "(Komoguchi et al., IROS 2008) and a weighted QP.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("scenarios", help="list the scenarios")
+    p.set_defaults(func=_cmd_scenarios)
+
+    p = sub.add_parser("run", help="simulate one scenario with one resolver")
+    p.add_argument("scenario", help="scenario name (see 'vishard7-qp scenarios')")
+    p.add_argument("--resolver", choices=RESOLVER_KINDS, help="resolver kind (default: from config)")
+    p.add_argument("--solver", help="QP backend (default: from config)")
+    p.add_argument("--config", help="TOML configuration file")
+    p.add_argument("--out", help="output directory (default: results/SCENARIO-RESOLVER)")
+    p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("compare", help="every scenario with every resolver, side by side")
+    p.add_argument("scenarios", nargs="*", help="scenario names (default: all)")
+    p.add_argument("--config", help="TOML configuration file")
+    p.add_argument("--out", help="output directory (default: results/compare)")
+    p.set_defaults(func=_cmd_compare)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the exit code (2 for a usage or configuration error)."""
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except Vishard7QPError as exc:
+        print(f"vishard7-qp: error: {exc}", file=sys.stderr)
+        return 2
+    except FileNotFoundError as exc:
+        print(f"vishard7-qp: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

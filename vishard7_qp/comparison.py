@@ -1,0 +1,106 @@
+"""Side-by-side runs of every resolver on scenarios, and their tables and plots.
+
+Used by ``vishard7-qp compare`` and by ``benchmarks/bench_compare.py``.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+from . import scenarios as scenario_registry
+from .config import Config
+from .resolvers import make_resolver
+from .robot import Robot
+from .scenarios import Scenario
+from .simulation import SimulationResult, simulate
+
+__all__ = ["TABLE_COLUMNS", "variants", "run_all", "markdown_table", "write_outputs"]
+
+#: Columns of the comparison table (summary keys).
+TABLE_COLUMNS = (
+    "scenario", "resolver", "solver", "min_distance_machine", "min_distance_human", "max_task_residual",
+    "max_position_error", "max_orientation_error", "min_singularity_margin", "joint_limit_violations",
+    "damper_violations", "relaxed_ticks", "tick_us_median", "tick_us_p99",
+)
+
+
+def qp_available() -> bool:
+    """True once the QP resolver module is part of the package."""
+    return importlib.util.find_spec("vishard7_qp.resolvers.qp") is not None
+
+
+def variants(config: Config) -> list[tuple[str, str | None]]:
+    """(kind, solver) pairs to compare: gp-sa, gp, then qp with each configured backend."""
+    out: list[tuple[str, str | None]] = [("gp-sa", None), ("gp", None)]
+    if qp_available():
+        out += [("qp", s) for s in config.compare.resolved()]
+    return out
+
+
+def run_all(robot: Robot, scenarios: Iterable[Scenario], config: Config,
+            kinds: Sequence[tuple[str, str | None]] | None = None,
+            progress: Callable[[str], None] | None = None) -> list[SimulationResult]:
+    """Every scenario with every (kind, solver) variant; one fresh resolver per run."""
+    kinds = variants(config) if kinds is None else kinds
+    results = []
+    for scenario in scenarios:
+        for kind, solver in kinds:
+            if progress:
+                progress(f"{scenario.name} / {kind}{' / ' + solver if solver else ''}")
+            resolver = make_resolver(robot, config, kind=kind, solver=solver)
+            results.append(simulate(robot, resolver, scenario, config=config))
+    return results
+
+
+def _fmt(value: Any) -> str:
+    if value is None:
+        return "–"
+    if isinstance(value, float):
+        if value == 0.0:
+            return "0"
+        return f"{value:.3g}" if abs(value) < 1e-2 or abs(value) >= 1e3 else f"{value:.4f}".rstrip("0").rstrip(".")
+    return str(value)
+
+
+def markdown_table(summaries: Sequence[dict[str, Any]], columns: Sequence[str] = TABLE_COLUMNS) -> str:
+    """A Markdown table with one row per summary."""
+    lines = ["| " + " | ".join(columns) + " |", "|" + "|".join("---" for _ in columns) + "|"]
+    for s in summaries:
+        lines.append("| " + " | ".join(_fmt(s.get(c)) for c in columns) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_outputs(results: Sequence[SimulationResult], robot: Robot, config: Config, out: Path) -> None:
+    """comparison.json, comparison.md and per-scenario plots under ``out``."""
+    from . import plots
+
+    out.mkdir(parents=True, exist_ok=True)
+    summaries = [r.summary for r in results]
+    (out / "comparison.json").write_text(json.dumps(summaries, indent=2) + "\n")
+    c = config.criteria
+    header = (
+        "# vishard7-qp comparison\n\n"
+        f"d_m = {c.dist_min} m, d_M = {c.dist_max} m, k_SA = {c.k_sa}, k_CA = {c.k_ca} 1/s, "
+        f"d_s = {config.damper.safety} m, d_inf = {config.damper.influence} m, xi = {config.damper.xi} m/s, "
+        f"dt = {config.simulation.dt} s. Distances in m, residuals in m/s or rad/s, angles in rad, "
+        "tick times in µs.\n\n"
+    )
+    (out / "comparison.md").write_text(header + markdown_table(summaries))
+    by_scenario: dict[str, list[SimulationResult]] = {}
+    for r in results:
+        by_scenario.setdefault(r.scenario, []).append(r)
+    for name, group in by_scenario.items():
+        try:
+            pair = scenario_registry.get(name).pair
+        except Exception:  # random scenarios are not registered
+            pair = group[0].pair_names[0]
+        plots.plot_distances(group, pair, out / f"{name}_distance.png", c.dist_min, config.damper.safety)
+        plots.plot_yaw_split(group, out / f"{name}_yaw_split.png")
+        plots.plot_top_view(group, robot, out / f"{name}_top_view.png")
+        for r in group:
+            if r.resolver == "gp":
+                plots.plot_criteria(r, out / f"{name}_criteria_gp.png", c.dist_min, c.dist_max)

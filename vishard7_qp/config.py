@@ -1,0 +1,347 @@
+"""Configuration: every tunable value, its default, its unit and its validation.
+
+A :class:`Config` is built from defaults (``Config()``), from a mapping
+(:meth:`Config.from_dict`) or from a TOML file (:func:`load_config`). Every value is
+checked when the object is made: an unknown key, a wrong type or an impossible value
+raises :class:`~vishard7_qp.errors.ConfigError` naming the key and what is allowed.
+
+Defaults (SPEC.md sections 3-6; the gains are this project's tuned values, see README):
+
+============================  =============  ==========================================
+key                           default        meaning
+============================  =============  ==========================================
+resolver.kind                 "gp"           "gp-sa" | "gp" | "qp"
+resolver.solver               "proxsuite"    QP backend ("proxsuite" = warm dense path)
+resolver.joint_weights        [] (= ones)    diagonal of W, one positive value per joint
+resolver.damping_threshold    5e-3           manipulability sqrt(det JW⁻¹Jᵀ) below which DLS damps
+resolver.damping_max          0.05           largest damping factor lambda
+criteria.k_sa                 -2.0           singularity gain (descent: <= 0)
+criteria.k_ca                 20.0           escape-velocity gain [1/s] (>= 0)
+criteria.dist_min             0.05           d_m [m]
+criteria.dist_max             0.15           d_M [m]
+criteria.escape_radius        0.15           d_f [m]
+damper.influence              0.15           d_inf [m]
+damper.safety                 0.05           d_s [m]
+damper.xi                     0.5            convergence speed [m/s]
+damper.singularity            false          also damp min(q6, pi - q6)
+damper.singularity_influence  0.6            [rad]
+damper.singularity_safety     0.2            [rad]
+damper.singularity_xi         2.0            [rad/s]
+qp.slack_weight               1e6            weight of the task slack when relaxed
+qp.eps_abs                    1e-9           absolute solver tolerance
+qp.max_iter                   200            iteration cap of iterative backends
+simulation.dt                 0.001          control period [s]
+simulation.pose_gain          20.0           pose-error feedback [1/s]
+compare.solvers               [] (= all)     QP backends that ``compare`` runs
+============================  =============  ==========================================
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+from .errors import ConfigError, UnknownSolverError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+__all__ = [
+    "RESOLVER_KINDS",
+    "Config",
+    "ResolverConfig",
+    "CriteriaConfig",
+    "DamperConfig",
+    "QPConfig",
+    "SimulationConfig",
+    "CompareConfig",
+    "available_solvers",
+    "load_config",
+]
+
+#: Resolver kinds that :func:`vishard7_qp.make_resolver` knows.
+RESOLVER_KINDS: tuple[str, ...] = ("gp-sa", "gp", "qp")
+
+
+def available_solvers() -> tuple[str, ...]:
+    """QP backends usable here: ``"proxsuite"`` (direct warm-started path) and
+    every solver that qpsolvers reports as installed."""
+    names = []
+    try:
+        import proxsuite  # noqa: F401
+
+        names.append("proxsuite")
+    except ImportError:  # pragma: no cover - proxsuite is a dependency
+        pass
+    import qpsolvers
+
+    names.extend(sorted(qpsolvers.available_solvers))
+    return tuple(names)
+
+
+def _positive(key: str, value: float, unit: str = "") -> None:
+    if not value > 0.0:
+        raise ConfigError(key, f"must be > 0, got {value!r}", f"a positive number{unit}")
+
+
+@dataclass(frozen=True)
+class ResolverConfig:
+    """[resolver]: which scheme, which QP backend, the metric W and the DLS damping."""
+
+    kind: str = "gp"
+    solver: str = "proxsuite"
+    joint_weights: tuple[float, ...] = ()
+    damping_threshold: float = 5e-3
+    damping_max: float = 0.05
+
+    def __post_init__(self) -> None:
+        if self.kind not in RESOLVER_KINDS:
+            raise ConfigError("resolver.kind", f"unknown resolver kind {self.kind!r}",
+                              ", ".join(repr(k) for k in RESOLVER_KINDS))
+        solvers = available_solvers()
+        if self.solver not in solvers:
+            raise UnknownSolverError(self.solver, solvers)
+        for i, w in enumerate(self.joint_weights):
+            if not (math.isfinite(w) and w > 0.0):
+                raise ConfigError(f"resolver.joint_weights[{i}]", f"must be > 0, got {w!r}",
+                                  "finite positive weights, one per joint")
+        if self.damping_threshold < 0.0:
+            raise ConfigError("resolver.damping_threshold", f"got {self.damping_threshold!r}",
+                              "a number >= 0 (0 disables damping)")
+        if self.damping_max < 0.0:
+            raise ConfigError("resolver.damping_max", f"got {self.damping_max!r}", "a number >= 0")
+
+
+@dataclass(frozen=True)
+class CriteriaConfig:
+    """[criteria]: gains and weight bounds of the paper's side criteria (eqs. 16-22)."""
+
+    k_sa: float = -2.0
+    k_ca: float = 20.0
+    dist_min: float = 0.05
+    dist_max: float = 0.15
+    escape_radius: float = 0.15
+
+    def __post_init__(self) -> None:
+        if self.k_sa > 0.0:
+            raise ConfigError("criteria.k_sa", f"must be <= 0 (H_SA is descended), got {self.k_sa!r}",
+                              "a number <= 0")
+        if self.k_ca < 0.0:
+            raise ConfigError("criteria.k_ca", f"must be >= 0, got {self.k_ca!r}", "a number >= 0 [1/s]")
+        if self.dist_min < 0.0:
+            raise ConfigError("criteria.dist_min", f"must be >= 0, got {self.dist_min!r}", "0 <= d_m < d_M [m]")
+        if self.dist_min >= self.dist_max:
+            raise ConfigError("criteria.dist_min",
+                              f"d_m = {self.dist_min!r} must be below dist_max d_M = {self.dist_max!r}",
+                              "0 <= d_m < d_M [m]")
+        _positive("criteria.escape_radius", self.escape_radius, " [m]")
+
+
+@dataclass(frozen=True)
+class DamperConfig:
+    """[damper]: velocity dampers of the QP (Faverjon & Tournassoud)."""
+
+    influence: float = 0.15
+    safety: float = 0.05
+    xi: float = 0.5
+    singularity: bool = False
+    singularity_influence: float = 0.6
+    singularity_safety: float = 0.2
+    singularity_xi: float = 2.0
+
+    def __post_init__(self) -> None:
+        if self.safety < 0.0:
+            raise ConfigError("damper.safety", f"must be >= 0, got {self.safety!r}", "0 <= d_s < d_inf [m]")
+        if self.safety >= self.influence:
+            raise ConfigError("damper.safety",
+                              f"d_s = {self.safety!r} must be below influence d_inf = {self.influence!r}",
+                              "0 <= d_s < d_inf [m]")
+        _positive("damper.xi", self.xi, " [m/s]")
+        if self.singularity_safety < 0.0 or self.singularity_safety >= self.singularity_influence:
+            raise ConfigError("damper.singularity_safety",
+                              f"{self.singularity_safety!r} with singularity_influence "
+                              f"{self.singularity_influence!r}",
+                              "0 <= singularity_safety < singularity_influence <= pi/2 [rad]")
+        if self.singularity_influence > math.pi / 2:
+            raise ConfigError("damper.singularity_influence", f"got {self.singularity_influence!r}",
+                              "a margin <= pi/2 [rad]")
+        _positive("damper.singularity_xi", self.singularity_xi, " [rad/s]")
+
+
+@dataclass(frozen=True)
+class QPConfig:
+    """[qp]: relaxation weight and solver settings of the QP resolver."""
+
+    slack_weight: float = 1e6
+    eps_abs: float = 1e-9
+    max_iter: int = 200
+
+    def __post_init__(self) -> None:
+        _positive("qp.slack_weight", self.slack_weight)
+        _positive("qp.eps_abs", self.eps_abs)
+        if self.max_iter < 1:
+            raise ConfigError("qp.max_iter", f"got {self.max_iter!r}", "an integer >= 1")
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """[simulation]: control period and pose feedback of the kinematic simulation."""
+
+    dt: float = 0.001
+    pose_gain: float = 20.0
+
+    def __post_init__(self) -> None:
+        _positive("simulation.dt", self.dt, " [s]")
+        if self.pose_gain < 0.0:
+            raise ConfigError("simulation.pose_gain", f"got {self.pose_gain!r}", "a number >= 0 [1/s]")
+
+
+@dataclass(frozen=True)
+class CompareConfig:
+    """[compare]: which QP backends ``vishard7-qp compare`` runs (empty: all available)."""
+
+    solvers: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        solvers = available_solvers()
+        for name in self.solvers:
+            if name not in solvers:
+                raise UnknownSolverError(name, solvers, key="compare.solvers")
+
+    def resolved(self) -> tuple[str, ...]:
+        """The backends to run: the configured ones, or every available one."""
+        return self.solvers or available_solvers()
+
+
+_SECTIONS: dict[str, type] = {
+    "resolver": ResolverConfig,
+    "criteria": CriteriaConfig,
+    "damper": DamperConfig,
+    "qp": QPConfig,
+    "simulation": SimulationConfig,
+    "compare": CompareConfig,
+}
+
+
+@dataclass(frozen=True)
+class Config:
+    """The whole configuration; see the module docstring for keys and defaults."""
+
+    resolver: ResolverConfig = field(default_factory=ResolverConfig)
+    criteria: CriteriaConfig = field(default_factory=CriteriaConfig)
+    damper: DamperConfig = field(default_factory=DamperConfig)
+    qp: QPConfig = field(default_factory=QPConfig)
+    simulation: SimulationConfig = field(default_factory=SimulationConfig)
+    compare: CompareConfig = field(default_factory=CompareConfig)
+
+    def __post_init__(self) -> None:
+        # One tick of the discrete damper must not jump over d_s: xi dt < d_inf - d_s.
+        step = self.damper.xi * self.simulation.dt
+        if step >= self.damper.influence - self.damper.safety:
+            raise ConfigError("damper.xi",
+                              f"xi * dt = {step!r} m is not below influence - safety = "
+                              f"{self.damper.influence - self.damper.safety!r} m",
+                              "xi < (influence - safety) / simulation.dt")
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> Config:
+        """Build a config from a nested mapping such as a parsed TOML file."""
+        if not isinstance(data, Mapping):
+            raise ConfigError("<root>", f"expected a table, got {type(data).__name__}")
+        sections = {}
+        for name, value in data.items():
+            if name not in _SECTIONS:
+                raise ConfigError(str(name), "unknown section", ", ".join(_SECTIONS))
+            if not isinstance(value, Mapping):
+                raise ConfigError(name, f"expected a table, got {type(value).__name__}")
+            sections[name] = _section_from_mapping(name, _SECTIONS[name], value)
+        return cls(**sections)
+
+    def with_overrides(self, **sections: Mapping[str, Any]) -> Config:
+        """A copy with some keys changed, e.g. ``cfg.with_overrides(resolver={"kind": "qp"})``.
+
+        Values are validated exactly as in a file.
+        """
+        data = self.to_dict()
+        for name, values in sections.items():
+            if name not in _SECTIONS:
+                raise ConfigError(name, "unknown section", ", ".join(_SECTIONS))
+            data[name] = {**data[name], **values}
+        return Config.from_dict(data)
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        """The config as nested plain values (lists for tuples), TOML-compatible."""
+        out: dict[str, dict[str, Any]] = {}
+        for name in _SECTIONS:
+            section = getattr(self, name)
+            out[name] = {
+                f.name: list(v) if isinstance(v := getattr(section, f.name), tuple) else v
+                for f in fields(section)
+            }
+        return out
+
+
+def _coerce(key: str, value: Any, default: Any) -> Any:
+    """Check ``value`` against the type of the field's default value."""
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ConfigError(key, f"expected true or false, got {value!r}", "a boolean")
+        return value
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(key, f"expected an integer, got {value!r}", "an integer")
+        return value
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(key, f"expected a number, got {value!r}", "a number")
+        if not math.isfinite(value):
+            raise ConfigError(key, f"got {value!r}", "a finite number")
+        return float(value)
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise ConfigError(key, f"expected a string, got {value!r}", "a string")
+        return value
+    if isinstance(default, tuple):
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(key, f"expected a list, got {value!r}", "a list")
+        return tuple(value)
+    raise AssertionError(f"no coercion for {key}")  # pragma: no cover - programming error
+
+
+def _section_from_mapping(name: str, cls: type, values: Mapping[str, Any]) -> Any:
+    defaults = cls()
+    known = {f.name for f in fields(cls)}
+    kwargs = {}
+    for key, value in values.items():
+        if key not in known:
+            raise ConfigError(f"{name}.{key}", "unknown key", ", ".join(sorted(known)))
+        default = getattr(defaults, key)
+        coerced = _coerce(f"{name}.{key}", value, default)
+        if key == "joint_weights":
+            coerced = tuple(_coerce(f"{name}.{key}[{i}]", w, 1.0) for i, w in enumerate(coerced))
+        elif key == "solvers":
+            coerced = tuple(_coerce(f"{name}.{key}[{i}]", s, "") for i, s in enumerate(coerced))
+        kwargs[key] = coerced
+    return replace(defaults, **kwargs)
+
+
+def load_config(path: str | Path) -> Config:
+    """Read and validate a TOML configuration file.
+
+    Raises:
+        ConfigError: the file cannot be parsed, or a key is unknown, mistyped or impossible.
+        FileNotFoundError: the file does not exist.
+    """
+    path = Path(path)
+    with path.open("rb") as fh:
+        try:
+            data = tomllib.load(fh)
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(str(path), f"not valid TOML: {exc}") from exc
+    return Config.from_dict(data)

@@ -1,0 +1,164 @@
+"""The paper's side criteria, their distance-based weights and the preferred velocity.
+
+* Singularity avoidance H_SA (paper eq. 20) and its gradient.
+* Collision avoidance by escape velocity, mapped by the transposed Jacobian
+  (Lee & Buss; paper eqs. 16-18).
+* Weights C_CA(d), C_SA = 1 − max_i C_CA,i (paper eqs. 21-22).
+* The preferred joint velocity q̇₀ = k_SA C_SA ∇H_SA + k_CA Σ_i C_CA,i H_CA,i
+  (the sum of paper eq. 19), pulled towards by the null space of gradient projection
+  and by the cost of the QP.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import numpy as np
+
+from .errors import ConfigError
+from .proximity import Proximity
+
+__all__ = [
+    "SingularityCriterion",
+    "EscapeVelocity",
+    "collision_weight",
+    "Preference",
+    "PreferredVelocity",
+]
+
+
+class SingularityCriterion:
+    """H_SA(q) = (q_j² − π q_j) / π, minimal at q_j = π/2 (paper eq. 20, j = joint 6).
+
+    Args:
+        joint: 0-based index of the wrist joint in q (5 for VISHARD7's q6).
+        nv: Number of joints.
+    """
+
+    def __init__(self, joint: int, nv: int) -> None:
+        if not 0 <= joint < nv:
+            raise ConfigError("singularity joint", f"index {joint} outside 0..{nv - 1}")
+        self.joint = joint
+        self.nv = nv
+        self._grad = np.zeros(nv)
+
+    def value(self, q: np.ndarray) -> float:
+        """H_SA(q) (dimensionless)."""
+        x = float(q[self.joint])
+        return (x * x - math.pi * x) / math.pi
+
+    def gradient(self, q: np.ndarray) -> np.ndarray:
+        """∇H_SA = (0, ..., (2 q_j − π)/π, ..., 0), shape (nv,). A fresh array."""
+        g = np.zeros(self.nv)
+        g[self.joint] = (2.0 * float(q[self.joint]) - math.pi) / math.pi
+        return g
+
+    def margin(self, q: np.ndarray) -> float:
+        """min(q_j, π − q_j) [rad], the distance to the singular values 0 and π."""
+        x = float(q[self.joint])
+        return min(x, math.pi - x)
+
+
+class EscapeVelocity:
+    """Escape velocity of a collision point (paper eqs. 16-18).
+
+    ẋ_esc = n (d_f − d) / d_f for d < d_f, else 0; H_CA = J_cpᵀ ẋ_esc.
+
+    Args:
+        radius: Forbidden radius d_f [m] (> 0).
+    """
+
+    def __init__(self, radius: float) -> None:
+        if not radius > 0.0:
+            raise ConfigError("criteria.escape_radius", f"got {radius!r}", "a positive radius [m]")
+        self.radius = float(radius)
+
+    def velocity(self, prox: Proximity) -> np.ndarray:
+        """ẋ_esc (k,), normalised by 1/d_f (paper eq. 16)."""
+        d = prox.distance
+        if d >= self.radius:
+            return np.zeros_like(prox.normal)
+        return prox.normal * ((self.radius - d) / self.radius)
+
+    def joint_velocity(self, prox: Proximity) -> np.ndarray:
+        """H_CA = J_cpᵀ ẋ_esc (nv,) (paper eq. 18)."""
+        return prox.jacobian.T @ self.velocity(prox)
+
+
+def collision_weight(d: float, d_min: float, d_max: float) -> float:
+    """C_CA(d) (paper eq. 21): 0 for d ≥ d_M, (d_M − d)/(d_M − d_m) between, 1 for d ≤ d_m."""
+    if d >= d_max:
+        return 0.0
+    if d <= d_min:
+        return 1.0
+    return (d_max - d) / (d_max - d_min)
+
+
+class Preference(NamedTuple):
+    """The preferred joint velocity of one tick and its parts.
+
+    Attributes:
+        qdot0: q̇₀ (nv,) [joint units/s].
+        singularity_term: k_SA C_SA ∇H_SA (nv,).
+        collision_term: k_CA Σ C_CA,i H_CA,i (nv,).
+        c_ca: C_CA,i per distance pair, in pair order.
+        c_sa: C_SA = 1 − max_i C_CA,i.
+    """
+
+    qdot0: np.ndarray
+    singularity_term: np.ndarray
+    collision_term: np.ndarray
+    c_ca: tuple[float, ...]
+    c_sa: float
+
+
+class PreferredVelocity:
+    """q̇₀ = k_SA C_SA ∇H_SA + k_CA Σ_i C_CA,i H_CA,i (paper eq. 19 with eqs. 18, 20-22).
+
+    Args:
+        nv: Number of joints.
+        singularity: The singularity criterion, or None for a robot without one.
+        k_sa: Gain on ∇H_SA (≤ 0: descent).
+        escape: The escape-velocity criterion, or None for the paper's former scheme
+            (``gp-sa``: C_SA = 1, no H_CA).
+        k_ca: Gain on H_CA [1/s] (≥ 0).
+        d_min, d_max: d_m < d_M [m] of the weights C_CA (eq. 21).
+    """
+
+    def __init__(self, nv: int, singularity: SingularityCriterion | None, k_sa: float,
+                 escape: EscapeVelocity | None = None, k_ca: float = 0.0,
+                 d_min: float = 0.05, d_max: float = 0.15) -> None:
+        if k_sa > 0.0:
+            raise ConfigError("criteria.k_sa", f"got {k_sa!r}", "a number <= 0")
+        if k_ca < 0.0:
+            raise ConfigError("criteria.k_ca", f"got {k_ca!r}", "a number >= 0 [1/s]")
+        if not 0.0 <= d_min < d_max:
+            raise ConfigError("criteria.dist_min", f"d_m={d_min!r}, d_M={d_max!r}", "0 <= d_m < d_M [m]")
+        self.nv = nv
+        self.singularity = singularity
+        self.k_sa = float(k_sa)
+        self.escape = escape
+        self.k_ca = float(k_ca)
+        self.d_min = float(d_min)
+        self.d_max = float(d_max)
+
+    def compute(self, q: np.ndarray, proximities: Sequence[Proximity]) -> Preference:
+        """Preferred velocity at posture q with the given pair proximities."""
+        collision = np.zeros(self.nv)
+        if self.escape is None:
+            c_ca: tuple[float, ...] = (0.0,) * len(proximities)
+            c_sa = 1.0
+        else:
+            d_min, d_max = self.d_min, self.d_max
+            c_ca = tuple(collision_weight(p.distance, d_min, d_max) for p in proximities)
+            for c, p in zip(c_ca, proximities):
+                if c > 0.0:  # C_CA > 0 only for d < d_M; H_CA is then J_cpᵀ ẋ_esc (eq. 18)
+                    collision += (self.k_ca * c) * self.escape.joint_velocity(p)
+            c_sa = 1.0 - max(c_ca, default=0.0)
+        singular = np.zeros(self.nv)
+        if self.singularity is not None:  # k_SA C_SA ∇H_SA (eq. 20)
+            j = self.singularity.joint
+            singular[j] = self.k_sa * c_sa * (2.0 * float(q[j]) - math.pi) / math.pi
+        return Preference(singular + collision, singular, collision, c_ca, c_sa)

@@ -1,0 +1,145 @@
+"""Plots a reader can hold against the paper's figures (matplotlib, Agg backend).
+
+* :func:`plot_yaw_split` — heading θ of link 4, joint 6 and θ + q6 (paper Fig. 12).
+* :func:`plot_criteria` — criteria contributions, C weights, distances (Figs. 15-18).
+* :func:`plot_top_view` — column, arm links and operator arm from above (Figs. 13, 14, 19).
+* :func:`plot_distances` — every resolver's distance over time in one scenario.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pinocchio as pin  # noqa: E402
+
+from .simulation import SimulationResult  # noqa: E402
+
+__all__ = ["plot_yaw_split", "plot_criteria", "plot_top_view", "plot_distances", "label"]
+
+
+def label(result: SimulationResult) -> str:
+    """"gp", "gp-sa" or "qp (solver)"."""
+    return result.resolver if result.solver == "none" else f"{result.resolver} ({result.solver})"
+
+
+def plot_yaw_split(results: Sequence[SimulationResult], path: str | Path) -> None:
+    """θ = q2 + q3 + q4, q6 − π/2 and their sum over time, one panel per result (Fig. 12)."""
+    fig, axes = plt.subplots(1, len(results), figsize=(4.2 * len(results), 3.4), sharey=True, squeeze=False)
+    for ax, res in zip(axes[0], results):
+        q = res.log["q"]
+        t = res.log["t"]
+        theta = np.degrees(q[:, 1] + q[:, 2] + q[:, 3] - (q[0, 1] + q[0, 2] + q[0, 3]))
+        q6 = np.degrees(q[:, 5] - q[0, 5])
+        ax.plot(t, theta, label="θ (link 4)")
+        ax.plot(t, q6, label="q6")
+        ax.plot(t, theta + q6, "k--", label="θ + q6")
+        ax.set_title(label(res))
+        ax.set_xlabel("t [s]")
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("change of yaw elements [deg]")
+    axes[0][0].legend(loc="lower left", fontsize=8)
+    fig.suptitle(f"{results[0].scenario}: who carries the yaw")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_criteria(result: SimulationResult, path: str | Path, dist_min: float = 0.05,
+                  dist_max: float = 0.15) -> None:
+    """Criteria contributions to q̇₀ [deg/s], C weights and distances over time."""
+    lg = result.log
+    t = lg["t"]
+    fig, axes = plt.subplots(3, 1, figsize=(7, 7.5), sharex=True)
+    ax = axes[0]
+    ax.plot(t, np.degrees(lg["sa_term"][:, 5]), label="k_SA C_SA ∇H_SA (q6)")
+    for j in (1, 2, 3):
+        ax.plot(t, np.degrees(lg["ca_term"][:, j]), label=f"k_CA Σ C_CA H_CA (q{j + 1})")
+    ax.set_ylabel("side criteria [deg/s]")
+    ax.legend(fontsize=7, ncol=2)
+    ax = axes[1]
+    for i, name in enumerate(result.pair_names):
+        ax.plot(t, lg["c_ca"][:, i], label=f"C_CA {name}")
+    ax.plot(t, lg["c_sa"], "k", label="C_SA")
+    ax.set_ylabel("weights")
+    ax.set_ylim(-0.05, 1.05)
+    ax.legend(fontsize=7)
+    ax = axes[2]
+    for i, name in enumerate(result.pair_names):
+        ax.plot(t, lg["distance"][:, i], label=f"d {name}")
+    ax.axhline(dist_min, color="r", ls=":", label="d_m")
+    ax.axhline(dist_max, color="g", ls=":", label="d_M")
+    ax.set_ylabel("distance [m]")
+    ax.set_xlabel("t [s]")
+    ax.set_ylim(bottom=0.0)
+    ax.legend(fontsize=7)
+    for a in axes:
+        a.grid(alpha=0.3)
+    fig.suptitle(f"{result.scenario}: {label(result)}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _arm_points(robot, q: np.ndarray) -> np.ndarray:
+    """Planar points: column axis, joints 2..4, link-4 end (handle)."""
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, q)
+    names = ("q2", "q3", "q4", "link4_end")
+    return np.array([data.oMf[robot.model.getFrameId(n)].translation[:2] for n in names])
+
+
+def plot_top_view(results: Sequence[SimulationResult], robot, path: str | Path, instants: int = 6) -> None:
+    """Top view at several instants: column, links 2-4, operator arm and P_h."""
+    fig, axes = plt.subplots(1, len(results), figsize=(4.4 * len(results), 4.4), squeeze=False)
+    geom = robot.geometry
+    for ax, res in zip(axes[0], results):
+        q_log = res.log["q"]
+        idx = np.linspace(0, len(q_log) - 1, instants).astype(int)
+        colors = plt.cm.viridis(np.linspace(0, 1, instants))
+        ax.add_patch(plt.Rectangle((-0.04, -0.04), 0.08, 0.08, color="0.4"))
+        for k, c in zip(idx, colors):
+            pts = _arm_points(robot, q_log[k])
+            ax.plot(pts[:3, 0], pts[:3, 1], "-", color=c, lw=1, alpha=0.5)
+            ax.plot(pts[2:, 0], pts[2:, 1], "-", color=c, lw=3, label=f"t={res.log['t'][k]:.1f}s")
+            hand = pts[3]
+            ax.plot([hand[0], geom.shoulder[0]], [hand[1], geom.shoulder[1]], ":", color=c, lw=1)
+        ax.plot(*geom.shoulder, "ks", ms=8)
+        ax.set_aspect("equal")
+        ax.set_xlim(-0.5, 0.8)
+        ax.set_ylim(-0.65, 0.65)
+        ax.set_title(label(res), fontsize=10)
+        ax.grid(alpha=0.3)
+        ax.set_xlabel("x [m] (towards operator)")
+    axes[0][0].set_ylabel("y [m]")
+    axes[0][0].legend(fontsize=7, loc="lower left")
+    fig.suptitle(f"{results[0].scenario}: top view (thick: link 4, dotted: operator arm)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_distances(results: Sequence[SimulationResult], pair: str, path: str | Path,
+                   dist_min: float = 0.05, safety: float = 0.05) -> None:
+    """The distance of ``pair`` over time for every result of one scenario."""
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    for res in results:
+        i = res.pair_names.index(pair)
+        ax.plot(res.log["t"], res.log["distance"][:, i], label=label(res))
+    ax.axhline(dist_min, color="r", ls=":", label="d_m")
+    if safety != dist_min:
+        ax.axhline(safety, color="m", ls=":", label="d_s")
+    ax.set_ylim(bottom=0.0)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(f"distance {pair} [m]")
+    ax.set_title(results[0].scenario)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,193 @@
+"""Distance pairs: closest points, unit normal and the Jacobians behind them.
+
+A :class:`DistancePair` turns the robot's current kinematics into a typed
+:class:`Proximity`. The same proximities feed the escape-velocity criterion of the
+gradient-projection resolvers (paper eqs. 16-18) and the velocity dampers of the QP
+(SPEC.md section 4), so both schemes see exactly the same geometry.
+
+The VISHARD7 pairs are planar (x, y) as in the paper (section III): link 4 is the
+segment from P4 to P5 = P_EE (paper eq. 3), the obstacle a point.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import numpy as np
+
+from .robot import Robot
+
+__all__ = [
+    "Proximity",
+    "DistancePair",
+    "PlanarSegment",
+    "PointObstaclePair",
+    "OperatorArmPair",
+    "closest_point_on_segment",
+]
+
+
+class Proximity(NamedTuple):
+    """Closest approach of one robot link to one obstacle at the current posture.
+
+    Attributes:
+        name: Name of the pair, e.g. ``"machine"`` or ``"human"``.
+        distance: Distance d [m] between the two closest points.
+        point: Closest point on the robot link [m], shape (k,) with k = 2 (planar) or 3.
+        obstacle_point: Closest point on the obstacle [m], shape (k,).
+        normal: Unit vector from ``obstacle_point`` to ``point``, shape (k,).
+        s: Parameter of ``point`` along the link segment (paper eq. 3), NaN if none.
+        jacobian: Velocity of ``point`` as a function of q̇, shape (k, nv).
+        obstacle_jacobian: Velocity of ``obstacle_point`` as a function of q̇, shape
+            (k, nv), or None for a static obstacle (the column).
+    """
+
+    name: str
+    distance: float
+    point: np.ndarray
+    obstacle_point: np.ndarray
+    normal: np.ndarray
+    s: float
+    jacobian: np.ndarray
+    obstacle_jacobian: np.ndarray | None = None
+
+    def distance_rate_row(self) -> np.ndarray:
+        """Row r (nv,) with ḋ = r · q̇ = nᵀ (J_cp − J_o) q̇  [m/s per unit q̇]."""
+        jac = self.jacobian if self.obstacle_jacobian is None else self.jacobian - self.obstacle_jacobian
+        return self.normal @ jac
+
+
+class DistancePair(ABC):
+    """One robot link against one obstacle; :meth:`compute` after ``robot.update``."""
+
+    name: str
+
+    @abstractmethod
+    def compute(self, robot: Robot) -> Proximity:
+        """The pair's proximity at the robot's current (updated) posture."""
+
+
+def closest_point_on_segment(ax: float, ay: float, bx: float, by: float,
+                             ox: float, oy: float) -> tuple[float, float, float]:
+    """Closest point to (ox, oy) on the planar segment a-b (paper eqs. 4-6).
+
+    The foot of the perpendicular is used when it lies on the link; otherwise the
+    nearest end (paper Fig. 7). Returns (s, x, y) with s in [0, 1].
+    """
+    ux, uy = bx - ax, by - ay
+    length2 = ux * ux + uy * uy
+    s = ((ox - ax) * ux + (oy - ay) * uy) / length2 if length2 > 0.0 else 0.0
+    s = 0.0 if s < 0.0 else (1.0 if s > 1.0 else s)
+    return s, ax + s * ux, ay + s * uy
+
+
+class PlanarSegment:
+    """A link taken as the planar segment between two frames of the same body.
+
+    Caches the end points and their planar Jacobians for one posture, so that several
+    pairs on the same link cost one evaluation per tick. The velocity of the point at
+    parameter s is (1 − s) J_a + s J_b, exact for a rigid body; for VISHARD7's link 4
+    it equals the paper's J42(s) (eq. 17, checked in the tests).
+    """
+
+    def __init__(self, robot: Robot, start_frame: str, end_frame: str) -> None:
+        self.start_id = robot.frame_index(start_frame)
+        self.end_id = robot.frame_index(end_frame)
+        start_joint = robot.model.frames[self.start_id].parentJoint
+        end_joint = robot.model.frames[self.end_id].parentJoint
+        if start_joint != end_joint:
+            from .errors import ModelError
+
+            raise ModelError(f"frames {start_frame!r} and {end_frame!r} are not on the same body")
+        self._key: object = None
+        self.a = (0.0, 0.0)
+        self.b = (0.0, 0.0)
+        self.jac_a = self.jac_ab = np.zeros((2, robot.nv))
+
+    def refresh(self, robot: Robot) -> None:
+        """Read end points and Jacobians from the robot's last update (once per posture)."""
+        key = (id(robot), robot.revision)
+        if key == self._key:
+            return
+        pa = robot.position(self.start_id)
+        pb = robot.position(self.end_id)
+        self.a = (float(pa[0]), float(pa[1]))
+        self.b = (float(pb[0]), float(pb[1]))
+        self.jac_a = robot.jacobian(self.start_id)[:2]
+        self.jac_ab = robot.jacobian(self.end_id)[:2] - self.jac_a
+        self._key = key
+
+    def closest(self, ox: float, oy: float) -> tuple[float, float, float]:
+        """(s, x, y) of the point of the segment closest to (ox, oy)."""
+        return closest_point_on_segment(*self.a, *self.b, ox, oy)
+
+    def point_jacobian(self, s: float) -> np.ndarray:
+        """2 x nv planar Jacobian of the segment point at parameter s."""
+        return self.jac_a + s * self.jac_ab
+
+
+def _planar_proximity(name: str, segment: PlanarSegment, ox: float, oy: float,
+                      obstacle_jacobian: np.ndarray | None) -> Proximity:
+    s, px, py = segment.closest(ox, oy)
+    dx, dy = px - ox, py - oy
+    d = math.hypot(dx, dy)
+    if d > 1e-12:
+        nx, ny = dx / d, dy / d
+    else:  # touching: push along the segment's left normal
+        ux, uy = segment.b[0] - segment.a[0], segment.b[1] - segment.a[1]
+        norm = math.hypot(ux, uy) or 1.0
+        nx, ny = -uy / norm, ux / norm
+    return Proximity(name, d, np.array((px, py)), np.array((ox, oy)), np.array((nx, ny)), s,
+                     segment.point_jacobian(s), obstacle_jacobian)
+
+
+class PointObstaclePair(DistancePair):
+    """A planar segment against a fixed point, e.g. link 4 against the column axis P1
+    (machine-machine collision, paper section III-A)."""
+
+    def __init__(self, name: str, segment: PlanarSegment, point: Sequence[float]) -> None:
+        self.name = name
+        self.segment = segment
+        self.point = (float(point[0]), float(point[1]))
+
+    def compute(self, robot: Robot) -> Proximity:
+        self.segment.refresh(robot)
+        return _planar_proximity(self.name, self.segment, *self.point, None)
+
+
+class OperatorArmPair(DistancePair):
+    """A planar segment against the point P_h of the operator's arm (paper section III-B).
+
+    The arm is straight from the hand (at the end-effector frame) to the shoulder
+    P_op; P_h lies ``reach`` metres from the hand along it (paper eqs. 7-8):
+    P_h = P_EE + reach (P_op − P_EE) / |P_op − P_EE|. P_h moves with the handle, so
+    its Jacobian is dP_h/dP_EE · J_EE (planar rows).
+    """
+
+    def __init__(self, name: str, segment: PlanarSegment, shoulder: Sequence[float],
+                 reach: float) -> None:
+        self.name = name
+        self.segment = segment
+        self.shoulder = (float(shoulder[0]), float(shoulder[1]))
+        self.reach = float(reach)
+
+    def arm_point(self, hand_x: float, hand_y: float) -> tuple[float, float, float, float, float]:
+        """(P_h x, P_h y, e_x, e_y, r): the arm point, the unit direction hand→shoulder
+        and the hand-shoulder distance r [m]."""
+        ux, uy = self.shoulder[0] - hand_x, self.shoulder[1] - hand_y
+        r = math.hypot(ux, uy)
+        ex, ey = ux / r, uy / r
+        return hand_x + self.reach * ex, hand_y + self.reach * ey, ex, ey, r
+
+    def compute(self, robot: Robot) -> Proximity:
+        self.segment.refresh(robot)
+        hand = robot.position()
+        hx, hy, ex, ey, r = self.arm_point(float(hand[0]), float(hand[1]))
+        # dP_h/dP_EE = I − (reach / r)(I − e eᵀ)
+        k = self.reach / r
+        dpdh = np.array(((1.0 - k + k * ex * ex, k * ex * ey),
+                         (k * ex * ey, 1.0 - k + k * ey * ey)))
+        return _planar_proximity(self.name, self.segment, hx, hy, dpdh @ robot.jacobian()[:2])

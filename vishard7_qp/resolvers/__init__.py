@@ -1,0 +1,65 @@
+"""Redundancy resolvers: gradient projection (``gp-sa``, ``gp``) and the QP (``qp``)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from ..config import Config
+from ..criteria import EscapeVelocity, PreferredVelocity, SingularityCriterion
+from ..errors import UnknownNameError
+from ..proximity import DistancePair
+from ..robot import Robot
+from .base import Resolver, StepResult
+from .gradient_projection import GradientProjectionResolver
+
+__all__ = ["Resolver", "StepResult", "GradientProjectionResolver", "make_resolver", "make_preference"]
+
+
+def make_preference(robot: Robot, config: Config, kind: str) -> PreferredVelocity:
+    """The criteria of SPEC.md section 3 for ``kind``: singularity only for "gp-sa",
+    singularity and escape velocity with the C weights otherwise."""
+    joint = getattr(robot, "singularity_joint", None)
+    singularity = SingularityCriterion(joint, robot.nv) if joint is not None else None
+    c = config.criteria
+    escape = None if kind == "gp-sa" else EscapeVelocity(c.escape_radius)
+    return PreferredVelocity(robot.nv, singularity, c.k_sa, escape, c.k_ca, c.dist_min, c.dist_max)
+
+
+def make_resolver(robot: Robot, config: Config | None = None, *, kind: str | None = None,
+                  solver: str | None = None,
+                  pairs: Sequence[DistancePair] | None = None) -> Resolver:
+    """Build the resolver that ``config`` selects (``resolver.kind``).
+
+    Args:
+        robot: The robot; VISHARD7 brings its two distance pairs.
+        config: The configuration (default: ``Config()``).
+        kind: Override of ``resolver.kind``: "gp-sa", "gp" or "qp".
+        solver: Override of ``resolver.solver`` (QP backend).
+        pairs: Distance pairs to watch; default: ``robot.distance_pairs()`` if the robot
+            has it, else none.
+
+    Raises:
+        ConfigError: an unknown kind or solver, or weights that do not fit the robot.
+    """
+    config = config or Config()
+    overrides = {}
+    if kind is not None:
+        overrides["kind"] = kind
+    if solver is not None:
+        overrides["solver"] = solver
+    if overrides:
+        config = config.with_overrides(resolver=overrides)
+    kind = config.resolver.kind
+    if pairs is None:
+        pairs = robot.distance_pairs() if hasattr(robot, "distance_pairs") else ()
+    preferred = make_preference(robot, config, kind)
+    r = config.resolver
+    if kind in ("gp", "gp-sa"):
+        return GradientProjectionResolver(
+            robot, preferred, pairs, r.joint_weights or None, config.simulation.dt, kind=kind,
+            damping_threshold=r.damping_threshold, damping_max=r.damping_max)
+    if kind == "qp":
+        from .qp import QPResolver
+
+        return QPResolver(robot, preferred, pairs, config)
+    raise UnknownNameError("resolver kind", kind, ("gp-sa", "gp", "qp"))  # pragma: no cover

@@ -1,0 +1,147 @@
+"""A pinocchio robot with one end-effector frame: what every resolver needs.
+
+The resolvers work on any :class:`Robot` (VISHARD7, the Panda, ...). A robot owns its
+pinocchio ``data``; :meth:`Robot.update` recomputes the kinematics for a posture once
+per tick, and the accessors below read from that cache.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import InputError, ModelError, UnknownNameError
+
+__all__ = ["Robot", "check_vector"]
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+def check_vector(name: str, value: object, size: int) -> np.ndarray:
+    """Return ``value`` as a float array of shape ``(size,)``, or raise InputError.
+
+    NaN, infinite entries and wrong shapes are refused with a message naming the
+    argument. Cheap on the hot path: one sum decides finiteness (NaN and inf propagate).
+    """
+    arr = value if isinstance(value, np.ndarray) and value.dtype == np.float64 else None
+    if arr is None:
+        try:
+            arr = np.asarray(value, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise InputError(name, f"cannot be read as a float array ({exc})") from None
+    if arr.shape != (size,):
+        raise InputError(name, f"expected shape ({size},), got {arr.shape}")
+    if not math.isfinite(float(arr.sum())):
+        bad = np.flatnonzero(~np.isfinite(arr))
+        if bad.size:  # the sum can also overflow on huge finite values
+            raise InputError(name, f"non-finite entries at indices {bad.tolist()}: {arr[bad].tolist()}")
+    return arr
+
+
+class Robot:
+    """A fixed-base pinocchio model, an end-effector frame and its joint limits.
+
+    Args:
+        model: Pinocchio model with ``nq == nv`` (revolute/prismatic joints).
+        frame: Name of the end-effector frame whose twist is commanded.
+        geometry_model: Optional collision geometry (pinocchio ``GeometryModel``).
+        velocity_limits: Joint speed limits [rad/s or m/s]; default: the model's.
+
+    Raises:
+        ModelError: the model has ``nq != nv`` or missing joint limits.
+        UnknownNameError: ``frame`` is not a frame of the model.
+    """
+
+    def __init__(
+        self,
+        model: pin.Model,
+        frame: str,
+        geometry_model: pin.GeometryModel | None = None,
+        velocity_limits: Sequence[float] | None = None,
+    ) -> None:
+        if model.nq != model.nv:
+            raise ModelError(
+                f"model {model.name!r} has nq={model.nq} != nv={model.nv}; only revolute and "
+                "prismatic joints are supported (lock or reduce other joints first)"
+            )
+        if not model.existFrame(frame):
+            raise UnknownNameError("frame", frame, [f.name for f in model.frames])
+        self.model = model
+        self.data = model.createData()
+        self.geometry_model = geometry_model
+        self.geometry_data = geometry_model.createData() if geometry_model is not None else None
+        self.frame_name = frame
+        self.frame_id = model.getFrameId(frame)
+        self.q_min = np.array(model.lowerPositionLimit, dtype=float)
+        self.q_max = np.array(model.upperPositionLimit, dtype=float)
+        v = model.velocityLimit if velocity_limits is None else velocity_limits
+        self.v_max = check_vector("velocity_limits", v, model.nv).copy()
+        if not (np.all(np.isfinite(self.q_min)) and np.all(np.isfinite(self.q_max))
+                and np.all(self.q_min < self.q_max)):
+            raise ModelError(f"model {model.name!r} needs finite joint limits with lower < upper")
+        if not np.all(self.v_max > 0):
+            raise ModelError(f"model {model.name!r} needs positive joint speed limits, got {self.v_max}")
+        self.joint_names: tuple[str, ...] = tuple(model.names[1:])
+        self._q = np.full(model.nq, np.nan)
+        #: Incremented by every :meth:`update`; caches compare it to know they are stale.
+        self.revision = 0
+
+    @property
+    def nq(self) -> int:
+        """Number of joint positions."""
+        return self.model.nq
+
+    @property
+    def nv(self) -> int:
+        """Number of joint velocities (= nq)."""
+        return self.model.nv
+
+    def frame_index(self, name: str) -> int:
+        """Pinocchio index of a frame, or UnknownNameError listing the frames."""
+        if not self.model.existFrame(name):
+            raise UnknownNameError("frame", name, [f.name for f in self.model.frames])
+        return self.model.getFrameId(name)
+
+    def update(self, q: np.ndarray) -> None:
+        """Forward kinematics, joint Jacobians and frame placements for posture ``q``.
+
+        ``q`` must already be a validated float array (see :func:`check_vector`).
+        """
+        pin.computeJointJacobians(self.model, self.data, q)
+        pin.updateFramePlacements(self.model, self.data)
+        if self.geometry_model is not None:
+            pin.updateGeometryPlacements(self.model, self.data, self.geometry_model, self.geometry_data)
+        self._q = q
+        self.revision += 1
+
+    @property
+    def q(self) -> np.ndarray:
+        """The posture of the last :meth:`update`."""
+        return self._q
+
+    def jacobian(self, frame_id: int | None = None) -> np.ndarray:
+        """6 x nv Jacobian of a frame (default: the end effector), base-aligned
+        (LOCAL_WORLD_ALIGNED): rows are linear [m/s] then angular [rad/s] velocity."""
+        fid = self.frame_id if frame_id is None else frame_id
+        return pin.getFrameJacobian(self.model, self.data, fid, _LWA)
+
+    def position(self, frame_id: int | None = None) -> np.ndarray:
+        """Position [m] of a frame in the base frame (default: the end effector)."""
+        fid = self.frame_id if frame_id is None else frame_id
+        return self.data.oMf[fid].translation
+
+    def rotation(self, frame_id: int | None = None) -> np.ndarray:
+        """Orientation of a frame in the base frame (3 x 3)."""
+        fid = self.frame_id if frame_id is None else frame_id
+        return self.data.oMf[fid].rotation
+
+    def neutral(self) -> np.ndarray:
+        """Middle of the joint ranges."""
+        return 0.5 * (self.q_min + self.q_max)
+
+    def integrate(self, q: np.ndarray, qdot: np.ndarray, dt: float) -> np.ndarray:
+        """Posture after moving with ``qdot`` for ``dt`` seconds."""
+        return pin.integrate(self.model, q, qdot * dt)

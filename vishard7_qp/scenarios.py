@@ -1,0 +1,182 @@
+"""The paper's simulations (SPEC.md section 5) and random handle motions.
+
+A :class:`Scenario` gives the start posture (handle position P_EE, link-4 heading θ)
+and the reference pose of the handle over time: a yaw about the vertical through the
+handle and/or a planar translation, each a :class:`Profile` of time.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import UnknownNameError
+
+__all__ = ["Profile", "Scenario", "Reference", "get", "names", "all_scenarios", "random_scenario"]
+
+
+@dataclass(frozen=True)
+class Profile:
+    """A scalar motion starting at 0: quintic rest-to-rest (``"quintic"``) over
+    ``duration`` seconds to ``amount``, or constant rate (``"ramp"``) of
+    ``amount / duration`` for ``duration`` seconds; held afterwards. ``start`` delays it [s]."""
+
+    amount: float = 0.0
+    duration: float = 1.0
+    shape: str = "quintic"
+    start: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.shape not in ("quintic", "ramp"):
+            raise UnknownNameError("profile shape", self.shape, ("quintic", "ramp"))
+        if not self.duration > 0.0:
+            raise ValueError(f"profile duration must be > 0 s, got {self.duration!r}")
+
+    def at(self, t: float) -> tuple[float, float]:
+        """(value, rate) at time t [s]."""
+        tau = (t - self.start) / self.duration
+        if tau < 0.0:
+            return 0.0, 0.0
+        if tau >= 1.0:
+            return self.amount, 0.0
+        if self.shape == "ramp":
+            return self.amount * tau, self.amount / self.duration
+        s = tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau)
+        ds = 30.0 * tau * tau * (1.0 - tau) ** 2 / self.duration
+        return self.amount * s, self.amount * ds
+
+
+@dataclass(frozen=True, slots=True)
+class Reference:
+    """Reference handle pose and twist at one instant (base frame).
+
+    Attributes:
+        position: [m] (3,). rotation: (3, 3). linear: [m/s] (3,). angular: [rad/s] (3,).
+    """
+
+    position: np.ndarray
+    rotation: np.ndarray
+    linear: np.ndarray
+    angular: np.ndarray
+
+
+def _rot_z(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array(((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0)))
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A start posture and a reference handle motion.
+
+    Attributes:
+        name: Identifier used by the CLI.
+        description: One line for listings.
+        start_handle: Planar handle position P_EE at t = 0 [m].
+        start_heading: Heading θ of link 4 at t = 0 [rad].
+        duration: Simulated time [s].
+        yaw: Yaw of the handle about the vertical through it [rad] over time.
+        translation: Direction-times-profile of the planar translation: the handle moves
+            by ``translation_profile.at(t)[0] * translation_direction`` [m].
+        pair: The distance pair the scenario is about ("human" or "machine").
+        figure: The paper's figures it reproduces.
+    """
+
+    name: str
+    description: str
+    start_handle: tuple[float, float]
+    start_heading: float
+    duration: float
+    yaw: Profile = field(default_factory=lambda: Profile(0.0))
+    translation_direction: tuple[float, float] = (0.0, 0.0)
+    translation_profile: Profile = field(default_factory=lambda: Profile(0.0))
+    pair: str = "machine"
+    figure: str = ""
+
+    def reference(self, t: float, start_position: np.ndarray, start_rotation: np.ndarray) -> Reference:
+        """The reference pose and twist at time t [s] relative to the start pose."""
+        psi, dpsi = self.yaw.at(t)
+        dist, ddist = self.translation_profile.at(t)
+        ux, uy = self.translation_direction
+        position = start_position + np.array((ux * dist, uy * dist, 0.0))
+        linear = np.array((ux * ddist, uy * ddist, 0.0))
+        return Reference(position, _rot_z(psi) @ start_rotation, linear, np.array((0.0, 0.0, dpsi)))
+
+
+_SCENARIOS: dict[str, Scenario] = {
+    s.name: s
+    for s in (
+        Scenario(
+            "man_machine_yaw",
+            "yaw of -115 deg near the operator's arm (quintic over 3 s, hold 1 s)",
+            (0.30, 0.00), math.radians(-90.0), 4.0,
+            yaw=Profile(math.radians(-115.0), 3.0), pair="human", figure="Figs. 12-13",
+        ),
+        Scenario(
+            "machine_machine_yaw",
+            "yaw of -90 deg with link 4 sweeping past the column (quintic over 3 s, hold 1 s)",
+            (0.20, 0.05), math.radians(60.0), 4.0,
+            yaw=Profile(math.radians(-90.0), 3.0), pair="machine", figure="Fig. 14",
+        ),
+        Scenario(
+            "machine_machine_translation",
+            "translation at 0.1 m/s along +y past the column for 8 s",
+            (0.20, -0.40), math.radians(10.0), 8.0,
+            translation_direction=(0.0, 1.0), translation_profile=Profile(0.8, 8.0, "ramp"),
+            pair="machine", figure="Figs. 15-19",
+        ),
+    )
+}
+
+
+def names() -> tuple[str, ...]:
+    """Names of the paper's scenarios."""
+    return tuple(_SCENARIOS)
+
+
+def all_scenarios() -> tuple[Scenario, ...]:
+    """The paper's three scenarios."""
+    return tuple(_SCENARIOS.values())
+
+
+def get(name: str) -> Scenario:
+    """The scenario called ``name``; UnknownNameError lists the names."""
+    try:
+        return _SCENARIOS[name]
+    except KeyError:
+        raise UnknownNameError("scenario", name, _SCENARIOS) from None
+
+
+def random_scenario(rng: np.random.Generator, index: int = 0) -> Scenario:
+    """A random smooth handle motion that brings link 4 near the column or the arm.
+
+    The start is drawn in the region where link 4 can reach the column (|P_EE| < l4h)
+    or points towards the operator; the motion combines a quintic yaw of up to
+    ±120° and a quintic planar translation of up to 0.25 m, over 2-4 s, then a 0.5 s
+    hold. Draws are reproducible for a given generator state.
+    """
+    kind = rng.choice(("machine", "human"))
+    if kind == "machine":
+        radius = rng.uniform(0.12, 0.30)
+        angle = rng.uniform(-math.pi / 2, math.pi / 2)
+        start = (radius * math.cos(angle), radius * math.sin(angle))
+        heading = angle + math.pi + rng.uniform(-1.6, 1.6)
+    else:
+        start = (rng.uniform(0.25, 0.40), rng.uniform(-0.15, 0.15))
+        heading = rng.uniform(-2.2, -0.9) if rng.random() < 0.5 else rng.uniform(0.9, 2.2)
+    heading = math.atan2(math.sin(heading), math.cos(heading))
+    move = float(rng.uniform(2.0, 4.0))
+    yaw = float(rng.uniform(-2.1, 2.1))
+    step = float(rng.uniform(0.0, 0.25))
+    direction = float(rng.uniform(-math.pi, math.pi))
+    return Scenario(
+        f"random_{index:04d}",
+        f"random {kind} motion: yaw {math.degrees(yaw):.0f} deg, translation {step:.2f} m",
+        (float(start[0]), float(start[1])), float(heading), move + 0.5,
+        yaw=Profile(yaw, move),
+        translation_direction=(math.cos(direction), math.sin(direction)),
+        translation_profile=Profile(step, move),
+        pair=str(kind),
+    )

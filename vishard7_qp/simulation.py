@@ -1,0 +1,206 @@
+"""Kinematic simulation at the control rate (SPEC.md section 5).
+
+Each tick: the commanded twist is the reference twist plus a proportional correction
+of the pose error, ω = ω_ref + K (pose_ref ⊖ pose); the resolver maps it to q̇; the
+posture integrates q ← q + dt q̇. The log keeps one row per tick; the summary has the
+keys of SPEC.md section 6.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from .config import Config
+from .resolvers.base import Resolver
+from .robot import Robot
+from .scenarios import Scenario
+
+__all__ = ["SimulationResult", "simulate", "DAMPER_TOLERANCE", "SUMMARY_KEYS"]
+
+#: A damped distance more than this below d_s counts as a damper violation [m].
+DAMPER_TOLERANCE = 1e-4
+
+#: The summary keys of SPEC.md section 6 (more follow them: ``fallback_ticks``, ...).
+SUMMARY_KEYS = (
+    "scenario", "resolver", "solver", "dt", "ticks", "min_distance_machine", "min_distance_human",
+    "max_task_residual", "max_position_error", "max_orientation_error", "min_singularity_margin",
+    "joint_limit_violations", "damper_violations", "relaxed_ticks", "tick_us_median", "tick_us_p99",
+)
+
+
+@dataclass
+class SimulationResult:
+    """The outcome of :func:`simulate`.
+
+    Attributes:
+        scenario: Scenario name. resolver: Resolver kind. solver: QP backend or "none".
+        dt: Period [s]. pair_names: Distance pairs, in column order of the log.
+        joint_names: Joint names, in column order of the log.
+        log: Per-tick arrays: ``t`` [s] (T,), ``q`` (T, n), ``qdot`` (T, n), ``twist``
+            (T, 6), ``distance`` [m] (T, P), ``c_ca`` (T, P), ``c_sa`` (T,),
+            ``residual`` (T,), ``position_error`` [m] (T,), ``orientation_error``
+            [rad] (T,), ``singularity_margin`` [rad] (T,), ``sa_term`` / ``ca_term``
+            (T, n) (the criteria's contributions to q̇₀), ``damped`` / ``relaxed`` /
+            ``fallback`` (T,) booleans, ``tick_us`` [µs] (T,).
+        summary: The SPEC.md summary dict.
+    """
+
+    scenario: str
+    resolver: str
+    solver: str
+    dt: float
+    pair_names: tuple[str, ...]
+    joint_names: tuple[str, ...]
+    log: dict[str, np.ndarray]
+    summary: dict[str, Any] = field(default_factory=dict)
+
+    def write_summary(self, path: str | Path) -> None:
+        """Write ``summary`` as JSON."""
+        Path(path).write_text(json.dumps(self.summary, indent=2) + "\n")
+
+    def write_csv(self, path: str | Path) -> None:
+        """Write the log, one row per tick (t, q, q̇, distances, weights, residual, ...)."""
+        n = len(self.joint_names)
+        header = ["t"] + [f"q{i + 1}" for i in range(n)] + [f"qdot{i + 1}" for i in range(n)]
+        header += [f"distance_{p}" for p in self.pair_names] + [f"c_ca_{p}" for p in self.pair_names]
+        header += ["c_sa", "residual", "position_error", "orientation_error", "singularity_margin",
+                   "damped", "relaxed", "fallback", "tick_us"]
+        lg = self.log
+        cols = [lg["t"][:, None], lg["q"], lg["qdot"], lg["distance"], lg["c_ca"]]
+        cols += [lg[k][:, None].astype(float) for k in
+                 ("c_sa", "residual", "position_error", "orientation_error", "singularity_margin",
+                  "damped", "relaxed", "fallback", "tick_us")]
+        table = np.hstack(cols)
+        with Path(path).open("w", newline="") as fh:
+            writer = csv.writer(fh)
+            writer.writerow(header)
+            for row in table:
+                writer.writerow([f"{x:.9g}" for x in row])
+
+
+def _summarize(result: SimulationResult, robot: Robot, safety: float) -> dict[str, Any]:
+    lg = result.log
+    s: dict[str, Any] = {
+        "scenario": result.scenario,
+        "resolver": result.resolver,
+        "solver": result.solver,
+        "dt": result.dt,
+        "ticks": int(lg["t"].size),
+    }
+    for name in ("machine", "human") + tuple(p for p in result.pair_names if p not in ("machine", "human")):
+        key = f"min_distance_{name}"
+        if name in result.pair_names:
+            s[key] = float(lg["distance"][:, result.pair_names.index(name)].min())
+        else:
+            s[key] = None
+    s["max_task_residual"] = float(lg["residual"].max())
+    s["max_position_error"] = float(lg["position_error"].max())
+    s["max_orientation_error"] = float(lg["orientation_error"].max())
+    margin = lg["singularity_margin"]
+    s["min_singularity_margin"] = float(np.nanmin(margin)) if np.isfinite(margin).any() else None
+    q = lg["q"]
+    tol = 1e-9
+    outside = (q < robot.q_min - tol) | (q > robot.q_max + tol)
+    s["joint_limit_violations"] = int(outside.any(axis=1).sum())
+    below = (lg["distance"] < safety - DAMPER_TOLERANCE).any(axis=1) if lg["distance"].size else np.zeros(0, bool)
+    s["damper_violations"] = int(below.sum())
+    s["relaxed_ticks"] = int(lg["relaxed"].sum())
+    s["tick_us_median"] = float(np.median(lg["tick_us"]))
+    s["tick_us_p99"] = float(np.percentile(lg["tick_us"], 99))
+    s["fallback_ticks"] = int(lg["fallback"].sum())
+    s["damped_ticks"] = int(lg["damped"].sum())
+    return s
+
+
+def simulate(robot: Robot, resolver: Resolver, scenario: Scenario, *, config: Config | None = None,
+             q0: np.ndarray | None = None, duration: float | None = None) -> SimulationResult:
+    """Run ``scenario`` with ``resolver`` in closed loop and return the log and summary.
+
+    Args:
+        robot: The robot the resolver was built for.
+        resolver: Any resolver (its ``dt`` is the simulation period).
+        scenario: The scenario (start posture and reference motion).
+        config: Source of ``simulation.pose_gain`` and ``damper.safety`` (the threshold
+            of ``damper_violations``); default: the resolver's config, else ``Config()``.
+        q0: Start posture; default: ``robot.posture_from_handle`` of the scenario's start.
+        duration: Simulated time [s]; default: the scenario's.
+
+    ``damper_violations`` uses the same d_s for every resolver, so the gradient-projection
+    schemes (which have no damper) are measured against the same safety distance.
+    """
+    config = config or getattr(resolver, "config", None) or Config()
+    gain = config.simulation.pose_gain
+    dt = resolver.dt
+    if q0 is None:
+        q = robot.posture_from_handle(scenario.start_handle, scenario.start_heading)  # type: ignore[attr-defined]
+    else:
+        q = np.array(q0, dtype=float)
+    duration = scenario.duration if duration is None else duration
+    ticks = int(round(duration / dt))
+    n, npairs = robot.nv, len(resolver.pairs)
+
+    # A private pinocchio data for the pose feedback, so the resolver's cache is untouched.
+    model = robot.model
+    data = model.createData()
+    fid = robot.frame_id
+    pin.framesForwardKinematics(model, data, q)
+    p0 = data.oMf[fid].translation.copy()
+    r0 = data.oMf[fid].rotation.copy()
+    margin_fn = getattr(robot, "singularity_margin", None)
+
+    lg = {
+        "t": np.arange(ticks) * dt,
+        "q": np.empty((ticks, n)), "qdot": np.empty((ticks, n)), "twist": np.empty((ticks, 6)),
+        "distance": np.empty((ticks, npairs)), "c_ca": np.empty((ticks, npairs)),
+        "c_sa": np.empty(ticks), "residual": np.empty(ticks), "position_error": np.empty(ticks),
+        "orientation_error": np.empty(ticks), "singularity_margin": np.full(ticks, np.nan),
+        "sa_term": np.empty((ticks, n)), "ca_term": np.empty((ticks, n)),
+        "damped": np.zeros(ticks, bool), "relaxed": np.zeros(ticks, bool),
+        "fallback": np.zeros(ticks, bool), "tick_us": np.empty(ticks),
+    }
+    twist = np.empty(6)
+    clock = time.perf_counter
+    for k in range(ticks):
+        ref = scenario.reference(k * dt, p0, r0)
+        pin.framesForwardKinematics(model, data, q)
+        pose = data.oMf[fid]
+        e_p = ref.position - pose.translation
+        e_r = pin.log3(ref.rotation @ pose.rotation.T)  # world-frame rotation error [rad]
+        twist[:3] = ref.linear + gain * e_p
+        twist[3:] = ref.angular + gain * e_r
+        t0 = clock()
+        out = resolver.step(q, twist)
+        lg["tick_us"][k] = (clock() - t0) * 1e6
+        lg["q"][k] = q
+        lg["qdot"][k] = out.qdot
+        lg["twist"][k] = twist
+        lg["distance"][k] = out.distances
+        lg["c_ca"][k] = out.preference.c_ca
+        lg["c_sa"][k] = out.preference.c_sa
+        lg["residual"][k] = out.task_residual
+        lg["position_error"][k] = math.sqrt(float(e_p @ e_p))
+        lg["orientation_error"][k] = math.sqrt(float(e_r @ e_r))
+        if margin_fn is not None:
+            lg["singularity_margin"][k] = margin_fn(q)
+        lg["sa_term"][k] = out.preference.singularity_term
+        lg["ca_term"][k] = out.preference.collision_term
+        lg["damped"][k] = out.damped
+        lg["relaxed"][k] = out.relaxed
+        lg["fallback"][k] = out.fallback
+        q = q + dt * out.qdot
+    result = SimulationResult(
+        scenario=scenario.name, resolver=resolver.kind,
+        solver=getattr(resolver, "solver_name", "none"), dt=dt,
+        pair_names=resolver.pair_names, joint_names=robot.joint_names, log=lg,
+    )
+    result.summary = _summarize(result, robot, config.damper.safety)
+    return result

@@ -1,0 +1,169 @@
+"""The VISHARD7 haptic interface (SPEC.md section 1): model, closed forms, pairs.
+
+``Vishard7()`` loads the packaged URDF with pinocchio. Joint order: q1 (prismatic z),
+q2..q4 (planar 3R about z), q5 (x), q6 (z), q7 (x). The handle frame sits where the
+wrist axes meet.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import InputError, UnknownNameError
+from .proximity import DistancePair, OperatorArmPair, PlanarSegment, PointObstaclePair
+from .robot import Robot, check_vector
+
+__all__ = ["Vishard7", "Vishard7Geometry", "urdf_path", "link4_point_jacobian"]
+
+#: Index (0-based) of joint 6 in q, the joint of the wrist singularity.
+Q6 = 5
+
+
+def urdf_path() -> Path:
+    """Path of the packaged ``vishard7.urdf`` (installed wheel or source checkout)."""
+    here = Path(__file__).resolve().parent
+    for candidate in (here / "urdf" / "vishard7.urdf", here.parent / "urdf" / "vishard7.urdf"):
+        if candidate.is_file():
+            return candidate
+    raise FileNotFoundError(  # pragma: no cover - packaging error
+        f"vishard7.urdf not found next to {here}; reinstall vishard7-qp"
+    )
+
+
+@dataclass(frozen=True)
+class Vishard7Geometry:
+    """Lengths [m] and the operator's shoulder of SPEC.md sections 1-2.
+
+    Attributes:
+        l2, l3: Planar arm links (assumed 0.35 m each).
+        l4h: Horizontal length of link 4, 0.33 m (paper).
+        l4v: Vertical drop of link 4 to the wrist (assumed 0.15 m).
+        base_height: Height of the q1 origin above the floor (assumed 0.60 m).
+        shoulder: Operator's shoulder P_op in the base plane, (0.70, 0.00) m (paper).
+        column_center: Axis of the column P1, (0, 0).
+    """
+
+    l2: float = 0.35
+    l3: float = 0.35
+    l4h: float = 0.33
+    l4v: float = 0.15
+    base_height: float = 0.60
+    shoulder: tuple[float, float] = (0.70, 0.00)
+    column_center: tuple[float, float] = (0.0, 0.0)
+
+
+def link4_point_jacobian(q: np.ndarray, s: float, geometry: Vishard7Geometry = Vishard7Geometry()) -> np.ndarray:
+    """J42(s), the planar Jacobian of the point at parameter s on link 4 (paper eq. 17).
+
+    Returns a 2 x 7 array; the columns of q1 and q5..q7 are zero.
+    """
+    g = geometry
+    t2, t23, t234 = q[1], q[1] + q[2], q[1] + q[2] + q[3]
+    s2, s23, s234 = math.sin(t2), math.sin(t23), math.sin(t234)
+    c2, c23, c234 = math.cos(t2), math.cos(t23), math.cos(t234)
+    jac = np.zeros((2, 7))
+    jac[0, 1] = -g.l2 * s2 - g.l3 * s23 - s * g.l4h * s234
+    jac[0, 2] = -g.l3 * s23 - s * g.l4h * s234
+    jac[0, 3] = -s * g.l4h * s234
+    jac[1, 1] = g.l2 * c2 + g.l3 * c23 + s * g.l4h * c234
+    jac[1, 2] = g.l3 * c23 + s * g.l4h * c234
+    jac[1, 3] = s * g.l4h * c234
+    return jac
+
+
+def _rot_x(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array(((1.0, 0.0, 0.0), (0.0, c, -s), (0.0, s, c)))
+
+
+def _rot_z(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array(((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0)))
+
+
+class Vishard7(Robot):
+    """VISHARD7 loaded from the packaged URDF, end effector ``handle``.
+
+    Args:
+        urdf: Path of another URDF with the same joint and frame names (optional).
+    """
+
+    #: Names of the two distance pairs, in the order of :meth:`distance_pairs`.
+    PAIR_NAMES = ("machine", "human")
+
+    def __init__(self, urdf: str | Path | None = None) -> None:
+        path = Path(urdf) if urdf is not None else urdf_path()
+        model = pin.buildModelFromUrdf(str(path))
+        geometry_model = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.COLLISION)
+        super().__init__(model, "handle", geometry_model=None)
+        self.urdf = path
+        self.collision_geometry = geometry_model
+        self.geometry = Vishard7Geometry()
+        self.link4 = PlanarSegment(self, "link4_start", "link4_end")
+        self.singularity_joint = Q6
+
+    # --- the paper's collision pairs (SPEC.md section 2) -------------------------
+    def distance_pairs(self, names: tuple[str, ...] = PAIR_NAMES) -> list[DistancePair]:
+        """The machine-machine pair (link 4 vs column axis P1) and the man-machine pair
+        (link 4 vs the operator-arm point P_h), each sharing the cached link-4 segment."""
+        pairs: dict[str, DistancePair] = {
+            "machine": PointObstaclePair("machine", self.link4, self.geometry.column_center),
+            "human": OperatorArmPair("human", self.link4, self.geometry.shoulder, self.geometry.l4h),
+        }
+        for name in names:
+            if name not in pairs:
+                raise UnknownNameError("distance pair", name, pairs)
+        return [pairs[n] for n in names]
+
+    # --- closed forms of SPEC.md section 1 (for tests and scenario set-up) --------
+    def heading(self, q: np.ndarray) -> float:
+        """Heading θ = q2 + q3 + q4 of link 4 [rad]."""
+        return float(q[1] + q[2] + q[3])
+
+    def closed_form_handle_position(self, q: np.ndarray) -> np.ndarray:
+        """Handle position [m] from q1..q4 alone: P_EE = P4 + l4h (cos θ, sin θ)."""
+        g = self.geometry
+        t23 = q[1] + q[2]
+        th = self.heading(q)
+        x = g.l2 * math.cos(q[1]) + g.l3 * math.cos(t23) + g.l4h * math.cos(th)
+        y = g.l2 * math.sin(q[1]) + g.l3 * math.sin(t23) + g.l4h * math.sin(th)
+        return np.array((x, y, g.base_height + q[0] - g.l4v))
+
+    def closed_form_handle_rotation(self, q: np.ndarray) -> np.ndarray:
+        """Handle orientation R = Rz(θ) Rx(q5) Rz(q6) Rx(q7)."""
+        return _rot_z(self.heading(q)) @ _rot_x(q[4]) @ _rot_z(q[5]) @ _rot_x(q[6])
+
+    def singularity_margin(self, q: np.ndarray) -> float:
+        """min(q6, π − q6) [rad]: distance of joint 6 to the wrist singularities."""
+        q6 = float(q[Q6])
+        return min(q6, math.pi - q6)
+
+    def posture_from_handle(self, p_ee: tuple[float, float], theta: float, *, q1: float = 0.0,
+                            q5: float = 0.0, q6: float = math.pi / 2, q7: float = 0.0) -> np.ndarray:
+        """Joint positions that put the handle at planar ``p_ee`` [m] with link-4 heading
+        ``theta`` [rad], elbow q3 > 0 (SPEC.md section 5).
+
+        Raises:
+            InputError: the point is out of reach of the 3R arm or outside joint limits.
+        """
+        g = self.geometry
+        x4 = p_ee[0] - g.l4h * math.cos(theta)
+        y4 = p_ee[1] - g.l4h * math.sin(theta)
+        c3 = (x4 * x4 + y4 * y4 - g.l2**2 - g.l3**2) / (2.0 * g.l2 * g.l3)
+        if not -1.0 <= c3 <= 1.0:
+            raise InputError("p_ee", f"P4 = ({x4:.3f}, {y4:.3f}) m is out of reach of links 2-3")
+        q3 = math.acos(c3)
+        q2 = math.atan2(y4, x4) - math.atan2(g.l3 * math.sin(q3), g.l2 + g.l3 * math.cos(q3))
+        q2 = math.remainder(q2, 2.0 * math.pi)
+        q4 = math.remainder(theta - q2 - q3, 2.0 * math.pi)
+        q = np.array((q1, q2, q3, q4, q5, q6, q7))
+        check_vector("posture", q, 7)
+        outside = np.flatnonzero((q < self.q_min) | (q > self.q_max))
+        if outside.size:
+            raise InputError("posture", f"joints {[self.joint_names[i] for i in outside]} outside limits: {q}")
+        return q
