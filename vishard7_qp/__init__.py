@@ -14,11 +14,12 @@ Quick start::
 from __future__ import annotations
 
 from . import scenarios
+from . import constraints
 from .config import Config, available_solvers, load_config
 from .criteria import EscapeVelocity, Preference, PreferredVelocity, SingularityCriterion, collision_weight
 from .errors import ConfigError, InputError, ModelError, UnknownNameError, UnknownSolverError, Vishard7QPError
 from .proximity import DistancePair, Proximity
-from .resolvers import GradientProjectionResolver, Resolver, StepResult, make_resolver
+from .resolvers import GradientProjectionResolver, QPResolver, Resolver, StepResult, make_resolver
 from .robot import Robot
 from .simulation import SimulationResult, simulate
 from .vishard7 import Vishard7
@@ -36,6 +37,7 @@ __all__ = [
     "Preference",
     "PreferredVelocity",
     "Proximity",
+    "QPResolver",
     "Resolver",
     "Robot",
     "SimulationResult",
@@ -47,6 +49,7 @@ __all__ = [
     "Vishard7QPError",
     "available_solvers",
     "collision_weight",
+    "constraints",
     "load_config",
     "make_resolver",
     "scenarios",

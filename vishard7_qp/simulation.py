@@ -50,7 +50,8 @@ class SimulationResult:
             ``residual`` (T,), ``position_error`` [m] (T,), ``orientation_error``
             [rad] (T,), ``singularity_margin`` [rad] (T,), ``sa_term`` / ``ca_term``
             (T, n) (the criteria's contributions to q̇₀), ``damped`` / ``relaxed`` /
-            ``fallback`` (T,) booleans, ``tick_us`` [µs] (T,).
+            ``fallback`` (T,) booleans, ``tick_us`` [µs] (T,), ``constraint_violation``
+            (T,) (QP only, NaN otherwise), ``solve_us`` [µs] (T,) (QP backend time).
         summary: The SPEC.md summary dict.
     """
 
@@ -118,6 +119,10 @@ def _summarize(result: SimulationResult, robot: Robot, safety: float) -> dict[st
     s["tick_us_p99"] = float(np.percentile(lg["tick_us"], 99))
     s["fallback_ticks"] = int(lg["fallback"].sum())
     s["damped_ticks"] = int(lg["damped"].sum())
+    viol = lg["constraint_violation"]
+    s["max_constraint_violation"] = float(np.nanmax(viol)) if np.isfinite(viol).any() else None
+    solve = lg["solve_us"]
+    s["solve_us_median"] = float(np.nanmedian(solve)) if np.isfinite(solve).any() else None
     return s
 
 
@@ -166,6 +171,7 @@ def simulate(robot: Robot, resolver: Resolver, scenario: Scenario, *, config: Co
         "sa_term": np.empty((ticks, n)), "ca_term": np.empty((ticks, n)),
         "damped": np.zeros(ticks, bool), "relaxed": np.zeros(ticks, bool),
         "fallback": np.zeros(ticks, bool), "tick_us": np.empty(ticks),
+        "constraint_violation": np.empty(ticks), "solve_us": np.empty(ticks),
     }
     twist = np.empty(6)
     clock = time.perf_counter
@@ -196,6 +202,8 @@ def simulate(robot: Robot, resolver: Resolver, scenario: Scenario, *, config: Co
         lg["damped"][k] = out.damped
         lg["relaxed"][k] = out.relaxed
         lg["fallback"][k] = out.fallback
+        lg["constraint_violation"][k] = out.constraint_violation
+        lg["solve_us"][k] = out.solve_time_s * 1e6
         q = q + dt * out.qdot
     result = SimulationResult(
         scenario=scenario.name, resolver=resolver.kind,

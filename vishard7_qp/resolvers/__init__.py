@@ -10,9 +10,11 @@ from ..errors import UnknownNameError
 from ..proximity import DistancePair
 from ..robot import Robot
 from .base import Resolver, StepResult
-from .gradient_projection import GradientProjectionResolver
+from .gradient_projection import GradientProjectionResolver, TaskProjector
+from .qp import QPResolver
 
-__all__ = ["Resolver", "StepResult", "GradientProjectionResolver", "make_resolver", "make_preference"]
+__all__ = ["Resolver", "StepResult", "GradientProjectionResolver", "QPResolver", "TaskProjector",
+           "make_resolver", "make_preference"]
 
 
 def make_preference(robot: Robot, config: Config, kind: str) -> PreferredVelocity:
@@ -54,12 +56,14 @@ def make_resolver(robot: Robot, config: Config | None = None, *, kind: str | Non
         pairs = robot.distance_pairs() if hasattr(robot, "distance_pairs") else ()
     preferred = make_preference(robot, config, kind)
     r = config.resolver
+    resolver: Resolver
     if kind in ("gp", "gp-sa"):
-        return GradientProjectionResolver(
+        resolver = GradientProjectionResolver(
             robot, preferred, pairs, r.joint_weights or None, config.simulation.dt, kind=kind,
             damping_threshold=r.damping_threshold, damping_max=r.damping_max)
-    if kind == "qp":
-        from .qp import QPResolver
-
-        return QPResolver(robot, preferred, pairs, config)
-    raise UnknownNameError("resolver kind", kind, ("gp-sa", "gp", "qp"))  # pragma: no cover
+    elif kind == "qp":
+        resolver = QPResolver(robot, preferred, pairs, config)
+    else:  # pragma: no cover - Config refuses other kinds
+        raise UnknownNameError("resolver kind", kind, ("gp-sa", "gp", "qp"))
+    resolver.config = config
+    return resolver

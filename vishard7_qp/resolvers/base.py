@@ -10,6 +10,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..config import Config
 from ..criteria import Preference, PreferredVelocity
 from ..errors import ConfigError
 from ..proximity import DistancePair, Proximity
@@ -31,7 +32,9 @@ class StepResult(NamedTuple):
         relaxed: True when the QP's task equality had to be relaxed (soft task).
         fallback: True when the QP failed and a safe fallback q̇ was returned.
         status: Short status text ("ok", "damped", solver status, ...).
-        solve_time_s: Solver's own solve time [s] (NaN for gradient projection).
+        solve_time_s: Wall time of the QP backend calls [s] (NaN for gradient projection).
+        constraint_violation: Largest violation of the QP's built damper rows and
+            bounds by q̇ (≤ 0: all hold; NaN for gradient projection, which has none).
     """
 
     qdot: np.ndarray
@@ -44,6 +47,7 @@ class StepResult(NamedTuple):
     fallback: bool = False
     status: str = "ok"
     solve_time_s: float = math.nan
+    constraint_violation: float = math.nan
 
     @property
     def qdot0(self) -> np.ndarray:
@@ -91,9 +95,9 @@ class Resolver(ABC):
         self.preferred = preferred
         self.pairs = tuple(pairs)
         self.weights = weights
-        self.w_inv = 1.0 / weights
-        self.uniform_weights = bool(np.all(weights == weights[0]))
         self.dt = float(dt)
+        #: The configuration the resolver was made from (None when built by hand).
+        self.config: Config | None = None
 
     @property
     def pair_names(self) -> tuple[str, ...]:

@@ -1,0 +1,217 @@
+"""The QP resolver (SPEC.md section 4): equivalence with gp, constraints, degradation."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from conftest import random_posture
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import vishard7_qp as v7
+from vishard7_qp.qp_problem import relax
+from vishard7_qp.resolvers.qp import ACCEPT_TOL
+
+BACKENDS = v7.available_solvers()
+SCENARIOS = v7.scenarios.names()
+SAFETY = v7.Config().damper.safety
+
+
+def qp_resolver(robot, solver="proxsuite", config=None):
+    return v7.make_resolver(robot, config or v7.Config(), kind="qp", solver=solver)
+
+
+@pytest.mark.parametrize("solver", BACKENDS)
+def test_equals_gradient_projection_when_no_inequality_is_active(robot, solver):
+    rng = np.random.default_rng(7)
+    gp = v7.make_resolver(robot, kind="gp")
+    qp = qp_resolver(robot, solver)
+    compared = 0
+    while compared < 30:
+        q = random_posture(robot, rng)
+        twist = 0.1 * rng.normal(size=6)
+        ref = gp.step(q, twist)
+        out = qp.step(q, twist)
+        problem = qp.last_problem
+        r = problem.residuals(ref.qdot)
+        if r.inequality > -1e-3 or r.bounds > -1e-3:
+            continue  # a constraint would bind: the two need not agree
+        assert not out.relaxed, out.status
+        np.testing.assert_allclose(out.qdot, ref.qdot, atol=1e-6)
+        np.testing.assert_allclose(out.qdot0, ref.qdot0, atol=0)
+        compared += 1
+
+
+@pytest.fixture(scope="module")
+def qp_runs(robot):
+    return {name: v7.simulate(robot, qp_resolver(robot), v7.scenarios.get(name)) for name in SCENARIOS}
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_constraints_hold_on_every_tick(robot, qp_runs, name):
+    res = qp_runs[name]
+    lg = res.log
+    ok = ~lg["relaxed"]
+    assert ok.all(), f"{(~ok).sum()} relaxed ticks"
+    assert lg["residual"][ok].max() <= 1e-6
+    assert np.nanmax(lg["constraint_violation"]) <= ACCEPT_TOL
+    s = res.summary
+    assert s["damper_violations"] == 0
+    assert s["joint_limit_violations"] == 0
+    assert lg["distance"].min() >= SAFETY - 1e-4
+    assert s["max_position_error"] < 1e-3 and s["max_orientation_error"] < 0.01
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_rebuilt_rows_hold_for_the_returned_velocity(robot, qp_runs, name):
+    """Independent of the resolver's own bookkeeping: rebuild the damper rows and bounds
+    from the logged posture with fresh constraint objects and check the logged q̇."""
+    lg = qp_runs[name].log
+    config = v7.Config()
+    d = config.damper
+    damper = v7.constraints.VelocityDamper(d.influence, d.safety, d.xi)
+    limits = v7.constraints.JointLimits(robot, config.simulation.dt)
+    pairs = robot.distance_pairs()
+    for k in range(0, len(lg["t"]), 7):
+        q, qdot = lg["q"][k], lg["qdot"][k]
+        robot.update(q)
+        rows = damper.rows([p.compute(robot) for p in pairs], robot.nv)
+        assert rows.violation(qdot) <= 1e-6
+        assert limits.bounds(q).violation(qdot) <= 1e-6
+        np.testing.assert_allclose(robot.jacobian() @ qdot, lg["twist"][k], atol=1e-6)
+
+
+@pytest.mark.parametrize("solver", [b for b in BACKENDS if b != "proxsuite"])
+def test_every_backend_keeps_the_constraints_in_the_translation(robot, solver):
+    res = v7.simulate(robot, qp_resolver(robot, solver), v7.scenarios.get("machine_machine_translation"),
+                      duration=6.0)
+    s = res.summary
+    assert s["relaxed_ticks"] == 0
+    assert s["max_task_residual"] <= 1e-6
+    assert s["damper_violations"] == 0 and s["joint_limit_violations"] == 0
+    assert s["max_constraint_violation"] <= ACCEPT_TOL
+
+
+def test_qp_keeps_the_margin_where_gp_with_a_low_gain_collides(robot):
+    config = v7.Config().with_overrides(criteria={"k_ca": 2.0})
+    scenario = v7.scenarios.get("machine_machine_translation")
+    gp = v7.simulate(robot, v7.make_resolver(robot, config, kind="gp"), scenario)
+    qp = v7.simulate(robot, v7.make_resolver(robot, config, kind="qp"), scenario)
+    assert gp.summary["min_distance_machine"] < config.criteria.dist_min
+    assert qp.summary["min_distance_machine"] >= config.damper.safety - 1e-4
+    assert qp.summary["relaxed_ticks"] == 0
+
+
+def _near_obstacle_posture(robot, draw):
+    """A posture whose link 4 is near the column or the operator's arm."""
+    if draw(st.booleans()):
+        r = draw(st.floats(0.05, 0.3))
+        a = draw(st.floats(-math.pi, math.pi))
+        p = (r * math.cos(a), r * math.sin(a))
+        heading = a + math.pi + draw(st.floats(-1.0, 1.0))
+    else:
+        p = (draw(st.floats(0.25, 0.4)), draw(st.floats(-0.15, 0.15)))
+        heading = draw(st.floats(-math.pi, math.pi))
+    q6 = draw(st.floats(0.2, math.pi - 0.2))
+    try:
+        return robot.posture_from_handle(p, heading, q6=q6)
+    except v7.InputError:
+        return None
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.data())
+def test_property_constraints_or_relaxed(robot, data):
+    q = _near_obstacle_posture(robot, data.draw)
+    if q is None:
+        return
+    twist = np.array(data.draw(st.lists(st.floats(-1.0, 1.0), min_size=6, max_size=6)))
+    resolver = qp_resolver(robot)
+    out = resolver.step(q, twist)
+    assert np.all(np.isfinite(out.qdot))
+    assert np.all(np.abs(out.qdot) <= robot.v_max + 1e-6)
+    problem = resolver.last_problem
+    r = problem.residuals(out.qdot)
+    if not out.relaxed:
+        assert r.ok(ACCEPT_TOL)
+        assert out.task_residual <= ACCEPT_TOL
+    else:
+        assert out.status.startswith(("relaxed", "fallback"))
+        if not out.fallback:
+            assert max(r.inequality, r.bounds) <= ACCEPT_TOL
+
+
+def test_infeasible_twist_into_the_column_is_relaxed(robot):
+    # Handle 3 cm from the column axis, link 4 pointing away: the closest point is the
+    # handle itself, whose velocity the task fixes; pushing it inwards cannot meet the
+    # damper (which asks d to grow, d < d_s).
+    q = robot.posture_from_handle((0.03, 0.0), 0.0)
+    resolver = qp_resolver(robot)
+    out = resolver.step(q, np.array([-0.2, 0.0, 0.0, 0.0, 0.0, 0.0]))
+    assert out.relaxed and not out.fallback
+    assert out.status.startswith("relaxed")
+    assert np.all(np.isfinite(out.qdot))
+    assert out.task_residual > 1e-3  # the task had to give
+    assert max(resolver.last_problem.residuals(out.qdot)[1:]) <= ACCEPT_TOL  # dampers, bounds held
+
+
+@pytest.mark.parametrize("solver", BACKENDS)
+def test_wrist_singularity_is_relaxed_not_nan(robot, solver):
+    q = robot.posture_from_handle((0.3, 0.1), -1.2, q6=0.0)
+    resolver = qp_resolver(robot, solver)
+    out = resolver.step(q, np.array([0.0, 0.0, 0.0, 0.0, 0.5, 0.0]))  # about the lost axis
+    assert np.all(np.isfinite(out.qdot))
+    assert out.relaxed
+    assert out.task_residual > 0.1
+
+
+def test_relaxed_problem_is_the_eliminated_slack(robot, rng):
+    resolver = qp_resolver(robot)
+    q = random_posture(robot, rng)
+    resolver.step(q, rng.normal(size=6))
+    hard = resolver.last_problem
+    soft = relax(hard, 1e4)
+    x = rng.normal(size=7)
+    slack = hard.A @ x - hard.b
+    assert soft.objective(x) == pytest.approx(hard.objective(x) + 0.5e4 * slack @ slack - 0.5e4 * hard.b @ hard.b)
+
+
+def test_singularity_damper_keeps_the_margin(robot):
+    scenario = v7.scenarios.get("machine_machine_translation")
+    plain = v7.simulate(robot, qp_resolver(robot), scenario)
+    config = v7.Config().with_overrides(
+        damper={"singularity": True, "singularity_safety": 0.4, "singularity_influence": 0.7})
+    damped = v7.simulate(robot, qp_resolver(robot, config=config), scenario)
+    assert plain.summary["min_singularity_margin"] < 0.4
+    assert damped.summary["min_singularity_margin"] >= 0.4 - 1e-3
+    assert damped.summary["relaxed_ticks"] == 0
+
+
+def test_conflicting_margins_relax_the_task_not_the_margins(robot):
+    # machine_machine_yaw: the q2 limit stops link 4, so q6 must carry the yaw; a
+    # singularity margin of 0.3 rad then conflicts with the commanded yaw.
+    config = v7.Config().with_overrides(damper={"singularity": True, "singularity_safety": 0.3})
+    res = v7.simulate(robot, qp_resolver(robot, config=config), v7.scenarios.get("machine_machine_yaw"))
+    s = res.summary
+    assert s["relaxed_ticks"] > 0 and s["fallback_ticks"] == 0
+    assert s["min_singularity_margin"] >= 0.3 - 1e-3
+    assert s["joint_limit_violations"] == 0 and s["damper_violations"] == 0
+    assert np.all(np.isfinite(res.log["qdot"]))
+    assert s["max_task_residual"] > 1e-3  # the task gave way, and the log says by how much
+
+
+def test_unknown_solver_is_refused_with_the_list(robot):
+    with pytest.raises(v7.UnknownSolverError) as info:
+        v7.make_resolver(robot, kind="qp", solver="cplex-9000")
+    assert set(BACKENDS) == set(info.value.available)
+
+
+def test_constant_problem_size(robot, rng):
+    resolver = qp_resolver(robot)
+    shapes = set()
+    for _ in range(20):
+        resolver.step(random_posture(robot, rng), rng.normal(size=6))
+        shapes.add(resolver.last_problem.G.shape)
+    assert shapes == {(2, 7)}

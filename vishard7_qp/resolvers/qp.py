@@ -1,0 +1,122 @@
+"""The QP resolver: the paper's criteria as a weighted QP solved every tick.
+
+Cost ½ (q̇ − q̇₀)ᵀ W (q̇ − q̇₀) with the same q̇₀ (and C weights) as ``gp``; the handle
+twist J q̇ = ω as a hard equality; velocity dampers on every distance pair (and
+optionally on the singularity margin of q6); joint position limits over the next tick
+and joint speed limits as bounds (SPEC.md section 4).
+
+Degradation, never an exception or a NaN inside the loop:
+
+1. The hard-task QP is solved; its solution is accepted only if it is finite and meets
+   the equality, the damper rows and the bounds to ``ACCEPT_TOL``.
+2. Otherwise (infeasible, solver failure, inaccurate), the equality is relaxed into a
+   cost ½ ρ |J q̇ − ω|² (ρ = ``qp.slack_weight``) and solved again: ``relaxed``.
+3. If that fails too, the gradient-projection q̇ clipped to the bounds is returned:
+   ``fallback``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..backends import Backend, make_backend
+from ..config import Config
+from ..constraints import Constraint, JointLimits, SingularityDamper, VelocityDamper
+from ..criteria import Preference, PreferredVelocity
+from ..proximity import DistancePair, Proximity
+from ..qp_problem import QPProblem, build_qp, relax
+from ..robot import Robot
+from .base import Resolver, StepResult
+from .gradient_projection import TaskProjector
+
+__all__ = ["QPResolver", "ACCEPT_TOL"]
+
+#: A solution is accepted when equality, damper and bound residuals are within this.
+ACCEPT_TOL = 1e-6
+
+
+class QPResolver(Resolver):
+    """Weighted QP with hard task, velocity dampers and joint limits.
+
+    Args:
+        robot: The robot. preferred: The criteria making q̇₀ (as for ``gp``).
+        pairs: Distance pairs; each gets a velocity damper.
+        config: Damper, QP, W, DLS and ``simulation.dt`` settings; ``resolver.solver``
+            names the backend.
+        backend: A ready backend instead of the one ``config`` names (optional).
+    """
+
+    kind = "qp"
+
+    def __init__(self, robot: Robot, preferred: PreferredVelocity, pairs: Sequence[DistancePair] = (),
+                 config: Config | None = None, backend: Backend | None = None) -> None:
+        config = config or Config()
+        r = config.resolver
+        super().__init__(robot, preferred, pairs, r.joint_weights or None, config.simulation.dt)
+        self.config = config
+        d = config.damper
+        self.damper = VelocityDamper(d.influence, d.safety, d.xi)
+        joint = getattr(robot, "singularity_joint", None)
+        self.singularity_damper = (
+            SingularityDamper(joint, robot.nv, d.singularity_influence, d.singularity_safety, d.singularity_xi)
+            if d.singularity and joint is not None else None
+        )
+        self.limits = JointLimits(robot, self.dt)
+        self.backend = backend or make_backend(r.solver, config.qp)
+        # The relaxed problem has other dimensions: its own backend (own warm start).
+        self.relaxed_backend = make_backend(self.backend.name, config.qp)
+        self.solver_name = self.backend.name
+        self.slack_weight = config.qp.slack_weight
+        self.projector = TaskProjector(self.weights, r.damping_threshold, r.damping_max)
+        self.last_problem: QPProblem | None = None
+        self._P = np.diag(self.weights)
+        self._P.flags.writeable = False
+
+    def inequalities(self, q: np.ndarray, proximities: Sequence[Proximity]) -> Constraint:
+        """All damper rows for this posture (constant count from tick to tick)."""
+        rows = self.damper.rows(proximities, self.robot.nv)
+        if self.singularity_damper is None:
+            return rows
+        extra = self.singularity_damper.rows(q)
+        return Constraint(np.vstack((rows.G, extra.G)), np.concatenate((rows.h, extra.h)),
+                          rows.names + extra.names)
+
+    def build(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray, preference: Preference,
+              proximities: Sequence[Proximity]) -> QPProblem:
+        """The hard-task QP of this tick (inspectable; :meth:`step` calls it)."""
+        return build_qp(self.weights, preference.qdot0, jac, twist, self.inequalities(q, proximities),
+                        self.limits.bounds(q), self._P)
+
+    def _solve(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray,
+               preference: Preference, proximities: tuple[Proximity, ...]) -> StepResult:
+        problem = self.build(q, twist, jac, preference, proximities)
+        self.last_problem = problem
+        res = self.backend.solve(problem)
+        solve_time = res.solve_time_s
+        if res.found:
+            r = problem.residuals(res.x)
+            if r.ok(ACCEPT_TOL):
+                return StepResult(res.x, preference, proximities, r.equality, False, 0.0, False, False,
+                                  res.status, solve_time, max(r.inequality, r.bounds))
+        first_status = res.status if not res.found else "inaccurate"
+        soft = relax(problem, self.slack_weight)
+        res = self.relaxed_backend.solve(soft)
+        solve_time += res.solve_time_s
+        if res.found:
+            r = soft.residuals(res.x)
+            if r.ok(ACCEPT_TOL):
+                return StepResult(res.x, preference, proximities, float(np.abs(jac @ res.x - twist).max()),
+                                  relaxed=True, status=f"relaxed ({first_status})", solve_time_s=solve_time,
+                                  constraint_violation=max(r.inequality, r.bounds))
+        qdot, lam = self.projector(jac, twist, preference.qdot0)
+        if not math.isfinite(float(qdot.sum())):
+            qdot = np.zeros_like(qdot)
+        qdot = np.clip(qdot, problem.lb, problem.ub)
+        r = problem.residuals(qdot)
+        return StepResult(qdot, preference, proximities, r.equality,
+                          damped=lam != 0.0, damping=0.0 if math.isnan(lam) else lam, relaxed=True,
+                          fallback=True, status=f"fallback ({first_status}; relaxed: {res.status})",
+                          solve_time_s=solve_time, constraint_violation=max(r.inequality, r.bounds))
