@@ -5,7 +5,6 @@ Used by ``vishard7-qp compare`` and by ``benchmarks/bench_compare.py``.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
@@ -28,17 +27,10 @@ TABLE_COLUMNS = (
 )
 
 
-def qp_available() -> bool:
-    """True once the QP resolver module is part of the package."""
-    return importlib.util.find_spec("vishard7_qp.resolvers.qp") is not None
-
-
 def variants(config: Config) -> list[tuple[str, str | None]]:
     """(kind, solver) pairs to compare: gp-sa, gp, then qp with each configured backend."""
     out: list[tuple[str, str | None]] = [("gp-sa", None), ("gp", None)]
-    if qp_available():
-        out += [("qp", s) for s in config.compare.resolved()]
-    return out
+    return out + [("qp", s) for s in config.compare.resolved()]
 
 
 def run_all(robot: Robot, scenarios: Iterable[Scenario], config: Config,

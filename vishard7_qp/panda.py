@@ -1,0 +1,74 @@
+"""The Franka Emika Panda from example-robot-data: the QP beyond VISHARD7.
+
+:func:`load_panda` builds a 7-DOF :class:`~vishard7_qp.robot.Robot` (fingers locked)
+with its collision meshes; :func:`panda_obstacle_demo` adds a sphere near the elbow's
+path and returns the robot, its coal distance pairs, a start posture and a scenario in
+which the end effector translates past it.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .coal_pair import CoalDistancePair, add_sphere_obstacle
+from .errors import ModelError
+from .robot import Robot
+from .scenarios import Profile, Scenario
+
+__all__ = ["panda_urdf", "load_panda", "panda_obstacle_demo", "PANDA_READY", "SPHERE_CENTER"]
+
+#: The Panda's usual "ready" posture [rad].
+PANDA_READY = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+
+
+def _robots_dir() -> Path:
+    try:
+        dist = importlib.metadata.distribution("example-robot-data")
+    except importlib.metadata.PackageNotFoundError as exc:  # pragma: no cover - a dependency
+        raise ModelError("example-robot-data is not installed") from exc
+    root = Path(dist.locate_file("cmeel.prefix/share/example-robot-data/robots"))
+    if not root.is_dir():  # pragma: no cover - other packagings
+        raise ModelError(f"example-robot-data robots not found at {root}")
+    return root
+
+
+def panda_urdf() -> Path:
+    """Path of example-robot-data's panda.urdf."""
+    return _robots_dir() / "panda_description" / "urdf" / "panda.urdf"
+
+
+def load_panda(frame: str = "panda_hand_tcp") -> Robot:
+    """The Panda's 7 arm joints (fingers locked closed) with collision geometry."""
+    root = _robots_dir()
+    model, collision, _ = pin.buildModelsFromUrdf(str(panda_urdf()), package_dirs=[str(root.parent.parent)])
+    fingers = [model.getJointId(n) for n in ("panda_finger_joint1", "panda_finger_joint2")]
+    q_ref = pin.neutral(model)
+    arm, (arm_collision,) = pin.buildReducedModel(model, [collision], fingers, q_ref)
+    return Robot(arm, frame, geometry_model=arm_collision)
+
+
+#: Centre [m] of the demo's sphere: 8 cm from the arm at the start; without avoidance
+#: the forearm runs into it when the hand moves 0.3 m along +y.
+SPHERE_CENTER = (0.05, 0.20, 0.80)
+
+
+def panda_obstacle_demo(radius: float = 0.05) -> tuple[Robot, list[CoalDistancePair], np.ndarray, Scenario]:
+    """A sphere of ``radius`` [m] at :data:`SPHERE_CENTER` and a 0.3 m hand translation past it.
+
+    Returns (robot, pairs, q0, scenario): pairs of links 3-6 and the hand against the
+    sphere; the hand moves 0.3 m along +y (quintic, 3 s, then 1 s hold) from
+    :data:`PANDA_READY`.
+    """
+    robot = load_panda()
+    q0 = PANDA_READY.copy()
+    add_sphere_obstacle(robot, "sphere", SPHERE_CENTER, radius)
+    pairs = [CoalDistancePair(link, robot, f"{link}_0", "sphere")
+             for link in ("panda_link3", "panda_link4", "panda_link5", "panda_link6", "panda_hand")]
+    scenario = Scenario("panda_past_sphere", "Panda hand translates 0.3 m along +y past a sphere",
+                        (0.0, 0.0), 0.0, 4.0, translation_direction=(0.0, 1.0),
+                        translation_profile=Profile(0.30, 3.0), pair="panda_link5")
+    return robot, pairs, q0, scenario
