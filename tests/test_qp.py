@@ -19,15 +19,16 @@ SCENARIOS = v7.scenarios.names()
 SAFETY = v7.Config().damper.safety
 
 
-def qp_resolver(robot, solver="proxsuite", config=None):
-    return v7.make_resolver(robot, config or v7.Config(), kind="qp", solver=solver)
+def qp_resolver(robot, solver="proxsuite", config=None, shortcut=True):
+    config = (config or v7.Config()).with_overrides(qp={"shortcut": shortcut})
+    return v7.make_resolver(robot, config, kind="qp", solver=solver)
 
 
 @pytest.mark.parametrize("solver", BACKENDS)
 def test_equals_gradient_projection_when_no_inequality_is_active(robot, solver):
     rng = np.random.default_rng(7)
     gp = v7.make_resolver(robot, kind="gp")
-    qp = qp_resolver(robot, solver)
+    qp = qp_resolver(robot, solver, shortcut=False)  # the backend itself must find it
     compared = 0
     while compared < 30:
         q = random_posture(robot, rng)
@@ -39,6 +40,7 @@ def test_equals_gradient_projection_when_no_inequality_is_active(robot, solver):
         if r.inequality > -1e-3 or r.bounds > -1e-3:
             continue  # a constraint would bind: the two need not agree
         assert not out.relaxed, out.status
+        assert out.status == "solved"
         np.testing.assert_allclose(out.qdot, ref.qdot, atol=1e-6)
         np.testing.assert_allclose(out.qdot0, ref.qdot0, atol=0)
         compared += 1
@@ -85,13 +87,29 @@ def test_rebuilt_rows_hold_for_the_returned_velocity(robot, qp_runs, name):
 
 @pytest.mark.parametrize("solver", [b for b in BACKENDS if b != "proxsuite"])
 def test_every_backend_keeps_the_constraints_in_the_translation(robot, solver):
-    res = v7.simulate(robot, qp_resolver(robot, solver), v7.scenarios.get("machine_machine_translation"),
-                      duration=6.0)
+    res = v7.simulate(robot, qp_resolver(robot, solver, shortcut=False),
+                      v7.scenarios.get("machine_machine_translation"), duration=6.0)
     s = res.summary
     assert s["relaxed_ticks"] == 0
     assert s["max_task_residual"] <= 1e-6
     assert s["damper_violations"] == 0 and s["joint_limit_violations"] == 0
     assert s["max_constraint_violation"] <= ACCEPT_TOL
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_shortcut_gives_the_solvers_answer(robot, qp_runs, name):
+    lg = qp_runs[name].log
+    solver = qp_resolver(robot, shortcut=False)
+    shortcut = qp_resolver(robot)
+    skipped = 0
+    for k in range(0, len(lg["t"]), 5):
+        fast = shortcut.step(lg["q"][k], lg["twist"][k])
+        if fast.status != "solved (no active row)":
+            continue
+        skipped += 1
+        full = solver.step(lg["q"][k], lg["twist"][k])
+        np.testing.assert_allclose(fast.qdot, full.qdot, atol=1e-6)
+    assert skipped > 0
 
 
 def test_qp_keeps_the_margin_where_gp_with_a_low_gain_collides(robot):

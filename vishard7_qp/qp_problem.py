@@ -64,9 +64,9 @@ class QPProblem(NamedTuple):
 
         Inactive rows (h = +inf) give −inf in G x − h and so never count.
         """
-        eq = 0.0 if self.A is None else float(np.abs(self.A @ x - self.b).max())
-        ineq = float((self.G @ x - self.h).max()) if self.h.size else -math.inf
-        bnd = float(np.maximum(self.lb - x, x - self.ub).max())
+        eq = 0.0 if self.A is None else max(map(abs, (self.A @ x - self.b).tolist()))
+        ineq = max((self.G @ x - self.h).tolist()) if self.h.size else -math.inf
+        bnd = max(max((self.lb - x).tolist()), max((x - self.ub).tolist()))
         return Residuals(eq, ineq, bnd)
 
     def objective(self, x: np.ndarray) -> float:

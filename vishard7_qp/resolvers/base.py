@@ -117,7 +117,7 @@ class Resolver(ABC):
         twist = check_vector("twist", twist, 6)
         robot.update(q)
         jac = robot.jacobian()
-        proximities = tuple(pair.compute(robot) for pair in self.pairs)
+        proximities = tuple([pair.compute(robot) for pair in self.pairs])
         preference = self.preferred.compute(q, proximities)
         return self._solve(q, twist, jac, preference, proximities)
 

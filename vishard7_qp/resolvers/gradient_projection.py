@@ -62,7 +62,7 @@ class TaskProjector:
         gram = jac @ wjt
         rhs = twist - jac @ qdot0
         factor, y, info = _dposv(gram, rhs)
-        manipulability = float(factor.diagonal().prod()) if info == 0 else 0.0
+        manipulability = math.prod(factor.diagonal().tolist()) if info == 0 else 0.0
         lam = 0.0
         if manipulability < self.damping_threshold or info != 0:
             lam = self.damping_max * (1.0 - manipulability / self.damping_threshold) \
@@ -98,6 +98,6 @@ class GradientProjectionResolver(Resolver):
         err = jac @ qdot
         err -= twist
         damped = lam != 0.0
-        return StepResult(qdot, preference, proximities, float(np.abs(err).max()), damped,
+        return StepResult(qdot, preference, proximities, max(map(abs, err.tolist())), damped,
                           0.0 if math.isnan(lam) else lam, False, False,
                           "damped" if damped else "ok")

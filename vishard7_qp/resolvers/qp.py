@@ -13,6 +13,12 @@ Degradation, never an exception or a NaN inside the loop:
    cost ½ ρ |J q̇ − ω|² (ρ = ``qp.slack_weight``) and solved again: ``relaxed``.
 3. If that fails too, the gradient-projection q̇ clipped to the bounds is returned:
    ``fallback``.
+
+Shortcut (``qp.shortcut``, on by default): the equality-constrained optimum is the
+gradient-projection q̇ with the same W and q̇₀ (one 6 x 6 Cholesky solve). When it
+already meets every damper row and bound, it *is* the QP's solution (KKT holds with
+zero inequality multipliers), and the backend is not called; status
+"solved (no active row)". Turn it off to time or compare the backends themselves.
 """
 
 from __future__ import annotations
@@ -70,6 +76,7 @@ class QPResolver(Resolver):
         self.relaxed_backend = make_backend(self.backend.name, config.qp)
         self.solver_name = self.backend.name
         self.slack_weight = config.qp.slack_weight
+        self.shortcut = config.qp.shortcut
         self.projector = TaskProjector(self.weights, r.damping_threshold, r.damping_max)
         self.last_problem: QPProblem | None = None
         self._P = np.diag(self.weights)
@@ -94,6 +101,13 @@ class QPResolver(Resolver):
                preference: Preference, proximities: tuple[Proximity, ...]) -> StepResult:
         problem = self.build(q, twist, jac, preference, proximities)
         self.last_problem = problem
+        if self.shortcut:
+            qdot, lam = self.projector(jac, twist, preference.qdot0)
+            if lam == 0.0:
+                r = problem.residuals(qdot)
+                if r.inequality <= 0.0 and r.bounds <= 0.0 and r.equality <= ACCEPT_TOL:
+                    return StepResult(qdot, preference, proximities, r.equality, False, 0.0, False, False,
+                                      "solved (no active row)", 0.0, max(r.inequality, r.bounds))
         res = self.backend.solve(problem)
         solve_time = res.solve_time_s
         if res.found:
