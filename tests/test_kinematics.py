@@ -111,3 +111,27 @@ def test_posture_from_handle_round_trip(robot):
     np.testing.assert_allclose(robot.position()[:2], (0.2, -0.4), atol=1e-12)
     assert math.isclose(robot.heading(q), math.radians(10.0), abs_tol=1e-12)
     assert q[2] > 0.0
+
+
+def test_closed_form_link4_equals_pinocchio_frames(robot, rng):
+    closed, frames = robot.link4_closed_form, robot.link4
+    for _ in range(50):
+        q = rng.uniform(robot.q_min, robot.q_max)
+        robot.update(q)
+        closed.refresh(robot)
+        frames.refresh(robot)
+        np.testing.assert_allclose(closed.a, frames.a, atol=1e-12)
+        np.testing.assert_allclose(closed.b, frames.b, atol=1e-12)
+        for s in (0.0, 0.37, 1.0):
+            np.testing.assert_allclose(closed.point_jacobian(s), frames.point_jacobian(s), atol=1e-12)
+
+
+def test_pairs_agree_between_closed_form_and_frames(robot, rng):
+    fast = robot.distance_pairs()
+    slow = robot.distance_pairs(closed_form=False)
+    for _ in range(30):
+        robot.update(rng.uniform(robot.q_min, robot.q_max))
+        for a, b in zip(fast, slow):
+            pa, pb = a.compute(robot), b.compute(robot)
+            assert pa.distance == pytest.approx(pb.distance, abs=1e-12)
+            np.testing.assert_allclose(pa.distance_rate_row(), pb.distance_rate_row(), atol=1e-12)

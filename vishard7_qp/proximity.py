@@ -23,6 +23,7 @@ from .robot import Robot
 __all__ = [
     "Proximity",
     "DistancePair",
+    "Segment",
     "PlanarSegment",
     "PointObstaclePair",
     "OperatorArmPair",
@@ -84,7 +85,31 @@ def closest_point_on_segment(ax: float, ay: float, bx: float, by: float,
     return s, ax + s * ux, ay + s * uy
 
 
-class PlanarSegment:
+class Segment(ABC):
+    """A robot link taken as a planar segment from end a to end b, refreshed once per
+    posture; pairs on the same link share one.
+
+    Attributes:
+        a, b: Planar end points (x, y) [m] at the last refresh.
+    """
+
+    a: tuple[float, float]
+    b: tuple[float, float]
+
+    @abstractmethod
+    def refresh(self, robot: Robot) -> None:
+        """Recompute end points and Jacobians if the robot moved since the last call."""
+
+    @abstractmethod
+    def point_jacobian(self, s: float) -> np.ndarray:
+        """2 x nv planar Jacobian of the segment point at parameter s."""
+
+    def closest(self, ox: float, oy: float) -> tuple[float, float, float]:
+        """(s, x, y) of the point of the segment closest to (ox, oy)."""
+        return closest_point_on_segment(*self.a, *self.b, ox, oy)
+
+
+class PlanarSegment(Segment):
     """A link taken as the planar segment between two frames of the same body.
 
     Caches the end points and their planar Jacobians for one posture, so that several
@@ -120,16 +145,11 @@ class PlanarSegment:
         self.jac_ab = robot.jacobian(self.end_id)[:2] - self.jac_a
         self._key = key
 
-    def closest(self, ox: float, oy: float) -> tuple[float, float, float]:
-        """(s, x, y) of the point of the segment closest to (ox, oy)."""
-        return closest_point_on_segment(*self.a, *self.b, ox, oy)
-
     def point_jacobian(self, s: float) -> np.ndarray:
-        """2 x nv planar Jacobian of the segment point at parameter s."""
         return self.jac_a + s * self.jac_ab
 
 
-def _planar_proximity(name: str, segment: PlanarSegment, ox: float, oy: float,
+def _planar_proximity(name: str, segment: Segment, ox: float, oy: float,
                       obstacle_jacobian: np.ndarray | None) -> Proximity:
     s, px, py = segment.closest(ox, oy)
     dx, dy = px - ox, py - oy
@@ -148,7 +168,7 @@ class PointObstaclePair(DistancePair):
     """A planar segment against a fixed point, e.g. link 4 against the column axis P1
     (machine-machine collision, paper section III-A)."""
 
-    def __init__(self, name: str, segment: PlanarSegment, point: Sequence[float]) -> None:
+    def __init__(self, name: str, segment: Segment, point: Sequence[float]) -> None:
         self.name = name
         self.segment = segment
         self.point = (float(point[0]), float(point[1]))
@@ -161,13 +181,13 @@ class PointObstaclePair(DistancePair):
 class OperatorArmPair(DistancePair):
     """A planar segment against the point P_h of the operator's arm (paper section III-B).
 
-    The arm is straight from the hand (at the end-effector frame) to the shoulder
-    P_op; P_h lies ``reach`` metres from the hand along it (paper eqs. 7-8):
-    P_h = P_EE + reach (P_op − P_EE) / |P_op − P_EE|. P_h moves with the handle, so
-    its Jacobian is dP_h/dP_EE · J_EE (planar rows).
+    The arm is straight from the hand, held at the segment's end b (for VISHARD7 the
+    end of link 4, P5 = P_EE), to the shoulder P_op; P_h lies ``reach`` metres from the
+    hand along it (paper eqs. 7-8): P_h = P_EE + reach (P_op − P_EE) / |P_op − P_EE|.
+    P_h moves with the handle, so its Jacobian is dP_h/dP_EE · J_EE (planar rows).
     """
 
-    def __init__(self, name: str, segment: PlanarSegment, shoulder: Sequence[float],
+    def __init__(self, name: str, segment: Segment, shoulder: Sequence[float],
                  reach: float) -> None:
         self.name = name
         self.segment = segment
@@ -183,11 +203,11 @@ class OperatorArmPair(DistancePair):
         return hand_x + self.reach * ex, hand_y + self.reach * ey, ex, ey, r
 
     def compute(self, robot: Robot) -> Proximity:
-        self.segment.refresh(robot)
-        hand = robot.position()
-        hx, hy, ex, ey, r = self.arm_point(float(hand[0]), float(hand[1]))
+        segment = self.segment
+        segment.refresh(robot)
+        hx, hy, ex, ey, r = self.arm_point(*segment.b)
         # dP_h/dP_EE = I − (reach / r)(I − e eᵀ)
         k = self.reach / r
         dpdh = np.array(((1.0 - k + k * ex * ex, k * ex * ey),
                          (k * ex * ey, 1.0 - k + k * ey * ey)))
-        return _planar_proximity(self.name, self.segment, hx, hy, dpdh @ robot.jacobian()[:2])
+        return _planar_proximity(self.name, segment, hx, hy, dpdh @ segment.point_jacobian(1.0))

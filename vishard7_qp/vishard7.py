@@ -15,10 +15,10 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import InputError, UnknownNameError
-from .proximity import DistancePair, OperatorArmPair, PlanarSegment, PointObstaclePair
+from .proximity import DistancePair, OperatorArmPair, PlanarSegment, PointObstaclePair, Segment
 from .robot import Robot, check_vector
 
-__all__ = ["Vishard7", "Vishard7Geometry", "urdf_path", "link4_point_jacobian"]
+__all__ = ["Vishard7", "Vishard7Geometry", "Link4Segment", "urdf_path", "link4_point_jacobian"]
 
 #: Index (0-based) of joint 6 in q, the joint of the wrist singularity.
 Q6 = 5
@@ -76,6 +76,50 @@ def link4_point_jacobian(q: np.ndarray, s: float, geometry: Vishard7Geometry = V
     return jac
 
 
+class Link4Segment(Segment):
+    """Link 4 of VISHARD7 in closed form, from q alone (paper eqs. 3 and 17).
+
+    P4 = (l2 C2 + l3 C23, l2 S2 + l3 S23), P5 = P4 + l4h (C234, S234); the point at s
+    has the Jacobian J42(s). Plain float arithmetic: the same numbers as the
+    pinocchio-frame :class:`~vishard7_qp.proximity.PlanarSegment` (checked in the
+    tests) at a fraction of the cost per tick.
+    """
+
+    def __init__(self, geometry: Vishard7Geometry, nv: int = 7) -> None:
+        self.geometry = geometry
+        self.nv = nv
+        self._key: object = None
+        self.a = self.b = (0.0, 0.0)
+        self._ja = (0.0, 0.0, 0.0, 0.0)
+        self._jab = (0.0, 0.0)
+
+    def refresh(self, robot: Robot) -> None:
+        key = (id(robot), robot.revision)
+        if key == self._key:
+            return
+        g = self.geometry
+        q = robot.q
+        t2 = float(q[1])
+        t23 = t2 + float(q[2])
+        t234 = t23 + float(q[3])
+        c2, s2, c23, s23 = math.cos(t2), math.sin(t2), math.cos(t23), math.sin(t23)
+        c234, s234 = math.cos(t234), math.sin(t234)
+        x4, y4 = g.l2 * c2 + g.l3 * c23, g.l2 * s2 + g.l3 * s23
+        self.a = (x4, y4)
+        self.b = (x4 + g.l4h * c234, y4 + g.l4h * s234)
+        # J of P4 (columns q2, q3) and of P5 − P4 (columns q2, q3, q4 alike), eq. 17
+        self._ja = (-g.l2 * s2 - g.l3 * s23, -g.l3 * s23, g.l2 * c2 + g.l3 * c23, g.l3 * c23)
+        self._jab = (-g.l4h * s234, g.l4h * c234)
+        self._key = key
+
+    def point_jacobian(self, s: float) -> np.ndarray:
+        """J42(s) (paper eq. 17), 2 x 7."""
+        gx, gy = s * self._jab[0], s * self._jab[1]
+        a = self._ja
+        return np.array(((0.0, a[0] + gx, a[1] + gx, gx, 0.0, 0.0, 0.0),
+                         (0.0, a[2] + gy, a[3] + gy, gy, 0.0, 0.0, 0.0)))
+
+
 def _rot_x(a: float) -> np.ndarray:
     c, s = math.cos(a), math.sin(a)
     return np.array(((1.0, 0.0, 0.0), (0.0, c, -s), (0.0, s, c)))
@@ -104,16 +148,22 @@ class Vishard7(Robot):
         self.urdf = path
         self.collision_geometry = geometry_model
         self.geometry = Vishard7Geometry()
+        #: Link 4 from pinocchio's frames (generic path; used to check the closed form).
         self.link4 = PlanarSegment(self, "link4_start", "link4_end")
+        #: Link 4 in closed form (paper eqs. 3, 17): what the distance pairs use.
+        self.link4_closed_form = Link4Segment(self.geometry, self.nv)
         self.singularity_joint = Q6
 
     # --- the paper's collision pairs (SPEC.md section 2) -------------------------
-    def distance_pairs(self, names: tuple[str, ...] = PAIR_NAMES) -> list[DistancePair]:
+    def distance_pairs(self, names: tuple[str, ...] = PAIR_NAMES, *,
+                       closed_form: bool = True) -> list[DistancePair]:
         """The machine-machine pair (link 4 vs column axis P1) and the man-machine pair
-        (link 4 vs the operator-arm point P_h), each sharing the cached link-4 segment."""
+        (link 4 vs the operator-arm point P_h), sharing one link-4 segment: the closed
+        form (default) or, with ``closed_form=False``, pinocchio's link-4 frames."""
+        link4 = self.link4_closed_form if closed_form else self.link4
         pairs: dict[str, DistancePair] = {
-            "machine": PointObstaclePair("machine", self.link4, self.geometry.column_center),
-            "human": OperatorArmPair("human", self.link4, self.geometry.shoulder, self.geometry.l4h),
+            "machine": PointObstaclePair("machine", link4, self.geometry.column_center),
+            "human": OperatorArmPair("human", link4, self.geometry.shoulder, self.geometry.l4h),
         }
         for name in names:
             if name not in pairs:
