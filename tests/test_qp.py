@@ -96,6 +96,28 @@ def test_every_backend_keeps_the_constraints_in_the_translation(robot, solver):
     assert s["max_constraint_violation"] <= ACCEPT_TOL
 
 
+@pytest.fixture(scope="module")
+def translation_states(robot):
+    """Postures and twists of the translation scenario (q3 reaches its limit, the column
+    damper is active), with quadprog's exact active-set answers."""
+    res = v7.simulate(robot, qp_resolver(robot, "quadprog", shortcut=False),
+                      v7.scenarios.get("machine_machine_translation"))
+    return res.log["q"][::10], res.log["twist"][::10], res.log["qdot"][::10]
+
+
+@pytest.mark.parametrize("solver", [b for b in BACKENDS if b != "quadprog"])
+def test_every_backend_finds_the_same_optimum_with_active_rows(robot, translation_states, solver):
+    # strictly convex QP: a unique optimum, so every backend must agree to solver precision,
+    # also where a bound is weakly active (interior-point methods need a tight gap there)
+    qp = qp_resolver(robot, solver, shortcut=False)
+    worst = 0.0
+    for q, twist, ref in zip(*translation_states):
+        out = qp.step(q, twist)
+        assert not out.relaxed
+        worst = max(worst, float(np.abs(out.qdot - ref).max()))
+    assert worst <= 1e-6
+
+
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_shortcut_gives_the_solvers_answer(robot, qp_runs, name):
     lg = qp_runs[name].log

@@ -56,12 +56,17 @@ class Backend(ABC):
 def _solver_settings(name: str, cfg: QPConfig) -> dict[str, Any]:
     """Per-solver settings that make eps_abs mean the same thing everywhere."""
     eps = cfg.eps_abs
+    # Interior-point solvers stop on a duality gap; near a weakly active bound their x is
+    # only ~sqrt(gap) accurate (piqp at 1e-9: |x - x*| = 3e-5 on a tick of
+    # machine_machine_translation where q3 sits at its limit). A gap 1e-3 x eps_abs gives
+    # ~1e-8, at one or two more iterations (benchmarks/bench_tick.py verifies it).
+    ipm = eps * 1e-3
     return {
         "osqp": {"eps_abs": eps, "eps_rel": 0.0, "max_iter": max(cfg.max_iter, 20000), "polishing": True,
                  "verbose": False},
         "proxqp": {"eps_abs": eps, "eps_rel": 0.0, "max_iter": max(cfg.max_iter, 1000)},
-        "piqp": {"eps_abs": eps, "eps_rel": 0.0, "max_iter": max(cfg.max_iter, 250)},
-        "clarabel": {"tol_gap_abs": eps, "tol_gap_rel": eps, "tol_feas": eps, "max_iter": max(cfg.max_iter, 200)},
+        "piqp": {"eps_abs": ipm, "eps_rel": 0.0, "max_iter": max(cfg.max_iter, 250)},
+        "clarabel": {"tol_gap_abs": ipm, "tol_gap_rel": ipm, "tol_feas": ipm, "max_iter": max(cfg.max_iter, 200)},
         "scs": {"eps_abs": eps, "eps_rel": 0.0},
         "highs": {"dual_feasibility_tolerance": eps, "primal_feasibility_tolerance": eps},
     }.get(name, {})
