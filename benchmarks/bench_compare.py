@@ -1,0 +1,343 @@
+"""Outcome comparison: gradient projection against the QP, on the paper's scenarios,
+on a seeded random sweep, and over a grid of collision gains.
+
+    python benchmarks/bench_compare.py                   # everything, defaults below
+    python benchmarks/bench_compare.py --runs 50 --jobs 2 --parts sweep
+
+Writes under ``benchmarks/results/`` (``--out``):
+
+* ``paper/``  the three scenarios x every resolver (gp-sa, gp, qp per backend):
+  ``comparison.json``, ``comparison.md`` and the plots of ``vishard7-qp compare``.
+* ``sweep.json`` / ``sweep.md`` / ``sweep_min_distance.png``  N random smooth motions
+  (the same runs for every resolver) that bring link 4 near the column or the arm.
+* ``gains.json`` / ``gains.md`` / ``gains.png``  the scenario's minimum distance of gp
+  and qp as k_CA varies.
+
+Every file records package versions, CPU, Python and date. Distances in m.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import math
+import os
+import sys
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import common  # noqa: E402
+
+import vishard7_qp as v7  # noqa: E402
+from vishard7_qp.comparison import markdown_table, run_all, write_outputs  # noqa: E402
+from vishard7_qp.errors import InputError  # noqa: E402
+from vishard7_qp.scenarios import Scenario, random_scenario  # noqa: E402
+from vishard7_qp.simulation import DAMPER_TOLERANCE  # noqa: E402
+
+#: Resolvers of the sweep: (kind, solver).
+SWEEP_VARIANTS: tuple[tuple[str, str | None], ...] = (("gp-sa", None), ("gp", None), ("qp", "proxsuite"))
+#: The run that screens a random case: without collision avoidance, does link 4 come
+#: within d_inf of the column or the arm? Only such cases enter the sweep.
+SCREEN_VARIANT: tuple[str, str | None] = ("gp-sa", None)
+#: k_CA grid of the gain study [1/s].
+GAINS: tuple[float, ...] = (0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 40.0)
+#: A random run starts with every distance at least this [m] (outside the dampers'
+#: influence, so every resolver starts from the same safe posture).
+START_CLEARANCE = 0.15
+
+
+# ---------------------------------------------------------------------------
+# The random sweep
+
+
+def candidates(seed: int, robot: v7.Vishard7 | None = None) -> Iterator[tuple[Scenario, np.ndarray]]:
+    """Random scenarios with valid start postures, an endless stream reproducible for ``seed``.
+
+    A draw whose start is out of reach, outside the joint limits or closer than
+    ``START_CLEARANCE`` to the column or the arm is skipped (the generator moves on).
+    """
+    robot = robot or v7.Vishard7()
+    rng = np.random.default_rng(seed)
+    pairs = robot.distance_pairs()
+    index = 0
+    while True:
+        scenario = random_scenario(rng, index)
+        index += 1
+        try:
+            q0 = robot.posture_from_handle(scenario.start_handle, scenario.start_heading)
+        except InputError:
+            continue
+        robot.update(q0)
+        if min(p.compute(robot).distance for p in pairs) < START_CLEARANCE:
+            continue
+        yield scenario, q0
+
+
+def _run_case(args: tuple[Scenario, np.ndarray, Sequence[tuple[str, str | None]], dict]) -> list[dict] | None:
+    """Every variant on one case, or None when the case is not relevant: without
+    collision avoidance (gp-sa, the screening run) link 4 stays outside d_inf."""
+    scenario, q0, variants, config_dict = args
+    robot = v7.Vishard7()
+    config = v7.Config.from_dict(config_dict)
+
+    def run(kind: str, solver: str | None) -> dict[str, Any]:
+        resolver = v7.make_resolver(robot, config, kind=kind, solver=solver)
+        summary = v7.simulate(robot, resolver, scenario, config=config, q0=q0).summary
+        summary["pair"] = scenario.pair
+        return summary
+
+    screen = run(*SCREEN_VARIANT)
+    if _min_distance(screen) >= config.damper.influence:
+        return None
+    return [screen if (kind, solver) == SCREEN_VARIANT else run(kind, solver) for kind, solver in variants]
+
+
+def run_sweep(seed: int, runs: int, config: v7.Config,
+              variants: Sequence[tuple[str, str | None]] = SWEEP_VARIANTS, jobs: int = 1,
+              progress: bool = True) -> list[list[dict[str, Any]]]:
+    """Summaries of every variant on ``runs`` relevant random cases: ``[case][variant]``.
+
+    Candidates are drawn from :func:`candidates` in order and screened in batches
+    (in parallel with ``jobs`` > 1); the first ``runs`` relevant ones by draw order
+    are kept, so the result depends on ``seed`` only, not on ``jobs``.
+    """
+    stream = candidates(seed)
+    bar = common.Progress(runs, "sweep", progress)
+    kept: list[list[dict[str, Any]]] = []
+    pool = ProcessPoolExecutor(max_workers=jobs) if jobs > 1 else None
+    try:
+        while len(kept) < runs:
+            batch = [(s, q0, tuple(variants), config.to_dict())
+                     for s, q0 in itertools.islice(stream, max(2 * (runs - len(kept)), jobs))]
+            results = pool.map(_run_case, batch, chunksize=1) if pool else map(_run_case, batch)
+            for r in results:
+                if r is not None:
+                    kept.append(r)
+                    bar.step(r[0]["scenario"])
+                    if len(kept) == runs:
+                        break
+    finally:
+        if pool:
+            pool.shutdown(cancel_futures=True)
+    return kept
+
+
+def _min_distance(summary: dict[str, Any]) -> float:
+    return min(v for k, v in summary.items() if k.startswith("min_distance_") and v is not None)
+
+
+def sweep_statistics(runs: list[list[dict[str, Any]]], safety: float) -> list[dict[str, Any]]:
+    """Per resolver: counts below d_s and 0, distribution of the minimum distance, ..."""
+    stats = []
+    for j in range(len(runs[0])):
+        column = [case[j] for case in runs]
+        dmin = np.array([_min_distance(s) for s in column])
+        first = column[0]
+        stats.append({
+            "resolver": first["resolver"],
+            "solver": first["solver"],
+            "runs": len(column),
+            "runs_below_safety": int((dmin < safety - DAMPER_TOLERANCE).sum()),
+            "runs_in_collision": int((dmin < 0.0).sum()),
+            "min_distance_min": float(dmin.min()),
+            "min_distance_p5": float(np.percentile(dmin, 5)),
+            "min_distance_median": float(np.median(dmin)),
+            "max_task_residual": float(max(s["max_task_residual"] for s in column)),
+            "max_position_error": float(max(s["max_position_error"] for s in column)),
+            "median_max_position_error": float(np.median([s["max_position_error"] for s in column])),
+            "min_singularity_margin": float(min(s["min_singularity_margin"] for s in column)),
+            "runs_with_joint_limit_violations": int(sum(s["joint_limit_violations"] > 0 for s in column)),
+            "relaxed_ticks": int(sum(s["relaxed_ticks"] for s in column)),
+            "runs_relaxed": int(sum(s["relaxed_ticks"] > 0 for s in column)),
+            "fallback_ticks": int(sum(s.get("fallback_ticks", 0) for s in column)),
+            "tick_us_median": float(np.median([s["tick_us_median"] for s in column])),
+        })
+    return stats
+
+
+SWEEP_COLUMNS = (
+    "resolver", "solver", "runs", "runs_below_safety", "runs_in_collision", "min_distance_min",
+    "min_distance_p5", "min_distance_median", "max_task_residual", "median_max_position_error",
+    "min_singularity_margin", "runs_with_joint_limit_violations", "relaxed_ticks", "runs_relaxed",
+    "fallback_ticks",
+)
+
+
+def plot_sweep(runs: list[list[dict[str, Any]]], safety: float, path: Path) -> None:
+    """Empirical distribution of each resolver's per-run minimum distance."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for j in range(len(runs[0])):
+        s0 = runs[0][j]
+        dmin = np.sort([_min_distance(case[j]) for case in runs])
+        frac = np.arange(1, dmin.size + 1) / dmin.size
+        name = s0["resolver"] if s0["solver"] == "none" else f"{s0['resolver']} ({s0['solver']})"
+        ax.step(dmin, frac, where="post", label=name)
+    ax.axvline(safety, color="r", ls="--", lw=1, label="d_s")
+    ax.axvline(0.0, color="k", lw=1)
+    ax.set_xlabel("minimum distance of the run [m]")
+    ax.set_ylabel("fraction of runs")
+    ax.set_title(f"{len(runs)} random motions: minimum distance (CDF)")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# ---------------------------------------------------------------------------
+# The gain study
+
+
+def _map(fn: Callable, items: Sequence, jobs: int, progress: common.Progress) -> list:
+    """``fn`` over ``items`` in order, in ``jobs`` processes, stepping ``progress``."""
+    if jobs <= 1:
+        out = []
+        for item in items:
+            out.append(fn(item))
+            progress.step()
+        return out
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        out = []
+        for r in pool.map(fn, items, chunksize=1):
+            out.append(r)
+            progress.step()
+        return out
+
+
+def _run_gain(args: tuple[str, str, float, dict]) -> dict[str, Any]:
+    name, kind, k_ca, config_dict = args
+    robot = v7.Vishard7()
+    config = v7.Config.from_dict(config_dict).with_overrides(criteria={"k_ca": k_ca})
+    scenario = v7.scenarios.get(name)
+    resolver = v7.make_resolver(robot, config, kind=kind)
+    s = v7.simulate(robot, resolver, scenario, config=config).summary
+    return {"scenario": name, "resolver": kind, "solver": s["solver"], "k_ca": k_ca,
+            "min_distance": s[f"min_distance_{scenario.pair}"], "damper_violations": s["damper_violations"],
+            "relaxed_ticks": s["relaxed_ticks"], "max_task_residual": s["max_task_residual"],
+            "max_position_error": s["max_position_error"]}
+
+
+def run_gains(config: v7.Config, gains: Sequence[float] = GAINS, jobs: int = 1,
+              progress: bool = True) -> list[dict[str, Any]]:
+    """Minimum distance of gp and qp on each paper scenario for each k_CA."""
+    items = [(name, kind, float(k), config.to_dict())
+             for name in v7.scenarios.names() for kind in ("gp", "qp") for k in gains]
+    return _map(_run_gain, items, jobs, common.Progress(len(items), "gains", progress))
+
+
+def gains_markdown(rows: list[dict[str, Any]]) -> str:
+    """One row per scenario and resolver, one column per k_CA: the minimum distance."""
+    gains = sorted({r["k_ca"] for r in rows})
+    lines = ["| scenario | resolver | " + " | ".join(f"k_CA={g:g}" for g in gains) + " |",
+             "|---|---|" + "---|" * len(gains)]
+    keys = sorted({(r["scenario"], r["resolver"]) for r in rows}, key=lambda k: (k[0], k[1]))
+    for scen, kind in keys:
+        by_k = {r["k_ca"]: r for r in rows if r["scenario"] == scen and r["resolver"] == kind}
+        cells = []
+        for g in gains:
+            r = by_k[g]
+            mark = f" (relaxed {r['relaxed_ticks']})" if r["relaxed_ticks"] else ""
+            cells.append(f"{r['min_distance']:.4f}{mark}")
+        lines.append(f"| {scen} | {kind} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_gains(rows: list[dict[str, Any]], safety: float, dist_min: float, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = sorted({r["scenario"] for r in rows})
+    fig, axes = plt.subplots(1, len(names), figsize=(4.3 * len(names), 3.6), sharey=True, squeeze=False)
+    for ax, name in zip(axes[0], names):
+        for kind, style in (("gp", "o-"), ("qp", "s-")):
+            sel = sorted((r for r in rows if r["scenario"] == name and r["resolver"] == kind),
+                         key=lambda r: r["k_ca"])
+            ax.semilogx([r["k_ca"] for r in sel], [r["min_distance"] for r in sel], style, label=kind)
+        ax.axhline(safety, color="r", ls="--", lw=1, label="d_s")
+        if not math.isclose(dist_min, safety):
+            ax.axhline(dist_min, color="orange", ls=":", lw=1, label="d_m")
+        ax.axhline(0.0, color="k", lw=1)
+        ax.set_title(name, fontsize=9)
+        ax.set_xlabel("k_CA [1/s]")
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("minimum distance [m]")
+    axes[0][0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# ---------------------------------------------------------------------------
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--parts", nargs="+", choices=("paper", "sweep", "gains"),
+                        default=["paper", "sweep", "gains"], help="what to run (default: all)")
+    parser.add_argument("--runs", type=int, default=200, help="random runs in the sweep (default 200)")
+    parser.add_argument("--seed", type=int, default=7, help="seed of the sweep (default 7)")
+    parser.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1),
+                        help="worker processes for the sweep and gain study (default: 2)")
+    parser.add_argument("--config", help="TOML config (default: the library's defaults)")
+    parser.add_argument("--out", default=str(common.RESULTS), help="results folder")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    args = parser.parse_args(argv)
+    if args.runs < 1:
+        parser.error("--runs must be at least 1")
+    if args.jobs < 1:
+        parser.error("--jobs must be at least 1")
+    config = v7.load_config(args.config) if args.config else v7.Config()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    env = common.environment()
+    safety = config.damper.safety
+    progress = not args.quiet
+
+    if "paper" in args.parts:
+        robot = v7.Vishard7()
+        bar = common.Progress(len(v7.scenarios.names()) * (2 + len(config.compare.resolved())), "paper", progress)
+        results = run_all(robot, v7.scenarios.all_scenarios(), config, progress=lambda note: bar.step(note))
+        write_outputs(results, robot, config, out / "paper")
+        common.write_json(out / "paper" / "environment.json", env)
+        print(markdown_table([r.summary for r in results]))
+
+    if "sweep" in args.parts:
+        runs = run_sweep(args.seed, args.runs, config, jobs=args.jobs, progress=progress)
+        stats = sweep_statistics(runs, safety)
+        common.write_json(out / "sweep.json", {"environment": env, "seed": args.seed, "runs": args.runs,
+                                               "safety": safety, "statistics": stats, "summaries": runs})
+        table = markdown_table(stats, SWEEP_COLUMNS)
+        (out / "sweep.md").write_text(
+            f"# Random sweep: {args.runs} runs, seed {args.seed}\n\n" + common.environment_markdown(env)
+            + f"\nd_s = {safety} m; a run counts below d_s when its minimum distance is below "
+            f"d_s - {DAMPER_TOLERANCE} m. Distances in m.\n\n" + table)
+        plot_sweep(runs, safety, out / "sweep_min_distance.png")
+        print(table)
+
+    if "gains" in args.parts:
+        rows = run_gains(config, jobs=args.jobs, progress=progress)
+        common.write_json(out / "gains.json", {"environment": env, "rows": rows})
+        table = gains_markdown(rows)
+        (out / "gains.md").write_text(
+            "# Gain study: minimum distance of the scenario's pair [m] as k_CA varies\n\n"
+            + common.environment_markdown(env) + f"\nd_s = {safety} m, d_m = {config.criteria.dist_min} m.\n\n"
+            + table)
+        plot_gains(rows, safety, config.criteria.dist_min, out / "gains.png")
+        print(table)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,119 @@
+"""The benchmark scripts' own logic: reproducible sweep, complete tables, verified timing."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import vishard7_qp as v7
+from vishard7_qp.comparison import markdown_table, run_all
+
+BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
+
+
+def _load(name: str):
+    """Import a benchmark script as the module ``name`` (its folder on sys.path, as
+    when it runs as a script, so its ``import common`` and the sweep's worker
+    processes find it)."""
+    if str(BENCH) not in sys.path:
+        sys.path.insert(0, str(BENCH))
+    module = importlib.import_module(name)
+    assert Path(module.__file__).resolve() == BENCH / f"{name}.py"
+    return module
+
+
+@pytest.fixture(scope="module")
+def bench_compare():
+    return _load("bench_compare")
+
+
+@pytest.fixture(scope="module")
+def bench_tick():
+    return _load("bench_tick")
+
+
+def test_candidates_reproducible_and_valid(bench_compare, robot):
+    a = [c for _, c in zip(range(5), bench_compare.candidates(3))]
+    b = [c for _, c in zip(range(5), bench_compare.candidates(3))]
+    other = [c for _, c in zip(range(5), bench_compare.candidates(4))]
+    for (sa, qa), (sb, qb) in zip(a, b):
+        assert sa == sb
+        np.testing.assert_array_equal(qa, qb)
+    assert any(not np.array_equal(qa, qo) for (_, qa), (_, qo) in zip(a, other))
+    pairs = robot.distance_pairs()
+    for _, q0 in a:
+        assert np.all(q0 >= robot.q_min) and np.all(q0 <= robot.q_max)
+        robot.update(q0)
+        assert min(p.compute(robot).distance for p in pairs) >= bench_compare.START_CLEARANCE
+
+
+def test_sweep_reproducible_and_screened(bench_compare):
+    config = v7.Config()
+    variants = (("gp-sa", None), ("gp", None))
+    one = bench_compare.run_sweep(11, 2, config, variants=variants, progress=False)
+    two = bench_compare.run_sweep(11, 2, config, variants=variants, jobs=2, progress=False)
+    assert len(one) == 2 and all(len(case) == 2 for case in one)
+    drop = ("tick_us_median", "tick_us_p99")
+    for c1, c2 in zip(one, two):
+        for s1, s2 in zip(c1, c2):
+            assert {k: v for k, v in s1.items() if k not in drop} == {k: v for k, v in s2.items() if k not in drop}
+    for case in one:
+        assert [s["resolver"] for s in case] == ["gp-sa", "gp"]
+        assert len({s["scenario"] for s in case}) == 1  # the same run for every resolver
+        # every kept case brings link 4 within d_inf without avoidance (the screen)
+        assert bench_compare._min_distance(case[0]) < config.damper.influence
+    stats = bench_compare.sweep_statistics(one, config.damper.safety)
+    assert [s["resolver"] for s in stats] == ["gp-sa", "gp"]
+    d = [bench_compare._min_distance(case[0]) for case in one]
+    assert stats[0]["min_distance_min"] == min(d)
+    assert stats[0]["runs_in_collision"] == sum(x < 0 for x in d)
+
+
+def test_comparison_table_row_per_resolver_and_scenario():
+    robot = v7.Vishard7()
+    config = v7.Config()
+    kinds = [("gp-sa", None), ("gp", None), ("qp", "proxsuite"), ("qp", "daqp")]
+    scenarios = v7.scenarios.all_scenarios()
+    results = run_all(robot, scenarios, config, kinds=kinds)
+    table = markdown_table([r.summary for r in results])
+    rows = [line for line in table.splitlines()[2:] if line.startswith("|")]
+    assert len(rows) == len(scenarios) * len(kinds)
+    seen = {(r.split("|")[1].strip(), r.split("|")[2].strip(), r.split("|")[3].strip()) for r in rows}
+    expected = {(s.name, k, sv or "none") for s in scenarios for k, sv in kinds}
+    assert seen == expected
+
+
+def test_gains_table_has_every_cell(bench_compare):
+    rows = [{"scenario": s, "resolver": k, "k_ca": g, "min_distance": 0.1 * g, "relaxed_ticks": 0}
+            for s in ("a", "b") for k in ("gp", "qp") for g in (1.0, 2.0)]
+    table = bench_compare.gains_markdown(rows).splitlines()
+    assert table[0].count("k_CA=") == 2
+    assert len(table) == 2 + 4
+    assert "| a | gp | 0.1000 | 0.2000 |" in table
+
+
+def test_timing_harness_verifies_qdot(bench_tick, robot):
+    config = v7.Config()
+    scenario = v7.scenarios.get("machine_machine_translation")
+    gp = v7.simulate(robot, v7.make_resolver(robot, config, kind="gp"), scenario, config=config, duration=0.3)
+    ticks = range(0, 300, 10)
+    assert bench_tick.reference_gp(robot, gp, ticks) < bench_tick.VERIFY_TOL
+    qp = v7.simulate(robot, v7.make_resolver(robot, config, kind="qp", solver="proxsuite"), scenario,
+                     config=config, duration=0.3)
+    assert bench_tick.reference_qp(robot, config, qp, "proxsuite", ticks) < bench_tick.VERIFY_TOL
+    # the check can fail: a corrupted q̇ is caught
+    gp.log["qdot"][10] += 1e-3
+    assert bench_tick.reference_gp(robot, gp, ticks) > bench_tick.VERIFY_TOL
+    qp.log["qdot"][20, 2] -= 1e-3
+    assert bench_tick.reference_qp(robot, config, qp, "proxsuite", ticks) > bench_tick.VERIFY_TOL
+
+
+def test_percentiles(bench_tick):
+    us = np.arange(1.0, 101.0)
+    p = bench_tick.percentiles(us)
+    assert p["median"] == 50.5 and p["max"] == 100.0 and p["ticks"] == 100
+    assert 90.0 <= p["p90"] <= 91.0 and 99.0 <= p["p99"] <= 100.0
