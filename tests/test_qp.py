@@ -255,3 +255,19 @@ def test_constant_problem_size(robot, rng):
         resolver.step(random_posture(robot, rng), rng.normal(size=6))
         shapes.add(resolver.last_problem.G.shape)
     assert shapes == {(2, 7)}
+
+
+def test_failed_warm_start_is_retried_cold(robot, rng):
+    from vishard7_qp.backends import ProxsuiteBackend
+
+    resolver = qp_resolver(robot, shortcut=False)
+    backend = resolver.backend
+    assert isinstance(backend, ProxsuiteBackend)
+    resolver.step(random_posture(robot, rng), 0.1 * rng.normal(size=6))  # a warm object exists
+    (warm,) = backend._solvers.values()
+    warm.settings.max_iter = 1  # make the warm object fail, as a stale iterate did in the sweep
+    out = resolver.step(random_posture(robot, rng), 0.3 * rng.normal(size=6))
+    assert not out.relaxed and not out.fallback
+    assert out.status == "solved (cold retry)"
+    assert out.task_residual <= 1e-6
+    assert backend._solvers and next(iter(backend._solvers.values())) is not warm

@@ -147,11 +147,22 @@ class ProxsuiteBackend(Backend):
         return qp
 
     def solve(self, problem: QPProblem) -> BackendResult:
+        """Warm-started solve; a warm start that fails is retried once from cold. A stale
+        iterate (e.g. from a relaxed problem hundreds of ticks ago) made ProxSuite report
+        MAX_ITER_REACHED, and even PRIMAL_INFEASIBLE, on relaxed problems that a cold
+        start solves (random sweep, benchmarks/bench_compare.py); a truly infeasible
+        problem pays one extra cold solve."""
         t0 = time.perf_counter()
-        n = problem.q.shape[0]
-        n_eq = 0 if problem.A is None else problem.A.shape[0]
-        n_in = problem.G.shape[0]
-        key = (n, n_eq, n_in)
+        key = (problem.q.shape[0], 0 if problem.A is None else problem.A.shape[0], problem.G.shape[0])
+        warm = key in self._solvers
+        x, status, iters = self._solve(problem, key)
+        if x is None and warm:
+            x, status, iters = self._solve(problem, key)
+            status = f"{status} (after a cold retry)" if x is None else "solved (cold retry)"
+        return BackendResult(x, x is not None, status, time.perf_counter() - t0, iters)
+
+    def _solve(self, problem: QPProblem, key: tuple[int, int, int]) -> tuple[np.ndarray | None, str, int]:
+        n, n_eq, n_in = key
         u = np.minimum(problem.h, _BIG)
         lower = np.full(n_in, -_BIG)
         try:
@@ -170,17 +181,14 @@ class ProxsuiteBackend(Backend):
             qp.solve()
         except Exception as exc:  # pragma: no cover - proxsuite rejects malformed input only
             self._solvers.pop(key, None)
-            return BackendResult(None, False, f"{type(exc).__name__}: {exc}", time.perf_counter() - t0)
+            return None, f"{type(exc).__name__}: {exc}", 0
         info = qp.results.info
-        status = info.status
-        found = status == self._proxqp.QPSolverOutput.PROXQP_SOLVED
         x = qp.results.x
-        elapsed = time.perf_counter() - t0
-        if not found or not math.isfinite(float(x.sum())):
+        if info.status != self._proxqp.QPSolverOutput.PROXQP_SOLVED or not math.isfinite(float(x.sum())):
             # start the next solve cold: a failed iterate is a poor warm start
             self._solvers.pop(key, None)
-            return BackendResult(None, False, str(status).rsplit(".", 1)[-1], elapsed, int(info.iter))
-        return BackendResult(x.copy(), True, "solved", elapsed, int(info.iter))
+            return None, str(info.status).rsplit(".", 1)[-1], int(info.iter)
+        return x.copy(), "solved", int(info.iter)
 
 
 def make_backend(name: str, config: QPConfig | None = None) -> Backend:
