@@ -44,6 +44,10 @@ SWEEP_VARIANTS: tuple[tuple[str, str | None], ...] = (("gp-sa", None), ("gp", No
 #: The run that screens a random case: without collision avoidance, does link 4 come
 #: within d_inf of the column or the arm? Only such cases enter the sweep.
 SCREEN_VARIANT: tuple[str, str | None] = ("gp-sa", None)
+#: A run counts as a collision when its minimum distance falls below this [m]. The
+#: planar point-segment distances cannot go negative, so "below 0" is read as "link 4
+#: reaches the column axis or the arm point P_h" (to within 1 mm).
+COLLISION_DISTANCE = 1e-3
 #: k_CA grid of the gain study [1/s].
 GAINS: tuple[float, ...] = (0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 40.0)
 #: A random run starts with every distance at least this [m] (outside the dampers'
@@ -143,7 +147,7 @@ def sweep_statistics(runs: list[list[dict[str, Any]]], safety: float) -> list[di
             "solver": first["solver"],
             "runs": len(column),
             "runs_below_safety": int((dmin < safety - DAMPER_TOLERANCE).sum()),
-            "runs_in_collision": int((dmin < 0.0).sum()),
+            "runs_in_collision": int((dmin < COLLISION_DISTANCE).sum()),
             "min_distance_min": float(dmin.min()),
             "min_distance_p5": float(np.percentile(dmin, 5)),
             "min_distance_median": float(np.median(dmin)),
@@ -322,7 +326,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         (out / "sweep.md").write_text(
             f"# Random sweep: {args.runs} runs, seed {args.seed}\n\n" + common.environment_markdown(env)
             + f"\nd_s = {safety} m; a run counts below d_s when its minimum distance is below "
-            f"d_s - {DAMPER_TOLERANCE} m. Distances in m.\n\n" + table)
+            f"d_s - {DAMPER_TOLERANCE} m, in collision when below {COLLISION_DISTANCE} m (link 4 reaches the "
+            "column axis or the arm point; planar distances are never negative). Distances in m.\n\n" + table)
         plot_sweep(runs, safety, out / "sweep_min_distance.png")
         print(table)
 

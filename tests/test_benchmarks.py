@@ -70,7 +70,7 @@ def test_sweep_reproducible_and_screened(bench_compare):
     assert [s["resolver"] for s in stats] == ["gp-sa", "gp"]
     d = [bench_compare._min_distance(case[0]) for case in one]
     assert stats[0]["min_distance_min"] == min(d)
-    assert stats[0]["runs_in_collision"] == sum(x < 0 for x in d)
+    assert stats[0]["runs_in_collision"] == sum(x < bench_compare.COLLISION_DISTANCE for x in d)
 
 
 def test_comparison_table_row_per_resolver_and_scenario():
