@@ -91,8 +91,12 @@ def write_outputs(results: Sequence[SimulationResult], robot: Robot, config: Con
         except Exception:  # random scenarios are not registered
             pair = group[0].pair_names[0]
         plots.plot_distances(group, pair, out / f"{name}_distance.png", c.dist_min, config.damper.safety)
-        plots.plot_yaw_split(group, out / f"{name}_yaw_split.png")
-        plots.plot_top_view(group, robot, out / f"{name}_top_view.png")
+        # one panel per scheme: the QP backends give the same motion (the table shows it),
+        # so the panels show the first backend's run only
+        qp_runs = [r for r in group if r.resolver == "qp"]
+        panels = [r for r in group if r.resolver != "qp"] + qp_runs[:1]
+        plots.plot_yaw_split(panels, out / f"{name}_yaw_split.png")
+        plots.plot_top_view(panels, robot, out / f"{name}_top_view.png")
         for r in group:
             if r.resolver == "gp":
                 plots.plot_criteria(r, out / f"{name}_criteria_gp.png", c.dist_min, c.dist_max)
