@@ -12,6 +12,8 @@ Writes under ``benchmarks/results/`` (``--out``):
   (the same runs for every resolver) that bring link 4 near the column or the arm.
 * ``gains.json`` / ``gains.md`` / ``gains.png``  the scenario's minimum distance of gp
   and qp as k_CA varies.
+* ``panda.json`` / ``panda.md``  the Panda of example-robot-data past a sphere (coal
+  distances): no avoidance, gp, qp.
 
 Every file records package versions, CPU, Python and date. Distances in m.
 """
@@ -155,6 +157,8 @@ def sweep_statistics(runs: list[list[dict[str, Any]]], safety: float) -> list[di
             "max_position_error": float(max(s["max_position_error"] for s in column)),
             "median_max_position_error": float(np.median([s["max_position_error"] for s in column])),
             "min_singularity_margin": float(min(s["min_singularity_margin"] for s in column)),
+            # margin min(q6, pi - q6) < 0: joint 6 went through a wrist singularity (q6 = 0 or pi)
+            "runs_through_singularity": int(sum(s["min_singularity_margin"] < 0.0 for s in column)),
             "runs_with_joint_limit_violations": int(sum(s["joint_limit_violations"] > 0 for s in column)),
             "relaxed_ticks": int(sum(s["relaxed_ticks"] for s in column)),
             "runs_relaxed": int(sum(s["relaxed_ticks"] > 0 for s in column)),
@@ -167,7 +171,7 @@ def sweep_statistics(runs: list[list[dict[str, Any]]], safety: float) -> list[di
 SWEEP_COLUMNS = (
     "resolver", "solver", "runs", "runs_below_safety", "runs_in_collision", "min_distance_min",
     "min_distance_p5", "min_distance_median", "max_task_residual", "median_max_position_error",
-    "min_singularity_margin", "runs_with_joint_limit_violations", "relaxed_ticks", "runs_relaxed",
+    "min_singularity_margin", "runs_through_singularity", "runs_with_joint_limit_violations", "relaxed_ticks", "runs_relaxed",
     "fallback_ticks",
 )
 
@@ -284,12 +288,39 @@ def plot_gains(rows: list[dict[str, Any]], safety: float, dist_min: float, path:
 
 
 # ---------------------------------------------------------------------------
+# Beyond VISHARD7: the Panda past a sphere
+
+
+PANDA_COLUMNS = ("variant", "min_distance", "damper_violations", "max_task_residual", "max_position_error",
+                 "relaxed_ticks", "tick_us_median", "tick_us_p99")
+
+
+def run_panda(config: v7.Config) -> list[dict[str, Any]]:
+    """The Panda demo (coal distances to a sphere) without avoidance, with gp, with qp."""
+    from vishard7_qp.panda import panda_obstacle_demo
+
+    rows = []
+    for label, kind, k_ca in (("gp, k_CA = 0 (no avoidance)", "gp", 0.0),
+                              (f"gp, k_CA = {config.criteria.k_ca:g}", "gp", config.criteria.k_ca),
+                              ("qp (proxsuite)", "qp", config.criteria.k_ca)):
+        robot, pairs, q0, scenario = panda_obstacle_demo()
+        cfg = config.with_overrides(criteria={"k_ca": k_ca})
+        resolver = v7.make_resolver(robot, cfg, kind=kind, solver="proxsuite" if kind == "qp" else None,
+                                    pairs=pairs)
+        res = v7.simulate(robot, resolver, scenario, config=cfg, q0=q0)
+        s = res.summary
+        rows.append({"variant": label, "min_distance": float(res.log["distance"].min()), **{
+            k: s[k] for k in PANDA_COLUMNS[2:]}})
+    return rows
+
+
+# ---------------------------------------------------------------------------
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--parts", nargs="+", choices=("paper", "sweep", "gains"),
-                        default=["paper", "sweep", "gains"], help="what to run (default: all)")
+    parser.add_argument("--parts", nargs="+", choices=("paper", "sweep", "gains", "panda"),
+                        default=["paper", "sweep", "gains", "panda"], help="what to run (default: all)")
     parser.add_argument("--runs", type=int, default=200, help="random runs in the sweep (default 200)")
     parser.add_argument("--seed", type=int, default=7, help="seed of the sweep (default 7)")
     parser.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1),
@@ -340,6 +371,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             + common.environment_markdown(env) + f"\nd_s = {safety} m, d_m = {config.criteria.dist_min} m.\n\n"
             + table)
         plot_gains(rows, safety, config.criteria.dist_min, out / "gains.png")
+        print(table)
+
+    if "panda" in args.parts:
+        rows = run_panda(config)
+        common.write_json(out / "panda.json", {"environment": env, "rows": rows})
+        table = markdown_table(rows, PANDA_COLUMNS)
+        (out / "panda.md").write_text(
+            "# Panda (example-robot-data) past a sphere: distances from coal [m]\n\n"
+            + common.environment_markdown(env) + f"\nd_s = {safety} m; links 3-6 and the hand against a "
+            "0.05 m sphere; the hand translates 0.3 m along +y.\n\n" + table)
         print(table)
     return 0
 
