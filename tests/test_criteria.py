@@ -83,7 +83,8 @@ def test_preferred_velocity_blends_with_weights(robot):
     assert gp.singularity_term[5] == pytest.approx(config.criteria.k_sa * gp.c_sa * grad)
     esc = v7.EscapeVelocity(config.criteria.escape_radius)
     expected_ca = sum(config.criteria.k_ca * c * esc.joint_velocity(p) for c, p in zip(c_expected, prox))
-    np.testing.assert_allclose(gp.collision_term, expected_ca)
+    # entries are O(1); the q2 column cancels to ~1e-18, where only an absolute bound makes sense
+    np.testing.assert_allclose(gp.collision_term, expected_ca, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(gp.qdot0, gp.singularity_term + gp.collision_term)
     # the former scheme: C_SA = 1, no collision term
     sa = make_preference(robot, config, "gp-sa").compute(q, prox)

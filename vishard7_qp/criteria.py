@@ -152,11 +152,13 @@ class PreferredVelocity:
             c_sa = 1.0
         else:
             d_min, d_max = self.d_min, self.d_max
-            c_ca = tuple(collision_weight(p.distance, d_min, d_max) for p in proximities)
+            c_ca = tuple([collision_weight(p.distance, d_min, d_max) for p in proximities])
+            radius = self.escape.radius
             for c, p in zip(c_ca, proximities):
-                if c > 0.0:  # C_CA > 0 only for d < d_M; H_CA is then J_cpᵀ ẋ_esc (eq. 18)
-                    collision += (self.k_ca * c) * self.escape.joint_velocity(p)
-            c_sa = 1.0 - max(c_ca, default=0.0)
+                # C_CA > 0 only for d < d_M; then H_CA = J_cpᵀ ẋ_esc = J_cpᵀ n (d_f − d)/d_f (eqs. 16, 18)
+                if c > 0.0 and p.distance < radius:
+                    collision += (p.jacobian.T @ p.normal) * (self.k_ca * c * (radius - p.distance) / radius)
+            c_sa = 1.0 - max(c_ca) if c_ca else 1.0
         singular = np.zeros(self.nv)
         if self.singularity is not None:  # k_SA C_SA ∇H_SA (eq. 20)
             j = self.singularity.joint

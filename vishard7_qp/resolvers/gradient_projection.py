@@ -47,6 +47,7 @@ class TaskProjector:
                               f"threshold {damping_threshold!r}, max {damping_max!r}", "numbers >= 0")
         self.w_inv = 1.0 / np.asarray(weights, dtype=float)
         self.uniform = bool(np.all(self.w_inv == self.w_inv[0]))
+        self.identity = self.uniform and self.w_inv[0] == 1.0
         self.damping_threshold = float(damping_threshold)
         self.damping_max = float(damping_max)
         self._eye = np.eye(6)
@@ -58,7 +59,10 @@ class TaskProjector:
         One Cholesky solve (LAPACK dposv); its factor L also gives the manipulability
         w = Π L_ii that decides the damping.
         """
-        wjt = jac.T * self.w_inv[0] if self.uniform else self.w_inv[:, None] * jac.T
+        if self.identity:
+            wjt = jac.T
+        else:
+            wjt = jac.T * self.w_inv[0] if self.uniform else self.w_inv[:, None] * jac.T
         gram = jac @ wjt
         rhs = twist - jac @ qdot0
         factor, y, info = _dposv(gram, rhs)
