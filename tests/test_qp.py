@@ -123,15 +123,37 @@ def test_shortcut_gives_the_solvers_answer(robot, qp_runs, name):
     lg = qp_runs[name].log
     solver = qp_resolver(robot, shortcut=False)
     shortcut = qp_resolver(robot)
-    skipped = 0
+    skipped = {"solved (no active row)": 0, "solved (one active row)": 0}
     for k in range(0, len(lg["t"]), 5):
         fast = shortcut.step(lg["q"][k], lg["twist"][k])
-        if fast.status != "solved (no active row)":
+        if fast.status not in skipped:
             continue
-        skipped += 1
+        skipped[fast.status] += 1
         full = solver.step(lg["q"][k], lg["twist"][k])
+        assert not full.relaxed
         np.testing.assert_allclose(fast.qdot, full.qdot, atol=1e-6)
-    assert skipped > 0
+    assert skipped["solved (no active row)"] > 0
+    if name != "man_machine_yaw":  # the machine scenarios hit a bound or the column damper
+        assert skipped["solved (one active row)"] > 0
+
+
+def test_shortcut_equals_solver_near_active_rows(robot, translation_states, rng):
+    """Postures of the translation scenario (q3 at its limit, the column damper active)
+    with perturbed twists: the shortcut's answers (no row, or one row tried as the active
+    one) equal the backend's. (The guess failing its KKT check, on infeasible ticks, is
+    covered by the relaxation tests, which run with the shortcut on.)"""
+    shortcut = qp_resolver(robot)
+    solver = qp_resolver(robot, shortcut=False)
+    statuses: dict[str, int] = {}
+    for q, twist, _ in zip(*translation_states):
+        twist = twist + 0.1 * rng.normal(size=6)
+        fast = shortcut.step(q, twist)
+        full = solver.step(q, twist)
+        statuses[fast.status] = statuses.get(fast.status, 0) + 1
+        if full.relaxed or fast.relaxed:
+            continue
+        np.testing.assert_allclose(fast.qdot, full.qdot, atol=1e-6)
+    assert statuses.get("solved (one active row)", 0) > 50, statuses
 
 
 def test_qp_keeps_the_margin_where_gp_with_a_low_gain_collides(robot):

@@ -18,7 +18,12 @@ Shortcut (``qp.shortcut``, on by default): the equality-constrained optimum is t
 gradient-projection q̇ with the same W and q̇₀ (one 6 x 6 Cholesky solve). When it
 already meets every damper row and bound, it *is* the QP's solution (KKT holds with
 zero inequality multipliers), and the backend is not called; status
-"solved (no active row)". Turn it off to time or compare the backends themselves.
+"solved (no active row)". When it breaks one to three rows (dampers, joints' bounds),
+each is tried as the only active one: the equality-constrained optimum with the row
+added (one 7 x 7 Cholesky solve) is the QP's solution if it meets every other row, the
+row's multiplier being ≥ 0 (KKT again; status "solved (one active row)"). For a 7-DOF
+arm under a 6-D task this settles every feasible tick. Otherwise the backend solves it. Turn the shortcut off to time or compare the
+backends themselves.
 """
 
 from __future__ import annotations
@@ -27,13 +32,14 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+from scipy.linalg.lapack import dposv as _dposv
 
 from ..backends import Backend, make_backend
 from ..config import Config
 from ..constraints import Constraint, JointLimits, SingularityDamper, VelocityDamper
 from ..criteria import Preference, PreferredVelocity
 from ..proximity import DistancePair, Proximity
-from ..qp_problem import QPProblem, build_qp, relax
+from ..qp_problem import QPProblem, Residuals, build_qp, relax
 from ..robot import Robot
 from .base import Resolver, StepResult
 from .gradient_projection import TaskProjector
@@ -80,6 +86,7 @@ class QPResolver(Resolver):
         self.projector = TaskProjector(self.weights, r.damping_threshold, r.damping_max)
         self.last_problem: QPProblem | None = None
         self._P = np.diag(self.weights)
+        self._eye = np.eye(robot.nv)
         self._P.flags.writeable = False
 
     def inequalities(self, q: np.ndarray, proximities: Sequence[Proximity]) -> Constraint:
@@ -97,6 +104,50 @@ class QPResolver(Resolver):
         return build_qp(self.weights, preference.qdot0, jac, twist, self.inequalities(q, proximities),
                         self.limits.bounds(q), self._P)
 
+    def _one_active_row(self, problem: QPProblem, jac: np.ndarray, twist: np.ndarray,
+                        qdot0: np.ndarray, unconstrained: np.ndarray) -> tuple[np.ndarray, Residuals] | None:
+        """The optimum if one of the rows that ``unconstrained`` (the task-only optimum)
+        breaks is the only active row, with its residuals; else None.
+
+        With a row g q̇ ≤ h as an equality beside J q̇ = ω: q̇ = q̇₀ + W⁻¹Aᵀy with
+        (A W⁻¹ Aᵀ) y = b − A q̇₀, A = [J; g], b = [ω; h]. Stationarity holds by
+        construction and the row's multiplier μ = −y_g is > 0 for a broken row; the
+        candidate is the optimum iff it meets every other row and bound (KKT). With a
+        one-dimensional null space (a 7-DOF arm, 6-D task) this settles every feasible
+        tick: the feasible set is a segment of the task's line and the optimum its end
+        nearest the task-only optimum. Each broken row is tried in turn (the caller
+        checks feasibility; several broken rows are rare). A row (nearly) in the row
+        space of J is skipped: its 7 x 7 system is ill-conditioned.
+        """
+        over = problem.G @ unconstrained - problem.h  # −inf on inactive rows
+        candidates = [(problem.G[i], problem.h[i]) for i in np.flatnonzero(over > 0.0)]
+        for j in np.flatnonzero(unconstrained < problem.lb):  # −q̇_j ≤ −lb_j
+            candidates.append((-self._eye[j], -problem.lb[j]))
+        for j in np.flatnonzero(unconstrained > problem.ub):  # q̇_j ≤ ub_j
+            candidates.append((self._eye[j], problem.ub[j]))
+        if not candidates or len(candidates) > 3:
+            return None
+        m = jac.shape[0]
+        a = np.empty((m + 1, jac.shape[1]))
+        a[:m] = jac
+        b = np.empty(m + 1)
+        b[:m] = twist
+        w_inv = self.projector.w_inv[:, None]
+        for g, h in candidates:
+            a[m] = g
+            b[m] = h
+            wat = w_inv * a.T
+            gram = a @ wat
+            factor, y, info = _dposv(gram, b - a @ qdot0)
+            # L_77² = W⁻¹-norm² of g's part outside the row space of J
+            if info != 0 or factor[m, m] ** 2 <= 1e-10 * gram[m, m] or y[m] > 0.0:
+                continue
+            qdot = qdot0 + wat @ y
+            r = problem.residuals(qdot)
+            if r.ok(ACCEPT_TOL):
+                return qdot, r
+        return None
+
     def _solve(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray,
                preference: Preference, proximities: tuple[Proximity, ...]) -> StepResult:
         problem = self.build(q, twist, jac, preference, proximities)
@@ -108,6 +159,11 @@ class QPResolver(Resolver):
                 if r.inequality <= 0.0 and r.bounds <= 0.0 and r.equality <= ACCEPT_TOL:
                     return StepResult(qdot, preference, proximities, r.equality, False, 0.0, False, False,
                                       "solved (no active row)", 0.0, max(r.inequality, r.bounds))
+                found = self._one_active_row(problem, jac, twist, preference.qdot0, qdot)
+                if found is not None:
+                    qdot, r = found
+                    return StepResult(qdot, preference, proximities, r.equality, False, 0.0, False, False,
+                                      "solved (one active row)", 0.0, max(r.inequality, r.bounds))
         res = self.backend.solve(problem)
         solve_time = res.solve_time_s
         if res.found:
