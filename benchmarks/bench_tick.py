@@ -61,11 +61,22 @@ def make(robot: v7.Vishard7, config: v7.Config, kind: str, solver: str | None, s
     return v7.make_resolver(robot, cfg, kind=kind, solver=solver)
 
 
-def timed_run(robot: v7.Vishard7, config: v7.Config, scenario, kind: str, solver: str | None = None,
-              shortcut: bool = False) -> SimulationResult:
-    """A warm-up run, then the measured closed-loop run of ``scenario`` (fresh resolver each)."""
-    v7.simulate(robot, make(robot, config, kind, solver, shortcut), scenario, config=config)
-    return v7.simulate(robot, make(robot, config, kind, solver, shortcut), scenario, config=config)
+def timed_runs(robot: v7.Vishard7, config: v7.Config, scenario,
+               variants: Sequence[tuple[str, str | None, bool, str]],
+               repeats: int) -> list[tuple[SimulationResult, np.ndarray]]:
+    """Per variant: its last closed-loop run of ``scenario`` and the tick times [µs] of
+    all ``repeats`` runs. A warm-up run of each variant comes first; then the variants
+    run in turn, ``repeats`` rounds (fresh resolver each run), so a slow spell of the
+    machine spreads over all variants instead of landing on one."""
+    for kind, solver, shortcut, _ in variants:
+        v7.simulate(robot, make(robot, config, kind, solver, shortcut), scenario, config=config)
+    last: list[SimulationResult | None] = [None] * len(variants)
+    ticks: list[list[np.ndarray]] = [[] for _ in variants]
+    for _ in range(repeats):
+        for i, (kind, solver, shortcut, _label) in enumerate(variants):
+            last[i] = v7.simulate(robot, make(robot, config, kind, solver, shortcut), scenario, config=config)
+            ticks[i].append(last[i].log["tick_us"])
+    return [(r, np.concatenate(t)) for r, t in zip(last, ticks)]
 
 
 def reference_gp(robot: v7.Vishard7, result: SimulationResult, ticks: Sequence[int]) -> float:
@@ -182,7 +193,7 @@ def realtime_check(robot: v7.Vishard7, config: v7.Config, kind: str, solver: str
 
 
 def run(scenario_name: str, solvers: Sequence[str], realtime: float, with_pink: bool,
-        config: v7.Config | None = None, verify_every: int = 10) -> dict[str, Any]:
+        config: v7.Config | None = None, verify_every: int = 10, repeats: int = 3) -> dict[str, Any]:
     """Every measurement; returns the JSON payload."""
     config = config or v7.Config()
     robot = v7.Vishard7()
@@ -192,8 +203,8 @@ def run(scenario_name: str, solvers: Sequence[str], realtime: float, with_pink: 
     variants += [("qp", s, False, f"qp ({s}, every tick)") for s in solvers]
     variants.append(("qp", "proxsuite", True, "qp (production: proxsuite + shortcut)"))
     qp_states = floor_qs = None
-    for kind, solver, shortcut, label in variants:
-        result = timed_run(robot, config, scenario, kind, solver, shortcut)
+    for (kind, solver, shortcut, label), (result, tick_us) in zip(
+            variants, timed_runs(robot, config, scenario, variants, repeats)):
         lg = result.log
         ticks = range(0, lg["t"].size, verify_every)
         if kind == "qp":
@@ -204,7 +215,7 @@ def run(scenario_name: str, solvers: Sequence[str], realtime: float, with_pink: 
             error = reference_gp(robot, result, ticks)
             floor_qs = lg["q"]
         row = {"variant": label, "resolver": kind, "solver": solver or "none", "shortcut": shortcut,
-               **percentiles(lg["tick_us"]), "verified_max_error": error, "verified": error <= VERIFY_TOL,
+               **percentiles(tick_us), "verified_max_error": error, "verified": error <= VERIFY_TOL,
                "relaxed_ticks": int(lg["relaxed"].sum()),
                "backend_calls": int(np.sum(lg["solve_us"] > 0)) if kind == "qp" else 0}
         solve = lg["solve_us"][lg["solve_us"] > 0] if kind == "qp" else np.zeros(0)
@@ -215,16 +226,17 @@ def run(scenario_name: str, solvers: Sequence[str], realtime: float, with_pink: 
 
     kin = percentiles(kinematics_floor(robot, floor_qs))
     payload: dict[str, Any] = {"environment": common.environment(), "scenario": scenario_name,
-                               "ticks": int(len(floor_qs)), "rows": rows, "kinematics_floor": kin}
+                               "ticks": int(len(floor_qs)), "repeats": repeats, "rows": rows,
+                               "kinematics_floor": kin}
 
     # the like-for-like problem of pink: handle task + joint limits, no criteria, no dampers
     bare = config.with_overrides(criteria={"k_sa": 0.0, "k_ca": 0.0})
     states_q, states_w = qp_states
     bare_rows = []
-    for solver in ("proxsuite", "daqp"):
+    for solver, shortcut in (("proxsuite", False), ("daqp", False), ("proxsuite", True)):
         if solver not in available_solvers():
             continue
-        resolver = v7.make_resolver(robot, bare.with_overrides(qp={"shortcut": False}), kind="qp",
+        resolver = v7.make_resolver(robot, bare.with_overrides(qp={"shortcut": shortcut}), kind="qp",
                                     solver=solver, pairs=())
         us = np.empty(len(states_q))
         for k in range(-50, len(states_q)):
@@ -232,7 +244,9 @@ def run(scenario_name: str, solvers: Sequence[str], realtime: float, with_pink: 
             resolver.step(states_q[max(k, 0)], states_w[max(k, 0)])
             if k >= 0:
                 us[k] = (time.perf_counter() - t0) * 1e6
-        bare_rows.append({"variant": f"qp ({solver}) on pink's problem", "solver": solver, **percentiles(us)})
+        label = "qp (production: proxsuite + shortcut)" if shortcut else f"qp ({solver}, every tick)"
+        bare_rows.append({"variant": f"{label} on pink's problem", "solver": solver, "shortcut": shortcut,
+                          **percentiles(us)})
     payload["same_problem_ours"] = bare_rows
     if with_pink:
         try:
@@ -253,7 +267,10 @@ def run(scenario_name: str, solvers: Sequence[str], realtime: float, with_pink: 
                 "pink_fastest": fastest["variant"],
                 "pink_fastest_median_us": fastest["median"],
                 "pink_over_our_qp_production": fastest["median"] / ours["median"],
-                "pink_over_our_qp_same_problem": fastest["median"] / min(r["median"] for r in bare_rows),
+                "pink_over_our_qp_same_problem": fastest["median"] / min(
+                    r["median"] for r in bare_rows if not r["shortcut"]),
+                "pink_over_our_qp_same_problem_production": fastest["median"] / min(
+                    r["median"] for r in bare_rows if r["shortcut"]),
             }
     if realtime > 0:
         payload["realtime"] = [realtime_check(robot, config, "qp", "proxsuite", realtime),
@@ -273,10 +290,10 @@ def _f(x: Any) -> str:
 
 def markdown(payload: dict[str, Any]) -> str:
     """The report: tick table, floor, pink, ratios, real-time check."""
-    lines = [f"# Cost of one tick ({payload['scenario']}, {payload['ticks']} ticks)\n",
+    lines = [f"# Cost of one tick ({payload['scenario']}, {payload['ticks']} ticks x {payload['repeats']} runs)\n",
              common.environment_markdown(payload["environment"]),
              "Times in µs per tick (one `resolver.step`: kinematics, distances, criteria, resolution), after a "
-             "warm-up run. `backend` is the median wall time of the QP backend call on ticks that call it. "
+             "warm-up run; the variants' runs are taken in turn. `backend` is the median wall time of the QP backend call on ticks that call it. "
              "`verified` compares every 10th q̇ with a reference solution (max |Δq̇|∞).\n",
              "| variant | median | p90 | p99 | max | backend | verified (max error) | relaxed ticks |",
              "|---|---|---|---|---|---|---|---|"]
@@ -298,8 +315,9 @@ def markdown(payload: dict[str, Any]) -> str:
     if ratios:
         lines += ["", f"Fastest pink: {ratios['pink_fastest']} ({_f(ratios['pink_fastest_median_us'])} µs). "
                   f"Speed-up of ours over it (pink median / ours): production qp (full problem) "
-                  f"{ratios['pink_over_our_qp_production']:.2f}x, same problem "
-                  f"{ratios['pink_over_our_qp_same_problem']:.2f}x."]
+                  f"{ratios['pink_over_our_qp_production']:.2f}x; on pink's problem, solver every tick "
+                  f"{ratios['pink_over_our_qp_same_problem']:.2f}x, production "
+                  f"{ratios['pink_over_our_qp_same_problem_production']:.2f}x."]
     for rt in payload.get("realtime") or []:
         lines += ["", f"Real-time check, {rt['resolver']} ({rt['solver']}): {rt['ticks']} ticks ({rt['seconds']:g} s "
                   f"simulated); {rt['over_budget']} over 1 ms ({100 * rt['fraction_over_budget']:.3f} %), worst "
@@ -314,6 +332,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help=f"QP backends (default: all available: {', '.join(available_solvers())})")
     parser.add_argument("--realtime", type=float, default=60.0,
                         help="seconds of simulated ticks for the real-time check (0: skip; default 60)")
+    parser.add_argument("--repeats", type=int, default=3,
+                        help="timed runs per variant, taken in turn with the others (default 3)")
     parser.add_argument("--no-pink", action="store_true", help="skip pink")
     parser.add_argument("--out", default=str(common.RESULTS), help="results folder")
     args = parser.parse_args(argv)
@@ -323,7 +343,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(f"unknown or unavailable solvers {unknown}; available: {', '.join(available_solvers())}")
     if args.realtime < 0 or math.isnan(args.realtime):
         parser.error("--realtime must be >= 0 seconds")
-    payload = run(args.scenario, solvers, args.realtime, not args.no_pink)
+    if args.repeats < 1:
+        parser.error("--repeats must be at least 1")
+    payload = run(args.scenario, solvers, args.realtime, not args.no_pink, repeats=args.repeats)
     out = Path(args.out)
     common.write_json(out / "tick.json", payload)
     report = markdown(payload)
