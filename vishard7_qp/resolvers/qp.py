@@ -105,9 +105,11 @@ class QPResolver(Resolver):
                         self.limits.bounds(q), self._P)
 
     def _one_active_row(self, problem: QPProblem, jac: np.ndarray, twist: np.ndarray,
-                        qdot0: np.ndarray, unconstrained: np.ndarray) -> tuple[np.ndarray, Residuals] | None:
+                        qdot0: np.ndarray, unconstrained: np.ndarray,
+                        residuals: Residuals) -> tuple[np.ndarray, Residuals] | None:
         """The optimum if one of the rows that ``unconstrained`` (the task-only optimum)
-        breaks is the only active row, with its residuals; else None.
+        breaks is the only active row, with its residuals; else None. ``residuals``
+        are those of ``unconstrained``.
 
         With a row g q̇ ≤ h as an equality beside J q̇ = ω: q̇ = q̇₀ + W⁻¹Aᵀy with
         (A W⁻¹ Aᵀ) y = b − A q̇₀, A = [J; g], b = [ω; h]. Stationarity holds by
@@ -119,12 +121,15 @@ class QPResolver(Resolver):
         checks feasibility; several broken rows are rare). A row (nearly) in the row
         space of J is skipped: its 7 x 7 system is ill-conditioned.
         """
-        over = problem.G @ unconstrained - problem.h  # −inf on inactive rows
-        candidates = [(problem.G[i], problem.h[i]) for i in np.flatnonzero(over > 0.0)]
-        for j in np.flatnonzero(unconstrained < problem.lb):  # −q̇_j ≤ −lb_j
-            candidates.append((-self._eye[j], -problem.lb[j]))
-        for j in np.flatnonzero(unconstrained > problem.ub):  # q̇_j ≤ ub_j
-            candidates.append((self._eye[j], problem.ub[j]))
+        candidates = []
+        if residuals.inequality > 0.0:
+            over = problem.G @ unconstrained - problem.h  # −inf on inactive rows
+            candidates += [(problem.G[i], problem.h[i]) for i in np.flatnonzero(over > 0.0)]
+        if residuals.bounds > 0.0:
+            for j in np.flatnonzero(unconstrained < problem.lb):  # −q̇_j ≤ −lb_j
+                candidates.append((-self._eye[j], -problem.lb[j]))
+            for j in np.flatnonzero(unconstrained > problem.ub):  # q̇_j ≤ ub_j
+                candidates.append((self._eye[j], problem.ub[j]))
         if not candidates or len(candidates) > 3:
             return None
         m = jac.shape[0]
@@ -159,7 +164,7 @@ class QPResolver(Resolver):
                 if r.inequality <= 0.0 and r.bounds <= 0.0 and r.equality <= ACCEPT_TOL:
                     return StepResult(qdot, preference, proximities, r.equality, False, 0.0, False, False,
                                       "solved (no active row)", 0.0, max(r.inequality, r.bounds))
-                found = self._one_active_row(problem, jac, twist, preference.qdot0, qdot)
+                found = self._one_active_row(problem, jac, twist, preference.qdot0, qdot, r)
                 if found is not None:
                     qdot, r = found
                     return StepResult(qdot, preference, proximities, r.equality, False, 0.0, False, False,
