@@ -30,7 +30,7 @@ damper.singularity_xi         2.0            [rad/s]
 qp.slack_weight               1e6            weight of the task slack when relaxed
 qp.eps_abs                    1e-9           absolute solver tolerance
 qp.max_iter                   200            iteration cap of iterative backends
-qp.shortcut                   true           skip the solver when gp's q̇ meets every row
+qp.shortcut                   true           skip the solver when gp's q̇, or one row made active, is optimal
 simulation.dt                 0.001          control period [s]
 simulation.pose_gain          20.0           pose-error feedback [1/s]
 compare.solvers               [] (= all)     QP backends that ``compare`` runs
@@ -183,8 +183,9 @@ class QPConfig:
     eps_abs: float = 1e-9
     max_iter: int = 200
     #: Skip the backend when the equality-constrained optimum (the gp q̇ with the same W
-    #: and q̇₀) already satisfies every damper row and bound: it is then the QP's exact
-    #: solution (the first step of any active-set method from an empty working set).
+    #: and q̇₀) already satisfies every damper row and bound, or when making one row it
+    #: breaks active gives a point that meets all others: either is then the QP's exact
+    #: solution (KKT; the first steps of an active-set method from an empty working set).
     shortcut: bool = True
 
     def __post_init__(self) -> None:
