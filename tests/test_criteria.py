@@ -63,11 +63,13 @@ def test_escape_velocity_points_outward_and_shrinks(robot):
     esc = v7.EscapeVelocity(0.15)
     v = esc.velocity(prox)
     np.testing.assert_allclose(v, prox.normal * (0.15 - prox.distance) / 0.15)
-    np.testing.assert_allclose(esc.joint_velocity(prox), prox.jacobian.T @ v)
+    # the q2 entry is 0 in exact arithmetic (q2 turns link 4 about the column axis, normal to n)
+    np.testing.assert_allclose(esc.joint_velocity(prox), prox.jacobian.T @ v, rtol=1e-12, atol=1e-12)
     # moving along H_CA increases the distance (it is a gradient-like direction)
     assert prox.distance_rate_row() @ esc.joint_velocity(prox) > 0.0
     far = prox._replace(distance=0.2)
     assert not esc.velocity(far).any()
+    assert esc.joint_velocity(far).shape == (7,) and not esc.joint_velocity(far).any()
 
 
 def test_preferred_velocity_blends_with_weights(robot):

@@ -83,8 +83,12 @@ class EscapeVelocity:
         return prox.normal * ((self.radius - d) / self.radius)
 
     def joint_velocity(self, prox: Proximity) -> np.ndarray:
-        """H_CA = J_cpᵀ ẋ_esc (nv,) (paper eq. 18)."""
-        return prox.jacobian.T @ self.velocity(prox)
+        """H_CA = J_cpᵀ ẋ_esc (nv,) (paper eq. 18), as (J_cpᵀ n) (d_f − d)/d_f: one
+        product, then a scalar."""
+        d = prox.distance
+        if d >= self.radius:
+            return np.zeros(prox.jacobian.shape[1])
+        return (prox.jacobian.T @ prox.normal) * ((self.radius - d) / self.radius)
 
 
 def collision_weight(d: float, d_min: float, d_max: float) -> float:
@@ -153,11 +157,9 @@ class PreferredVelocity:
         else:
             d_min, d_max = self.d_min, self.d_max
             c_ca = tuple([collision_weight(p.distance, d_min, d_max) for p in proximities])
-            radius = self.escape.radius
             for c, p in zip(c_ca, proximities):
-                # C_CA > 0 only for d < d_M; then H_CA = J_cpᵀ ẋ_esc = J_cpᵀ n (d_f − d)/d_f (eqs. 16, 18)
-                if c > 0.0 and p.distance < radius:
-                    collision += (p.jacobian.T @ p.normal) * (self.k_ca * c * (radius - p.distance) / radius)
+                if c > 0.0:  # C_CA > 0 only for d < d_M; H_CA is then J_cpᵀ ẋ_esc (eq. 18)
+                    collision += (self.k_ca * c) * self.escape.joint_velocity(p)
             c_sa = 1.0 - max(c_ca) if c_ca else 1.0
         singular = np.zeros(self.nv)
         if self.singularity is not None:  # k_SA C_SA ∇H_SA (eq. 20)
