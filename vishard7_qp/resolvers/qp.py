@@ -22,8 +22,9 @@ zero inequality multipliers), and the backend is not called; status
 each is tried as the only active one: the equality-constrained optimum with the row
 added (one 7 x 7 Cholesky solve) is the QP's solution if it meets every other row, the
 row's multiplier being ≥ 0 (KKT again; status "solved (one active row)"). For a 7-DOF
-arm under a 6-D task this settles every feasible tick. Otherwise the backend solves it. Turn the shortcut off to time or compare the
-backends themselves.
+arm under a 6-D task this settles every feasible tick with at most three broken rows.
+Otherwise the backend solves it. Turn the shortcut off to time or compare the backends
+themselves.
 """
 
 from __future__ import annotations
@@ -86,8 +87,8 @@ class QPResolver(Resolver):
         self.projector = TaskProjector(self.weights, r.damping_threshold, r.damping_max)
         self.last_problem: QPProblem | None = None
         self._P = np.diag(self.weights)
-        self._eye = np.eye(robot.nv)
         self._P.flags.writeable = False
+        self._eye = np.eye(robot.nv)
 
     def inequalities(self, q: np.ndarray, proximities: Sequence[Proximity]) -> Constraint:
         """All damper rows for this posture (constant count from tick to tick)."""
@@ -116,8 +117,8 @@ class QPResolver(Resolver):
         construction and the row's multiplier μ = −y_g is > 0 for a broken row; the
         candidate is the optimum iff it meets every other row and bound (KKT). With a
         one-dimensional null space (a 7-DOF arm, 6-D task) this settles every feasible
-        tick: the feasible set is a segment of the task's line and the optimum its end
-        nearest the task-only optimum. Each broken row is tried in turn (the caller
+        tick with at most three broken rows: the feasible set is a segment of the task's
+        line and the optimum its end nearest the task-only optimum. Each broken row is tried in turn (the caller
         checks feasibility; several broken rows are rare). A row (nearly) in the row
         space of J is skipped: its 7 x 7 system is ill-conditioned.
         """
