@@ -137,13 +137,16 @@ def test_shortcut_gives_the_solvers_answer(robot, qp_runs, name):
         assert skipped["solved (one active row)"] > 0
 
 
-def test_shortcut_equals_solver_near_active_rows(robot, translation_states, rng):
+@pytest.mark.parametrize("weights", [[], [1.0, 2.0, 1.0, 0.5, 1.0, 3.0, 1.0]], ids=["W=I", "W=diag"])
+def test_shortcut_equals_solver_near_active_rows(robot, translation_states, rng, weights):
     """Postures of the translation scenario (q3 at its limit, the column damper active)
     with perturbed twists: the shortcut's answers (no row, or one row tried as the active
-    one) equal the backend's. (The guess failing its KKT check, on infeasible ticks, is
-    covered by the relaxation tests, which run with the shortcut on.)"""
-    shortcut = qp_resolver(robot)
-    solver = qp_resolver(robot, shortcut=False)
+    one) equal the backend's, for W = I and a non-uniform W. (The guess failing its KKT
+    check, on infeasible ticks, is covered by the relaxation tests, which run with the
+    shortcut on.)"""
+    config = v7.Config().with_overrides(resolver={"joint_weights": weights})
+    shortcut = qp_resolver(robot, config=config)
+    solver = qp_resolver(robot, config=config, shortcut=False)
     statuses: dict[str, int] = {}
     for q, twist, _ in zip(*translation_states):
         twist = twist + 0.1 * rng.normal(size=6)
