@@ -127,6 +127,23 @@ def kinematics_floor(robot: v7.Vishard7, qs: np.ndarray) -> np.ndarray:
     return out
 
 
+def proxsuite_own_times(robot: v7.Vishard7, config: v7.Config, qs: np.ndarray,
+                        twists: np.ndarray) -> dict[str, Any]:
+    """ProxSuite's own reported ``run_time`` (setup + solve, its C++ timers) [µs] for the
+    QP of each (q, twist), shortcut off, warm-started as in the resolver."""
+    resolver = make(robot, config, "qp", "proxsuite", shortcut=False)
+    backend = resolver.backend
+    out = []
+    for q, w in zip(qs, twists):
+        for qp in backend._solvers.values():  # objects made by the backend: turn its timers on
+            qp.settings.compute_timings = True
+        resolver.step(q, w)
+        qp = backend._solvers.get((robot.nv, 6, resolver.last_problem.G.shape[0]))
+        if qp is not None and qp.settings.compute_timings:
+            out.append(qp.results.info.run_time)
+    return percentiles(np.asarray(out))
+
+
 def pink_solvers() -> list[str]:
     import qpsolvers
 
@@ -225,9 +242,10 @@ def run(scenario_name: str, solvers: Sequence[str], realtime: float, with_pink: 
               f"verified {error:.1e}", file=sys.stderr)
 
     kin = percentiles(kinematics_floor(robot, floor_qs))
+    own = proxsuite_own_times(robot, config, *qp_states) if "proxsuite" in solvers else None
     payload: dict[str, Any] = {"environment": common.environment(), "scenario": scenario_name,
                                "ticks": int(len(floor_qs)), "repeats": repeats, "rows": rows,
-                               "kinematics_floor": kin}
+                               "kinematics_floor": kin, "proxsuite_own_run_time": own}
 
     # the like-for-like problem of pink: handle task + joint limits, no criteria, no dampers
     bare = config.with_overrides(criteria={"k_sa": 0.0, "k_ca": 0.0})
@@ -303,7 +321,13 @@ def markdown(payload: dict[str, Any]) -> str:
                      f"{r['relaxed_ticks']} |")
     k = payload["kinematics_floor"]
     lines += ["", f"Floor: pinocchio kinematics alone (`robot.update` + `robot.jacobian`): median {_f(k['median'])} "
-              f"µs, p99 {_f(k['p99'])} µs.", ""]
+              f"µs, p99 {_f(k['p99'])} µs."]
+    own = payload.get("proxsuite_own_run_time")
+    if own:
+        lines += [f"ProxSuite's own reported run time (setup + solve, its C++ timers, solver every tick): median "
+                  f"{_f(own['median'])} µs, p99 {_f(own['p99'])} µs; the rest of its `backend` wall time is the "
+                  "Python/pybind11 call."]
+    lines += [""]
     rows = list(payload.get("same_problem_ours") or []) + list(payload.get("pink") or [])
     if rows:
         lines += ["Pink's problem (handle task as equality, configuration and velocity limits, no criteria, no "
