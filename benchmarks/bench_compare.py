@@ -30,7 +30,11 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
+import matplotlib
 import numpy as np
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import common  # noqa: E402
@@ -178,11 +182,6 @@ SWEEP_COLUMNS = (
 
 def plot_sweep(runs: list[list[dict[str, Any]]], safety: float, path: Path) -> None:
     """Empirical distribution of each resolver's per-run minimum distance."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     fig, ax = plt.subplots(figsize=(7, 4))
     for j in range(len(runs[0])):
         s0 = runs[0][j]
@@ -208,18 +207,16 @@ def plot_sweep(runs: list[list[dict[str, Any]]], safety: float, path: Path) -> N
 
 def _map(fn: Callable, items: Sequence, jobs: int, progress: common.Progress) -> list:
     """``fn`` over ``items`` in order, in ``jobs`` processes, stepping ``progress``."""
-    if jobs <= 1:
+    pool = ProcessPoolExecutor(max_workers=jobs) if jobs > 1 else None
+    try:
         out = []
-        for item in items:
-            out.append(fn(item))
-            progress.step()
-        return out
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        out = []
-        for r in pool.map(fn, items, chunksize=1):
+        for r in pool.map(fn, items, chunksize=1) if pool else map(fn, items):
             out.append(r)
             progress.step()
         return out
+    finally:
+        if pool:
+            pool.shutdown()
 
 
 def _run_gain(args: tuple[str, str, float, dict]) -> dict[str, Any]:
@@ -261,11 +258,6 @@ def gains_markdown(rows: list[dict[str, Any]]) -> str:
 
 
 def plot_gains(rows: list[dict[str, Any]], safety: float, dist_min: float, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     names = sorted({r["scenario"] for r in rows})
     fig, axes = plt.subplots(1, len(names), figsize=(4.3 * len(names), 3.6), sharey=True, squeeze=False)
     for ax, name in zip(axes[0], names):
