@@ -21,6 +21,7 @@ Every file records package versions, CPU, Python and date. Distances in m.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import math
 import os
@@ -56,53 +57,109 @@ SCREEN_VARIANT: tuple[str, str | None] = ("gp-sa", None)
 COLLISION_DISTANCE = 1e-3
 #: k_CA grid of the gain study [1/s].
 GAINS: tuple[float, ...] = (0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 40.0)
-#: A random run starts with every distance at least this [m] (outside the dampers'
-#: influence, so every resolver starts from the same safe posture).
-START_CLEARANCE = 0.15
+#: A random run starts with every clearance at least this [m]: d_s plus 5 mm, so that
+#: every resolver starts from a posture that meets its dampers.
+START_CLEARANCE = 0.055
+#: Kinds of start posture and how often each is drawn: the scenario's own start, one
+#: joint near a limit (within 0.05 rad or 0.02 m), one joint outside its range (by up
+#: to 0.1 rad or 0.05 m), the wrist near its singularity (q6 within 0.02-0.3 rad of 0
+#: or π).
+START_KINDS: tuple[tuple[str, float], ...] = (
+    ("free", 0.4), ("near_limit", 0.2), ("outside_limit", 0.2), ("near_singularity", 0.2))
 
 
 # ---------------------------------------------------------------------------
 # The random sweep
 
 
-def candidates(seed: int, robot: v7.Vishard7 | None = None) -> Iterator[tuple[Scenario, np.ndarray]]:
-    """Random scenarios with valid start postures, an endless stream reproducible for ``seed``.
+def _start_posture(q: np.ndarray, kind: str, rng: np.random.Generator, robot: v7.Vishard7) -> np.ndarray:
+    """The scenario's start ``q`` moved to a start of ``kind`` (see START_KINDS)."""
+    q = q.copy()
+    if kind in ("near_limit", "outside_limit"):
+        j = int(rng.integers(robot.nq))
+        unit = 0.4 if j == 0 else 1.0  # q1 is prismatic [m]
+        upper = bool(rng.random() < 0.5)
+        limit = robot.q_max[j] if upper else robot.q_min[j]
+        step = rng.uniform(0.0, 0.05) if kind == "near_limit" else rng.uniform(0.005, 0.1)
+        inward = -1.0 if upper else 1.0
+        q[j] = limit + (inward if kind == "near_limit" else -inward) * step * unit
+    elif kind == "near_singularity":
+        q[5] = rng.uniform(0.02, 0.3) if rng.random() < 0.5 else math.pi - rng.uniform(0.02, 0.3)
+    return q
 
-    A draw whose start is out of reach, outside the joint limits or closer than
-    ``START_CLEARANCE`` to the column or the arm is skipped (the generator moves on).
+
+def candidates(seed: int, robot: v7.Vishard7 | None = None) -> Iterator[tuple[Scenario, np.ndarray]]:
+    """Random scenarios with start postures, an endless stream reproducible for ``seed``.
+
+    Each draw takes a random motion (:func:`~vishard7_qp.scenarios.random_scenario`)
+    and a start of a random kind (:data:`START_KINDS`, named in the scenario's name). A
+    draw whose start is out of reach, or closer than ``START_CLEARANCE`` to the column
+    or the arm (clearance model), is skipped.
     """
     robot = robot or v7.Vishard7()
     rng = np.random.default_rng(seed)
     pairs = robot.distance_pairs()
+    kinds = [k for k, _ in START_KINDS]
+    weights = np.array([w for _, w in START_KINDS])
     index = 0
     while True:
         scenario = random_scenario(rng, index)
+        kind = kinds[int(rng.choice(len(kinds), p=weights / weights.sum()))]
         index += 1
         try:
             q0 = robot.posture_from_handle(scenario.start_handle, scenario.start_heading)
         except InputError:
             continue
+        q0 = _start_posture(q0, kind, rng, robot)
         robot.update(q0)
         if min(p.compute(robot).distance for p in pairs) < START_CLEARANCE:
             continue
-        yield scenario, q0
+        yield dataclasses.replace(scenario, name=f"{scenario.name}_{kind}"), q0
+
+
+#: Bins of the per-tick change of q̇ [rad/s or m/s] kept per run, so that the sweep's
+#: p99.9 over all ticks comes from merged histograms (within one bin, a factor 1.13).
+CHANGE_BINS = np.concatenate(([0.0], np.logspace(-9, 2, 201)))
+
+
+def _coal_min_clearance(checker: Any, log: dict[str, np.ndarray], influence: float) -> float:
+    """Coal's smallest clearance over a run: every tick whose model distance is within
+    d_inf, and every 10th tick (elsewhere the closed form and coal agree to 1e-6 m)."""
+    near = log["distance"].min(axis=1) < influence
+    near[::10] = True
+    return float(min(min(checker.distances(q)) for q in log["q"][near]))
 
 
 def _run_case(args: tuple[Scenario, np.ndarray, Sequence[tuple[str, str | None]], dict]) -> list[dict] | None:
     """Every variant on one case, or None when the case is not relevant: without
     collision avoidance (gp-sa, the screening run) link 4 stays outside d_inf."""
+    from vishard7_qp.clearance import CoalClearance
+
     scenario, q0, variants, config_dict = args
     robot = v7.Vishard7()
     config = v7.Config.from_dict(config_dict)
+    checker = CoalClearance(robot) if config.geometry.model == "clearance" else None
 
     def run(kind: str, solver: str | None) -> dict[str, Any]:
-        resolver = v7.make_resolver(robot, config, kind=kind, solver=solver)
-        summary = v7.simulate(robot, resolver, scenario, config=config, q0=q0).summary
+        try:
+            resolver = v7.make_resolver(robot, config, kind=kind, solver=solver)
+            res = v7.simulate(robot, resolver, scenario, config=config, q0=q0)
+        except Exception as exc:  # counted, never hidden: the sweep reports exceptions
+            return {"scenario": scenario.name, "resolver": kind, "solver": solver or "none", "pair": scenario.pair,
+                    "exception": f"{type(exc).__name__}: {exc}"}
+        summary = res.summary
+        summary.pop("config", None)  # the sweep records its config once
+        summary.pop("versions", None)
         summary["pair"] = scenario.pair
+        summary["exception"] = None
+        change = np.abs(np.diff(res.log["qdot"], axis=0)).max(axis=1)
+        summary["qdot_change_histogram"] = np.histogram(change, CHANGE_BINS)[0].tolist()
+        summary["min_clearance_coal"] = (_coal_min_clearance(checker, res.log, config.damper.influence)
+                                         if checker is not None else None)
         return summary
 
     screen = run(*SCREEN_VARIANT)
-    if _min_distance(screen) >= config.damper.influence:
+    if screen["exception"] is None and _min_distance(screen) >= config.damper.influence:
         return None
     return [screen if (kind, solver) == SCREEN_VARIANT else run(kind, solver) for kind, solver in variants]
 
@@ -141,19 +198,37 @@ def _min_distance(summary: dict[str, Any]) -> float:
     return min(v for k, v in summary.items() if k.startswith("min_distance_") and v is not None)
 
 
+def _histogram_percentile(counts: np.ndarray, q: float) -> float:
+    """The upper edge of the bin that holds the q-th percentile of the merged counts."""
+    cum = np.cumsum(counts)
+    if cum[-1] == 0:
+        return 0.0
+    i = int(np.searchsorted(cum, q / 100.0 * cum[-1]))
+    return float(CHANGE_BINS[min(i + 1, len(CHANGE_BINS) - 1)])
+
+
 def sweep_statistics(runs: list[list[dict[str, Any]]], safety: float) -> list[dict[str, Any]]:
-    """Per resolver: counts below d_s and 0, distribution of the minimum distance, ..."""
+    """Per resolver: runs below d_s and in collision (by the model and by coal), NaN,
+    exception and fallback counts, relaxed runs, wrist-singularity passes, joint limits,
+    the per-tick change of q̇ and the handle error."""
     stats = []
     for j in range(len(runs[0])):
-        column = [case[j] for case in runs]
+        every = [case[j] for case in runs]
+        column = [s for s in every if s.get("exception") is None]
         dmin = np.array([_min_distance(s) for s in column])
-        first = column[0]
+        coal = np.array([s["min_clearance_coal"] for s in column if s.get("min_clearance_coal") is not None])
+        hist = np.sum([s["qdot_change_histogram"] for s in column], axis=0)
+        first = every[0]
         stats.append({
             "resolver": first["resolver"],
             "solver": first["solver"],
-            "runs": len(column),
+            "runs": len(every),
+            "exceptions": len(every) - len(column),
             "runs_below_safety": int((dmin < safety - DAMPER_TOLERANCE).sum()),
+            "runs_below_safety_coal": int((coal < safety - 1e-3).sum()) if coal.size else None,
             "runs_in_collision": int((dmin < COLLISION_DISTANCE).sum()),
+            "runs_in_collision_coal": int((coal < 0.0).sum()) if coal.size else None,
+            "min_clearance_coal": float(coal.min()) if coal.size else None,
             "min_distance_min": float(dmin.min()),
             "min_distance_p5": float(np.percentile(dmin, 5)),
             "min_distance_median": float(np.median(dmin)),
@@ -161,22 +236,27 @@ def sweep_statistics(runs: list[list[dict[str, Any]]], safety: float) -> list[di
             "max_position_error": float(max(s["max_position_error"] for s in column)),
             "median_max_position_error": float(np.median([s["max_position_error"] for s in column])),
             "min_singularity_margin": float(min(s["min_singularity_margin"] for s in column)),
-            # margin min(q6, pi - q6) < 0: joint 6 went through a wrist singularity (q6 = 0 or pi)
-            "runs_through_singularity": int(sum(s["min_singularity_margin"] < 0.0 for s in column)),
-            "runs_with_joint_limit_violations": int(sum(s["joint_limit_violations"] > 0 for s in column)),
+            # joint 6 passes q6 = 0 or π during the run
+            "runs_through_singularity": int(sum(s["singularity_crossings"] > 0 for s in column)),
+            "runs_past_joint_limits": int(sum(s["max_limit_overshoot"] > 1e-6 for s in column)),
+            "max_limit_overshoot": float(max(s["max_limit_overshoot"] for s in column)),
             "relaxed_ticks": int(sum(s["relaxed_ticks"] for s in column)),
             "runs_relaxed": int(sum(s["relaxed_ticks"] > 0 for s in column)),
+            "damped_ticks": int(sum(s["damped_ticks"] for s in column)),
             "fallback_ticks": int(sum(s.get("fallback_ticks", 0) for s in column)),
+            "non_finite_ticks": int(sum(s["non_finite_ticks"] for s in column)),
+            "max_qdot_change": float(max(s["max_qdot_change"] for s in column)),
+            "qdot_change_p999": _histogram_percentile(hist, 99.9),
             "tick_us_median": float(np.median([s["tick_us_median"] for s in column])),
         })
     return stats
 
 
 SWEEP_COLUMNS = (
-    "resolver", "solver", "runs", "runs_below_safety", "runs_in_collision", "min_distance_min",
-    "min_distance_p5", "min_distance_median", "max_task_residual", "median_max_position_error",
-    "min_singularity_margin", "runs_through_singularity", "runs_with_joint_limit_violations", "relaxed_ticks", "runs_relaxed",
-    "fallback_ticks",
+    "resolver", "solver", "runs", "exceptions", "runs_below_safety", "runs_below_safety_coal", "runs_in_collision_coal",
+    "min_clearance_coal", "min_distance_p5", "median_max_position_error", "max_position_error",
+    "min_singularity_margin", "runs_through_singularity", "runs_past_joint_limits", "runs_relaxed",
+    "fallback_ticks", "non_finite_ticks", "max_qdot_change", "qdot_change_p999",
 )
 
 

@@ -45,8 +45,16 @@ def test_candidates_reproducible_and_valid(bench_compare, robot):
         np.testing.assert_array_equal(qa, qb)
     assert any(not np.array_equal(qa, qo) for (_, qa), (_, qo) in zip(a, other))
     pairs = robot.distance_pairs()
-    for _, q0 in a:
-        assert np.all(q0 >= robot.q_min) and np.all(q0 <= robot.q_max)
+    kinds = [k for k, _ in bench_compare.START_KINDS]
+    for scenario, q0 in [c for _, c in zip(range(40), bench_compare.candidates(3))]:
+        kind = next(k for k in kinds if scenario.name.endswith(k))
+        outside = np.maximum(robot.q_min - q0, q0 - robot.q_max)
+        if kind == "outside_limit":  # one joint outside, by at most 0.1 rad (0.04 m for q1)
+            assert (outside > 0).sum() == 1 and outside.max() <= 0.1
+        else:
+            assert np.all(outside <= 0.0)
+        if kind == "near_singularity":
+            assert 0.02 <= min(q0[5], np.pi - q0[5]) <= 0.3
         robot.update(q0)
         assert min(p.compute(robot).distance for p in pairs) >= bench_compare.START_CLEARANCE
 

@@ -61,3 +61,42 @@ def test_bad_config_file(tmp_path, capsys):
     config.write_text("[criteria]\ndist_min = 0.3\n")
     assert main(["run", "man_machine_yaw", "--config", str(config), "--out", str(tmp_path)]) == 2
     assert "criteria.dist_min" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("kind", ["directory", "binary", "missing"])
+def test_unreadable_config_files_are_one_line_errors(tmp_path, capsys, kind):
+    path = tmp_path / "cfg"
+    if kind == "directory":
+        path.mkdir()
+    elif kind == "binary":
+        path.write_bytes(bytes(range(256)))
+    assert main(["run", "man_machine_yaw", "--config", str(path), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("vishard7-qp: error: config file") and err.count("\n") == 1
+    assert {"directory": "is a directory", "binary": "not UTF-8", "missing": "no such file"}[kind] in err
+
+
+def test_bad_out_is_refused_before_any_simulation(tmp_path, capsys, monkeypatch):
+    import vishard7_qp.comparison as comparison
+
+    def never(*args, **kwargs):
+        raise AssertionError("a simulation ran before --out was checked")
+
+    monkeypatch.setattr(comparison, "run_all", never)
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert main(["compare", "--out", str(blocker)]) == 2
+    assert "option --out" in capsys.readouterr().err
+    assert main(["compare", "--out", str(blocker / "below")]) == 2  # a file as a parent
+    err = capsys.readouterr().err
+    assert "option --out" in err and "Traceback" not in err
+
+
+def test_summary_records_config_and_versions(tmp_path):
+    out = tmp_path / "run"
+    assert main(["run", "man_machine_yaw", "--resolver", "qp", "--geometry", "paper", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["config"]["geometry"]["model"] == "paper"
+    assert summary["config"]["resolver"]["kind"] == "qp"
+    assert summary["versions"]["pin"] != "not installed"
+    assert summary["max_qdot_change"] >= 0.0

@@ -58,7 +58,7 @@ def test_singularity_criterion_minimum_and_gradient():
 def test_escape_velocity_points_outward_and_shrinks(robot):
     q = robot.posture_from_handle((0.2, 0.05), math.radians(20.0))
     robot.update(q)
-    prox = robot.distance_pairs(("machine",))[0].compute(robot)
+    prox = robot.distance_pairs(("machine",), model="paper")[0].compute(robot)
     assert prox.distance < 0.15
     esc = v7.EscapeVelocity(0.15)
     v = esc.velocity(prox)
@@ -76,7 +76,7 @@ def test_preferred_velocity_blends_with_weights(robot):
     config = v7.Config()
     q = robot.posture_from_handle((0.2, 0.05), math.radians(20.0), q6=1.2)
     robot.update(q)
-    prox = tuple(p.compute(robot) for p in robot.distance_pairs())
+    prox = tuple(p.compute(robot) for p in robot.distance_pairs(model="paper"))
     gp = make_preference(robot, config, "gp").compute(q, prox)
     c_expected = tuple(v7.collision_weight(p.distance, D_m, D_M) for p in prox)
     assert gp.c_ca == pytest.approx(c_expected)

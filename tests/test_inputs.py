@@ -44,9 +44,39 @@ def test_bad_twist(resolver, q0, twist, fragment):
     assert fragment in str(info.value)
 
 
-def test_huge_but_finite_values_are_accepted(resolver, q0):
-    out = resolver.step(q0, np.array([1e200, 0, 0, 0, 0, 0]))
-    assert out.qdot.shape == (7,)
+@pytest.mark.parametrize("kind", ["gp", "qp"])
+@pytest.mark.parametrize("twist", [
+    [1e308, 1e308, 0, 0, 0, 0],  # the sum of the entries overflows to inf
+    [1e200, 0, 0, 0, 0, 0],
+    [0, 0, 0, 0, 0, -2e6],
+])
+def test_overflowing_twist_is_refused(robot, q0, kind, twist):
+    resolver = v7.make_resolver(robot, kind=kind)
+    with pytest.raises(v7.InputError, match=r"exceed 1e\+06 in magnitude") as info:
+        resolver.step(q0, np.array(twist))
+    assert info.value.name == "twist"
+
+
+@pytest.mark.parametrize("kind", ["gp", "qp"])
+def test_overflowing_posture_is_refused(robot, kind):
+    resolver = v7.make_resolver(robot, kind=kind)
+    with pytest.raises(v7.InputError, match="exceed") as info:
+        resolver.step(np.array([0, 1e308, 0, 0, 0, 1.5, 0]), np.zeros(6))
+    assert info.value.name == "q"
+
+
+@pytest.mark.parametrize("kind", ["gp-sa", "gp", "qp"])
+@pytest.mark.parametrize("model", ["clearance", "paper"])
+def test_handle_on_the_shoulder_gives_finite_velocities(robot, kind, model):
+    """The arm's direction is undefined with the hand on the shoulder P_op (0.70, 0)."""
+    config = v7.Config().with_overrides(geometry={"model": model})
+    resolver = v7.make_resolver(robot, config, kind=kind)
+    q = robot.posture_from_handle((0.70, 0.0), 0.3)
+    rng = np.random.default_rng(3)
+    for twist in [np.zeros(6)] + [0.2 * rng.normal(size=6) for _ in range(5)]:
+        out = resolver.step(q, twist)
+        assert np.all(np.isfinite(out.qdot)), out.status
+        assert all(np.isfinite(out.distances))
 
 
 def test_lists_are_accepted(resolver, q0):

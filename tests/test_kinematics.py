@@ -127,8 +127,8 @@ def test_closed_form_link4_equals_pinocchio_frames(robot, rng):
 
 
 def test_pairs_agree_between_closed_form_and_frames(robot, rng):
-    fast = robot.distance_pairs()
-    slow = robot.distance_pairs(closed_form=False)
+    fast = robot.distance_pairs(model="paper")
+    slow = robot.distance_pairs(model="paper", closed_form=False)
     for _ in range(30):
         robot.update(rng.uniform(robot.q_min, robot.q_max))
         for a, b in zip(fast, slow):

@@ -48,7 +48,7 @@ def test_perpendicular_outside_the_link_uses_the_nearest_end(o, s_expected):
 
 
 def test_pairs_against_brute_force_on_random_postures(robot, rng):
-    machine, human = robot.distance_pairs()
+    machine, human = robot.distance_pairs(model="paper")
     g = robot.geometry
     for _ in range(100):
         q = rng.uniform(robot.q_min, robot.q_max)
@@ -72,7 +72,7 @@ def test_pairs_against_brute_force_on_random_postures(robot, rng):
 
 def test_distance_rate_matches_finite_differences(robot, rng):
     eps = 1e-7
-    for pair in robot.distance_pairs():
+    for pair in robot.distance_pairs(model="paper"):
         checked = 0
         while checked < 20:
             q = random_posture(robot, rng)
@@ -88,7 +88,7 @@ def test_distance_rate_matches_finite_differences(robot, rng):
 
 
 def test_arm_point_jacobian_matches_finite_differences(robot, rng):
-    human = robot.distance_pairs(("human",))[0]
+    human = robot.distance_pairs(("human",), model="paper")[0]
     eps = 1e-7
     for _ in range(10):
         q = random_posture(robot, rng)

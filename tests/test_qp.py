@@ -72,14 +72,14 @@ def test_rebuilt_rows_hold_for_the_returned_velocity(robot, qp_runs, name):
     from the logged posture with fresh constraint objects and check the logged q̇."""
     lg = qp_runs[name].log
     config = v7.Config()
-    d = config.damper
+    d, lim = config.damper, config.limits
     damper = v7.constraints.VelocityDamper(d.influence, d.safety, d.xi)
-    limits = v7.constraints.JointLimits(robot, config.simulation.dt)
+    limits = v7.constraints.JointLimits(robot, lim.gain, lim.margin, lim.return_rate)
     pairs = robot.distance_pairs()
     for k in range(0, len(lg["t"]), 7):
         q, qdot = lg["q"][k], lg["qdot"][k]
         robot.update(q)
-        rows = damper.rows([p.compute(robot) for p in pairs], robot.nv)
+        rows = damper.rows([p.evaluate(robot)[1] for p in pairs], robot.nv)
         assert rows.violation(qdot) <= 1e-6
         assert limits.bounds(q).violation(qdot) <= 1e-6
         np.testing.assert_allclose(robot.jacobian() @ qdot, lg["twist"][k], atol=1e-6)
@@ -208,12 +208,14 @@ def test_property_constraints_or_relaxed(robot, data):
             assert max(r.inequality, r.bounds) <= ACCEPT_TOL
 
 
-def test_infeasible_twist_into_the_column_is_relaxed(robot):
-    # Handle 3 cm from the column axis, link 4 pointing away: the closest point is the
-    # handle itself, whose velocity the task fixes; pushing it inwards cannot meet the
-    # damper (which asks d to grow, d < d_s).
-    q = robot.posture_from_handle((0.03, 0.0), 0.0)
-    resolver = qp_resolver(robot)
+@pytest.mark.parametrize("model, x, heading", [("paper", 0.03, 0.0), ("clearance", 0.09, math.pi)])
+def test_infeasible_twist_into_the_column_is_relaxed(robot, model, x, heading):
+    # Handle x from the column axis: the closest point is the handle itself (in the
+    # clearance model its cylinder, 0.035 m from the column's face, link 4 pointing
+    # away), whose velocity the task fixes; pushing it inwards cannot meet the damper
+    # (which asks d to grow, d < d_s).
+    q = robot.posture_from_handle((x, 0.0), heading)
+    resolver = qp_resolver(robot, config=v7.Config().with_overrides(geometry={"model": model}))
     out = resolver.step(q, np.array([-0.2, 0.0, 0.0, 0.0, 0.0, 0.0]))
     assert out.relaxed and not out.fallback
     assert out.status.startswith("relaxed")
@@ -223,13 +225,15 @@ def test_infeasible_twist_into_the_column_is_relaxed(robot):
 
 
 @pytest.mark.parametrize("solver", BACKENDS)
-def test_wrist_singularity_is_relaxed_not_nan(robot, solver):
+def test_wrist_singularity_is_damped_not_nan(robot, solver):
     q = robot.posture_from_handle((0.3, 0.1), -1.2, q6=0.0)
     resolver = qp_resolver(robot, solver)
     out = resolver.step(q, np.array([0.0, 0.0, 0.0, 0.0, 0.5, 0.0]))  # about the lost axis
     assert np.all(np.isfinite(out.qdot))
-    assert out.relaxed
+    assert out.damped and out.damping > 0.0 and not out.fallback, out.status
     assert out.task_residual > 0.1
+    # as gradient projection damps it, with every damper row and bound kept
+    assert max(resolver.last_problem.residuals(out.qdot)[1:]) <= ACCEPT_TOL
 
 
 def test_relaxed_problem_is_the_eliminated_slack(robot, rng):
@@ -273,13 +277,16 @@ def test_unknown_solver_is_refused_with_the_list(robot):
     assert set(BACKENDS) == set(info.value.available)
 
 
-def test_constant_problem_size(robot, rng):
-    resolver = qp_resolver(robot)
+@pytest.mark.parametrize("model", ["clearance", "paper"])
+def test_constant_problem_size(robot, rng, model):
+    resolver = qp_resolver(robot, config=v7.Config().with_overrides(geometry={"model": model}))
+    rows = sum(p.witness_count for p in resolver.pairs) + 1  # + the singularity damper
     shapes = set()
     for _ in range(20):
         resolver.step(random_posture(robot, rng), rng.normal(size=6))
         shapes.add(resolver.last_problem.G.shape)
-    assert shapes == {(2, 7)}
+    assert shapes == {(rows, 7)}
+    assert rows == (19 if model == "clearance" else 3)
 
 
 def test_failed_warm_start_is_retried_cold(robot, rng):

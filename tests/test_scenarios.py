@@ -11,6 +11,8 @@ import vishard7_qp as v7
 
 D_m = v7.Config().criteria.dist_min
 SCENARIOS = v7.scenarios.names()
+#: The paper's outcomes are those of its point model (axis and P_h to the centreline).
+PAPER = v7.Config().with_overrides(geometry={"model": "paper"})
 
 
 @pytest.fixture(scope="module")
@@ -18,7 +20,8 @@ def runs(robot):
     out = {}
     for name in SCENARIOS:
         for kind in ("gp-sa", "gp"):
-            out[name, kind] = v7.simulate(robot, v7.make_resolver(robot, kind=kind), v7.scenarios.get(name))
+            out[name, kind] = v7.simulate(robot, v7.make_resolver(robot, PAPER, kind=kind),
+                                          v7.scenarios.get(name))
     return out
 
 

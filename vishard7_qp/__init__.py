@@ -17,8 +17,8 @@ from . import scenarios
 from . import constraints
 from .config import Config, available_solvers, load_config
 from .criteria import EscapeVelocity, Preference, PreferredVelocity, SingularityCriterion, collision_weight
-from .errors import ConfigError, InputError, ModelError, UnknownNameError, UnknownSolverError, Vishard7QPError
-from .proximity import DistancePair, Proximity
+from .errors import ConfigError, ConfigFileError, InputError, ModelError, UnknownNameError, UnknownSolverError, Vishard7QPError
+from .proximity import DistancePair, Proximity, Witnesses
 from .resolvers import GradientProjectionResolver, QPResolver, Resolver, StepResult, make_resolver
 from .robot import Robot
 from .simulation import SimulationResult, simulate
@@ -29,6 +29,7 @@ __version__ = "0.1.0"
 __all__ = [
     "Config",
     "ConfigError",
+    "ConfigFileError",
     "DistancePair",
     "EscapeVelocity",
     "GradientProjectionResolver",
@@ -47,6 +48,7 @@ __all__ = [
     "UnknownSolverError",
     "Vishard7",
     "Vishard7QPError",
+    "Witnesses",
     "available_solvers",
     "collision_weight",
     "constraints",

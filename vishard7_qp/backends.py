@@ -66,7 +66,10 @@ def _solver_settings(name: str, cfg: QPConfig) -> dict[str, Any]:
                  "verbose": False},
         "proxqp": {"eps_abs": eps, "eps_rel": 0.0, "max_iter": max(cfg.max_iter, 1000)},
         "piqp": {"eps_abs": ipm, "eps_rel": 0.0, "max_iter": max(cfg.max_iter, 250)},
-        "clarabel": {"tol_gap_abs": ipm, "tol_gap_rel": ipm, "tol_feas": ipm, "max_iter": max(cfg.max_iter, 200)},
+        # clarabel's feasibility tolerance at 1e-12 ended in InsufficientProgress where a
+        # joint-limit damper bound is weakly active; 0.1 x eps_abs keeps x within 1e-8
+        "clarabel": {"tol_gap_abs": ipm, "tol_gap_rel": ipm, "tol_feas": 0.1 * eps,
+                     "max_iter": max(cfg.max_iter, 200)},
         "scs": {"eps_abs": eps, "eps_rel": 0.0},
         "highs": {"dual_feasibility_tolerance": eps, "primal_feasibility_tolerance": eps},
     }.get(name, {})

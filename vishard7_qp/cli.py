@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
 from . import scenarios as scenario_registry
-from .config import RESOLVER_KINDS, Config, load_config
-from .errors import Vishard7QPError
+from .config import GEOMETRY_MODELS, RESOLVER_KINDS, Config, load_config
+from .errors import OptionError, Vishard7QPError
 
 __all__ = ["main"]
 
@@ -21,7 +22,25 @@ def _config(args: argparse.Namespace) -> Config:
         overrides["kind"] = args.resolver
     if getattr(args, "solver", None):
         overrides["solver"] = args.solver
-    return config.with_overrides(resolver=overrides) if overrides else config
+    if overrides:
+        config = config.with_overrides(resolver=overrides)
+    if getattr(args, "geometry", None):
+        config = config.with_overrides(geometry={"model": args.geometry})
+    return config
+
+
+def _output_dir(path: Path) -> Path:
+    """Create ``path`` and check that files can be written there, before any simulation
+    runs (a bad --out must not cost a whole comparison)."""
+    if path.exists() and not path.is_dir():
+        raise OptionError("--out", f"'{path}' exists and is not a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as exc:
+        raise OptionError("--out", f"cannot write to '{path}' ({exc.strerror or exc})") from None
+    return path
 
 
 def _cmd_scenarios(args: argparse.Namespace) -> int:
@@ -54,11 +73,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     config = _config(args)
     scenario = scenario_registry.get(args.scenario)
+    out = _output_dir(Path(args.out or f"results/{scenario.name}-{config.resolver.kind}"))
     robot = Vishard7()
     resolver = make_resolver(robot, config)
     result = simulate(robot, resolver, scenario, config=config)
-    out = Path(args.out or f"results/{scenario.name}-{config.resolver.kind}")
-    out.mkdir(parents=True, exist_ok=True)
     result.write_summary(out / "summary.json")
     result.write_csv(out / "log.csv")
     c = config.criteria
@@ -78,9 +96,9 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     config = _config(args)
     chosen = [scenario_registry.get(n) for n in args.scenarios] if args.scenarios \
         else list(scenario_registry.all_scenarios())
+    out = _output_dir(Path(args.out or "results/compare"))
     robot = Vishard7()
     results = run_all(robot, chosen, config, progress=lambda m: print(f"running {m}", file=sys.stderr))
-    out = Path(args.out or "results/compare")
     write_outputs(results, robot, config, out)
     print(markdown_table([r.summary for r in results]))
     print(f"written to {out}/ (comparison.json, comparison.md, *.png)")
@@ -102,12 +120,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resolver", choices=RESOLVER_KINDS, help="resolver kind (default: from config)")
     p.add_argument("--solver", help="QP backend (default: from config)")
     p.add_argument("--config", help="TOML configuration file")
+    p.add_argument("--geometry", choices=GEOMETRY_MODELS,
+                   help="distances: 'clearance' (air between bodies) or 'paper' (axis/centreline, "
+                        "the paper's point model); default: [geometry] model of the config (clearance)")
     p.add_argument("--out", help="output directory (default: results/SCENARIO-RESOLVER)")
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("compare", help="every scenario with every resolver, side by side")
     p.add_argument("scenarios", nargs="*", help="scenario names (default: all)")
     p.add_argument("--config", help="TOML configuration file")
+    p.add_argument("--geometry", choices=GEOMETRY_MODELS,
+                   help="distances: 'paper' reproduces the paper's figures, 'clearance' measures air "
+                        "between bodies; default: [geometry] model of the config (clearance)")
     p.add_argument("--out", help="output directory (default: results/compare)")
     p.set_defaults(func=_cmd_compare)
     return parser
@@ -121,8 +145,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Vishard7QPError as exc:
         print(f"vishard7-qp: error: {exc}", file=sys.stderr)
         return 2
-    except FileNotFoundError as exc:
-        print(f"vishard7-qp: error: {exc}", file=sys.stderr)
+    except OSError as exc:  # writing the results failed after the checks (disk full, ...)
+        print(f"vishard7-qp: error: {exc.strerror or exc}: {exc.filename or ''}", file=sys.stderr)
         return 2
 
 

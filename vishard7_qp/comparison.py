@@ -66,6 +66,12 @@ def markdown_table(summaries: Sequence[dict[str, Any]], columns: Sequence[str] =
     return "\n".join(lines) + "\n"
 
 
+_GEOMETRY_TEXT = {
+    "clearance": "air between the collision shapes",
+    "paper": "the paper's point model, column axis and arm point P_h to the link-4 centreline",
+}
+
+
 def write_outputs(results: Sequence[SimulationResult], robot: Robot, config: Config, out: Path) -> None:
     """comparison.json, comparison.md and per-scenario plots under ``out``."""
     from . import plots
@@ -76,6 +82,7 @@ def write_outputs(results: Sequence[SimulationResult], robot: Robot, config: Con
     c = config.criteria
     header = (
         "# vishard7-qp comparison\n\n"
+        f"Geometry: {config.geometry.model} ({_GEOMETRY_TEXT[config.geometry.model]}). "
         f"d_m = {c.dist_min} m, d_M = {c.dist_max} m, k_SA = {c.k_sa}, k_CA = {c.k_ca} 1/s, "
         f"d_s = {config.damper.safety} m, d_inf = {config.damper.influence} m, xi = {config.damper.xi} m/s, "
         f"dt = {config.simulation.dt} s. Distances in m, residuals in m/s or rad/s, angles in rad, "

@@ -23,14 +23,23 @@ criteria.escape_radius        0.15           d_f [m]
 damper.influence              0.15           d_inf [m]
 damper.safety                 0.05           d_s [m]
 damper.xi                     0.5            convergence speed [m/s]
-damper.singularity            false          also damp min(q6, pi - q6)
+damper.singularity            true           also damp min(q6, pi - q6)
 damper.singularity_influence  0.6            [rad]
-damper.singularity_safety     0.2            [rad]
+damper.singularity_safety     0.1            [rad]
 damper.singularity_xi         2.0            [rad/s]
-qp.slack_weight               1e6            weight of the task slack when relaxed
+limits.gain                   10.0           joint-limit damper: q̇ ≥ −gain (q − q_min − margin) [1/s]
+limits.margin                 0.0            distance kept from each limit [rad or m]
+limits.return_rate            0.5            speed back into range of a joint outside it [rad/s or m/s]
+geometry.model                "clearance"    "clearance": air between bodies; "paper": axis/centreline
+geometry.arm_radius           0.04           operator's forearm capsule radius [m]
+geometry.arm_start            0.20           capsule start, from the hand along the arm [m]
+geometry.arm_end              0.48           capsule end, from the hand (clipped at the shoulder) [m]
+qp.slack_weight               400.0          weight ρ of the task slack when relaxed (1/0.05²)
 qp.eps_abs                    1e-9           absolute solver tolerance
 qp.max_iter                   200            iteration cap of iterative backends
 qp.shortcut                   true           skip the solver when gp's q̇, or one row made active, is optimal
+qp.relaxed_solver             "daqp"         backend of the relaxed (soft-task) problem
+qp.max_qdot_change            0.25           bound on the per-tick change of q̇ on relaxed ticks
 simulation.dt                 0.001          control period [s]
 simulation.pose_gain          20.0           pose-error feedback [1/s]
 compare.solvers               [] (= all)     QP backends that ``compare`` runs
@@ -46,7 +55,7 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from .errors import ConfigError, UnknownSolverError
+from .errors import ConfigError, ConfigFileError, UnknownSolverError
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -60,6 +69,8 @@ __all__ = [
     "CriteriaConfig",
     "DamperConfig",
     "QPConfig",
+    "LimitsConfig",
+    "GeometryConfig",
     "SimulationConfig",
     "CompareConfig",
     "available_solvers",
@@ -151,9 +162,9 @@ class DamperConfig:
     influence: float = 0.15
     safety: float = 0.05
     xi: float = 0.5
-    singularity: bool = False
+    singularity: bool = True
     singularity_influence: float = 0.6
-    singularity_safety: float = 0.2
+    singularity_safety: float = 0.1
     singularity_xi: float = 2.0
 
     def __post_init__(self) -> None:
@@ -179,7 +190,11 @@ class DamperConfig:
 class QPConfig:
     """[qp]: relaxation weight and solver settings of the QP resolver."""
 
-    slack_weight: float = 1e6
+    #: ρ of the relaxed task, ½ ρ |J q̇ − ω|² against ½ |q̇ − q̇₀|²_W (W of geometric mean 1):
+    #: 1/λ² with λ = 0.05, the DLS damping at its strongest. At 1e6 the relaxed optimum
+    #: swung between speed limits tick after tick where the joints left free by the
+    #: active bounds are nearly singular (sweep case random_0000_near_limit, seed 7).
+    slack_weight: float = 400.0
     eps_abs: float = 1e-9
     max_iter: int = 200
     #: Skip the backend when the equality-constrained optimum (the gp q̇ with the same W
@@ -187,12 +202,81 @@ class QPConfig:
     #: breaks active gives a point that meets all others: either is then the QP's exact
     #: solution (KKT; the first steps of an active-set method from an empty working set).
     shortcut: bool = True
+    #: Backend of the relaxed problem, whose cost has the condition number of ρ: an
+    #: active-set solver ends in a finite number of steps where ProxSuite's iterations
+    #: stalled (PROXQP_MAX_ITER_REACHED on thousands of Panda ticks). "same": the
+    #: hard problem's backend.
+    relaxed_solver: str = "daqp"
+    #: Largest change of any joint's q̇ from one tick to the next on relaxed and damped
+    #: ticks [rad/s or m/s per tick]; 0 turns the bound off.
+    max_qdot_change: float = 0.25
 
     def __post_init__(self) -> None:
         _positive("qp.slack_weight", self.slack_weight)
         _positive("qp.eps_abs", self.eps_abs)
         if self.max_iter < 1:
             raise ConfigError("qp.max_iter", f"got {self.max_iter!r}", "an integer >= 1")
+        if not self.max_qdot_change >= 0.0:
+            raise ConfigError("qp.max_qdot_change", f"got {self.max_qdot_change!r}",
+                              "a change >= 0 [rad/s or m/s per tick] (0: no bound)")
+        solvers = available_solvers()
+        if self.relaxed_solver != "same" and self.relaxed_solver not in solvers:
+            raise UnknownSolverError(self.relaxed_solver, ("same",) + solvers, key="qp.relaxed_solver")
+
+
+@dataclass(frozen=True)
+class LimitsConfig:
+    """[limits]: joint position limits as dampers of the QP (SPEC.md section 4).
+
+    Within its range a joint may approach a limit no faster than ``gain`` times its
+    distance to it (less ``margin``), q̇ ≥ −gain (q − q_min − margin), and never faster
+    than its speed limit: a bound continuous in q, so q̇ never flips between full
+    speed and zero. A joint outside its range is never driven further out; the QP's
+    cost pulls it back at min(return_rate, gain x excess), as far as the handle task
+    leaves room in the null space.
+    """
+
+    gain: float = 10.0
+    margin: float = 0.0
+    return_rate: float = 0.5
+
+    def __post_init__(self) -> None:
+        _positive("limits.gain", self.gain, " [1/s]")
+        if not self.margin >= 0.0:
+            raise ConfigError("limits.margin", f"got {self.margin!r}", "a distance >= 0 [rad or m]")
+        _positive("limits.return_rate", self.return_rate, " [rad/s or m/s]")
+
+
+#: Geometry models of the VISHARD7 distance pairs.
+GEOMETRY_MODELS: tuple[str, ...] = ("clearance", "paper")
+
+
+@dataclass(frozen=True)
+class GeometryConfig:
+    """[geometry]: how the distances d are measured (SPEC.md section 2).
+
+    ``model = "clearance"`` (default): air between the collision shapes — link 4's box
+    and cylinder against the column's box and against the operator's forearm, a
+    capsule of ``arm_radius`` from ``arm_start`` to ``arm_end`` metres from the hand
+    along the line to the shoulder. ``model = "paper"``: the paper's point model,
+    column axis and arm point P_h to link 4's centreline (reproduces its figures).
+    """
+
+    model: str = "clearance"
+    arm_radius: float = 0.04
+    arm_start: float = 0.20
+    arm_end: float = 0.48
+
+    def __post_init__(self) -> None:
+        if self.model not in GEOMETRY_MODELS:
+            raise ConfigError("geometry.model", f"unknown geometry model {self.model!r}",
+                              ", ".join(repr(m) for m in GEOMETRY_MODELS))
+        if not self.arm_radius >= 0.0:
+            raise ConfigError("geometry.arm_radius", f"got {self.arm_radius!r}", "a radius >= 0 [m]")
+        if not 0.0 <= self.arm_start < self.arm_end:
+            raise ConfigError("geometry.arm_start",
+                              f"arm_start = {self.arm_start!r} must be below arm_end = {self.arm_end!r}",
+                              "0 <= arm_start < arm_end [m]")
 
 
 @dataclass(frozen=True)
@@ -230,6 +314,8 @@ _SECTIONS: dict[str, type] = {
     "criteria": CriteriaConfig,
     "damper": DamperConfig,
     "qp": QPConfig,
+    "limits": LimitsConfig,
+    "geometry": GeometryConfig,
     "simulation": SimulationConfig,
     "compare": CompareConfig,
 }
@@ -243,11 +329,16 @@ class Config:
     criteria: CriteriaConfig = field(default_factory=CriteriaConfig)
     damper: DamperConfig = field(default_factory=DamperConfig)
     qp: QPConfig = field(default_factory=QPConfig)
+    limits: LimitsConfig = field(default_factory=LimitsConfig)
+    geometry: GeometryConfig = field(default_factory=GeometryConfig)
     simulation: SimulationConfig = field(default_factory=SimulationConfig)
     compare: CompareConfig = field(default_factory=CompareConfig)
 
     def __post_init__(self) -> None:
         # One tick of the discrete damper must not jump over d_s: xi dt < d_inf - d_s.
+        if self.limits.gain * self.simulation.dt >= 1.0:
+            raise ConfigError("limits.gain", f"gain * dt = {self.limits.gain * self.simulation.dt!r} is not below 1",
+                              "gain < 1 / simulation.dt (else one tick can step over a limit)")
         step = self.damper.xi * self.simulation.dt
         if step >= self.damper.influence - self.damper.safety:
             raise ConfigError("damper.xi",
@@ -341,13 +432,23 @@ def load_config(path: str | Path) -> Config:
     """Read and validate a TOML configuration file.
 
     Raises:
-        ConfigError: the file cannot be parsed, or a key is unknown, mistyped or impossible.
-        FileNotFoundError: the file does not exist.
+        ConfigFileError: the file is missing, a directory, unreadable, not UTF-8 text or
+            not valid TOML.
+        ConfigError: a key is unknown, mistyped or impossible.
     """
     path = Path(path)
-    with path.open("rb") as fh:
-        try:
-            data = tomllib.load(fh)
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(str(path), f"not valid TOML: {exc}") from exc
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise ConfigFileError(path, "no such file") from None
+    except IsADirectoryError:
+        raise ConfigFileError(path, "is a directory, not a TOML file") from None
+    except OSError as exc:
+        raise ConfigFileError(path, f"cannot be read ({exc.strerror or exc})") from None
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise ConfigFileError(path, "is not UTF-8 text (a TOML file is expected)") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigFileError(path, f"not valid TOML: {exc}") from None
     return Config.from_dict(data)

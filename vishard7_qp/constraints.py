@@ -15,7 +15,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .errors import ConfigError
-from .proximity import Proximity
+from .proximity import Proximity, Witnesses, as_witnesses
 from .robot import Robot
 
 __all__ = ["Constraint", "Bounds", "VelocityDamper", "SingularityDamper", "JointLimits"]
@@ -76,28 +76,50 @@ class VelocityDamper:
         self.safety = float(safety)
         self.xi = float(xi)
         self._gain = self.xi / (self.influence - self.safety)
-        self._names: dict[int, tuple[str, ...]] = {}
+        self._names: dict[tuple, tuple[str, ...]] = {}
 
-    def rows(self, proximities: Sequence[Proximity], nv: int) -> Constraint:
-        """One row per pair, inactive (h = +inf, G = 0) beyond the influence distance."""
-        m = len(proximities)
+    def rows(self, witnesses: Sequence[Witnesses | Proximity], nv: int,
+             names: Sequence[str] | None = None) -> Constraint:
+        """One row per feature of every pair (a :class:`Proximity` is one feature),
+        inactive (h = +inf, G = 0) beyond the influence distance.
+
+        Args:
+            witnesses: Each pair's features, in pair order.
+            nv: Number of joints.
+            names: Pair names for the row labels (default: the proximities' names, or
+                "pair0", "pair1", ...).
+        """
+        blocks = [as_witnesses(w) for w in witnesses]
+        m = sum(b.distance.shape[0] for b in blocks)
         G = np.zeros((m, nv))
         h = np.empty(m)
         h.fill(math.inf)  # 0.3 µs where np.full takes 1.5 µs
-        for i, p in enumerate(proximities):
-            if p.distance < self.influence:
-                G[i] = p.distance_rate_row()
-                G[i] *= -1.0
-                h[i] = self._gain * (p.distance - self.safety)
-        names = self._names.get(m)
-        if names is None or len(names) != m:
-            names = self._names[m] = tuple(f"damper:{p.name}" for p in proximities)
-        return Constraint(G, h, names)
+        i = 0
+        for b in blocks:
+            k = b.distance.shape[0]
+            near = b.distance < self.influence
+            if near.any():
+                G[i:i + k][near] = -b.rate_row[near]
+                h[i:i + k][near] = self._gain * (b.distance[near] - self.safety)
+            i += k
+        if names is None:
+            names = [getattr(w, "name", f"pair{j}") for j, w in enumerate(witnesses)]
+        key = (tuple(names), tuple(b.distance.shape[0] for b in blocks))
+        labels = self._names.get(key)
+        if labels is None:
+            labels = self._names[key] = tuple(
+                f"damper:{n}" if b.distance.shape[0] == 1 else f"damper:{n}[{j}]"
+                for n, b in zip(names, blocks) for j in range(b.distance.shape[0]))
+        return Constraint(G, h, labels)
 
 
 class SingularityDamper:
-    """The QP's counterpart of H_SA: a damper on the margin m = min(q_j, π − q_j),
+    """The QP's counterpart of H_SA: a damper on the wrist's singularity margin, the
+    distance m = |q_j − s| of q_j to the nearest singular value s ∈ {0, π},
     ṁ ≥ −ξ (m − m_s) / (m_inf − m_s) while m < m_inf (one row, always present).
+
+    q_j is kept on its side of s: with q6's range [−0.3, 3.44] rad a wrist that starts
+    at q6 = −0.2 stays below 0 rather than being pushed through the singularity.
 
     Args:
         joint: 0-based index of the wrist joint (q6: 5). nv: number of joints.
@@ -113,11 +135,16 @@ class SingularityDamper:
         self.joint, self.nv = joint, nv
         self.influence, self.safety, self.xi = float(influence), float(safety), float(xi)
 
+    @staticmethod
+    def margin(x: float) -> tuple[float, float]:
+        """(m, ∂m/∂q_j): the distance of q_j = x to the nearest of 0 and π, and its sign."""
+        nearest = 0.0 if x <= math.pi / 2 else math.pi
+        return abs(x - nearest), 1.0 if x >= nearest else -1.0
+
     def rows(self, q: np.ndarray) -> Constraint:
         G = np.zeros((1, self.nv))
         h = np.full(1, math.inf)
-        x = float(q[self.joint])
-        margin, sign = (x, 1.0) if x <= math.pi / 2 else (math.pi - x, -1.0)
+        margin, sign = self.margin(float(q[self.joint]))
         if margin < self.influence:
             G[0, self.joint] = -sign  # −ṁ ≤ ξ (m − m_s)/(m_inf − m_s)
             h[0] = self.xi * (margin - self.safety) / (self.influence - self.safety)
@@ -125,28 +152,58 @@ class SingularityDamper:
 
 
 class JointLimits:
-    """Joint speed limits and joint position limits over the next tick:
-    max(−v, (q_min − q)/dt) ≤ q̇ ≤ min(v, (q_max − q)/dt).
+    """Joint speed limits, and joint position limits as dampers (SPEC.md section 4).
 
-    A posture already outside its limits gets bounds that bring it back (never an
-    empty box): lb ≤ ub always holds.
+    With d_lo = q − (q_min + margin) and d_hi = (q_max − margin) − q, the distances to
+    the kept range, the bounds of q̇ are
+
+        lb = max(−v, min(0, −gain d_lo)),   ub = min(v, max(0, gain d_hi)):
+
+    inside the range a joint approaches a limit no faster than ``gain`` times its
+    distance to it (exponentially, never crossing it while gain dt < 1), a bound that
+    is continuous in q (no flip between full speed and zero); outside, it is never
+    driven further out (lb = 0 or ub = 0). The way back is a preference, not a bound:
+    :meth:`return_velocity` pulls such a joint in at min(return_rate, gain x excess),
+    as far as the handle task leaves room in the null space. lb ≤ 0 ≤ ub always, so
+    standing still is always within the bounds.
+
+    Args:
+        robot: Source of q_min, q_max and v (speed limits).
+        gain: [1/s] > 0. margin: [rad or m] ≥ 0, less than half of each range.
+        return_rate: Largest pull back into range [rad/s or m/s] > 0.
     """
 
-    def __init__(self, robot: Robot, dt: float) -> None:
-        if not dt > 0.0:
-            raise ConfigError("simulation.dt", f"got {dt!r}", "a positive period [s]")
-        self.q_min, self.q_max, self.v_max = robot.q_min, robot.q_max, robot.v_max
-        self.dt = float(dt)
+    def __init__(self, robot: Robot, gain: float = 10.0, margin: float = 0.0,
+                 return_rate: float = 0.5) -> None:
+        if not gain > 0.0:
+            raise ConfigError("limits.gain", f"got {gain!r}", "a positive gain [1/s]")
+        if not return_rate > 0.0:
+            raise ConfigError("limits.return_rate", f"got {return_rate!r}", "a positive speed [rad/s or m/s]")
+        if not 0.0 <= margin < 0.5 * float(np.min(robot.q_max - robot.q_min)):
+            raise ConfigError("limits.margin", f"got {margin!r}",
+                              "0 <= margin < half of the smallest joint range [rad or m]")
+        self.v_max = robot.v_max
+        self.low = robot.q_min + margin
+        self.high = robot.q_max - margin
+        self.gain = float(gain)
+        self.return_rate = float(return_rate)
         self._neg_v = -self.v_max
-        self._min_rate = self.q_min / self.dt
-        self._max_rate = self.q_max / self.dt
 
     def bounds(self, q: np.ndarray) -> Bounds:
-        """The box for posture q. With q inside its limits lb ≤ 0 ≤ ub; outside, the
-        clipping to ±v keeps lb ≤ ub and points back into the range."""
-        rate = q / self.dt
-        lb = np.maximum(self._neg_v, self._min_rate - rate)
-        ub = np.minimum(self.v_max, self._max_rate - rate)
-        np.minimum(lb, self.v_max, out=lb)
-        np.maximum(ub, self._neg_v, out=ub)
+        """The box for posture q (lb ≤ 0 ≤ ub)."""
+        lb = np.minimum(self.gain * (self.low - q), 0.0)
+        np.maximum(lb, self._neg_v, out=lb)
+        ub = np.maximum(self.gain * (self.high - q), 0.0)
+        np.minimum(ub, self.v_max, out=ub)
         return Bounds(lb, ub)
+
+    def return_velocity(self, q: np.ndarray) -> np.ndarray | None:
+        """The pull back into range, (nv,) [rad/s or m/s], or None when every joint is
+        within its range (the common case: nothing to add)."""
+        below = self.low - q
+        above = q - self.high
+        if below.max() <= 0.0 and above.max() <= 0.0:
+            return None
+        pull = np.minimum(self.gain * np.maximum(below, 0.0), self.return_rate)
+        pull -= np.minimum(self.gain * np.maximum(above, 0.0), self.return_rate)
+        return pull

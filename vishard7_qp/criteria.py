@@ -18,7 +18,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .errors import ConfigError
-from .proximity import Proximity
+from .proximity import Proximity, Witnesses, as_witnesses
 
 __all__ = [
     "SingularityCriterion",
@@ -148,18 +148,33 @@ class PreferredVelocity:
         self.d_min = float(d_min)
         self.d_max = float(d_max)
 
-    def compute(self, q: np.ndarray, proximities: Sequence[Proximity]) -> Preference:
-        """Preferred velocity at posture q with the given pair proximities."""
+    def compute(self, q: np.ndarray, witnesses: Sequence[Witnesses | Proximity]) -> Preference:
+        """Preferred velocity at posture q from each pair's features (a
+        :class:`~vishard7_qp.proximity.Proximity` counts as one feature).
+
+        Every feature i of every pair adds k_CA C_CA(d_i) H_CA,i with
+        H_CA,i = J_cp,iᵀ n_i (d_f − d_i)/d_f (eqs. 16-18, 21); a pair's C_CA is that of
+        its closest feature, C_SA = 1 − max C_CA (eq. 22). With one feature per pair
+        (the paper's point model) this is the paper's sum over pairs.
+        """
         collision = np.zeros(self.nv)
         if self.escape is None:
-            c_ca: tuple[float, ...] = (0.0,) * len(proximities)
+            c_ca: tuple[float, ...] = (0.0,) * len(witnesses)
             c_sa = 1.0
         else:
-            d_min, d_max = self.d_min, self.d_max
-            c_ca = tuple([collision_weight(p.distance, d_min, d_max) for p in proximities])
-            for c, p in zip(c_ca, proximities):
-                if c > 0.0:  # C_CA > 0 only for d < d_M; H_CA is then J_cpᵀ ẋ_esc (eq. 18)
-                    collision += (self.k_ca * c) * self.escape.joint_velocity(p)
+            d_min, d_max, radius = self.d_min, self.d_max, self.escape.radius
+            weights = []
+            for item in witnesses:
+                w = as_witnesses(item)
+                d = w.distance
+                closest = float(d.min())
+                weights.append(collision_weight(closest, d_min, d_max))
+                if closest < min(d_max, radius):  # C_CA > 0 and the escape velocity is not 0
+                    near = d < min(d_max, radius)
+                    dn = d[near]
+                    c = np.minimum((d_max - dn) / (d_max - d_min), 1.0)
+                    collision += (self.k_ca * (c * (radius - dn) / radius)) @ w.link_row[near]
+            c_ca = tuple(weights)
             c_sa = 1.0 - max(c_ca) if c_ca else 1.0
         singular = np.zeros(self.nv)
         if self.singularity is not None:  # k_SA C_SA ∇H_SA (eq. 20)

@@ -12,10 +12,12 @@ from collections.abc import Iterable
 __all__ = [
     "Vishard7QPError",
     "ConfigError",
+    "ConfigFileError",
     "InputError",
     "UnknownSolverError",
     "UnknownNameError",
     "ModelError",
+    "OptionError",
 ]
 
 
@@ -38,6 +40,21 @@ class ConfigError(Vishard7QPError, ValueError):
         if allowed:
             message += f" (allowed: {allowed})"
         super().__init__(message)
+
+
+class ConfigFileError(ConfigError):
+    """A configuration file that cannot be read as TOML (missing, a directory,
+    unreadable, binary, malformed).
+
+    Attributes:
+        path: The file's path.
+    """
+
+    def __init__(self, path: object, problem: str) -> None:
+        self.path = str(path)
+        self.key = "<file>"
+        self.allowed = "a readable UTF-8 TOML file"
+        Exception.__init__(self, f"config file '{self.path}': {problem}")
 
 
 class UnknownSolverError(ConfigError):
@@ -90,3 +107,16 @@ class UnknownNameError(Vishard7QPError, ValueError):
 
 class ModelError(Vishard7QPError, ValueError):
     """A robot model that the library cannot work with (e.g. nq != nv)."""
+
+
+class OptionError(Vishard7QPError, ValueError):
+    """A command-line option with a value that cannot be used (e.g. an ``--out`` that
+    is a file or not writable).
+
+    Attributes:
+        option: The option, e.g. ``"--out"``.
+    """
+
+    def __init__(self, option: str, problem: str) -> None:
+        self.option = option
+        super().__init__(f"option {option}: {problem}")

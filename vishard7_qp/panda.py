@@ -19,7 +19,7 @@ from .errors import ModelError
 from .robot import Robot
 from .scenarios import Profile, Scenario
 
-__all__ = ["panda_urdf", "load_panda", "panda_obstacle_demo", "PANDA_READY", "SPHERE_CENTER"]
+__all__ = ["panda_urdf", "load_panda", "panda_obstacle_demo", "PANDA_READY", "SPHERE_CENTER", "SPHERE_ON_PATH"]
 
 #: The Panda's usual "ready" posture [rad].
 PANDA_READY = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
@@ -41,10 +41,13 @@ def panda_urdf() -> Path:
     return _robots_dir() / "panda_description" / "urdf" / "panda.urdf"
 
 
-def load_panda(frame: str = "panda_hand_tcp") -> Robot:
-    """The Panda's 7 arm joints (fingers locked closed) with collision geometry."""
+def load_panda(frame: str = "panda_hand_tcp", *, capsules: bool = False) -> Robot:
+    """The Panda's 7 arm joints (fingers locked closed) with collision geometry: its
+    meshes, or with ``capsules=True`` example-robot-data's capsules (a cylinder and two
+    spheres per link, ``panda_collision.urdf``)."""
     root = _robots_dir()
-    model, collision, _ = pin.buildModelsFromUrdf(str(panda_urdf()), package_dirs=[str(root.parent.parent)])
+    urdf = panda_urdf().with_name("panda_collision.urdf") if capsules else panda_urdf()
+    model, collision, _ = pin.buildModelsFromUrdf(str(urdf), package_dirs=[str(root.parent.parent)])
     fingers = [model.getJointId(n) for n in ("panda_finger_joint1", "panda_finger_joint2")]
     q_ref = pin.neutral(model)
     arm, (arm_collision,) = pin.buildReducedModel(model, [collision], fingers, q_ref)
@@ -56,18 +59,32 @@ def load_panda(frame: str = "panda_hand_tcp") -> Robot:
 SPHERE_CENTER = (0.05, 0.20, 0.80)
 
 
-def panda_obstacle_demo(radius: float = 0.05) -> tuple[Robot, list[CoalDistancePair], np.ndarray, Scenario]:
-    """A sphere of ``radius`` [m] at :data:`SPHERE_CENTER` and a 0.3 m hand translation past it.
+#: A sphere centre [m] on the hand's own path (0.1 m above the TCP, which moves 0.3 m along +y
+#: to below it): the hard task cannot pass it. With the capsule model the hand starts
+#: 0.128 m from it (at y = 0.20 it would start 0.031 m away, inside d_s).
+SPHERE_ON_PATH = (0.307, 0.30, 0.60)
 
-    Returns (robot, pairs, q0, scenario): pairs of links 3-6 and the hand against the
-    sphere; the hand moves 0.3 m along +y (quintic, 3 s, then 1 s hold) from
-    :data:`PANDA_READY`.
+
+def panda_obstacle_demo(radius: float = 0.05, center: tuple[float, float, float] = SPHERE_CENTER, *,
+                        capsules: bool = False) -> tuple[Robot, list[CoalDistancePair], np.ndarray, Scenario]:
+    """A sphere of ``radius`` [m] at ``center`` and a 0.3 m hand translation past it.
+
+    Returns (robot, pairs, q0, scenario): pairs of links 3-6 and the hand (meshes)
+    against the sphere, or with ``capsules=True`` every capsule part of links 2-7, the
+    hand and the fingers (33 pairs); the hand moves 0.3 m along +y (quintic, 3 s, then
+    1 s hold) from :data:`PANDA_READY`.
     """
-    robot = load_panda()
+    robot = load_panda(capsules=capsules)
     q0 = PANDA_READY.copy()
-    add_sphere_obstacle(robot, "sphere", SPHERE_CENTER, radius)
-    pairs = [CoalDistancePair(link, robot, f"{link}_0", "sphere")
-             for link in ("panda_link3", "panda_link4", "panda_link5", "panda_link6", "panda_hand")]
+    add_sphere_obstacle(robot, "sphere", center, radius)
+    if capsules:
+        gm = robot.geometry_model
+        links = [g.name for g in gm.geometryObjects if g.name != "sphere" and not g.name.startswith(
+            ("panda_link0", "panda_link1_"))]
+        pairs = [CoalDistancePair(name, robot, name, "sphere") for name in links]
+    else:
+        pairs = [CoalDistancePair(link, robot, f"{link}_0", "sphere")
+                 for link in ("panda_link3", "panda_link4", "panda_link5", "panda_link6", "panda_hand")]
     scenario = Scenario("panda_past_sphere", "Panda hand translates 0.3 m along +y past a sphere",
                         (0.0, 0.0), 0.0, 4.0, translation_direction=(0.0, 1.0),
                         translation_profile=Profile(0.30, 3.0), pair="panda_link5")

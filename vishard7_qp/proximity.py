@@ -22,12 +22,15 @@ from .robot import Robot
 
 __all__ = [
     "Proximity",
+    "Witnesses",
+    "as_witnesses",
     "DistancePair",
     "Segment",
     "PlanarSegment",
     "PointObstaclePair",
     "OperatorArmPair",
     "closest_point_on_segment",
+    "arm_direction",
 ]
 
 
@@ -61,14 +64,55 @@ class Proximity(NamedTuple):
         return self.normal @ jac
 
 
+class Witnesses(NamedTuple):
+    """The candidate closest features of one pair, k of them, as distances and rows.
+
+    A pair of convex bodies is as close as its closest feature: a vertex of one body
+    against the other body. Each such feature moves smoothly with q, while the
+    closest one switches (a face of link 4 turning parallel to a face of the column).
+    A damper row per feature keeps every one of them, hence the clearance, and a q̇
+    that stays continuous through the switch. A pair with one feature (the paper's
+    point model, coal pairs) has k = 1. A feature with ``distance = +inf`` is unused
+    this tick (its rows are zero), which keeps k constant from tick to tick.
+
+    Attributes:
+        distance: (k,) signed distance of each feature [m] (negative: penetration).
+        link_row: (k, nv) nᵀ J_p: the link point's velocity along the normal per unit
+            q̇. H_CA of the feature is ``link_row (d_f − d)/d_f`` (paper eq. 18).
+        rate_row: (k, nv) nᵀ (J_p − J_o): ḋ = rate_row @ q̇ [m/s per unit q̇].
+    """
+
+    distance: np.ndarray
+    link_row: np.ndarray
+    rate_row: np.ndarray
+
+    @classmethod
+    def from_proximity(cls, prox: Proximity) -> Witnesses:
+        """The one-feature witnesses of a single closest approach."""
+        return cls(np.array((prox.distance,)), (prox.normal @ prox.jacobian)[None, :],
+                   prox.distance_rate_row()[None, :])
+
+
+def as_witnesses(item: Proximity | Witnesses) -> Witnesses:
+    """``item`` as :class:`Witnesses` (a :class:`Proximity` becomes one feature)."""
+    return item if isinstance(item, Witnesses) else Witnesses.from_proximity(item)
+
+
 class DistancePair(ABC):
     """One robot link against one obstacle; :meth:`compute` after ``robot.update``."""
 
     name: str
+    #: Number of features :meth:`evaluate` reports (constant for a pair).
+    witness_count: int = 1
 
     @abstractmethod
     def compute(self, robot: Robot) -> Proximity:
-        """The pair's proximity at the robot's current (updated) posture."""
+        """The pair's closest approach at the robot's current (updated) posture."""
+
+    def evaluate(self, robot: Robot) -> tuple[Proximity, Witnesses]:
+        """The closest approach and every candidate feature (one: the closest)."""
+        prox = self.compute(robot)
+        return prox, Witnesses.from_proximity(prox)
 
 
 def closest_point_on_segment(ax: float, ay: float, bx: float, by: float,
@@ -178,6 +222,21 @@ class PointObstaclePair(DistancePair):
         return _planar_proximity(self.name, self.segment, *self.point, None)
 
 
+#: Below this hand-shoulder distance [m] the arm's direction is taken as +x.
+ARM_MIN_LENGTH = 1e-9
+
+
+def arm_direction(hand_x: float, hand_y: float, shoulder_x: float,
+                  shoulder_y: float) -> tuple[float, float, float]:
+    """(e_x, e_y, r): unit direction from the hand to the shoulder and their distance
+    r [m]; e = (1, 0) when r < :data:`ARM_MIN_LENGTH` (hand on the shoulder)."""
+    ux, uy = shoulder_x - hand_x, shoulder_y - hand_y
+    r = math.hypot(ux, uy)
+    if r < ARM_MIN_LENGTH:
+        return 1.0, 0.0, r
+    return ux / r, uy / r, r
+
+
 class OperatorArmPair(DistancePair):
     """A planar segment against the point P_h of the operator's arm (paper section III-B).
 
@@ -196,18 +255,17 @@ class OperatorArmPair(DistancePair):
 
     def arm_point(self, hand_x: float, hand_y: float) -> tuple[float, float, float, float, float]:
         """(P_h x, P_h y, e_x, e_y, r): the arm point, the unit direction hand→shoulder
-        and the hand-shoulder distance r [m]."""
-        ux, uy = self.shoulder[0] - hand_x, self.shoulder[1] - hand_y
-        r = math.hypot(ux, uy)
-        ex, ey = ux / r, uy / r
+        and the hand-shoulder distance r [m]. With the hand on the shoulder (r = 0) the
+        arm's direction is undefined: e = +x (towards the operator) is taken."""
+        ex, ey, r = arm_direction(hand_x, hand_y, *self.shoulder)
         return hand_x + self.reach * ex, hand_y + self.reach * ey, ex, ey, r
 
     def compute(self, robot: Robot) -> Proximity:
         segment = self.segment
         segment.refresh(robot)
         hx, hy, ex, ey, r = self.arm_point(*segment.b)
-        # dP_h/dP_EE = I − (reach / r)(I − e eᵀ)
-        k = self.reach / r
+        # dP_h/dP_EE = I − (reach / r)(I − e eᵀ); a fixed direction when r is degenerate
+        k = self.reach / r if r > ARM_MIN_LENGTH else 0.0
         dpdh = np.array(((1.0 - k + k * ex * ex, k * ex * ey),
                          (k * ex * ey, 1.0 - k + k * ey * ey)))
         return _planar_proximity(self.name, segment, hx, hy, dpdh @ segment.point_jacobian(1.0))

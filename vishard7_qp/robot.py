@@ -7,7 +7,7 @@ per tick, and the accessors below read from that cache.
 
 from __future__ import annotations
 
-import math
+import copy
 from collections.abc import Sequence
 
 import numpy as np
@@ -20,12 +20,18 @@ __all__ = ["Robot", "check_vector"]
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
-def check_vector(name: str, value: object, size: int) -> np.ndarray:
+#: Largest magnitude accepted for an entry of q or of a twist: beyond it the
+#: kinematics (sin, cos of 1e308) and the criteria lose every digit or overflow.
+MAX_INPUT = 1e6
+
+
+def check_vector(name: str, value: object, size: int, limit: float = MAX_INPUT) -> np.ndarray:
     """Return ``value`` as a float array of shape ``(size,)``, or raise InputError.
 
-    NaN, infinite entries and wrong shapes are refused with a message naming the
-    argument. Cheap on the hot path: one Python sum over the list decides finiteness
-    (NaN and inf propagate; 0.3 µs where ``ndarray.sum`` costs 1.2 µs for 7 entries).
+    NaN, infinite entries, entries larger than ``limit`` in magnitude and wrong shapes
+    are refused with a message naming the argument. Cheap on the hot path: one Python
+    sum of squares over the list decides (NaN, inf and overflow all give a
+    non-finite or large sum; 0.5 µs for 7 entries).
     """
     arr = value if isinstance(value, np.ndarray) and value.dtype == np.float64 else None
     if arr is None:
@@ -35,10 +41,15 @@ def check_vector(name: str, value: object, size: int) -> np.ndarray:
             raise InputError(name, f"cannot be read as a float array ({exc})") from None
     if arr.shape != (size,):
         raise InputError(name, f"expected shape ({size},), got {arr.shape}")
-    if not math.isfinite(sum(arr.tolist())):
+    total = sum([x * x for x in arr.tolist()])
+    if not total <= limit * limit:  # False for NaN and inf too
         bad = np.flatnonzero(~np.isfinite(arr))
-        if bad.size:  # the sum can also overflow on huge finite values
+        if bad.size:
             raise InputError(name, f"non-finite entries at indices {bad.tolist()}: {arr[bad].tolist()}")
+        big = np.flatnonzero(np.abs(arr) > limit)
+        if big.size:
+            raise InputError(name, f"entries at indices {big.tolist()} exceed {limit:g} in magnitude: "
+                                   f"{arr[big].tolist()} (allowed: finite values with |x| <= {limit:g})")
     return arr
 
 
@@ -99,6 +110,17 @@ class Robot:
     def nv(self) -> int:
         """Number of joint velocities (= nq)."""
         return self.model.nv
+
+    def fork(self) -> Robot:
+        """The same model with kinematic state of its own (pinocchio ``data`` and
+        geometry data): what a resolver computes with, so that resolvers on one robot
+        can run in different threads."""
+        other = copy.copy(self)
+        other.data = self.model.createData()
+        other.geometry_data = self.geometry_model.createData() if self.geometry_model is not None else None
+        other._q = np.full(self.model.nq, np.nan)
+        other.revision = 0
+        return other
 
     def frame_index(self, name: str) -> int:
         """Pinocchio index of a frame, or UnknownNameError listing the frames."""

@@ -24,7 +24,7 @@ from .resolvers.base import Resolver
 from .robot import Robot
 from .scenarios import Scenario
 
-__all__ = ["SimulationResult", "simulate", "DAMPER_TOLERANCE", "SUMMARY_KEYS"]
+__all__ = ["SimulationResult", "simulate", "library_versions", "DAMPER_TOLERANCE", "SUMMARY_KEYS"]
 
 #: A damped distance more than this below d_s counts as a damper violation [m].
 DAMPER_TOLERANCE = 1e-4
@@ -34,7 +34,22 @@ SUMMARY_KEYS = (
     "scenario", "resolver", "solver", "dt", "ticks", "min_distance_machine", "min_distance_human",
     "max_task_residual", "max_position_error", "max_orientation_error", "min_singularity_margin",
     "joint_limit_violations", "damper_violations", "relaxed_ticks", "tick_us_median", "tick_us_p99",
+    "max_qdot_change", "config", "versions",
 )
+
+
+def library_versions() -> dict[str, str]:
+    """Versions of this package and of the libraries that shape its numbers."""
+    import importlib.metadata as md
+
+    out = {}
+    for name in ("vishard7-qp", "pin", "coal", "numpy", "scipy", "qpsolvers", "proxsuite", "osqp", "daqp",
+                 "quadprog", "clarabel", "piqp"):
+        try:
+            out[name] = md.version(name)
+        except md.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
 
 
 @dataclass
@@ -88,7 +103,11 @@ class SimulationResult:
                 writer.writerow([f"{x:.9g}" for x in row])
 
 
-def _summarize(result: SimulationResult, robot: Robot, safety: float) -> dict[str, Any]:
+_VERSIONS = library_versions()
+
+
+def _summarize(result: SimulationResult, robot: Robot, config: Config) -> dict[str, Any]:
+    safety = config.damper.safety
     lg = result.log
     s: dict[str, Any] = {
         "scenario": result.scenario,
@@ -112,6 +131,9 @@ def _summarize(result: SimulationResult, robot: Robot, safety: float) -> dict[st
     tol = 1e-9
     outside = (q < robot.q_min - tol) | (q > robot.q_max + tol)
     s["joint_limit_violations"] = int(outside.any(axis=1).sum())
+    # how much further outside its range any joint got than it started [rad or m]
+    excess = np.maximum(np.maximum(robot.q_min - q, q - robot.q_max), 0.0)
+    s["max_limit_overshoot"] = float((excess - excess[0]).max()) if q.shape[0] else 0.0
     below = (lg["distance"] < safety - DAMPER_TOLERANCE).any(axis=1) if lg["distance"].size else np.zeros(0, bool)
     s["damper_violations"] = int(below.sum())
     s["relaxed_ticks"] = int(lg["relaxed"].sum())
@@ -123,6 +145,17 @@ def _summarize(result: SimulationResult, robot: Robot, safety: float) -> dict[st
     s["max_constraint_violation"] = float(np.nanmax(viol)) if np.isfinite(viol).any() else None
     solve = lg["solve_us"]
     s["solve_us_median"] = float(np.nanmedian(solve)) if np.isfinite(solve).any() else None
+    change = np.abs(np.diff(lg["qdot"], axis=0)).max(axis=1) if lg["qdot"].shape[0] > 1 else np.zeros(1)
+    s["max_qdot_change"] = float(change.max())
+    s["qdot_change_p999"] = float(np.percentile(change, 99.9))
+    s["non_finite_ticks"] = int((~np.isfinite(lg["qdot"])).any(axis=1).sum())
+    joint = getattr(robot, "singularity_joint", None)
+    if joint is not None:  # ticks where the wrist passes q_j = 0 or π
+        x = lg["q"][:, joint]
+        s["singularity_crossings"] = int((np.diff(np.sign(x)) != 0).sum()
+                                         + (np.diff(np.sign(x - math.pi)) != 0).sum())
+    s["config"] = config.to_dict()
+    s["versions"] = _VERSIONS
     return s
 
 
@@ -174,6 +207,7 @@ def simulate(robot: Robot, resolver: Resolver, scenario: Scenario, *, config: Co
         "constraint_violation": np.empty(ticks), "solve_us": np.empty(ticks),
     }
     twist = np.empty(6)
+    resolver.reset()
     clock = time.perf_counter
     for k in range(ticks):
         ref = scenario.reference(k * dt, p0, r0)
@@ -210,5 +244,7 @@ def simulate(robot: Robot, resolver: Resolver, scenario: Scenario, *, config: Co
         solver=getattr(resolver, "solver_name", "none"), dt=dt,
         pair_names=resolver.pair_names, joint_names=robot.joint_names, log=lg,
     )
-    result.summary = _summarize(result, robot, config.damper.safety)
+    result.summary = _summarize(result, robot, config)
+    if getattr(resolver, "config", None) is not None:  # the configuration that made the resolver
+        result.summary["config"] = resolver.config.to_dict()
     return result

@@ -8,17 +8,18 @@ wrist axes meet.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
 from .errors import InputError, UnknownNameError
+from .clearance import ArmClearancePair, ClearanceShapes, ColumnClearancePair, shapes_from_geometry
 from .proximity import DistancePair, OperatorArmPair, PlanarSegment, PointObstaclePair, Segment
 from .robot import Robot, check_vector
 
-__all__ = ["Vishard7", "Vishard7Geometry", "Link4Segment", "urdf_path", "link4_point_jacobian"]
+__all__ = ["Vishard7", "Vishard7Geometry", "Link4Segment", "ClearanceShapes", "urdf_path", "link4_point_jacobian"]
 
 #: Index (0-based) of joint 6 in q, the joint of the wrist singularity.
 Q6 = 5
@@ -90,6 +91,7 @@ class Link4Segment(Segment):
         self.nv = nv
         self._key: object = None
         self.a = self.b = (0.0, 0.0)
+        self.u = (1.0, 0.0)
         self._ja = (0.0, 0.0, 0.0, 0.0)
         self._jab = (0.0, 0.0)
 
@@ -110,7 +112,29 @@ class Link4Segment(Segment):
         # J of P4 (columns q2, q3) and of P5 − P4 (columns q2, q3, q4 alike), eq. 17
         self._ja = (-g.l2 * s2 - g.l3 * s23, -g.l3 * s23, g.l2 * c2 + g.l3 * c23, g.l3 * c23)
         self._jab = (-g.l4h * s234, g.l4h * c234)
+        self.u = (c234, s234)
         self._key = key
+
+    def body_rows(self, n: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """nᵀ J_p for link-4 material points p, (k, 7): the velocity along the unit
+        vectors n (k, 2) of the points p (k, 2) [m] of the rigid link 4,
+        v_p = v_P4 + θ̇ × (p − P4), θ = q2 + q3 + q4 (eq. 17 for points off the axis)."""
+        ax, ay = self.a
+        nx, ny = n[:, 0], n[:, 1]
+        spin = ny * (p[:, 0] - ax) - nx * (p[:, 1] - ay)  # nᵀ ∂p/∂θ, ∂p/∂θ = ẑ × (p − P4)
+        ja = self._ja
+        rows = np.zeros((n.shape[0], self.nv))
+        rows[:, 1] = nx * ja[0] + ny * ja[2] + spin
+        rows[:, 2] = nx * ja[1] + ny * ja[3] + spin
+        rows[:, 3] = spin
+        return rows
+
+    def body_jacobian(self, p: np.ndarray) -> np.ndarray:
+        """2 x 7 planar Jacobian of the link-4 material point p [m] (on or off the axis)."""
+        rx, ry = float(p[0]) - self.a[0], float(p[1]) - self.a[1]
+        a = self._ja
+        return np.array(((0.0, a[0] - ry, a[1] - ry, -ry, 0.0, 0.0, 0.0),
+                         (0.0, a[2] + rx, a[3] + rx, rx, 0.0, 0.0, 0.0)))
 
     def point_jacobian(self, s: float) -> np.ndarray:
         """J42(s) (paper eq. 17), 2 x 7."""
@@ -139,6 +163,8 @@ class Vishard7(Robot):
 
     #: Names of the two distance pairs, in the order of :meth:`distance_pairs`.
     PAIR_NAMES = ("machine", "human")
+    #: Geometry models of :meth:`distance_pairs`.
+    GEOMETRY_MODELS = ("clearance", "paper")
 
     def __init__(self, urdf: str | Path | None = None) -> None:
         path = Path(urdf) if urdf is not None else urdf_path()
@@ -153,18 +179,46 @@ class Vishard7(Robot):
         #: Link 4 in closed form (paper eqs. 3, 17): what the distance pairs use.
         self.link4_closed_form = Link4Segment(self.geometry, self.nv)
         self.singularity_joint = Q6
+        #: Collision footprints of the clearance model, read from the URDF.
+        self.clearance_shapes = shapes_from_geometry(geometry_model, model.getJointId("q4"), self.geometry.l4h)
 
     # --- the paper's collision pairs (SPEC.md section 2) -------------------------
-    def distance_pairs(self, names: tuple[str, ...] = PAIR_NAMES, *,
-                       closed_form: bool = True) -> list[DistancePair]:
-        """The machine-machine pair (link 4 vs column axis P1) and the man-machine pair
-        (link 4 vs the operator-arm point P_h), sharing one link-4 segment: the closed
-        form (default) or, with ``closed_form=False``, pinocchio's link-4 frames."""
-        link4 = self.link4_closed_form if closed_form else self.link4
-        pairs: dict[str, DistancePair] = {
-            "machine": PointObstaclePair("machine", link4, self.geometry.column_center),
-            "human": OperatorArmPair("human", link4, self.geometry.shoulder, self.geometry.l4h),
-        }
+    def distance_pairs(self, names: tuple[str, ...] = PAIR_NAMES, *, model: str = "clearance",
+                       closed_form: bool = True, arm_radius: float | None = None,
+                       arm_start: float | None = None, arm_end: float | None = None) -> list[DistancePair]:
+        """The machine-machine pair (link 4 vs the column) and the man-machine pair (link 4
+        vs the operator's arm), new objects on every call (a resolver owns its pairs).
+
+        Args:
+            names: Which pairs, in order.
+            model: ``"clearance"`` (default): air between the collision shapes, the
+                forearm as a capsule (:mod:`vishard7_qp.clearance`). ``"paper"``: the
+                paper's point model, column axis P1 and arm point P_h to link 4's
+                centreline (section III; reproduces its figures).
+            closed_form: Paper model only: link 4 in closed form (default) or from
+                pinocchio's link-4 frames.
+            arm_radius, arm_start, arm_end: Clearance model only: the forearm capsule
+                [m] (default: :class:`~vishard7_qp.clearance.ClearanceShapes`).
+        """
+        if model not in self.GEOMETRY_MODELS:
+            raise UnknownNameError("geometry model", model, self.GEOMETRY_MODELS)
+        pairs: dict[str, DistancePair]
+        if model == "paper":
+            link4: Segment = Link4Segment(self.geometry, self.nv) if closed_form \
+                else PlanarSegment(self, "link4_start", "link4_end")
+            pairs = {
+                "machine": PointObstaclePair("machine", link4, self.geometry.column_center),
+                "human": OperatorArmPair("human", link4, self.geometry.shoulder, self.geometry.l4h),
+            }
+        else:
+            arm = {k: v for k, v in (("arm_radius", arm_radius), ("arm_start", arm_start),
+                                     ("arm_end", arm_end)) if v is not None}
+            shapes = replace(self.clearance_shapes, **arm) if arm else self.clearance_shapes
+            closed = Link4Segment(self.geometry, self.nv)
+            pairs = {
+                "machine": ColumnClearancePair("machine", closed, shapes),
+                "human": ArmClearancePair("human", closed, shapes, self.geometry.shoulder),
+            }
         for name in names:
             if name not in pairs:
                 raise UnknownNameError("distance pair", name, pairs)

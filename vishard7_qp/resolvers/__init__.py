@@ -37,8 +37,8 @@ def make_resolver(robot: Robot, config: Config | None = None, *, kind: str | Non
         config: The configuration (default: ``Config()``).
         kind: Override of ``resolver.kind``: "gp-sa", "gp" or "qp".
         solver: Override of ``resolver.solver`` (QP backend).
-        pairs: Distance pairs to watch; default: ``robot.distance_pairs()`` if the robot
-            has it, else none.
+        pairs: Distance pairs to watch; default: ``robot.distance_pairs(...)`` with the
+            config's ``[geometry]`` if the robot has it, else none.
 
     Raises:
         ConfigError: an unknown kind or solver, or weights that do not fit the robot.
@@ -53,7 +53,9 @@ def make_resolver(robot: Robot, config: Config | None = None, *, kind: str | Non
         config = config.with_overrides(resolver=overrides)
     kind = config.resolver.kind
     if pairs is None:
-        pairs = robot.distance_pairs() if hasattr(robot, "distance_pairs") else ()
+        g = config.geometry
+        pairs = robot.distance_pairs(model=g.model, arm_radius=g.arm_radius, arm_start=g.arm_start,
+                                     arm_end=g.arm_end) if hasattr(robot, "distance_pairs") else ()
     preferred = make_preference(robot, config, kind)
     r = config.resolver
     resolver: Resolver

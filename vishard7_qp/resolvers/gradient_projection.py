@@ -21,7 +21,7 @@ from scipy.linalg.lapack import dposv as _dposv
 
 from ..criteria import Preference, PreferredVelocity
 from ..errors import ConfigError
-from ..proximity import DistancePair, Proximity
+from ..proximity import DistancePair, Proximity, Witnesses
 from ..robot import Robot
 from .base import Resolver, StepResult
 
@@ -96,8 +96,8 @@ class GradientProjectionResolver(Resolver):
         self.kind = kind
         self.project = TaskProjector(self.weights, damping_threshold, damping_max)
 
-    def _solve(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray,
-               preference: Preference, proximities: tuple[Proximity, ...]) -> StepResult:
+    def _solve(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray, preference: Preference,
+               proximities: tuple[Proximity, ...], witnesses: tuple[Witnesses, ...]) -> StepResult:
         qdot, lam = self.project(jac, twist, preference.qdot0)
         err = jac @ qdot
         err -= twist

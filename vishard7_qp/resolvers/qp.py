@@ -1,18 +1,26 @@
 """The QP resolver: the paper's criteria as a weighted QP solved every tick.
 
-Cost ½ (q̇ − q̇₀)ᵀ W (q̇ − q̇₀) with the same q̇₀ (and C weights) as ``gp``; the handle
-twist J q̇ = ω as a hard equality; velocity dampers on every distance pair (and
-optionally on the singularity margin of q6); joint position limits over the next tick
-and joint speed limits as bounds (SPEC.md section 4).
+Cost ½ (q̇ − q̇₀)ᵀ W (q̇ − q̇₀) with the same q̇₀ (and C weights) as ``gp``, plus the
+pull back into range of a joint outside its limits; the handle twist J q̇ = ω as a hard
+equality; velocity dampers on every feature of every distance pair and on the
+singularity margin of q6; joint position limits as dampers and speed limits as bounds
+(SPEC.md section 4).
 
 Degradation, never an exception or a NaN inside the loop:
 
-1. The hard-task QP is solved; its solution is accepted only if it is finite and meets
-   the equality, the damper rows and the bounds to ``ACCEPT_TOL``.
-2. Otherwise (infeasible, solver failure, inaccurate), the equality is relaxed into a
-   cost ½ ρ |J q̇ − ω|² (ρ = ``qp.slack_weight``) and solved again: ``relaxed``.
-3. If that fails too, the gradient-projection q̇ clipped to the bounds is returned:
-   ``fallback``.
+1. Away from rank loss (manipulability above ``resolver.damping_threshold``) the
+   hard-task QP is solved; its solution is accepted only if it is finite and meets the
+   equality, the damper rows and the bounds to ``ACCEPT_TOL``.
+2. Near a rank loss the task is damped instead, exactly as gradient projection damps
+   its pseudoinverse: the soft-task problem with ρ = 1/λ², whose optimum without
+   active rows *is* the DLS solution (``damped``). A hard task there asks for joint
+   speeds of 1/σ_min: bounded by the speed limits they flipped sign tick after tick.
+3. A hard task that is infeasible (or a backend failure) is relaxed: its equality
+   becomes the cost ½ ρ |J q̇ − ω|² (ρ = ``qp.slack_weight``), solved by
+   ``qp.relaxed_solver`` (``relaxed``).
+4. If that fails too, the returned q̇ is the damped gradient-projection q̇ scaled down
+   until it meets every damper row and bound that standing still meets (``fallback``):
+   it never approaches an obstacle or a limit faster than the dampers allow.
 
 Shortcut (``qp.shortcut``, on by default): the equality-constrained optimum is the
 gradient-projection q̇ with the same W and q̇₀ (one 6 x 6 Cholesky solve). When it
@@ -35,11 +43,11 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.linalg.lapack import dposv as _dposv
 
-from ..backends import Backend, make_backend
+from ..backends import Backend, BackendResult, make_backend
 from ..config import Config
 from ..constraints import Constraint, JointLimits, SingularityDamper, VelocityDamper
 from ..criteria import Preference, PreferredVelocity
-from ..proximity import DistancePair, Proximity
+from ..proximity import DistancePair, Proximity, Witnesses
 from ..qp_problem import QPProblem, Residuals, build_qp, relax
 from ..robot import Robot
 from .base import Resolver, StepResult
@@ -77,12 +85,18 @@ class QPResolver(Resolver):
             SingularityDamper(joint, robot.nv, d.singularity_influence, d.singularity_safety, d.singularity_xi)
             if d.singularity and joint is not None else None
         )
-        self.limits = JointLimits(robot, self.dt)
+        lim = config.limits
+        self.limits = JointLimits(robot, lim.gain, lim.margin, lim.return_rate)
         self.backend = backend or make_backend(r.solver, config.qp)
         # The relaxed problem has other dimensions: its own backend (own warm start).
-        self.relaxed_backend = make_backend(self.backend.name, config.qp)
+        relaxed = config.qp.relaxed_solver
+        self.relaxed_backend = make_backend(self.backend.name if relaxed == "same" else relaxed, config.qp)
         self.solver_name = self.backend.name
         self.slack_weight = config.qp.slack_weight
+        self.max_change = config.qp.max_qdot_change or None
+        self._was_relaxed = False
+        self._last_q: np.ndarray | None = None
+        self._tick_reach = 2.0 * self.dt * robot.v_max + 1e-12
         self.shortcut = config.qp.shortcut
         self.projector = TaskProjector(self.weights, r.damping_threshold, r.damping_max)
         self.last_problem: QPProblem | None = None
@@ -90,20 +104,33 @@ class QPResolver(Resolver):
         self._P.flags.writeable = False
         self._eye = np.eye(robot.nv)
 
-    def inequalities(self, q: np.ndarray, proximities: Sequence[Proximity]) -> Constraint:
+    def inequalities(self, q: np.ndarray, witnesses: Sequence[Witnesses | Proximity]) -> Constraint:
         """All damper rows for this posture (constant count from tick to tick)."""
-        rows = self.damper.rows(proximities, self.robot.nv)
+        rows = self.damper.rows(witnesses, self.robot.nv, self.pair_names)
         if self.singularity_damper is None:
             return rows
         extra = self.singularity_damper.rows(q)
         return Constraint(np.vstack((rows.G, extra.G)), np.concatenate((rows.h, extra.h)),
                           rows.names + extra.names)
 
+    def preferred_velocity(self, q: np.ndarray, preference: Preference) -> np.ndarray:
+        """The QP's q̇₀: the criteria's, plus the pull back into range of a joint outside
+        its limits (:meth:`JointLimits.return_velocity`), without the singularity term
+        while the wrist is past 0 or π (where it would pull it through)."""
+        qdot0 = preference.qdot0
+        damper = self.singularity_damper
+        if damper is not None and not 0.0 <= float(q[damper.joint]) <= math.pi:
+            # past a singular value H_SA's pull towards π/2 leads through it: the damper
+            # keeps the wrist on its side instead
+            qdot0 = qdot0 - preference.singularity_term
+        pull = self.limits.return_velocity(q)
+        return qdot0 if pull is None else qdot0 + pull
+
     def build(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray, preference: Preference,
-              proximities: Sequence[Proximity]) -> QPProblem:
+              witnesses: Sequence[Witnesses | Proximity]) -> QPProblem:
         """The hard-task QP of this tick (inspectable; :meth:`step` calls it)."""
-        return build_qp(self.weights, preference.qdot0, jac, twist, self.inequalities(q, proximities),
-                        self.limits.bounds(q), self._P)
+        return build_qp(self.weights, self.preferred_velocity(q, preference), jac, twist,
+                        self.inequalities(q, witnesses), self.limits.bounds(q), self._P)
 
     def _one_active_row(self, problem: QPProblem, jac: np.ndarray, twist: np.ndarray,
                         qdot0: np.ndarray, unconstrained: np.ndarray,
@@ -154,45 +181,123 @@ class QPResolver(Resolver):
                 return qdot, r
         return None
 
-    def _solve(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray,
-               preference: Preference, proximities: tuple[Proximity, ...]) -> StepResult:
-        problem = self.build(q, twist, jac, preference, proximities)
+    def reset(self) -> None:
+        super().reset()
+        self._was_relaxed = False
+        self._last_q = None
+
+    def _solve(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray, preference: Preference,
+               proximities: tuple[Proximity, ...], witnesses: tuple[Witnesses, ...]) -> StepResult:
+        # the per-tick bound is about one motion: only when q moved at most two ticks'
+        # worth of speed limit since the last step (else: unrelated postures, no bound)
+        prev, self._last_q = self._last_q, q.copy()
+        if prev is None or not np.all(np.abs(q - prev) <= self._tick_reach):
+            self._last_qdot = None
+        out = self._solve_tick(q, twist, jac, preference, proximities, witnesses)
+        last = self._last_qdot
+        if (self._was_relaxed and not out.relaxed and not out.damped and last is not None
+                and self.max_change is not None and float(np.max(np.abs(out.qdot - last))) > self.max_change):
+            # leaving relaxation: the hard optimum can lie far from the relaxed q̇ (the
+            # handle lagged); approach it within the per-tick bound, as a relaxed tick
+            problem = self.last_problem
+            soft = relax(problem, self.slack_weight)
+            res = self._solve_relaxed(soft)
+            if res.found and soft.residuals(res.x).ok(ACCEPT_TOL):
+                r = soft.residuals(res.x)
+                out = StepResult(res.x, preference, proximities, float(np.abs(jac @ res.x - twist).max()),
+                                 relaxed=True, status="relaxed (rate bound)",
+                                 solve_time_s=out.solve_time_s + res.solve_time_s,
+                                 constraint_violation=max(r.inequality, r.bounds))
+        self._was_relaxed = out.relaxed
+        return out
+
+    def _solve_tick(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray, preference: Preference,
+                    proximities: tuple[Proximity, ...], witnesses: tuple[Witnesses, ...]) -> StepResult:
+        problem = self.build(q, twist, jac, preference, witnesses)
         self.last_problem = problem
-        if self.shortcut:
-            qdot, lam = self.projector(jac, twist, preference.qdot0)
-            if lam == 0.0:
+        qdot0 = -problem.q / self.weights
+        qdot, lam = self.projector(jac, twist, qdot0)  # gp's q̇: the task-only optimum
+        damped = lam != 0.0
+        solve_time = 0.0
+        if not damped:
+            if self.shortcut:
                 r = problem.residuals(qdot)
                 if r.inequality <= 0.0 and r.bounds <= 0.0 and r.equality <= ACCEPT_TOL:
                     return StepResult(qdot, preference, proximities, r.equality, False, 0.0, False, False,
                                       "solved (no active row)", 0.0, max(r.inequality, r.bounds))
-                found = self._one_active_row(problem, jac, twist, preference.qdot0, qdot, r)
+                found = self._one_active_row(problem, jac, twist, qdot0, qdot, r)
                 if found is not None:
-                    qdot, r = found
-                    return StepResult(qdot, preference, proximities, r.equality, False, 0.0, False, False,
+                    x, r = found
+                    return StepResult(x, preference, proximities, r.equality, False, 0.0, False, False,
                                       "solved (one active row)", 0.0, max(r.inequality, r.bounds))
-        res = self.backend.solve(problem)
-        solve_time = res.solve_time_s
-        if res.found:
-            r = problem.residuals(res.x)
-            if r.ok(ACCEPT_TOL):
-                return StepResult(res.x, preference, proximities, r.equality, False, 0.0, False, False,
-                                  res.status, solve_time, max(r.inequality, r.bounds))
-        first_status = res.status if not res.found else "inaccurate"
-        soft = relax(problem, self.slack_weight)
-        res = self.relaxed_backend.solve(soft)
+            res = self.backend.solve(problem)
+            solve_time = res.solve_time_s
+            if res.found:
+                r = problem.residuals(res.x)
+                if r.ok(ACCEPT_TOL):
+                    return StepResult(res.x, preference, proximities, r.equality, False, 0.0, False, False,
+                                      res.status, solve_time, max(r.inequality, r.bounds))
+            first_status = res.status if not res.found else "inaccurate"
+            rho = self.slack_weight
+        else:
+            # DLS: ½|q̇ − q̇₀|²_W + ½ (1/λ²)|J q̇ − ω|², whose free optimum is gp's q̇
+            # (ρ → ∞ as λ → 0 at the threshold: continuous with the hard task)
+            first_status = "damped"
+            rho = min(1.0 / (lam * lam), 1e12) if lam > 0.0 else self.slack_weight
+        soft = relax(problem, rho)
+        if damped and math.isfinite(float(qdot.sum())):
+            r = soft.residuals(qdot)
+            if r.inequality <= 0.0 and r.bounds <= 0.0:  # no active row: the DLS q̇ itself
+                return StepResult(qdot, preference, proximities, float(np.abs(jac @ qdot - twist).max()),
+                                  True, lam, False, False, "damped", 0.0, max(r.inequality, r.bounds))
+        res = self._solve_relaxed(soft)
         solve_time += res.solve_time_s
         if res.found:
             r = soft.residuals(res.x)
             if r.ok(ACCEPT_TOL):
+                status = f"damped ({res.status})" if damped else f"relaxed ({first_status})"
                 return StepResult(res.x, preference, proximities, float(np.abs(jac @ res.x - twist).max()),
-                                  relaxed=True, status=f"relaxed ({first_status})", solve_time_s=solve_time,
-                                  constraint_violation=max(r.inequality, r.bounds))
-        qdot, lam = self.projector(jac, twist, preference.qdot0)
-        if not math.isfinite(float(qdot.sum())):
-            qdot = np.zeros_like(qdot)
-        qdot = np.clip(qdot, problem.lb, problem.ub)
+                                  damped, lam if damped else 0.0, not damped, False, status, solve_time,
+                                  max(r.inequality, r.bounds))
+        qdot = self.safe_velocity(problem, qdot)
         r = problem.residuals(qdot)
         return StepResult(qdot, preference, proximities, r.equality,
-                          damped=lam != 0.0, damping=0.0 if math.isnan(lam) else lam, relaxed=True,
+                          damped=damped, damping=lam if damped and math.isfinite(lam) else 0.0, relaxed=True,
                           fallback=True, status=f"fallback ({first_status}; relaxed: {res.status})",
                           solve_time_s=solve_time, constraint_violation=max(r.inequality, r.bounds))
+
+    def _solve_relaxed(self, soft: QPProblem) -> BackendResult:
+        """The soft-task problem with q̇ kept within ``qp.max_qdot_change`` of the last
+        step's q̇ (its optimum can swing where the hard one is infeasible); without
+        that box if it makes the problem infeasible (dampers and limits come first)."""
+        last, step = self._last_qdot, self.max_change
+        if last is not None and step is not None:
+            lb = np.maximum(soft.lb, last - step)
+            ub = np.minimum(soft.ub, last + step)
+            if np.all(lb <= ub):
+                res = self.relaxed_backend.solve(soft._replace(lb=lb, ub=ub))
+                if res.found and soft.residuals(res.x).ok(ACCEPT_TOL):
+                    return res
+        return self.relaxed_backend.solve(soft)
+
+    @staticmethod
+    def safe_velocity(problem: QPProblem, candidate: np.ndarray) -> np.ndarray:
+        """α·candidate with the largest α in [0, 1] that meets every damper row and bound
+        which standing still (q̇ = 0) meets; a row that q̇ = 0 breaks (a distance
+        already below d_s) is kept from getting worse (G q̇ ≤ 0). The fallback of a tick
+        whose solves all failed: it never approaches an obstacle or a limit faster than
+        the dampers allow. A non-finite candidate gives q̇ = 0.
+        """
+        if not math.isfinite(float(candidate.sum())):
+            return np.zeros_like(candidate)
+        alpha = 1.0
+        g = problem.G @ candidate
+        limit = np.maximum(problem.h, 0.0)
+        over = g > limit  # inactive rows (h = +inf) never are
+        if over.any():
+            alpha = min(alpha, float(np.min(limit[over] / g[over])))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            up = np.where(candidate > problem.ub, problem.ub / candidate, 1.0)
+            down = np.where(candidate < problem.lb, problem.lb / candidate, 1.0)
+        alpha = max(0.0, min(alpha, float(up.min()), float(down.min())))
+        return alpha * candidate
