@@ -6,12 +6,13 @@ on a seeded random sweep, and over a grid of collision gains.
 
 Writes under ``benchmarks/results/`` (``--out``):
 
-* ``paper/``  the three scenarios x every resolver (gp-sa, gp, qp per backend):
+* ``paper/``, ``clearance/``  the three scenarios x every resolver (gp-sa, gp, qp per
+  backend) with the paper's point model and with the true clearances:
   ``comparison.json``, ``comparison.md`` and the plots of ``vishard7-qp compare``.
 * ``sweep.json`` / ``sweep.md`` / ``sweep_min_distance.png``  N random smooth motions
   (the same runs for every resolver) that bring link 4 near the column or the arm.
 * ``gains.json`` / ``gains.md`` / ``gains.png``  the scenario's minimum distance of gp
-  and qp as k_CA varies.
+  and qp as k_CA varies (the paper's point model).
 * ``panda.json`` / ``panda.md``  the Panda of example-robot-data past a sphere (coal
   distances): no avoidance, gp, qp.
 
@@ -412,13 +413,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     safety = config.damper.safety
     progress = not args.quiet
 
-    if "paper" in args.parts:
+    if "paper" in args.parts:  # the paper's point model (its figures), then the true clearances
         robot = v7.Vishard7()
-        bar = common.Progress(len(v7.scenarios.names()) * (2 + len(config.compare.resolved())), "paper", progress)
-        results = run_all(robot, v7.scenarios.all_scenarios(), config, progress=lambda note: bar.step(note))
-        write_outputs(results, robot, config, out / "paper")
-        common.write_json(out / "paper" / "environment.json", env)
-        print(markdown_table([r.summary for r in results]))
+        for model, folder in (("paper", "paper"), ("clearance", "clearance")):
+            cfg = config.with_overrides(geometry={"model": model})
+            bar = common.Progress(len(v7.scenarios.names()) * (2 + len(cfg.compare.resolved())), folder, progress)
+            results = run_all(robot, v7.scenarios.all_scenarios(), cfg, progress=lambda note: bar.step(note))
+            write_outputs(results, robot, cfg, out / folder)
+            common.write_json(out / folder / "environment.json", env)
+            print(markdown_table([r.summary for r in results]))
 
     if "sweep" in args.parts:
         runs = run_sweep(args.seed, args.runs, config, jobs=args.jobs, progress=progress)
@@ -428,14 +431,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         table = markdown_table(stats, SWEEP_COLUMNS)
         (out / "sweep.md").write_text(
             f"# Random sweep: {args.runs} runs, seed {args.seed}\n\n" + common.environment_markdown(env)
-            + f"\nd_s = {safety} m; a run counts below d_s when its minimum distance is below "
-            f"d_s - {DAMPER_TOLERANCE} m, in collision when below {COLLISION_DISTANCE} m (link 4 reaches the "
-            "column axis or the arm point; planar distances are never negative). Distances in m.\n\n" + table)
+            + f"\nGeometry: {config.geometry.model}. d_s = {safety} m. runs_below_safety: the run's minimum "
+            f"model distance below d_s - {DAMPER_TOLERANCE} m; runs_below_safety_coal: coal's clearance on the "
+            "URDF's shapes below d_s - 1e-3 m; runs_in_collision_coal: coal's clearance below 0 (bodies "
+            "overlap). Starts: " + ", ".join(f"{k} {w:.0%}" for k, w in START_KINDS) + ". "
+            "runs_through_singularity: q6 crosses 0 or pi; runs_past_joint_limits: a joint gets further outside "
+            "its range than it started (> 1e-6); max_qdot_change: largest per-tick change of any joint's q-dot "
+            "after the first tick [rad/s or m/s], qdot_change_p999 its 99.9th percentile over every tick of "
+            "every run (from merged histograms, within a factor 1.13). Distances in m.\n\n" + table)
         plot_sweep(runs, safety, out / "sweep_min_distance.png")
         print(table)
 
-    if "gains" in args.parts:
-        rows = run_gains(config, jobs=args.jobs, progress=progress)
+    if "gains" in args.parts:  # about the paper's gains: its point model
+        rows = run_gains(config.with_overrides(geometry={"model": "paper"}), jobs=args.jobs, progress=progress)
         common.write_json(out / "gains.json", {"environment": env, "rows": rows})
         table = gains_markdown(rows)
         (out / "gains.md").write_text(

@@ -39,7 +39,7 @@ qp.eps_abs                    1e-9           absolute solver tolerance
 qp.max_iter                   200            iteration cap of iterative backends
 qp.shortcut                   true           skip the solver when gp's q̇, or one row made active, is optimal
 qp.relaxed_solver             "daqp"         backend of the relaxed (soft-task) problem
-qp.max_qdot_change            0.25           bound on the per-tick change of q̇ on relaxed ticks
+qp.max_qdot_change            0.25           bound on the per-tick change of q̇ [rad/s per tick]
 simulation.dt                 0.001          control period [s]
 simulation.pose_gain          20.0           pose-error feedback [1/s]
 compare.solvers               [] (= all)     QP backends that ``compare`` runs
@@ -207,8 +207,9 @@ class QPConfig:
     #: stalled (PROXQP_MAX_ITER_REACHED on thousands of Panda ticks). "same": the
     #: hard problem's backend.
     relaxed_solver: str = "daqp"
-    #: Largest change of any joint's q̇ from one tick to the next on relaxed and damped
-    #: ticks [rad/s or m/s per tick]; 0 turns the bound off.
+    #: Largest change of any joint's q̇ from one tick to the next within one motion
+    #: [rad/s or m/s per tick] (250 rad/s² at 1 kHz), a bound of the QP dropped only when
+    #: it conflicts with a damper or a limit; 0 turns it off.
     max_qdot_change: float = 0.25
 
     def __post_init__(self) -> None:

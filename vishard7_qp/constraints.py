@@ -58,10 +58,15 @@ class Bounds(NamedTuple):
 
 
 class VelocityDamper:
-    """ḋ ≥ −ξ (d − d_s) / (d_inf − d_s) for each pair with d < d_inf (Faverjon &
-    Tournassoud; SPEC.md section 4), with ḋ = nᵀ (J_cp − J_o) q̇.
+    """ḋ ≥ −ξ (d − d_s) / (d_inf − d_s) (Faverjon & Tournassoud; SPEC.md section 4), with
+    ḋ = nᵀ (J_cp − J_o) q̇, for every feature of every pair.
 
-    As a row: −nᵀ (J_cp − J_o) q̇ ≤ ξ (d − d_s) / (d_inf − d_s).
+    As a row: −nᵀ (J_cp − J_o) q̇ ≤ ξ (d − d_s) / (d_inf − d_s). The allowed approach
+    speed is ξ at the influence distance d_inf and falls to 0 at d_s; beyond d_inf the
+    row stays, its bound growing on linearly, so that it never switches on abruptly (a
+    row that appeared at d_inf with bound ξ against a faster approach made the task
+    infeasible within one tick and q̇ jump by 2.3 rad/s in the random sweep). Only a
+    feature that is unused this tick (d = +inf) gives an inactive row.
 
     Args:
         influence: d_inf [m]. safety: d_s [m], 0 ≤ d_s < d_inf. xi: ξ [m/s] > 0.
@@ -81,7 +86,7 @@ class VelocityDamper:
     def rows(self, witnesses: Sequence[Witnesses | Proximity], nv: int,
              names: Sequence[str] | None = None) -> Constraint:
         """One row per feature of every pair (a :class:`Proximity` is one feature),
-        inactive (h = +inf, G = 0) beyond the influence distance.
+        inactive (h = +inf, G = 0) only for an unused feature (d = +inf).
 
         Args:
             witnesses: Each pair's features, in pair order.
@@ -97,7 +102,7 @@ class VelocityDamper:
         i = 0
         for b in blocks:
             k = b.distance.shape[0]
-            near = b.distance < self.influence
+            near = np.isfinite(b.distance)
             if near.any():
                 G[i:i + k][near] = -b.rate_row[near]
                 h[i:i + k][near] = self._gain * (b.distance[near] - self.safety)
@@ -116,7 +121,9 @@ class VelocityDamper:
 class SingularityDamper:
     """The QP's counterpart of H_SA: a damper on the wrist's singularity margin, the
     distance m = |q_j − s| of q_j to the nearest singular value s ∈ {0, π},
-    ṁ ≥ −ξ (m − m_s) / (m_inf − m_s) while m < m_inf (one row, always present).
+    ṁ ≥ −ξ (m − m_s) / (m_inf − m_s): the approach speed allowed is ξ at m_inf and 0 at
+    m_s, and grows on linearly beyond m_inf (one row, always active, so that it never
+    switches on abruptly).
 
     q_j is kept on its side of s: with q6's range [−0.3, 3.44] rad a wrist that starts
     at q6 = −0.2 stays below 0 rather than being pushed through the singularity.
@@ -145,9 +152,8 @@ class SingularityDamper:
         G = np.zeros((1, self.nv))
         h = np.full(1, math.inf)
         margin, sign = self.margin(float(q[self.joint]))
-        if margin < self.influence:
-            G[0, self.joint] = -sign  # −ṁ ≤ ξ (m − m_s)/(m_inf − m_s)
-            h[0] = self.xi * (margin - self.safety) / (self.influence - self.safety)
+        G[0, self.joint] = -sign  # −ṁ ≤ ξ (m − m_s)/(m_inf − m_s)
+        h[0] = self.xi * (margin - self.safety) / (self.influence - self.safety)
         return Constraint(G, h, ("damper:singularity",))
 
 

@@ -43,7 +43,7 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.linalg.lapack import dposv as _dposv
 
-from ..backends import Backend, BackendResult, make_backend
+from ..backends import Backend, make_backend
 from ..config import Config
 from ..constraints import Constraint, JointLimits, SingularityDamper, VelocityDamper
 from ..criteria import Preference, PreferredVelocity
@@ -94,7 +94,6 @@ class QPResolver(Resolver):
         self.solver_name = self.backend.name
         self.slack_weight = config.qp.slack_weight
         self.max_change = config.qp.max_qdot_change or None
-        self._was_relaxed = False
         self._last_q: np.ndarray | None = None
         self._tick_reach = 2.0 * self.dt * robot.v_max + 1e-12
         self.shortcut = config.qp.shortcut
@@ -183,37 +182,28 @@ class QPResolver(Resolver):
 
     def reset(self) -> None:
         super().reset()
-        self._was_relaxed = False
         self._last_q = None
+
+    def rate_bounds(self, problem: QPProblem, last: np.ndarray | None) -> QPProblem:
+        """``problem`` with q̇ kept within ``qp.max_qdot_change`` of the last step's q̇
+        (a bounded change per tick), or ``problem`` itself without a last step or when
+        the box would leave no q̇ within the bounds."""
+        if last is None or self.max_change is None:
+            return problem
+        lb = np.maximum(problem.lb, last - self.max_change)
+        ub = np.minimum(problem.ub, last + self.max_change)
+        return problem._replace(lb=lb, ub=ub) if np.all(lb <= ub) else problem
 
     def _solve(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray, preference: Preference,
                proximities: tuple[Proximity, ...], witnesses: tuple[Witnesses, ...]) -> StepResult:
-        # the per-tick bound is about one motion: only when q moved at most two ticks'
-        # worth of speed limit since the last step (else: unrelated postures, no bound)
+        # The per-tick bound is about one motion: only when q moved at most two ticks'
+        # worth of speed limit since the last step (else: unrelated postures, no bound).
         prev, self._last_q = self._last_q, q.copy()
-        if prev is None or not np.all(np.abs(q - prev) <= self._tick_reach):
-            self._last_qdot = None
-        out = self._solve_tick(q, twist, jac, preference, proximities, witnesses)
         last = self._last_qdot
-        if (self._was_relaxed and not out.relaxed and not out.damped and last is not None
-                and self.max_change is not None and float(np.max(np.abs(out.qdot - last))) > self.max_change):
-            # leaving relaxation: the hard optimum can lie far from the relaxed q̇ (the
-            # handle lagged); approach it within the per-tick bound, as a relaxed tick
-            problem = self.last_problem
-            soft = relax(problem, self.slack_weight)
-            res = self._solve_relaxed(soft)
-            if res.found and soft.residuals(res.x).ok(ACCEPT_TOL):
-                r = soft.residuals(res.x)
-                out = StepResult(res.x, preference, proximities, float(np.abs(jac @ res.x - twist).max()),
-                                 relaxed=True, status="relaxed (rate bound)",
-                                 solve_time_s=out.solve_time_s + res.solve_time_s,
-                                 constraint_violation=max(r.inequality, r.bounds))
-        self._was_relaxed = out.relaxed
-        return out
-
-    def _solve_tick(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray, preference: Preference,
-                    proximities: tuple[Proximity, ...], witnesses: tuple[Witnesses, ...]) -> StepResult:
-        problem = self.build(q, twist, jac, preference, witnesses)
+        if prev is None or not np.all(np.abs(q - prev) <= self._tick_reach):
+            last = None
+        full = self.build(q, twist, jac, preference, witnesses)
+        problem = self.rate_bounds(full, last)
         self.last_problem = problem
         qdot0 = -problem.q / self.weights
         qdot, lam = self.projector(jac, twist, qdot0)  # gp's q̇: the task-only optimum
@@ -250,35 +240,25 @@ class QPResolver(Resolver):
             if r.inequality <= 0.0 and r.bounds <= 0.0:  # no active row: the DLS q̇ itself
                 return StepResult(qdot, preference, proximities, float(np.abs(jac @ qdot - twist).max()),
                                   True, lam, False, False, "damped", 0.0, max(r.inequality, r.bounds))
-        res = self._solve_relaxed(soft)
-        solve_time += res.solve_time_s
-        if res.found:
-            r = soft.residuals(res.x)
-            if r.ok(ACCEPT_TOL):
-                status = f"damped ({res.status})" if damped else f"relaxed ({first_status})"
-                return StepResult(res.x, preference, proximities, float(np.abs(jac @ res.x - twist).max()),
-                                  damped, lam if damped else 0.0, not damped, False, status, solve_time,
-                                  max(r.inequality, r.bounds))
-        qdot = self.safe_velocity(problem, qdot)
-        r = problem.residuals(qdot)
+        # with the per-tick bound, then without it: dampers and limits come first
+        for attempt in (soft, relax(full, rho)) if problem is not full else (soft,):
+            res = self.relaxed_backend.solve(attempt)
+            solve_time += res.solve_time_s
+            if res.found:
+                r = attempt.residuals(res.x)
+                if r.ok(ACCEPT_TOL):
+                    status = f"damped ({res.status})" if damped else f"relaxed ({first_status})"
+                    if attempt is not soft:
+                        status += ", per-tick bound dropped"
+                    return StepResult(res.x, preference, proximities, float(np.abs(jac @ res.x - twist).max()),
+                                      damped, lam if damped else 0.0, not damped, False, status, solve_time,
+                                      max(r.inequality, r.bounds))
+        qdot = self.safe_velocity(full, qdot)
+        r = full.residuals(qdot)
         return StepResult(qdot, preference, proximities, r.equality,
                           damped=damped, damping=lam if damped and math.isfinite(lam) else 0.0, relaxed=True,
                           fallback=True, status=f"fallback ({first_status}; relaxed: {res.status})",
                           solve_time_s=solve_time, constraint_violation=max(r.inequality, r.bounds))
-
-    def _solve_relaxed(self, soft: QPProblem) -> BackendResult:
-        """The soft-task problem with q̇ kept within ``qp.max_qdot_change`` of the last
-        step's q̇ (its optimum can swing where the hard one is infeasible); without
-        that box if it makes the problem infeasible (dampers and limits come first)."""
-        last, step = self._last_qdot, self.max_change
-        if last is not None and step is not None:
-            lb = np.maximum(soft.lb, last - step)
-            ub = np.minimum(soft.ub, last + step)
-            if np.all(lb <= ub):
-                res = self.relaxed_backend.solve(soft._replace(lb=lb, ub=ub))
-                if res.found and soft.residuals(res.x).ok(ACCEPT_TOL):
-                    return res
-        return self.relaxed_backend.solve(soft)
 
     @staticmethod
     def safe_velocity(problem: QPProblem, candidate: np.ndarray) -> np.ndarray:
