@@ -125,8 +125,9 @@ CHANGE_BINS = np.concatenate(([0.0], np.logspace(-9, 2, 201)))
 
 def _coal_min_clearance(checker: Any, log: dict[str, np.ndarray], influence: float) -> float:
     """Coal's smallest clearance over a run: every tick whose model distance is within
-    d_inf, and every 10th tick (elsewhere the closed form and coal agree to 1e-6 m)."""
-    near = log["distance"].min(axis=1) < influence
+    d_inf + 0.1 m (the point model reads up to ~0.08 m more than the clearance), and every
+    10th tick (elsewhere the closed form and coal agree to 1e-6 m)."""
+    near = log["distance"].min(axis=1) < influence + 0.1
     near[::10] = True
     return float(min(min(checker.distances(q)) for q in log["q"][near]))
 
@@ -139,7 +140,7 @@ def _run_case(args: tuple[Scenario, np.ndarray, Sequence[tuple[str, str | None]]
     scenario, q0, variants, config_dict = args
     robot = v7.Vishard7()
     config = v7.Config.from_dict(config_dict)
-    checker = CoalClearance(robot) if config.geometry.model == "clearance" else None
+    checker = CoalClearance(robot)  # the bodies' real clearance, whatever the model
 
     def run(kind: str, solver: str | None) -> dict[str, Any]:
         try:
@@ -155,8 +156,7 @@ def _run_case(args: tuple[Scenario, np.ndarray, Sequence[tuple[str, str | None]]
         summary["exception"] = None
         change = np.abs(np.diff(res.log["qdot"], axis=0)).max(axis=1)
         summary["qdot_change_histogram"] = np.histogram(change, CHANGE_BINS)[0].tolist()
-        summary["min_clearance_coal"] = (_coal_min_clearance(checker, res.log, config.damper.influence)
-                                         if checker is not None else None)
+        summary["min_clearance_coal"] = _coal_min_clearance(checker, res.log, config.damper.influence)
         return summary
 
     screen = run(*SCREEN_VARIANT)
@@ -398,6 +398,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=7, help="seed of the sweep (default 7)")
     parser.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1),
                         help="worker processes for the sweep and gain study (default: 2)")
+    parser.add_argument("--sweep-resolvers", nargs="+", choices=("gp-sa", "gp", "qp"), default=["gp-sa", "gp", "qp"],
+                        help="resolvers of the sweep (default: all three; gp-sa screens the cases in any case)")
     parser.add_argument("--config", help="TOML config (default: the library's defaults)")
     parser.add_argument("--out", default=str(common.RESULTS), help="results folder")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -424,7 +426,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(markdown_table([r.summary for r in results]))
 
     if "sweep" in args.parts:
-        runs = run_sweep(args.seed, args.runs, config, jobs=args.jobs, progress=progress)
+        chosen = tuple(v for v in SWEEP_VARIANTS if v[0] in args.sweep_resolvers or v == SCREEN_VARIANT)
+        runs = run_sweep(args.seed, args.runs, config, variants=chosen, jobs=args.jobs, progress=progress)
         stats = sweep_statistics(runs, safety)
         common.write_json(out / "sweep.json", {"environment": env, "seed": args.seed, "runs": args.runs,
                                                "safety": safety, "statistics": stats, "summaries": runs})

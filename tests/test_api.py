@@ -35,3 +35,29 @@ def test_python_dash_m_runs():
     proc = subprocess.run([sys.executable, "-m", "vishard7_qp", "scenarios"], capture_output=True, text=True,
                           check=True)
     assert "man_machine_yaw" in proc.stdout and "machine_machine_translation" in proc.stdout
+
+
+def test_readme_snippet_runs_as_written():
+    """The README's first Python block, executed as a user would paste it."""
+    import re
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    code = re.search(r"```python\n(.*?)```", readme, re.S).group(1)
+    namespace: dict = {}
+    exec(compile(code, "README.md", "exec"), namespace)
+    assert namespace["result"].summary["ticks"] == 4000
+    assert namespace["out"].qdot.shape == (7,)
+
+
+def test_docs_refer_only_to_files_in_the_repository():
+    import re
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    for doc in [root / "README.md", *sorted((root / "docs").glob("*.md"))]:
+        text = doc.read_text()
+        assert "../shared" not in text and "SPEC.md" not in text, doc
+        for target in re.findall(r"\]\(([^)#]+)\)", text):
+            if not target.startswith("http"):
+                assert (doc.parent / target).exists(), f"{doc.name} links to missing {target}"
