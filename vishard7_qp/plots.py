@@ -76,7 +76,7 @@ def plot_criteria(result: SimulationResult, path: str | Path, dist_min: float = 
     ax.axhline(dist_max, color="g", ls=":", label="d_M")
     ax.set_ylabel("distance [m]")
     ax.set_xlabel("t [s]")
-    ax.set_ylim(bottom=0.0)
+    ax.set_ylim(bottom=min(0.0, float(np.nanmin(lg["distance"])) - 0.01))  # penetration shows below 0
     ax.legend(fontsize=7)
     for a in axes:
         a.grid(alpha=0.3)
@@ -134,7 +134,9 @@ def plot_distances(results: Sequence[SimulationResult], pair: str, path: str | P
     ax.axhline(dist_min, color="r", ls=":", label="d_m")
     if safety != dist_min:
         ax.axhline(safety, color="m", ls=":", label="d_s")
-    ax.set_ylim(bottom=0.0)
+    lowest = min(float(np.nanmin(r.log["distance"][:, r.pair_names.index(pair)])) for r in results)
+    ax.set_ylim(bottom=min(0.0, lowest - 0.01))  # a penetration (clearance model) shows below 0
+    ax.axhline(0.0, color="k", lw=0.8)
     ax.set_xlabel("t [s]")
     ax.set_ylabel(f"distance {pair} [m]")
     ax.set_title(results[0].scenario)
