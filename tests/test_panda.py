@@ -76,3 +76,21 @@ def test_qp_damper_keeps_the_distance_while_the_hand_tracks():
 def test_gp_with_the_same_gain_goes_below_the_safety_distance():
     # documents why the damper matters on this arm too
     assert _run("gp").log["distance"].min() < SAFETY
+
+
+def test_pairs_added_after_the_resolver_are_computed():
+    """A resolver computes on its own fork of the robot, made when the resolver is:
+    distance pairs added to the robot afterwards must still work there."""
+    import vishard7_qp as v7
+    from vishard7_qp.coal_pair import CoalDistancePair, add_sphere_obstacle
+    from vishard7_qp.panda import PANDA_READY, load_panda
+
+    robot = load_panda()
+    pairs: list = []
+    resolver = v7.make_resolver(robot, kind="qp", pairs=pairs)
+    add_sphere_obstacle(robot, "sphere", (0.05, 0.20, 0.80), 0.05)
+    pairs.append(CoalDistancePair("link5", robot, "panda_link5_0", "sphere"))
+    resolver.pairs = tuple(pairs)
+    out = resolver.step(PANDA_READY, np.zeros(6))
+    robot.update(PANDA_READY)
+    assert out.distances[0] == pytest.approx(pairs[0].compute(robot).distance, abs=1e-9)

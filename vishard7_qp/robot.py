@@ -135,8 +135,14 @@ class Robot:
         """
         pin.computeJointJacobians(self.model, self.data, q)
         pin.updateFramePlacements(self.model, self.data)
-        if self.geometry_model is not None:
-            pin.updateGeometryPlacements(self.model, self.data, self.geometry_model, self.geometry_data)
+        gm = self.geometry_model
+        if gm is not None:
+            gd = self.geometry_data
+            if gd is None or len(gd.oMg) != gm.ngeoms or len(gd.distanceResults) != len(gm.collisionPairs):
+                # geometries or pairs were added since the data was made (e.g. after a
+                # resolver forked this robot): pinocchio would index past its arrays
+                self.geometry_data = gd = gm.createData()
+            pin.updateGeometryPlacements(self.model, self.data, gm, gd)
         self._q = q
         self.revision += 1
 
