@@ -76,10 +76,8 @@ def test_witness_rows_match_finite_differences(robot, rng, name):
         _, w0 = pair.evaluate(robot)
         for i in np.flatnonzero(np.isfinite(w.distance) & (w.distance > 1e-3)):
             rate = (w1.distance[i] - w0.distance[i]) / (2 * eps)
-            if abs(rate - w.rate_row[i] @ qdot) > 1e-5:  # a witness switching feature (rare)
-                assert abs(w1.distance[i] - w0.distance[i]) < 0.0 or np.isinf(w1.distance[i] + w0.distance[i])
-            else:
-                checked += 1
+            assert rate == pytest.approx(w.rate_row[i] @ qdot, abs=1e-5), (name, i)
+            checked += 1
 
 
 @pytest.fixture(scope="module")

@@ -32,6 +32,7 @@ feature switches (a face of link 4 turning parallel to a face of the column).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,7 +41,8 @@ from .errors import ConfigError, ModelError
 from .proximity import ARM_MIN_LENGTH, DistancePair, Proximity, Witnesses, arm_direction
 from .robot import Robot
 
-__all__ = ["ClearanceShapes", "ColumnClearancePair", "ArmClearancePair", "CoalClearance", "shapes_from_geometry"]
+__all__ = ["ClearanceShapes", "ColumnClearancePair", "ArmClearancePair", "CoalClearance", "arm_axis",
+           "shapes_from_geometry"]
 
 #: A feature whose two witness points are closer than this [m] has no direction of its
 #: own; the pair's fallback normal is used.
@@ -174,6 +176,15 @@ def _segments_apart(ax: float, ay: float, bx: float, by: float, cx: float, cy: f
     return not crosses
 
 
+def arm_axis(hand_x: float, hand_y: float, shoulder: tuple[float, float],
+             shapes: ClearanceShapes) -> tuple[float, float, float, float, float]:
+    """(e_x, e_y, r, a, b): the unit vector from the hand to the shoulder, their
+    distance r, and where the forearm capsule's axis starts and ends, a and b metres
+    from the hand along e (clipped at the shoulder)."""
+    ex, ey, r = arm_direction(hand_x, hand_y, *shoulder)
+    return ex, ey, r, min(shapes.arm_start, r), min(shapes.arm_end, r)
+
+
 def _overlapping(features: list[tuple[float, ...]]) -> list[tuple[float, ...]]:
     """The features of bodies that overlap: a vertex's distance to the other body says
     nothing then (link 4 crossing the column has corners on both sides, whose rows
@@ -209,13 +220,14 @@ class _Link4Pair(DistancePair):
         be = -w if be < -w else (w if be > w else be)
         return x4 + al * ux - be * uy, y4 + al * uy + be * ux
 
-    def _pack(self, features: list[tuple[float, ...]],
-              obstacle: list[tuple[float, float]] | None = None) -> tuple[Proximity, Witnesses]:
+    def _pack(self, features: list[tuple[float, ...]], obstacle: list[tuple[float, float]] | None = None,
+              obstacle_jacobian: Callable[[int], np.ndarray] | None = None) -> tuple[Proximity, Witnesses]:
         """Proximity of the closest feature and the Witnesses of all of them.
 
         ``features``: (d, p_x, p_y, o_x, o_y, n_x, n_y) each, p on link 4, o on the
         obstacle, n from o to p. ``obstacle``: per feature, the vector m with
-        nᵀ J_o = mᵀ J_P5 (the obstacle point moves with the handle), or None (fixed).
+        nᵀ J_o = mᵀ J_P5 (the obstacle point moves with the handle), or None (fixed);
+        ``obstacle_jacobian(i)``: then the 2 x 7 J_o of feature i.
         """
         seg = self.segment
         x4, y4 = seg.a  # type: ignore[attr-defined]
@@ -237,17 +249,12 @@ class _Link4Pair(DistancePair):
         d, px, py, ox, oy, nx, ny = features[i]
         ux, uy = seg.u  # type: ignore[attr-defined]
         s = ((px - x4) * ux + (py - y4) * uy) / self.shapes.link_length
-        jac_o = None
-        if obstacle is not None:  # J_o = M J_P5 with M from m = Mᵀ n: rebuilt from (k, e)
-            jac_o = self._obstacle_jacobian(i)
+        jac_o = None if obstacle_jacobian is None else obstacle_jacobian(i)
         prox = Proximity(self.name, d, np.array((px, py)), np.array((ox, oy)), np.array((nx, ny)), s,
                          seg.body_jacobian((px, py)), jac_o)  # type: ignore[attr-defined]
         link_row = np.array(link)
         return prox, Witnesses(np.array([f[0] for f in features]), link_row,
                                link_row if obstacle is None else np.array(rate))
-
-    def _obstacle_jacobian(self, i: int) -> np.ndarray:  # pragma: no cover - overridden
-        raise NotImplementedError
 
     def compute(self, robot: Robot) -> Proximity:
         return self.evaluate(robot)[0]
@@ -320,20 +327,11 @@ class ArmClearancePair(_Link4Pair):
         super().__init__(name, segment, shapes)
         self.shoulder = (float(shoulder[0]), float(shoulder[1]))
 
-    def arm_axis(self, hand: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float, float]:
-        """(A, B, e, r, a, b): the capsule's axis from A to B, a and b [m] from the hand
-        (clipped at the shoulder, r away), e the unit vector hand → shoulder."""
-        ex, ey, r = arm_direction(float(hand[0]), float(hand[1]), *self.shoulder)
-        e = np.array((ex, ey))
-        a, b = min(self.shapes.arm_start, r), min(self.shapes.arm_end, r)
-        return hand + a * e, hand + b * e, e, r, a, b
-
     def evaluate(self, robot: Robot) -> tuple[Proximity, Witnesses]:
         sh = self.shapes
         x4, y4, ux, uy, verts = self._frame(robot)
         x5, y5 = x4 + sh.link_length * ux, y4 + sh.link_length * uy
-        ex, ey, r = arm_direction(x5, y5, *self.shoulder)
-        a, b = min(sh.arm_start, r), min(sh.arm_end, r)
+        ex, ey, r, a, b = arm_axis(x5, y5, self.shoulder, sh)
         sx, sy, tx, ty = x5 + a * ex, y5 + a * ey, x5 + b * ex, y5 + b * ey  # axis start S, end T
         ra, rc = sh.arm_radius, sh.disc_radius
         # the normal of a degenerate feature: from the capsule's middle towards link 4
@@ -373,7 +371,6 @@ class ArmClearancePair(_Link4Pair):
             features.append((-depth - ra, x, y, x + depth * nx, y + depth * ny, nx, ny))
             along.append(a + t * (b - a))
         # nᵀ dX/dP_EE = mᵀ with m = (1 − k) n + k (e·n) e, k = u / r; m = 0 at the shoulder
-        self._arm = (ex, ey, r, along)
         obstacle = []
         for (_, _, _, _, _, nx, ny), u in zip(features, along):
             if u >= r - ARM_MIN_LENGTH:
@@ -382,16 +379,16 @@ class ArmClearancePair(_Link4Pair):
                 k = u / r
                 en = k * (ex * nx + ey * ny)
                 obstacle.append(((1.0 - k) * nx + en * ex, (1.0 - k) * ny + en * ey))
-        return self._pack(features, obstacle)
 
-    def _obstacle_jacobian(self, i: int) -> np.ndarray:
-        """2 x 7 Jacobian of feature i's point on the arm (zero at the shoulder)."""
-        ex, ey, r, along = self._arm
-        if along[i] >= r - ARM_MIN_LENGTH:
-            return np.zeros((2, 7))
-        k = along[i] / r
-        dxdh = np.array(((1.0 - k + k * ex * ex, k * ex * ey), (k * ex * ey, 1.0 - k + k * ey * ey)))
-        return dxdh @ self.segment.body_jacobian(self.segment.b)  # type: ignore[attr-defined]
+        def obstacle_jacobian(i: int) -> np.ndarray:
+            """2 x 7 Jacobian of feature i's point on the arm (zero at the shoulder)."""
+            if along[i] >= r - ARM_MIN_LENGTH:
+                return np.zeros((2, 7))
+            k = along[i] / r
+            dxdh = np.array(((1.0 - k + k * ex * ex, k * ex * ey), (k * ex * ey, 1.0 - k + k * ey * ey)))
+            return dxdh @ self.segment.body_jacobian(self.segment.b)  # type: ignore[attr-defined]
+
+        return self._pack(features, obstacle, obstacle_jacobian)
 
 
 class CoalClearance:
@@ -422,7 +419,7 @@ class CoalClearance:
         objs = list(self.geometry.geometryObjects)
         self._column = next(i for i, g in enumerate(objs) if g.parentJoint == 0)
         self._link4 = [i for i, g in enumerate(objs) if g.parentJoint == joint4]
-        self._shoulder = np.array(robot.geometry.shoulder)  # type: ignore[attr-defined]
+        self._shoulder = robot.geometry.shoulder  # type: ignore[attr-defined]
 
     def _distance(self, shape_a: object, pose_a: object, shape_b: object, pose_b: object) -> float:
         coal = self._coal
@@ -438,8 +435,7 @@ class CoalClearance:
                       for i in self._link4)
         box = poses[self._link4[0]]
         hand = self.data.oMf[self.model.getFrameId("handle")].translation[:2]
-        ex, ey, r = arm_direction(float(hand[0]), float(hand[1]), *self._shoulder)
-        a, b = min(self.shapes.arm_start, r), min(self.shapes.arm_end, r)
+        ex, ey, r, a, b = arm_axis(float(hand[0]), float(hand[1]), self._shoulder, self.shapes)
         centre = hand + 0.5 * (a + b) * np.array((ex, ey))
         # coal's capsule lies along its local z: map z to (e, 0)
         axis = np.array((ex, ey, 0.0))

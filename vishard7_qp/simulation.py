@@ -9,6 +9,7 @@ keys of SPEC.md section 6.
 from __future__ import annotations
 
 import csv
+import functools
 import json
 import math
 import time
@@ -38,8 +39,10 @@ SUMMARY_KEYS = (
 )
 
 
+@functools.cache
 def library_versions() -> dict[str, str]:
-    """Versions of this package and of the libraries that shape its numbers."""
+    """Versions of this package and of the libraries that shape its numbers (looked up
+    once per process, on the first summary)."""
     import importlib.metadata as md
 
     out = {}
@@ -103,9 +106,6 @@ class SimulationResult:
                 writer.writerow([f"{x:.9g}" for x in row])
 
 
-_VERSIONS = library_versions()
-
-
 def _summarize(result: SimulationResult, robot: Robot, config: Config) -> dict[str, Any]:
     safety = config.damper.safety
     lg = result.log
@@ -155,7 +155,7 @@ def _summarize(result: SimulationResult, robot: Robot, config: Config) -> dict[s
         s["singularity_crossings"] = int((np.diff(np.sign(x)) != 0).sum()
                                          + (np.diff(np.sign(x - math.pi)) != 0).sum())
     s["config"] = config.to_dict()
-    s["versions"] = _VERSIONS
+    s["versions"] = library_versions()
     return s
 
 

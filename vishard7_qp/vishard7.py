@@ -14,8 +14,9 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .errors import InputError, UnknownNameError
 from .clearance import ArmClearancePair, ClearanceShapes, ColumnClearancePair, shapes_from_geometry
+from .config import GEOMETRY_MODELS
+from .errors import InputError, UnknownNameError
 from .proximity import DistancePair, OperatorArmPair, PlanarSegment, PointObstaclePair, Segment
 from .robot import Robot, check_vector
 
@@ -164,7 +165,7 @@ class Vishard7(Robot):
     #: Names of the two distance pairs, in the order of :meth:`distance_pairs`.
     PAIR_NAMES = ("machine", "human")
     #: Geometry models of :meth:`distance_pairs`.
-    GEOMETRY_MODELS = ("clearance", "paper")
+    GEOMETRY_MODELS = GEOMETRY_MODELS
 
     def __init__(self, urdf: str | Path | None = None) -> None:
         path = Path(urdf) if urdf is not None else urdf_path()

@@ -202,10 +202,11 @@ class QPResolver(Resolver):
         last = self._last_qdot
         if prev is None or not np.all(np.abs(q - prev) <= self._tick_reach):
             last = None
-        full = self.build(q, twist, jac, preference, witnesses)
+        qdot0 = self.preferred_velocity(q, preference)
+        full = build_qp(self.weights, qdot0, jac, twist, self.inequalities(q, witnesses), self.limits.bounds(q),
+                        self._P)  # = self.build(...), q̇₀ kept
         problem = self.rate_bounds(full, last)
         self.last_problem = problem
-        qdot0 = -problem.q / self.weights
         qdot, lam = self.projector(jac, twist, qdot0)  # gp's q̇: the task-only optimum
         damped = lam != 0.0
         solve_time = 0.0
