@@ -1,27 +1,33 @@
-"""The cost of one tick: every resolver and QP backend, the floor under them, pink
-on the same robot, and a 60 s real-time check.
+"""The cost of one tick: every resolver and QP backend, on the paper's scenarios and on
+a hard random sweep, against pink, with a 60 s real-time check and the start-up cost.
 
     python benchmarks/bench_tick.py                       # defaults below
-    python benchmarks/bench_tick.py --scenario man_machine_yaw --realtime 10
+    python benchmarks/bench_tick.py --scenario man_machine_yaw --realtime 10 --sweep-runs 5
 
 Writes ``benchmarks/results/tick.json`` and ``tick.md`` (``--out``). Times in µs,
 measured with ``time.perf_counter`` around one ``resolver.step`` (kinematics, distances,
 criteria, resolution) inside the closed-loop simulation, after a warm-up run of the same
 scenario. Garbage collection stays on, as in a real loop.
 
-* ``gp-sa``, ``gp``; ``qp`` with every backend with the shortcut off (so the backend is
-  called every tick and its cost is visible), and ``qp (production)`` — ProxSuite with
-  the shortcut on, the library's default.
+* ``gp-sa``, ``gp``; ``qp (nullspace)``, the library's default (the structural solve
+  on every tick it settles; relaxed ticks go to DAQP); and ``qp`` with every general
+  backend called on every tick's QP, so its own cost is visible (``backend``).
+* The hard sweep: the first ``--sweep-runs`` cases of ``bench_compare.py``'s random
+  sweep (starts near limits, outside a limit, near the wrist singularity, motions into
+  the obstacles), median, p99, p99.9 and max over all ticks, and over relaxed ticks
+  alone.
 * The floor: pinocchio's kinematics alone (``robot.update`` + ``robot.jacobian`` on the
-  same postures), and the wall time of the QP backend call, so the cost of our Python
-  around them is visible as a ratio.
+  same postures).
 * pink (``pip install ".[bench]"``): ``solve_ik`` with the handle frame task as an
   equality constraint plus ``ConfigurationLimit`` and ``VelocityLimit``, on the
-  postures and twists of our qp run, each backend pink can use; and our ``qp`` on the
-  same reduced problem (no criteria, no dampers) for a like-for-like ratio.
-* Every timed q̇ is checked against a reference: gradient projection against an
-  independent ``numpy.linalg.pinv`` solution, each QP backend against a fresh
-  resolver with another exact backend (quadprog, or daqp for quadprog itself).
+  postures and twists of our qp runs (scenario and sweep), each backend pink can use;
+  and our ``qp`` on the same reduced problem (no criteria, no dampers).
+* Start-up: import, resolver construction (numba's compiled kernels loaded from their
+  cache, or compiled when the cache is empty) and the first tick, in a fresh process.
+* Every timed q̇ is checked against an independent solve: gradient projection against
+  ``numpy.linalg.pinv``; each QP variant is replayed on the same states by a fresh
+  resolver of the same kind (same q̇: deterministic) whose ``last_problem`` is solved
+  by quadprog (daqp for quadprog itself), every 10th tick.
 """
 
 from __future__ import annotations
@@ -56,25 +62,24 @@ def percentiles(us: np.ndarray) -> dict[str, float]:
             "p99": float(np.percentile(us, 99)), "max": float(us.max()), "ticks": int(us.size)}
 
 
-def make(robot: v7.Vishard7, config: v7.Config, kind: str, solver: str | None, shortcut: bool) -> v7.Resolver:
-    cfg = config.with_overrides(qp={"shortcut": shortcut}) if kind == "qp" else config
-    return v7.make_resolver(robot, cfg, kind=kind, solver=solver)
+def make(robot: v7.Vishard7, config: v7.Config, kind: str, solver: str | None) -> v7.Resolver:
+    return v7.make_resolver(robot, config, kind=kind, solver=solver)
 
 
 def timed_runs(robot: v7.Vishard7, config: v7.Config, scenario,
-               variants: Sequence[tuple[str, str | None, bool, str]],
+               variants: Sequence[tuple[str, str | None, str]],
                repeats: int) -> list[tuple[SimulationResult, np.ndarray]]:
     """Per variant: its last closed-loop run of ``scenario`` and the tick times [µs] of
     all ``repeats`` runs. A warm-up run of each variant comes first; then the variants
     run in turn, ``repeats`` rounds (fresh resolver each run), so a slow spell of the
     machine spreads over all variants instead of landing on one."""
-    for kind, solver, shortcut, _ in variants:
-        v7.simulate(robot, make(robot, config, kind, solver, shortcut), scenario, config=config)
+    for kind, solver, _ in variants:
+        v7.simulate(robot, make(robot, config, kind, solver), scenario, config=config)
     last: list[SimulationResult | None] = [None] * len(variants)
     ticks: list[list[np.ndarray]] = [[] for _ in variants]
     for _ in range(repeats):
-        for i, (kind, solver, shortcut, _label) in enumerate(variants):
-            last[i] = v7.simulate(robot, make(robot, config, kind, solver, shortcut), scenario, config=config)
+        for i, (kind, solver, _label) in enumerate(variants):
+            last[i] = v7.simulate(robot, make(robot, config, kind, solver), scenario, config=config)
             ticks[i].append(last[i].log["tick_us"])
     return [(r, np.concatenate(t)) for r, t in zip(last, ticks)]
 
@@ -97,21 +102,31 @@ def reference_gp(robot: v7.Vishard7, result: SimulationResult, ticks: Sequence[i
     return worst
 
 
-def reference_qp(robot: v7.Vishard7, config: v7.Config, result: SimulationResult, solver: str,
-                 ticks: Sequence[int]) -> float:
-    """Largest |q̇ − q̇_ref|∞ against a fresh QP resolver with another exact backend,
-    on the same postures and twists (ticks relaxed in either are skipped)."""
+def reference_qp(robot: v7.Vishard7, config: v7.Config, results: Sequence[SimulationResult], solver: str,
+                 every: int = 10, q0s: Sequence[np.ndarray | None] | None = None) -> float:
+    """Largest |q̇ − q̇_ref|∞ of the logged q̇ of ``results`` (runs of a qp resolver with
+    ``solver``): each run is replayed in order by a fresh resolver of the same kind, and
+    on every ``every``-th tick that is not relaxed its ``last_problem`` is solved by an
+    independent exact backend (quadprog; daqp for quadprog itself). The replay must
+    give the logged q̇ (the resolver is deterministic) and the reference the same."""
+    from vishard7_qp.backends import make_backend
+
     names = available_solvers()
-    ref_solver = "quadprog" if solver != "quadprog" and "quadprog" in names else "daqp"
-    reference = make(robot, config, "qp", ref_solver, shortcut=False)
-    lg = result.log
+    ref_name = "quadprog" if solver != "quadprog" and "quadprog" in names else "daqp"
+    reference = make_backend(ref_name, config.qp)
     worst = 0.0
-    for k in ticks:
-        if lg["relaxed"][k]:
-            continue
-        out = reference.step(lg["q"][k], lg["twist"][k])
-        if not out.relaxed:
-            worst = max(worst, float(np.abs(out.qdot - lg["qdot"][k]).max()))
+    for result in results:
+        resolver = make(robot, config, "qp", solver)
+        lg = result.log
+        for k in range(lg["t"].size):
+            out = resolver.step(lg["q"][k], lg["twist"][k])
+            if k % every or lg["relaxed"][k] or out.relaxed:
+                continue
+            ref = reference.solve(resolver.last_problem)
+            if not ref.found:
+                return math.inf
+            worst = max(worst, float(np.abs(ref.x - lg["qdot"][k]).max()),
+                        float(np.abs(out.qdot - lg["qdot"][k]).max()))
     return worst
 
 
@@ -125,23 +140,6 @@ def kinematics_floor(robot: v7.Vishard7, qs: np.ndarray) -> np.ndarray:
         robot.jacobian()
         out[k] = (clock() - t0) * 1e6
     return out
-
-
-def proxsuite_own_times(robot: v7.Vishard7, config: v7.Config, qs: np.ndarray,
-                        twists: np.ndarray) -> dict[str, Any]:
-    """ProxSuite's own reported ``run_time`` (setup + solve, its C++ timers) [µs] for the
-    QP of each (q, twist), shortcut off, warm-started as in the resolver."""
-    resolver = make(robot, config, "qp", "proxsuite", shortcut=False)
-    backend = resolver.backend
-    out = []
-    for q, w in zip(qs, twists):
-        for qp in backend._solvers.values():  # objects made by the backend: turn its timers on
-            qp.settings.compute_timings = True
-        resolver.step(q, w)
-        qp = backend._solvers.get((robot.nv, 6, resolver.last_problem.G.shape[0]))
-        if qp is not None and qp.settings.compute_timings:
-            out.append(qp.results.info.run_time)
-    return percentiles(np.asarray(out))
 
 
 def pink_solvers() -> list[str]:
@@ -209,63 +207,155 @@ def realtime_check(robot: v7.Vishard7, config: v7.Config, kind: str, solver: str
             "median_us": float(np.median(us))}
 
 
+def hard_sweep(robot: v7.Vishard7, config: v7.Config, runs: int, seed: int) -> list[tuple[Any, np.ndarray]]:
+    """The first ``runs`` relevant cases of bench_compare's random sweep (gp-sa comes
+    within d_inf there): (scenario, start posture) each."""
+    import bench_compare
+
+    cases = []
+    screen = config.damper.influence
+    for scenario, q0 in bench_compare.candidates(seed, robot):
+        res = v7.simulate(robot, make(robot, config, "gp-sa", None), scenario, config=config, q0=q0)
+        if res.log["distance"].min() < screen:
+            cases.append((scenario, q0))
+        if len(cases) == runs:
+            return cases
+    raise AssertionError("unreachable")  # pragma: no cover - candidates() is endless
+
+
+def time_sweep(robot: v7.Vishard7, config: v7.Config, cases: Sequence[tuple[Any, np.ndarray]],
+               variants: Sequence[tuple[str, str | None, str]]) -> list[dict[str, Any]]:
+    """Every variant on every case (variants in turn per case): tick percentiles over all
+    ticks and over relaxed ticks alone, with the runs kept for verification."""
+    out = []
+    times: list[list[np.ndarray]] = [[] for _ in variants]
+    relaxed: list[list[np.ndarray]] = [[] for _ in variants]
+    results: list[list[SimulationResult]] = [[] for _ in variants]
+    for scenario, q0 in cases:
+        for i, (kind, solver, _) in enumerate(variants):
+            res = v7.simulate(robot, make(robot, config, kind, solver), scenario, config=config, q0=q0)
+            times[i].append(res.log["tick_us"])
+            relaxed[i].append(res.log["relaxed"])
+            results[i].append(res)
+    for i, (kind, solver, label) in enumerate(variants):
+        us = np.concatenate(times[i])
+        rel = np.concatenate(relaxed[i])
+        row = {"variant": label, "resolver": kind, "solver": solver or "none", **percentiles(us),
+               "p999": float(np.percentile(us, 99.9)), "over_budget": int((us > BUDGET_US).sum()),
+               "relaxed_ticks": int(rel.sum()),
+               "relaxed": {**percentiles(us[rel]), "p999": float(np.percentile(us[rel], 99.9))} if rel.any() else None}
+        out.append((row, results[i]))
+    return out
+
+
+def startup(cold: bool) -> dict[str, float]:
+    """Import, resolver construction and first tick in a fresh process [s]; ``cold``:
+    numba's cache in an empty folder (the kernels are compiled)."""
+    import json
+    import os
+    import subprocess
+    import tempfile
+
+    code = (
+        "import time, json\n"
+        "t0 = time.perf_counter()\n"
+        "import numpy as np, vishard7_qp as v7\n"
+        "t1 = time.perf_counter()\n"
+        "robot = v7.Vishard7()\n"
+        "r = v7.make_resolver(robot, kind='qp')\n"
+        "t2 = time.perf_counter()\n"
+        "r.step(robot.posture_from_handle((0.3, 0.1), -1.2), np.zeros(6))\n"
+        "t3 = time.perf_counter()\n"
+        "print(json.dumps({'import_s': t1 - t0, 'construct_s': t2 - t1, 'first_tick_s': t3 - t2, "
+        "'warm_up_s': r.warm_up_s}))\n")
+    env = dict(os.environ)
+    with tempfile.TemporaryDirectory() as tmp:
+        if cold:
+            env["NUMBA_CACHE_DIR"] = tmp
+        done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def bare_qp_times(robot: v7.Vishard7, config: v7.Config, qs: np.ndarray, twists: np.ndarray,
+                  solver: str) -> dict[str, Any]:
+    """Our qp on pink's problem (handle task, joint limits; no criteria, no dampers)."""
+    bare = config.with_overrides(criteria={"k_sa": 0.0, "k_ca": 0.0}, damper={"singularity": False})
+    resolver = v7.make_resolver(robot, bare, kind="qp", solver=solver, pairs=())
+    us = np.empty(len(qs))
+    for k in range(-50, len(qs)):
+        t0 = time.perf_counter()
+        resolver.step(qs[max(k, 0)], twists[max(k, 0)])
+        if k >= 0:
+            us[k] = (time.perf_counter() - t0) * 1e6
+    return percentiles(us)
+
+
 def run(scenario_name: str, solvers: Sequence[str], realtime: float, with_pink: bool,
-        config: v7.Config | None = None, verify_every: int = 10, repeats: int = 3) -> dict[str, Any]:
+        config: v7.Config | None = None, verify_every: int = 10, repeats: int = 3,
+        sweep_runs: int = 20, sweep_seed: int = 7) -> dict[str, Any]:
     """Every measurement; returns the JSON payload."""
     config = config or v7.Config()
     robot = v7.Vishard7()
     scenario = v7.scenarios.get(scenario_name)
     rows = []
-    variants: list[tuple[str, str | None, bool, str]] = [("gp-sa", None, False, "gp-sa"), ("gp", None, False, "gp")]
-    variants += [("qp", s, False, f"qp ({s}, every tick)") for s in solvers]
-    variants.append(("qp", "proxsuite", True, "qp (production: proxsuite + shortcut)"))
+    variants: list[tuple[str, str | None, str]] = [("gp-sa", None, "gp-sa"), ("gp", None, "gp"),
+                                                   ("qp", "nullspace", "qp (nullspace, default)")]
+    variants += [("qp", s, f"qp ({s}, every tick)") for s in solvers if s != "nullspace"]
     qp_states = floor_qs = None
-    for (kind, solver, shortcut, label), (result, tick_us) in zip(
+    for (kind, solver, label), (result, tick_us) in zip(
             variants, timed_runs(robot, config, scenario, variants, repeats)):
         lg = result.log
-        ticks = range(0, lg["t"].size, verify_every)
         if kind == "qp":
-            error = reference_qp(robot, config, result, solver or "proxsuite", ticks)
+            error = reference_qp(robot, config, [result], solver, verify_every)
             if qp_states is None:
                 qp_states = (lg["q"].copy(), lg["twist"].copy())
         else:
-            error = reference_gp(robot, result, ticks)
+            error = reference_gp(robot, result, range(0, lg["t"].size, verify_every))
             floor_qs = lg["q"]
-        row = {"variant": label, "resolver": kind, "solver": solver or "none", "shortcut": shortcut,
+        solve = lg["solve_us"][lg["solve_us"] > 0] if kind == "qp" else np.zeros(0)
+        row = {"variant": label, "resolver": kind, "solver": solver or "none",
                **percentiles(tick_us), "verified_max_error": error, "verified": error <= VERIFY_TOL,
                "relaxed_ticks": int(lg["relaxed"].sum()),
-               "backend_calls": int(np.sum(lg["solve_us"] > 0)) if kind == "qp" else 0}
-        solve = lg["solve_us"][lg["solve_us"] > 0] if kind == "qp" else np.zeros(0)
-        row["backend_us_median"] = float(np.median(solve)) if solve.size else None
+               "solve_us_median": float(np.median(solve)) if solve.size else None}
         rows.append(row)
-        print(f"  {label:45s} median {row['median']:7.1f} p99 {row['p99']:7.1f} µs  "
-              f"verified {error:.1e}", file=sys.stderr)
+        print(f"  {label:40s} median {row['median']:7.1f} p99 {row['p99']:7.1f} µs  verified {error:.1e}",
+              file=sys.stderr)
 
     kin = percentiles(kinematics_floor(robot, floor_qs))
-    own = proxsuite_own_times(robot, config, *qp_states) if "proxsuite" in solvers else None
     payload: dict[str, Any] = {"environment": common.environment(), "scenario": scenario_name,
                                "ticks": int(len(floor_qs)), "repeats": repeats, "rows": rows,
-                               "kinematics_floor": kin, "proxsuite_own_run_time": own}
+                               "kinematics_floor": kin}
 
-    # the like-for-like problem of pink: handle task + joint limits, no criteria, no dampers
-    bare = config.with_overrides(criteria={"k_sa": 0.0, "k_ca": 0.0})
-    states_q, states_w = qp_states
-    bare_rows = []
-    for solver, shortcut in (("proxsuite", False), ("daqp", False), ("proxsuite", True)):
-        if solver not in available_solvers():
-            continue
-        resolver = v7.make_resolver(robot, bare.with_overrides(qp={"shortcut": shortcut}), kind="qp",
-                                    solver=solver, pairs=())
-        us = np.empty(len(states_q))
-        for k in range(-50, len(states_q)):
-            t0 = time.perf_counter()
-            resolver.step(states_q[max(k, 0)], states_w[max(k, 0)])
-            if k >= 0:
-                us[k] = (time.perf_counter() - t0) * 1e6
-        label = "qp (production: proxsuite + shortcut)" if shortcut else f"qp ({solver}, every tick)"
-        bare_rows.append({"variant": f"{label} on pink's problem", "solver": solver, "shortcut": shortcut,
-                          **percentiles(us)})
-    payload["same_problem_ours"] = bare_rows
+    # the hard sweep: gp and the default qp (relaxed ticks separately)
+    sweep_rows = []
+    sweep_states = None
+    if sweep_runs > 0:
+        cases = hard_sweep(robot, config, sweep_runs, sweep_seed)
+        sweep_variants = [("gp", None, "gp"), ("qp", "nullspace", "qp (nullspace, default)")]
+        for row, results in time_sweep(robot, config, cases, sweep_variants):
+            if row["resolver"] == "qp":
+                row["verified_max_error"] = reference_qp(robot, config, results, row["solver"], verify_every)
+                sweep_states = (np.concatenate([r.log["q"] for r in results]),
+                                np.concatenate([r.log["twist"] for r in results]))
+            else:
+                row["verified_max_error"] = max(reference_gp(robot, r, range(0, r.log["t"].size, verify_every))
+                                                for r in results)
+            row["verified"] = row["verified_max_error"] <= VERIFY_TOL
+            sweep_rows.append(row)
+            print(f"  sweep {row['variant']:34s} median {row['median']:7.1f} p99 {row['p99']:7.1f} "
+                  f"p99.9 {row['p999']:7.1f} µs", file=sys.stderr)
+        payload["sweep"] = {"runs": sweep_runs, "seed": sweep_seed,
+                            "ticks": int(sweep_rows[0]["ticks"]), "rows": sweep_rows}
+
+    # like for like: pink's problem, ours and pink's, on the scenario's and the sweep's states
+    states = {"scenario": qp_states}
+    if sweep_states is not None:
+        states["sweep"] = sweep_states
+    same = []
+    for where, (qs, ws) in states.items():
+        same.append({"variant": "qp (nullspace) on pink's problem", "states": where,
+                     **bare_qp_times(robot, config, qs, ws, "nullspace")})
+    payload["same_problem_ours"] = same
     if with_pink:
         try:
             import pink  # noqa: F401
@@ -274,25 +364,26 @@ def run(scenario_name: str, solvers: Sequence[str], realtime: float, with_pink: 
             print("  pink is not installed (pip install '.[bench]'): skipped", file=sys.stderr)
         else:
             pink_rows = []
-            for solver in pink_solvers():
-                stats = time_pink(robot, states_q, states_w, config.simulation.dt, solver)
-                pink_rows.append({"variant": f"pink ({solver})", "solver": solver, **stats})
-                print(f"  pink ({solver}): median {stats['median']:.1f} µs", file=sys.stderr)
+            for where, (qs, ws) in states.items():
+                for solver in pink_solvers():
+                    stats = time_pink(robot, qs, ws, config.simulation.dt, solver)
+                    pink_rows.append({"variant": f"pink ({solver})", "solver": solver, "states": where, **stats})
+                    print(f"  pink ({solver}) on {where}: median {stats['median']:.1f} µs", file=sys.stderr)
             payload["pink"] = pink_rows
-            fastest = min(pink_rows, key=lambda r: r["median"])
-            ours = {r["variant"]: r for r in rows}["qp (production: proxsuite + shortcut)"]
-            payload["ratios"] = {
-                "pink_fastest": fastest["variant"],
-                "pink_fastest_median_us": fastest["median"],
-                "pink_over_our_qp_production": fastest["median"] / ours["median"],
-                "pink_over_our_qp_same_problem": fastest["median"] / min(
-                    r["median"] for r in bare_rows if not r["shortcut"]),
-                "pink_over_our_qp_same_problem_production": fastest["median"] / min(
-                    r["median"] for r in bare_rows if r["shortcut"]),
-            }
+            ratios = {}
+            for where in states:
+                fastest = min((r for r in pink_rows if r["states"] == where), key=lambda r: r["median"])
+                ours_full = ({r["variant"]: r for r in rows}["qp (nullspace, default)"] if where == "scenario"
+                             else {r["variant"]: r for r in sweep_rows}["qp (nullspace, default)"])
+                ours_bare = next(r for r in same if r["states"] == where)
+                ratios[where] = {"pink_fastest": fastest["variant"], "pink_fastest_median_us": fastest["median"],
+                                 "over_our_qp": fastest["median"] / ours_full["median"],
+                                 "over_our_qp_on_pinks_problem": fastest["median"] / ours_bare["median"]}
+            payload["ratios"] = ratios
     if realtime > 0:
-        payload["realtime"] = [realtime_check(robot, config, "qp", "proxsuite", realtime),
+        payload["realtime"] = [realtime_check(robot, config, "qp", "nullspace", realtime),
                                realtime_check(robot, config, "gp", None, realtime)]
+    payload["startup"] = {"cached": startup(cold=False), "cold": startup(cold=True)}
     return payload
 
 
@@ -307,45 +398,62 @@ def _f(x: Any) -> str:
 
 
 def markdown(payload: dict[str, Any]) -> str:
-    """The report: tick table, floor, pink, ratios, real-time check."""
+    """The report: tick tables (scenario, sweep), floor, pink, ratios, real-time check,
+    start-up."""
     lines = [f"# Cost of one tick ({payload['scenario']}, {payload['ticks']} ticks x {payload['repeats']} runs)\n",
              common.environment_markdown(payload["environment"]),
              "Times in µs per tick (one `resolver.step`: kinematics, distances, criteria, resolution), after a "
-             "warm-up run; the variants' runs are taken in turn. `backend` is the median wall time of the QP backend call on ticks that call it. "
-             "`verified` compares every 10th q̇ with a reference solution (max |Δq̇|∞).\n",
-             "| variant | median | p90 | p99 | max | backend | verified (max error) | relaxed ticks |",
+             "warm-up run; the variants' runs are taken in turn. `solve` is the median wall time of the QP "
+             "solve on the ticks of the variant (the structural solve inside the compiled tick for "
+             "`nullspace`; the backend call for the others, which are called on every tick). `verified`: the "
+             "largest |Δq̇|∞ against an independent solve (every 10th tick).\n",
+             "| variant | median | p90 | p99 | max | solve | verified (max error) | relaxed ticks |",
              "|---|---|---|---|---|---|---|---|"]
     for r in payload["rows"]:
         lines.append(f"| {r['variant']} | {_f(r['median'])} | {_f(r['p90'])} | {_f(r['p99'])} | {_f(r['max'])} | "
-                     f"{_f(r['backend_us_median'])} | {_f(r['verified'])} ({r['verified_max_error']:.1e}) | "
+                     f"{_f(r['solve_us_median'])} | {_f(r['verified'])} ({r['verified_max_error']:.1e}) | "
                      f"{r['relaxed_ticks']} |")
     k = payload["kinematics_floor"]
     lines += ["", f"Floor: pinocchio kinematics alone (`robot.update` + `robot.jacobian`): median {_f(k['median'])} "
-              f"µs, p99 {_f(k['p99'])} µs."]
-    own = payload.get("proxsuite_own_run_time")
-    if own:
-        lines += [f"ProxSuite's own reported run time (setup + solve, its C++ timers, solver every tick): median "
-                  f"{_f(own['median'])} µs, p99 {_f(own['p99'])} µs; the rest of its `backend` wall time is the "
-                  "Python/pybind11 call."]
-    lines += [""]
+              f"µs, p99 {_f(k['p99'])} µs.", ""]
+    sweep = payload.get("sweep")
+    if sweep:
+        lines += [f"## Hard random sweep ({sweep['runs']} runs of bench_compare's sweep, seed {sweep['seed']}, "
+                  f"{sweep['ticks']} ticks)", "",
+                  "| variant | median | p99 | p99.9 | max | ticks > 1 ms | relaxed ticks | relaxed: median | "
+                  "relaxed: p99 | relaxed: max | verified (max error) |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
+        for r in sweep["rows"]:
+            rel = r["relaxed"] or {}
+            lines.append(f"| {r['variant']} | {_f(r['median'])} | {_f(r['p99'])} | {_f(r['p999'])} | "
+                         f"{_f(r['max'])} | {r['over_budget']} | {r['relaxed_ticks']} | {_f(rel.get('median'))} | "
+                         f"{_f(rel.get('p99'))} | {_f(rel.get('max'))} | {_f(r['verified'])} "
+                         f"({r['verified_max_error']:.1e}) |")
+        lines += [""]
     rows = list(payload.get("same_problem_ours") or []) + list(payload.get("pink") or [])
     if rows:
-        lines += ["Pink's problem (handle task as equality, configuration and velocity limits, no criteria, no "
-                  "dampers), on the postures and twists of our qp run:", "",
-                  "| variant | median | p90 | p99 | max |", "|---|---|---|---|---|"]
+        lines += ["## Pink's problem", "", "Handle task as equality, configuration and velocity limits, no "
+                  "criteria, no dampers, on the postures and twists of our qp runs:", "",
+                  "| variant | states | median | p90 | p99 | max |", "|---|---|---|---|---|---|"]
         for r in rows:
-            lines.append(f"| {r['variant']} | {_f(r['median'])} | {_f(r['p90'])} | {_f(r['p99'])} | {_f(r['max'])} |")
-    ratios = payload.get("ratios")
-    if ratios:
-        lines += ["", f"Fastest pink: {ratios['pink_fastest']} ({_f(ratios['pink_fastest_median_us'])} µs). "
-                  f"Speed-up of ours over it (pink median / ours): production qp (full problem) "
-                  f"{ratios['pink_over_our_qp_production']:.2f}x; on pink's problem, solver every tick "
-                  f"{ratios['pink_over_our_qp_same_problem']:.2f}x, production "
-                  f"{ratios['pink_over_our_qp_same_problem_production']:.2f}x."]
+            lines.append(f"| {r['variant']} | {r['states']} | {_f(r['median'])} | {_f(r['p90'])} | {_f(r['p99'])} | "
+                         f"{_f(r['max'])} |")
+    for where, ratio in (payload.get("ratios") or {}).items():
+        lines += ["", f"On the {where} states, fastest pink: {ratio['pink_fastest']} "
+                  f"({_f(ratio['pink_fastest_median_us'])} µs); pink median / ours: our full qp "
+                  f"{ratio['over_our_qp']:.1f}x, our qp on pink's problem {ratio['over_our_qp_on_pinks_problem']:.1f}x."]
     for rt in payload.get("realtime") or []:
         lines += ["", f"Real-time check, {rt['resolver']} ({rt['solver']}): {rt['ticks']} ticks ({rt['seconds']:g} s "
                   f"simulated); {rt['over_budget']} over 1 ms ({100 * rt['fraction_over_budget']:.3f} %), worst "
                   f"{_f(rt['worst_us'])} µs, p99.9 {_f(rt['p999_us'])} µs, median {_f(rt['median_us'])} µs."]
+    st = payload.get("startup")
+    if st:
+        lines += ["", "Start-up in a fresh process [s] (import `vishard7_qp`; `Vishard7()` + `make_resolver(kind='qp')`, "
+                  "which loads or compiles the kernels; the first `step`):", "",
+                  "| numba cache | import | construction | of which kernels | first tick |", "|---|---|---|---|---|"]
+        for name, t in (("filled", st["cached"]), ("empty (compiles)", st["cold"])):
+            lines.append(f"| {name} | {t['import_s']:.2f} | {t['construct_s']:.2f} | {t['warm_up_s']:.2f} | "
+                         f"{t['first_tick_s'] * 1e6:.0f} µs |")
     return "\n".join(lines) + "\n"
 
 
@@ -359,6 +467,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=3,
                         help="timed runs per variant, taken in turn with the others (default 3)")
     parser.add_argument("--no-pink", action="store_true", help="skip pink")
+    parser.add_argument("--sweep-runs", type=int, default=20,
+                        help="cases of the hard random sweep (0: skip; default 20)")
+    parser.add_argument("--sweep-seed", type=int, default=7, help="seed of the hard sweep (default 7)")
     parser.add_argument("--out", default=str(common.RESULTS), help="results folder")
     args = parser.parse_args(argv)
     solvers = args.solvers or list(available_solvers())
@@ -369,13 +480,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error("--realtime must be >= 0 seconds")
     if args.repeats < 1:
         parser.error("--repeats must be at least 1")
-    payload = run(args.scenario, solvers, args.realtime, not args.no_pink, repeats=args.repeats)
+    if args.sweep_runs < 0:
+        parser.error("--sweep-runs must be >= 0")
+    payload = run(args.scenario, solvers, args.realtime, not args.no_pink, repeats=args.repeats,
+                  sweep_runs=args.sweep_runs, sweep_seed=args.sweep_seed)
     out = Path(args.out)
     common.write_json(out / "tick.json", payload)
     report = markdown(payload)
     (out / "tick.md").write_text(report)
     print(report)
-    bad = [r["variant"] for r in payload["rows"] if not r["verified"]]
+    bad = [r["variant"] for r in payload["rows"] + (payload.get("sweep") or {}).get("rows", []) if not r["verified"]]
     if bad:
         print(f"q̇ not verified for {bad}", file=sys.stderr)
         return 1

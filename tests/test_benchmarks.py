@@ -110,14 +110,13 @@ def test_timing_harness_verifies_qdot(bench_tick, robot):
     gp = v7.simulate(robot, v7.make_resolver(robot, config, kind="gp"), scenario, config=config, duration=0.3)
     ticks = range(0, 300, 10)
     assert bench_tick.reference_gp(robot, gp, ticks) < bench_tick.VERIFY_TOL
-    qp = v7.simulate(robot, v7.make_resolver(robot, config, kind="qp", solver="proxsuite"), scenario,
-                     config=config, duration=0.3)
-    assert bench_tick.reference_qp(robot, config, qp, "proxsuite", ticks) < bench_tick.VERIFY_TOL
+    qp = v7.simulate(robot, v7.make_resolver(robot, config, kind="qp"), scenario, config=config, duration=0.3)
+    assert bench_tick.reference_qp(robot, config, [qp], "nullspace") < bench_tick.VERIFY_TOL
     # the check can fail: a corrupted q̇ is caught
     gp.log["qdot"][10] += 1e-3
     assert bench_tick.reference_gp(robot, gp, ticks) > bench_tick.VERIFY_TOL
     qp.log["qdot"][20, 2] -= 1e-3
-    assert bench_tick.reference_qp(robot, config, qp, "proxsuite", ticks) > bench_tick.VERIFY_TOL
+    assert bench_tick.reference_qp(robot, config, [qp], "nullspace") > bench_tick.VERIFY_TOL
 
 
 def test_percentiles(bench_tick):

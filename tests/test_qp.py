@@ -19,16 +19,15 @@ SCENARIOS = v7.scenarios.names()
 SAFETY = v7.Config().damper.safety
 
 
-def qp_resolver(robot, solver="proxsuite", config=None, shortcut=True):
-    config = (config or v7.Config()).with_overrides(qp={"shortcut": shortcut})
-    return v7.make_resolver(robot, config, kind="qp", solver=solver)
+def qp_resolver(robot, solver="nullspace", config=None):
+    return v7.make_resolver(robot, config or v7.Config(), kind="qp", solver=solver)
 
 
 @pytest.mark.parametrize("solver", BACKENDS)
 def test_equals_gradient_projection_when_no_inequality_is_active(robot, solver):
     rng = np.random.default_rng(7)
     gp = v7.make_resolver(robot, kind="gp")
-    qp = qp_resolver(robot, solver, shortcut=False)  # the backend itself must find it
+    qp = qp_resolver(robot, solver)  # the backend itself must find it
     compared = 0
     while compared < 30:
         q = random_posture(robot, rng)
@@ -40,7 +39,7 @@ def test_equals_gradient_projection_when_no_inequality_is_active(robot, solver):
         if r.inequality > -1e-3 or r.bounds > -1e-3:
             continue  # a constraint would bind: the two need not agree
         assert not out.relaxed, out.status
-        assert out.status == "solved"
+        assert out.status in ("solved", "solved (nullspace)"), out.status
         np.testing.assert_allclose(out.qdot, ref.qdot, atol=1e-6)
         np.testing.assert_allclose(out.qdot0, ref.qdot0, atol=0)
         compared += 1
@@ -87,7 +86,7 @@ def test_rebuilt_rows_hold_for_the_returned_velocity(robot, qp_runs, name):
 
 @pytest.mark.parametrize("solver", [b for b in BACKENDS if b != "proxsuite"])
 def test_every_backend_keeps_the_constraints_in_the_translation(robot, solver):
-    res = v7.simulate(robot, qp_resolver(robot, solver, shortcut=False),
+    res = v7.simulate(robot, qp_resolver(robot, solver),
                       v7.scenarios.get("machine_machine_translation"), duration=6.0)
     s = res.summary
     assert s["relaxed_ticks"] == 0
@@ -100,7 +99,7 @@ def test_every_backend_keeps_the_constraints_in_the_translation(robot, solver):
 def translation_states(robot):
     """Postures and twists of the translation scenario (q3 reaches its limit, the column
     damper is active), with quadprog's exact active-set answers."""
-    res = v7.simulate(robot, qp_resolver(robot, "quadprog", shortcut=False),
+    res = v7.simulate(robot, qp_resolver(robot, "quadprog"),
                       v7.scenarios.get("machine_machine_translation"))
     return res.log["q"][::10], res.log["twist"][::10], res.log["qdot"][::10]
 
@@ -109,7 +108,7 @@ def translation_states(robot):
 def test_every_backend_finds_the_same_optimum_with_active_rows(robot, translation_states, solver):
     # strictly convex QP: a unique optimum, so every backend must agree to solver precision,
     # also where a bound is weakly active (interior-point methods need a tight gap there)
-    qp = qp_resolver(robot, solver, shortcut=False)
+    qp = qp_resolver(robot, solver)
     worst = 0.0
     for q, twist, ref in zip(*translation_states):
         out = qp.step(q, twist)
@@ -118,45 +117,55 @@ def test_every_backend_finds_the_same_optimum_with_active_rows(robot, translatio
     assert worst <= 1e-6
 
 
-@pytest.mark.parametrize("name", SCENARIOS)
-def test_shortcut_gives_the_solvers_answer(robot, qp_runs, name):
-    lg = qp_runs[name].log
-    solver = qp_resolver(robot, shortcut=False)
-    shortcut = qp_resolver(robot)
-    skipped = {"solved (no active row)": 0, "solved (one active row)": 0}
-    for k in range(0, len(lg["t"]), 5):
-        fast = shortcut.step(lg["q"][k], lg["twist"][k])
-        if fast.status not in skipped:
-            continue
-        skipped[fast.status] += 1
-        full = solver.step(lg["q"][k], lg["twist"][k])
-        assert not full.relaxed
-        np.testing.assert_allclose(fast.qdot, full.qdot, atol=1e-6)
-    assert skipped["solved (no active row)"] > 0
-    if name != "man_machine_yaw":  # the machine scenarios hit a bound or the column damper
-        assert skipped["solved (one active row)"] > 0
+#: Largest |q̇ − q̇_nullspace|∞ allowed of a general backend (issue: 1e-8).
+AGREE = 1e-8
 
 
-@pytest.mark.parametrize("weights", [[], [1.0, 2.0, 1.0, 0.5, 1.0, 3.0, 1.0]], ids=["W=I", "W=diag"])
-def test_shortcut_equals_solver_near_active_rows(robot, translation_states, rng, weights):
-    """Postures of the translation scenario (q3 at its limit, the column damper active)
-    with perturbed twists: the shortcut's answers (no row, or one row tried as the active
-    one) equal the backend's, for W = I and a non-uniform W. (The guess failing its KKT
-    check, on infeasible ticks, is covered by the relaxation tests, which run with the
-    shortcut on.)"""
-    config = v7.Config().with_overrides(resolver={"joint_weights": weights})
-    shortcut = qp_resolver(robot, config=config)
-    solver = qp_resolver(robot, config=config, shortcut=False)
-    statuses: dict[str, int] = {}
+def _near_limit_states(robot, translation_states, rng):
+    """The translation's states with q pushed to within 0.05 of a random joint's
+    limit and a perturbed twist: bounds and damper rows active together."""
+    out = []
     for q, twist, _ in zip(*translation_states):
-        twist = twist + 0.1 * rng.normal(size=6)
-        fast = shortcut.step(q, twist)
-        full = solver.step(q, twist)
-        statuses[fast.status] = statuses.get(fast.status, 0) + 1
-        if full.relaxed or fast.relaxed:
-            continue
-        np.testing.assert_allclose(fast.qdot, full.qdot, atol=1e-6)
-    assert statuses.get("solved (one active row)", 0) > 50, statuses
+        q = q.copy()
+        j = int(rng.integers(7))
+        side = robot.q_min[j] if rng.random() < 0.5 else robot.q_max[j]
+        q[j] = side + (0.05 * rng.random()) * (1.0 if side == robot.q_min[j] else -1.0)
+        out.append((q, twist + 0.1 * rng.normal(size=6)))
+    return out
+
+
+@pytest.mark.parametrize("solver", [b for b in BACKENDS if b != "nullspace"])
+def test_every_backend_gives_the_structural_solution(robot, qp_runs, translation_states, solver):
+    """Every general backend, handed the tick's QP (``last_problem``), returns the
+    structural solve's q̇ to 1e-8: on every 25th tick of the three scenarios and on
+    perturbed near-limit states (W = I and a non-uniform W)."""
+    from vishard7_qp.backends import make_backend
+
+    rng = np.random.default_rng(11)
+    backend = make_backend(solver, v7.Config().qp)
+    worst, active, compared, missed = 0.0, 0, 0, []
+    for weights in ([], [1.0, 2.0, 1.0, 0.5, 1.0, 3.0, 1.0]):
+        config = v7.Config().with_overrides(resolver={"joint_weights": weights})
+        structural = qp_resolver(robot, config=config)
+        states = [(lg["q"][k], lg["twist"][k]) for lg in (r.log for r in qp_runs.values())
+                  for k in range(0, len(lg["t"]), 25)]
+        for q, twist in states + _near_limit_states(robot, translation_states, rng):
+            structural.reset()
+            out = structural.step(q, twist)
+            if not out.status.startswith("solved (nullspace"):
+                continue
+            res = backend.solve(structural.last_problem)
+            if not res.found:
+                missed.append(res.status)
+                continue
+            worst = max(worst, float(np.abs(res.x - out.qdot).max()))
+            active += out.status != "solved (nullspace)"
+            compared += 1
+    assert compared > 300 and active > 50, (compared, active)
+    assert worst <= AGREE, f"{solver}: max |dq| = {worst:.3g}"
+    # qpsolvers' proxqp call cannot set ProxQP's infeasibility tolerance (1e-4): it calls
+    # one feasible near-limit problem infeasible (the direct "proxsuite" path sets 1e-8)
+    assert len(missed) <= (1 if solver == "proxqp" else 0), missed
 
 
 def test_qp_keeps_the_margin_where_gp_with_a_low_gain_collides(robot):
@@ -292,7 +301,7 @@ def test_constant_problem_size(robot, rng, model):
 def test_failed_warm_start_is_retried_cold(robot, rng):
     from vishard7_qp.backends import ProxsuiteBackend
 
-    resolver = qp_resolver(robot, shortcut=False)
+    resolver = qp_resolver(robot, "proxsuite")
     backend = resolver.backend
     assert isinstance(backend, ProxsuiteBackend)
     resolver.step(random_posture(robot, rng), 0.1 * rng.normal(size=6))  # a warm object exists

@@ -13,11 +13,18 @@ Quick start::
 
 from __future__ import annotations
 
-from . import scenarios
-from . import constraints
+from . import constraints, scenarios
 from .config import Config, available_solvers, load_config
 from .criteria import EscapeVelocity, Preference, PreferredVelocity, SingularityCriterion, collision_weight
-from .errors import ConfigError, ConfigFileError, InputError, ModelError, UnknownNameError, UnknownSolverError, Vishard7QPError
+from .errors import (
+    ConfigError,
+    ConfigFileError,
+    InputError,
+    ModelError,
+    UnknownNameError,
+    UnknownSolverError,
+    Vishard7QPError,
+)
 from .proximity import DistancePair, Proximity, Witnesses
 from .resolvers import GradientProjectionResolver, QPResolver, Resolver, StepResult, make_resolver
 from .robot import Robot

@@ -1,4 +1,4 @@
-"""QP backends: any solver of qpsolvers, and a direct warm-started ProxSuite path.
+"""QP backends: the structural solve, any solver of qpsolvers, direct ProxSuite and DAQP paths.
 
 A backend solves a :class:`~vishard7_qp.qp_problem.QPProblem` and never raises: a
 failure comes back as ``found=False`` with the solver's status text, so the resolver
@@ -22,7 +22,8 @@ from .config import QPConfig, available_solvers
 from .errors import UnknownSolverError
 from .qp_problem import QPProblem
 
-__all__ = ["BackendResult", "Backend", "QpsolversBackend", "ProxsuiteBackend", "make_backend"]
+__all__ = ["BackendResult", "Backend", "QpsolversBackend", "ProxsuiteBackend", "DaqpBackend", "NullspaceBackend",
+           "make_backend"]
 
 _BIG = 1e20  # what ProxSuite and the others take as infinity
 
@@ -53,6 +54,17 @@ class Backend(ABC):
         """Solve ``problem``; never raises."""
 
 
+def _proxqp_accuracy(eps: float) -> dict[str, Any]:
+    """ProxQP settings that make its x as accurate as the active-set solvers'. Its
+    stopping test on the residuals alone left |x − x*| up to 7e-6 (eps_abs = 1e-9) on
+    near-limit states where the wrist damper is active, and its infeasibility test
+    (1e-4) called one of them PRIMAL_INFEASIBLE; with the duality gap checked at
+    1e-2 eps_abs and the infeasibility tolerances at 1e-8 the error is ~5e-10
+    (tests/test_qp.py::test_every_backend_gives_the_structural_solution)."""
+    return {"check_duality_gap": True, "eps_duality_gap_abs": 1e-2 * eps, "eps_duality_gap_rel": 0.0,
+            "eps_primal_inf": 1e-8, "eps_dual_inf": 1e-8}
+
+
 def _solver_settings(name: str, cfg: QPConfig) -> dict[str, Any]:
     """Per-solver settings that make eps_abs mean the same thing everywhere."""
     eps = cfg.eps_abs
@@ -64,7 +76,9 @@ def _solver_settings(name: str, cfg: QPConfig) -> dict[str, Any]:
     return {
         "osqp": {"eps_abs": eps, "eps_rel": 0.0, "max_iter": max(cfg.max_iter, 20000), "polishing": True,
                  "verbose": False},
-        "proxqp": {"eps_abs": eps, "eps_rel": 0.0, "max_iter": max(cfg.max_iter, 1000)},
+        # (qpsolvers' proxqp call takes the duality-gap settings, not the infeasibility ones)
+        "proxqp": {"eps_abs": eps, "eps_rel": 0.0, "max_iter": max(cfg.max_iter, 1000),
+                   **{k: v for k, v in _proxqp_accuracy(eps).items() if "duality" in k}},
         "piqp": {"eps_abs": ipm, "eps_rel": 0.0, "max_iter": max(cfg.max_iter, 250)},
         # clarabel's feasibility tolerance at 1e-12 ended in InsufficientProgress where a
         # joint-limit damper bound is weakly active; 0.1 x eps_abs keeps x within 1e-8
@@ -147,6 +161,8 @@ class ProxsuiteBackend(Backend):
         s.max_iter = self._config.max_iter
         s.verbose = False
         s.initial_guess = self._proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+        for key, value in _proxqp_accuracy(self._config.eps_abs).items():
+            setattr(s, key, value)
         return qp
 
     def solve(self, problem: QPProblem) -> BackendResult:
@@ -194,12 +210,113 @@ class ProxsuiteBackend(Backend):
         return x.copy(), "solved", int(info.iter)
 
 
+class DaqpBackend(Backend):
+    """DAQP (dual active set) called through its own API, not through qpsolvers: ~5 µs
+    a call on the relaxed problems of this library. Bounds go in as DAQP's simple
+    bounds, the equality (if any) as rows of sense 5, inactive rows (h = +inf) are
+    dropped."""
+
+    name = "daqp"
+
+    def __init__(self, config: QPConfig | None = None) -> None:
+        import daqp
+
+        self._daqp = daqp
+        cfg = config or QPConfig()
+        self._settings = {"primal_tol": cfg.eps_abs, "iter_limit": max(cfg.max_iter, 1000)}
+
+    def solve(self, problem: QPProblem) -> BackendResult:
+        t0 = time.perf_counter()
+        mask = np.isfinite(problem.h)
+        G, h = problem.G[mask], problem.h[mask]
+        n_in = G.shape[0]
+        blocks, upper, lower = [G], [problem.ub, h], [problem.lb, np.full(n_in, -_BIG)]
+        n_eq = 0
+        if problem.A is not None:
+            blocks.insert(0, problem.A)
+            n_eq = problem.A.shape[0]
+            upper.insert(1, problem.b)
+            lower.insert(1, problem.b)
+        A = np.ascontiguousarray(np.vstack(blocks)) if len(blocks) > 1 else np.ascontiguousarray(G)
+        upper_b = np.ascontiguousarray(np.concatenate(upper))
+        lower_b = np.ascontiguousarray(np.concatenate(lower))
+        sense = np.zeros(upper_b.shape[0], dtype=np.int32)
+        nv = problem.q.shape[0]
+        sense[nv:nv + n_eq] = 5
+        try:
+            # copies: DAQP takes writable buffers, and the caller's problem stays as built
+            x, _, flag, info = self._daqp.solve(np.array(problem.P, dtype=float), np.array(problem.q, dtype=float),
+                                               A, upper_b, lower_b, sense, **self._settings)
+        except Exception as exc:  # solver internals must not leak into the control loop
+            return BackendResult(None, False, f"{type(exc).__name__}: {exc}", time.perf_counter() - t0)
+        found = flag == 1 and x is not None and math.isfinite(float(np.sum(x)))
+        status = "solved" if found else f"exit flag {flag}"
+        return BackendResult(np.array(x) if found else None, found, status, time.perf_counter() - t0,
+                             int(info.get("iterations", -1)) if isinstance(info, dict) else -1)
+
+
+class NullspaceBackend(Backend):
+    """The QP's exact structural solve (:func:`vishard7_qp.kernels.nullspace_solve`):
+    with a diagonal W and a 6-D task on 7 joints the feasible set is the line
+    x = x_task + t n, n spanning the null space of A, and the optimum is
+    x_task + clamp(0, t_lo, t_hi) n. The solution is accepted only if it meets the
+    equality, the rows and the bounds to 1e-6 (then KKT holds: the only active
+    constraint's multiplier has the sign of t). A problem without that structure
+    (relaxed, a larger null space, a non-diagonal P) or one it finds infeasible goes
+    to ``general`` (default: :class:`DaqpBackend`)."""
+
+    name = "nullspace"
+
+    def __init__(self, config: QPConfig | None = None, general: Backend | None = None) -> None:
+        self.general = general or DaqpBackend(config)
+        self._factor = np.zeros((6, 6))
+
+    def structured(self, problem: QPProblem) -> bool:
+        """True when ``problem`` has the one-dimensional structure."""
+        P = problem.P
+        return (problem.A is not None and problem.A.shape[0] + 1 == problem.q.shape[0] == 7
+                and bool(np.all(P == np.diag(np.diagonal(P)))) and bool(np.all(np.diagonal(P) > 0.0)))
+
+    def solve(self, problem: QPProblem) -> BackendResult:
+        from . import kernels
+
+        t0 = time.perf_counter()
+        if not self.structured(problem):
+            res = self.general.solve(problem)
+            return res._replace(status=f"{res.status} ({self.general.name}: no 1-D structure)")
+        n = problem.q.shape[0]
+        w = np.ascontiguousarray(np.diagonal(problem.P), dtype=float)
+        w_inv = 1.0 / w
+        jac = np.ascontiguousarray(problem.A, dtype=float)
+        b = np.ascontiguousarray(problem.b, dtype=float)
+        x_task, null, x = np.empty(n), np.empty(n), np.empty(n)
+        lam, _ = kernels.project(jac, b, -problem.q * w_inv, w_inv, 0.0, 0.0, x_task, self._factor)
+        GH = np.ascontiguousarray(np.column_stack((problem.G, problem.h)), dtype=float)
+        lb = np.ascontiguousarray(problem.lb, dtype=float)
+        ub = np.ascontiguousarray(problem.ub, dtype=float)
+        if not math.isnan(lam):
+            kernels._null_vector(jac, w_inv, self._factor, null)
+            feasible, *_ = kernels.nullspace_solve(x_task, null, GH, lb, ub, x)
+            eq, ineq, bnd = kernels.residuals(jac, b, GH, lb, ub, x)
+            if feasible and max(eq, ineq, bnd) <= 1e-6:
+                return BackendResult(x, True, "solved (nullspace)", time.perf_counter() - t0)
+        res = self.general.solve(problem)
+        return res._replace(status=f"{res.status} ({self.general.name}: nullspace found none)",
+                            solve_time_s=time.perf_counter() - t0)
+
+
 def make_backend(name: str, config: QPConfig | None = None) -> Backend:
-    """The backend called ``name``: "proxsuite" or any qpsolvers solver installed here.
+    """The backend called ``name``: "nullspace" (the structural solve), "proxsuite"
+    (warm-started ProxSuite dense), "daqp" (DAQP's own API) or any other qpsolvers
+    solver installed here.
 
     Raises:
         UnknownSolverError: the name is not available; the error lists what is.
     """
+    if name == "nullspace":
+        return NullspaceBackend(config)
     if name == "proxsuite":
         return ProxsuiteBackend(config)
+    if name == "daqp":
+        return DaqpBackend(config)
     return QpsolversBackend(name, config)

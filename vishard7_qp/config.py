@@ -11,7 +11,7 @@ Defaults (SPEC.md sections 3-6; the gains are this project's tuned values, see R
 key                           default        meaning
 ============================  =============  ==========================================
 resolver.kind                 "gp"           "gp-sa" | "gp" | "qp"
-resolver.solver               "proxsuite"    QP backend ("proxsuite" = warm dense path)
+resolver.solver               "nullspace"    QP backend ("nullspace" = exact structural solve)
 resolver.joint_weights        [] (= ones)    diagonal of W, one positive value per joint
 resolver.damping_threshold    5e-3           manipulability sqrt(det JW⁻¹Jᵀ) below which DLS damps
 resolver.damping_max          0.05           largest damping factor lambda
@@ -37,7 +37,6 @@ geometry.arm_end              0.48           capsule end, from the hand (clipped
 qp.slack_weight               400.0          weight ρ of the task slack when relaxed (1/0.05²)
 qp.eps_abs                    1e-9           absolute solver tolerance
 qp.max_iter                   200            iteration cap of iterative backends
-qp.shortcut                   true           skip the solver when gp's q̇, or one row made active, is optimal
 qp.relaxed_solver             "daqp"         backend of the relaxed (soft-task) problem
 qp.max_qdot_change            0.25           bound on the per-tick change of q̇ [rad/s per tick]
 simulation.dt                 0.001          control period [s]
@@ -81,10 +80,18 @@ __all__ = [
 RESOLVER_KINDS: tuple[str, ...] = ("gp-sa", "gp", "qp")
 
 
+#: Keys that existed once, with what replaced them.
+_REMOVED = {
+    ("qp", "shortcut"): 'removed in 0.2: resolver.solver = "nullspace" (the default) is the exact structural '
+                        'solve that replaced the shortcut; another solver name calls that backend every tick',
+}
+
+
 def available_solvers() -> tuple[str, ...]:
-    """QP backends usable here: ``"proxsuite"`` (direct warm-started path) and
-    every solver that qpsolvers reports as installed."""
-    names = []
+    """QP backends usable here: ``"nullspace"`` (the structural solve), ``"proxsuite"``
+    (direct warm-started path) and every solver that qpsolvers reports as installed
+    (``"daqp"`` is called through its own API)."""
+    names = ["nullspace"]
     try:
         import proxsuite  # noqa: F401
 
@@ -107,7 +114,10 @@ class ResolverConfig:
     """[resolver]: which scheme, which QP backend, the metric W and the DLS damping."""
 
     kind: str = "gp"
-    solver: str = "proxsuite"
+    #: "nullspace": the QP's exact structural solve (a 6-D task on 7 joints leaves a
+    #: one-dimensional null space; other shapes go to qp.relaxed_solver). Any other
+    #: name calls that backend on every tick's QP.
+    solver: str = "nullspace"
     joint_weights: tuple[float, ...] = ()
     damping_threshold: float = 5e-3
     damping_max: float = 0.05
@@ -197,11 +207,6 @@ class QPConfig:
     slack_weight: float = 400.0
     eps_abs: float = 1e-9
     max_iter: int = 200
-    #: Skip the backend when the equality-constrained optimum (the gp q̇ with the same W
-    #: and q̇₀) already satisfies every damper row and bound, or when making one row it
-    #: breaks active gives a point that meets all others: either is then the QP's exact
-    #: solution (KKT; the first steps of an active-set method from an empty working set).
-    shortcut: bool = True
     #: Backend of the relaxed problem, whose cost has the condition number of ρ: an
     #: active-set solver ends in a finite number of steps where ProxSuite's iterations
     #: stalled (PROXQP_MAX_ITER_REACHED on thousands of Panda ticks). "same": the
@@ -418,6 +423,8 @@ def _section_from_mapping(name: str, cls: type, values: Mapping[str, Any]) -> An
     kwargs = {}
     for key, value in values.items():
         if key not in known:
+            if (name, key) in _REMOVED:
+                raise ConfigError(f"{name}.{key}", _REMOVED[(name, key)], ", ".join(sorted(known)))
             raise ConfigError(f"{name}.{key}", "unknown key", ", ".join(sorted(known)))
         default = getattr(defaults, key)
         coerced = _coerce(f"{name}.{key}", value, default)

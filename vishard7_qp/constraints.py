@@ -14,6 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from . import kernels
 from .errors import ConfigError
 from .proximity import Proximity, Witnesses, as_witnesses
 from .robot import Robot
@@ -94,28 +95,25 @@ class VelocityDamper:
             names: Pair names for the row labels (default: the proximities' names, or
                 "pair0", "pair1", ...).
         """
+        from .criteria import feature_array
+
         blocks = [as_witnesses(w) for w in witnesses]
-        m = sum(b.distance.shape[0] for b in blocks)
-        G = np.zeros((m, nv))
-        h = np.empty(m)
-        h.fill(math.inf)  # 0.3 µs where np.full takes 1.5 µs
-        i = 0
-        for b in blocks:
-            k = b.distance.shape[0]
-            near = np.isfinite(b.distance)
-            if near.any():
-                G[i:i + k][near] = -b.rate_row[near]
-                h[i:i + k][near] = self._gain * (b.distance[near] - self.safety)
-            i += k
+        FE, _ = feature_array(blocks, nv)
+        GH = np.empty((FE.shape[0], nv + 1))
+        kernels.damper_rows(FE, self._gain, self.safety, GH, 0)
+        G, h = GH[:, :nv].copy(), GH[:, nv].copy()
         if names is None:
             names = [getattr(w, "name", f"pair{j}") for j, w in enumerate(witnesses)]
-        key = (tuple(names), tuple(b.distance.shape[0] for b in blocks))
+        return Constraint(G, h, self.labels(names, [b.distance.shape[0] for b in blocks]))
+
+    def labels(self, names: Sequence[str], counts: Sequence[int]) -> tuple[str, ...]:
+        """Row labels: ``damper:NAME`` for a one-feature pair, ``damper:NAME[j]`` else."""
+        key = (tuple(names), tuple(counts))
         labels = self._names.get(key)
         if labels is None:
             labels = self._names[key] = tuple(
-                f"damper:{n}" if b.distance.shape[0] == 1 else f"damper:{n}[{j}]"
-                for n, b in zip(names, blocks) for j in range(b.distance.shape[0]))
-        return Constraint(G, h, labels)
+                f"damper:{n}" if k == 1 else f"damper:{n}[{j}]" for n, k in zip(names, counts) for j in range(k))
+        return labels
 
 
 class SingularityDamper:
@@ -149,12 +147,9 @@ class SingularityDamper:
         return abs(x - nearest), 1.0 if x >= nearest else -1.0
 
     def rows(self, q: np.ndarray) -> Constraint:
-        G = np.zeros((1, self.nv))
-        h = np.full(1, math.inf)
-        margin, sign = self.margin(float(q[self.joint]))
-        G[0, self.joint] = -sign  # −ṁ ≤ ξ (m − m_s)/(m_inf − m_s)
-        h[0] = self.xi * (margin - self.safety) / (self.influence - self.safety)
-        return Constraint(G, h, ("damper:singularity",))
+        GH = np.empty((1, self.nv + 1))
+        kernels.singularity_row(np.asarray(q, dtype=float), self.joint, self.influence, self.safety, self.xi, GH, 0)
+        return Constraint(GH[:, :self.nv].copy(), GH[:, self.nv].copy(), ("damper:singularity",))
 
 
 class JointLimits:
@@ -193,23 +188,17 @@ class JointLimits:
         self.high = robot.q_max - margin
         self.gain = float(gain)
         self.return_rate = float(return_rate)
-        self._neg_v = -self.v_max
 
     def bounds(self, q: np.ndarray) -> Bounds:
         """The box for posture q (lb ≤ 0 ≤ ub)."""
-        lb = np.minimum(self.gain * (self.low - q), 0.0)
-        np.maximum(lb, self._neg_v, out=lb)
-        ub = np.maximum(self.gain * (self.high - q), 0.0)
-        np.minimum(ub, self.v_max, out=ub)
+        lb, ub = np.empty_like(self.low), np.empty_like(self.low)
+        kernels.limit_bounds(np.asarray(q, dtype=float), self.low, self.high, self.v_max, self.gain, lb, ub)
         return Bounds(lb, ub)
 
     def return_velocity(self, q: np.ndarray) -> np.ndarray | None:
         """The pull back into range, (nv,) [rad/s or m/s], or None when every joint is
         within its range (the common case: nothing to add)."""
-        below = self.low - q
-        above = q - self.high
-        if below.max() <= 0.0 and above.max() <= 0.0:
-            return None
-        pull = np.minimum(self.gain * np.maximum(below, 0.0), self.return_rate)
-        pull -= np.minimum(self.gain * np.maximum(above, 0.0), self.return_rate)
-        return pull
+        pull = np.empty_like(self.low)
+        outside = kernels.return_velocity(np.asarray(q, dtype=float), self.low, self.high, self.gain,
+                                          self.return_rate, pull)
+        return pull if outside else None

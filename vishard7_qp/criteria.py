@@ -17,6 +17,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from . import kernels as _kernels
 from .errors import ConfigError
 from .proximity import Proximity, Witnesses, as_witnesses
 
@@ -26,6 +27,7 @@ __all__ = [
     "collision_weight",
     "Preference",
     "PreferredVelocity",
+    "feature_array",
 ]
 
 
@@ -91,13 +93,9 @@ class EscapeVelocity:
         return (prox.jacobian.T @ prox.normal) * ((self.radius - d) / self.radius)
 
 
-def collision_weight(d: float, d_min: float, d_max: float) -> float:
-    """C_CA(d) (paper eq. 21): 0 for d ≥ d_M, (d_M − d)/(d_M − d_m) between, 1 for d ≤ d_m."""
-    if d >= d_max:
-        return 0.0
-    if d <= d_min:
-        return 1.0
-    return (d_max - d) / (d_max - d_min)
+#: C_CA(d) (paper eq. 21): 0 for d ≥ d_M, (d_M − d)/(d_M − d_m) between, 1 for
+#: d ≤ d_m; ``collision_weight(d, d_min, d_max)`` (compiled, as used in the tick).
+collision_weight = _kernels.collision_weight
 
 
 class Preference(NamedTuple):
@@ -148,6 +146,19 @@ class PreferredVelocity:
         self.d_min = float(d_min)
         self.d_max = float(d_max)
 
+    def fill_params(self, prm: np.ndarray) -> None:
+        """Write the criteria's constants into a kernel parameter vector
+        (:mod:`vishard7_qp.kernels`, ``P_*`` indices)."""
+        from . import kernels as K
+
+        prm[K.P_SING_JOINT] = -1 if self.singularity is None else self.singularity.joint
+        prm[K.P_K_SA] = self.k_sa
+        prm[K.P_ESCAPE] = 0.0 if self.escape is None else 1.0
+        prm[K.P_RADIUS] = 1.0 if self.escape is None else self.escape.radius
+        prm[K.P_K_CA] = self.k_ca
+        prm[K.P_DMIN] = self.d_min
+        prm[K.P_DMAX] = self.d_max
+
     def compute(self, q: np.ndarray, witnesses: Sequence[Witnesses | Proximity]) -> Preference:
         """Preferred velocity at posture q from each pair's features (a
         :class:`~vishard7_qp.proximity.Proximity` counts as one feature).
@@ -155,29 +166,29 @@ class PreferredVelocity:
         Every feature i of every pair adds k_CA C_CA(d_i) H_CA,i with
         H_CA,i = J_cp,iᵀ n_i (d_f − d_i)/d_f (eqs. 16-18, 21); a pair's C_CA is that of
         its closest feature, C_SA = 1 − max C_CA (eq. 22). With one feature per pair
-        (the paper's point model) this is the paper's sum over pairs.
+        (the paper's point model) this is the paper's sum over pairs. Computed by
+        :func:`vishard7_qp.kernels.preferred_velocity`, as in the resolvers' tick.
         """
-        collision = np.zeros(self.nv)
-        if self.escape is None:
-            c_ca: tuple[float, ...] = (0.0,) * len(witnesses)
-            c_sa = 1.0
-        else:
-            d_min, d_max, radius = self.d_min, self.d_max, self.escape.radius
-            weights = []
-            for item in witnesses:
-                w = as_witnesses(item)
-                d = w.distance
-                closest = float(d.min())
-                weights.append(collision_weight(closest, d_min, d_max))
-                if closest < min(d_max, radius):  # C_CA > 0 and the escape velocity is not 0
-                    near = d < min(d_max, radius)
-                    dn = d[near]
-                    c = np.minimum((d_max - dn) / (d_max - d_min), 1.0)
-                    collision += (self.k_ca * (c * (radius - dn) / radius)) @ w.link_row[near]
-            c_ca = tuple(weights)
-            c_sa = 1.0 - max(c_ca) if c_ca else 1.0
-        singular = np.zeros(self.nv)
-        if self.singularity is not None:  # k_SA C_SA ∇H_SA (eq. 20)
-            j = self.singularity.joint
-            singular[j] = self.k_sa * c_sa * (2.0 * float(q[j]) - math.pi) / math.pi
-        return Preference(singular + collision, singular, collision, c_ca, c_sa)
+        from . import kernels as K
+
+        FE, offsets = feature_array([as_witnesses(w) for w in witnesses], self.nv)
+        prm = np.zeros(K.N_PRM)
+        self.fill_params(prm)
+        V = np.zeros((K.NV_ROWS, self.nv))
+        c_ca = np.zeros(len(witnesses))
+        c_sa = K.preferred_velocity(np.asarray(q, dtype=float), FE, offsets, prm, V, c_ca)
+        return Preference(V[K.V_QDOT0].copy(), V[K.V_SING].copy(), V[K.V_COLL].copy(), tuple(c_ca.tolist()),
+                          float(c_sa))
+
+
+def feature_array(blocks: Sequence[Witnesses], nv: int) -> tuple[np.ndarray, np.ndarray]:
+    """(FE, offsets): the kernels' feature layout (distance, link row, rate row per
+    feature; first row of each pair) of the pairs' witnesses."""
+    offsets = np.zeros(len(blocks) + 1, dtype=np.int64)
+    offsets[1:] = np.cumsum([b.distance.shape[0] for b in blocks])
+    FE = np.empty((int(offsets[-1]), 1 + 2 * nv))
+    for b, o, e in zip(blocks, offsets[:-1], offsets[1:]):
+        FE[o:e, 0] = b.distance
+        FE[o:e, 1:1 + nv] = b.link_row
+        FE[o:e, 1 + nv:] = b.rate_row
+    return FE, offsets

@@ -208,6 +208,11 @@ def _planar_proximity(name: str, segment: Segment, ox: float, oy: float,
                      segment.point_jacobian(s), obstacle_jacobian)
 
 
+def _closed_form_geometry(segment: Segment) -> object | None:
+    """The link lengths of a closed-form VISHARD7 link 4 (compiled path), else None."""
+    return getattr(segment, "geometry", None) if getattr(segment, "closed_form", False) else None
+
+
 class PointObstaclePair(DistancePair):
     """A planar segment against a fixed point, e.g. link 4 against the column axis P1
     (machine-machine collision, paper section III-A)."""
@@ -217,7 +222,26 @@ class PointObstaclePair(DistancePair):
         self.segment = segment
         self.point = (float(point[0]), float(point[1]))
 
+    def kernel_spec(self) -> tuple[int, list[float]] | None:
+        """(kind, parameters) of :func:`vishard7_qp.kernels.pair_features` when the
+        segment is VISHARD7's closed-form link 4, else None (generic path)."""
+        g = _closed_form_geometry(self.segment)
+        if g is None:
+            return None
+        from . import kernels
+
+        return kernels.PAIR_POINT, [g.l2, g.l3, g.l4h, 0.0, 0.0, *self.point, 0.0, 0.0, 0.0, 0.0, 0.0]
+
+    def evaluate(self, robot: Robot) -> tuple[Proximity, Witnesses]:
+        if _closed_form_geometry(self.segment) is not None:
+            from .features import evaluate_one
+
+            return evaluate_one(self, robot)
+        return super().evaluate(robot)
+
     def compute(self, robot: Robot) -> Proximity:
+        if _closed_form_geometry(self.segment) is not None:
+            return self.evaluate(robot)[0]
         self.segment.refresh(robot)
         return _planar_proximity(self.name, self.segment, *self.point, None)
 
@@ -260,7 +284,27 @@ class OperatorArmPair(DistancePair):
         ex, ey, r = arm_direction(hand_x, hand_y, *self.shoulder)
         return hand_x + self.reach * ex, hand_y + self.reach * ey, ex, ey, r
 
+    def kernel_spec(self) -> tuple[int, list[float]] | None:
+        """(kind, parameters) of :func:`vishard7_qp.kernels.pair_features` when the
+        segment is VISHARD7's closed-form link 4, else None (generic path)."""
+        g = _closed_form_geometry(self.segment)
+        if g is None:
+            return None
+        from . import kernels
+
+        return kernels.PAIR_ARM_POINT, [g.l2, g.l3, g.l4h, 0.0, 0.0, *self.shoulder, self.reach,
+                                        0.0, 0.0, 0.0, 0.0]
+
+    def evaluate(self, robot: Robot) -> tuple[Proximity, Witnesses]:
+        if _closed_form_geometry(self.segment) is not None:
+            from .features import evaluate_one
+
+            return evaluate_one(self, robot)
+        return super().evaluate(robot)
+
     def compute(self, robot: Robot) -> Proximity:
+        if _closed_form_geometry(self.segment) is not None:
+            return self.evaluate(robot)[0]
         segment = self.segment
         segment.refresh(robot)
         hx, hy, ex, ey, r = self.arm_point(*segment.b)

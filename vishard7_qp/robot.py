@@ -128,12 +128,19 @@ class Robot:
             raise UnknownNameError("frame", name, [f.name for f in self.model.frames])
         return self.model.getFrameId(name)
 
-    def update(self, q: np.ndarray) -> None:
+    def update(self, q: np.ndarray, frames: bool = True) -> None:
         """Forward kinematics, joint Jacobians and frame placements for posture ``q``.
 
         ``q`` must already be a validated float array (see :func:`check_vector`).
+        ``frames=False`` skips the frame placements (and geometry placements): enough
+        for :meth:`jacobian`, which pinocchio computes from the joints' placements, not
+        for :meth:`position` or :meth:`rotation`.
         """
         pin.computeJointJacobians(self.model, self.data, q)
+        self._q = q
+        self.revision += 1
+        if not frames:
+            return
         pin.updateFramePlacements(self.model, self.data)
         gm = self.geometry_model
         if gm is not None:
@@ -143,8 +150,6 @@ class Robot:
                 # resolver forked this robot): pinocchio would index past its arrays
                 self.geometry_data = gd = gm.createData()
             pin.updateGeometryPlacements(self.model, self.data, gm, gd)
-        self._q = q
-        self.revision += 1
 
     @property
     def q(self) -> np.ndarray:

@@ -87,6 +87,9 @@ class Link4Segment(Segment):
     tests) at a fraction of the cost per tick.
     """
 
+    #: The distance pairs on this segment are computed by the compiled kernels.
+    closed_form = True
+
     def __init__(self, geometry: Vishard7Geometry, nv: int = 7) -> None:
         self.geometry = geometry
         self.nv = nv

@@ -3,18 +3,20 @@ and the typed result of a tick."""
 
 from __future__ import annotations
 
+import copy
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
-from typing import NamedTuple
 
 import numpy as np
 
+from .. import kernels as K
 from ..config import Config
 from ..criteria import Preference, PreferredVelocity
 from ..errors import ConfigError
-from ..proximity import DistancePair, Proximity, Witnesses
-from ..robot import Robot, check_vector
+from ..features import FeatureSet, Snapshot
+from ..proximity import DistancePair, Proximity
+from ..robot import MAX_INPUT, Robot, check_vector
 
 __all__ = ["StepResult", "Resolver", "MAX_WEIGHT_RATIO"]
 
@@ -22,7 +24,7 @@ __all__ = ["StepResult", "Resolver", "MAX_WEIGHT_RATIO"]
 MAX_WEIGHT_RATIO = 1e12
 
 
-class StepResult(NamedTuple):
+class StepResult:
     """The output of one resolver tick.
 
     Attributes:
@@ -35,25 +37,52 @@ class StepResult(NamedTuple):
         relaxed: True when the QP's task equality had to be relaxed (soft task).
         fallback: True when the QP failed and a safe fallback q̇ was returned.
         status: Short status text ("ok", "damped", solver status, ...).
-        solve_time_s: Wall time of the QP backend calls [s] (NaN for gradient projection).
+        solve_time_s: Wall time of the QP solve [s]: the structural solve's or the
+            backend calls' (NaN for gradient projection).
         constraint_violation: Largest violation of the QP's built damper rows and
             bounds by q̇ (≤ 0: all hold; NaN for gradient projection, which has none).
         qdot_change: max |q̇ − q̇ of the previous step| [rad/s or m/s], the per-tick
             change (NaN on a resolver's first step, or after :meth:`Resolver.reset`).
+
+    ``preference`` and ``proximities`` are made when first read, from copies of the
+    tick's arrays: a control loop that reads only ``qdot`` does not pay for them.
     """
 
-    qdot: np.ndarray
-    preference: Preference
-    proximities: tuple[Proximity, ...]
-    task_residual: float
-    damped: bool = False
-    damping: float = 0.0
-    relaxed: bool = False
-    fallback: bool = False
-    status: str = "ok"
-    solve_time_s: float = math.nan
-    constraint_violation: float = math.nan
-    qdot_change: float = math.nan
+    __slots__ = ("qdot", "task_residual", "damped", "damping", "relaxed", "fallback", "status", "solve_time_s",
+                 "constraint_violation", "qdot_change", "_preference", "_proximities", "_lazy")
+
+    def __init__(self, qdot: np.ndarray, preference: Preference | None, proximities: tuple[Proximity, ...] | None,
+                 task_residual: float, damped: bool = False, damping: float = 0.0, relaxed: bool = False,
+                 fallback: bool = False, status: str = "ok", solve_time_s: float = math.nan,
+                 constraint_violation: float = math.nan, qdot_change: float = math.nan,
+                 lazy: object = None) -> None:
+        self.qdot = qdot
+        self._preference = preference
+        self._proximities = proximities
+        self._lazy = lazy
+        self.task_residual = task_residual
+        self.damped = damped
+        self.damping = damping
+        self.relaxed = relaxed
+        self.fallback = fallback
+        self.status = status
+        self.solve_time_s = solve_time_s
+        self.constraint_violation = constraint_violation
+        self.qdot_change = qdot_change
+
+    @property
+    def preference(self) -> Preference:
+        """q̇₀ and its parts (:class:`~vishard7_qp.criteria.Preference`)."""
+        if self._preference is None:
+            self._preference = self._lazy.preference()  # type: ignore[union-attr]
+        return self._preference
+
+    @property
+    def proximities(self) -> tuple[Proximity, ...]:
+        """Each pair's closest approach, in pair order."""
+        if self._proximities is None:
+            self._proximities = self._lazy.features.proximities  # type: ignore[union-attr]
+        return self._proximities
 
     @property
     def qdot0(self) -> np.ndarray:
@@ -63,7 +92,45 @@ class StepResult(NamedTuple):
     @property
     def distances(self) -> tuple[float, ...]:
         """Distance [m] of each pair, in pair order."""
+        if self._proximities is None and self._lazy is not None:
+            return self._lazy.features.distances  # type: ignore[union-attr]
         return tuple(p.distance for p in self.proximities)
+
+    def _replace(self, **changes: object) -> StepResult:
+        """A copy with some attributes changed (as for a named tuple)."""
+        out = copy.copy(self)
+        for key, value in changes.items():
+            setattr(out, key, value)
+        return out
+
+    def __repr__(self) -> str:
+        return (f"StepResult(qdot={self.qdot!r}, status={self.status!r}, task_residual={self.task_residual:.3g}, "
+                f"damped={self.damped}, relaxed={self.relaxed}, fallback={self.fallback})")
+
+
+class _Lazy:
+    """What a step result keeps to make its preference and proximities on demand: a
+    copy of the resolver's tick record (features, V, C_CA, info)."""
+
+    __slots__ = ("record", "fs", "lay", "_features")
+
+    def __init__(self, record: np.ndarray, fs: FeatureSet, lay: np.ndarray) -> None:
+        self.record = record
+        self.fs = fs
+        self.lay = lay
+        self._features: Snapshot | None = None
+
+    @property
+    def features(self) -> Snapshot:
+        if self._features is None:
+            self._features = self.fs.snapshot(self.record[:self.fs.size])
+        return self._features
+
+    def preference(self) -> Preference:
+        lay, r = self.lay, self.record
+        V = r[lay[K.L_V]:lay[K.L_CCA]].reshape(K.NV_ROWS, -1)
+        c_ca, info = r[lay[K.L_CCA]:lay[K.L_INFO]], r[lay[K.L_INFO]:lay[K.L_GH]]
+        return Preference(V[K.V_QDOT0], V[K.V_SING], V[K.V_COLL], tuple(c_ca.tolist()), float(info[K.I_CSA]))
 
 
 class Resolver(ABC):
@@ -113,13 +180,66 @@ class Resolver(ABC):
             raise ConfigError("simulation.dt", f"got {dt!r}", "a positive period [s]")
         self.robot = robot
         self._kin = robot.fork()
-        self._last_qdot: np.ndarray | None = None
         self.preferred = preferred
-        self.pairs = tuple(pairs)
+        self._pairs = tuple(pairs)
         self.weights = weights
         self.dt = float(dt)
         #: The configuration the resolver was made from (None when built by hand).
         self.config: Config | None = None
+        self._twist = np.zeros(6)
+        self._q = np.zeros(nv)
+        self._jac = np.zeros((6, nv))
+        self._allocate()
+        #: Seconds the first (compiling or cache-loading) call of the kernels took in
+        #: this process (0.0 when they were already warm).
+        self.warm_up_s = _warm_kernels()
+
+    @property
+    def pairs(self) -> tuple[DistancePair, ...]:
+        """The watched distance pairs (assigning new ones remakes the tick's arrays)."""
+        return self._pairs
+
+    @pairs.setter
+    def pairs(self, value: Sequence[DistancePair]) -> None:
+        self._pairs = tuple(value)
+        self._allocate()
+        self._allocate_rows()
+        self.reset()
+
+    def _extra_rows(self) -> int:
+        """Damper rows beyond one per feature (the QP's wrist damper); none here."""
+        return 0
+
+    def _allocate(self) -> None:
+        """The tick's arrays in the kernels' layout (:func:`vishard7_qp.kernels.layout`),
+        made once per set of pairs in one workspace; its first part (features, V, C_CA,
+        info) is the record that a step result keeps a copy of."""
+        nv = self.robot.nv
+        old = getattr(self, "_ws", None)
+        old_V, old_prm = (None, None) if old is None else (self._V.copy(), self._prm.copy())
+        counts = [int(p.witness_count) for p in self._pairs]
+        self._lay = K.layout(counts, nv, sum(counts) + self._extra_rows())
+        self._ws = np.zeros(int(self._lay[K.L_END]))
+        lay = self._lay
+        self._record_size = int(lay[K.L_GH])
+        self._features = FeatureSet(self._pairs, nv, self._ws[:int(lay[K.L_V])])
+        (_, _, _, _, self._V, self._c_ca, self._info, self._GH, self._Lf, self._prm,
+         _) = K.views(self._ws, lay)
+        self._qdot_at = int(lay[K.L_V]) + K.V_QDOT * nv  # where q̇ sits in the record
+        self._nv = nv
+        self._kinds, self._params = self._features.kinds, self._features.params
+        if old_V is not None:
+            self._V[:] = old_V
+            self._prm[:] = old_prm
+        else:
+            self.preferred.fill_params(self._prm)
+            self._V[K.V_W] = self.weights
+            self._V[K.V_WINV] = 1.0 / self.weights
+            robot = self.robot
+            self._V[K.V_LOW], self._V[K.V_HIGH], self._V[K.V_VMAX] = robot.q_min, robot.q_max, robot.v_max
+
+    def _allocate_rows(self) -> None:
+        """Remake what depends on the number of rows (the QP's); nothing here."""
 
     @property
     def pair_names(self) -> tuple[str, ...]:
@@ -129,7 +249,7 @@ class Resolver(ABC):
     def reset(self) -> None:
         """Forget the previous step (the next ``qdot_change`` is NaN): call it when a new
         motion starts."""
-        self._last_qdot = None
+        self._info[K.I_HAS_LAST] = 0.0
 
     def step(self, q: np.ndarray, twist: np.ndarray) -> StepResult:
         """One tick: joint velocities for posture ``q`` (nq,) and the commanded
@@ -140,21 +260,59 @@ class Resolver(ABC):
             InputError: ``q`` or ``twist`` has the wrong shape or non-finite entries.
         """
         kin = self._kin
-        q = check_vector("q", q, kin.nq)
-        twist = check_vector("twist", twist, 6)
-        kin.update(q)
-        jac = kin.jacobian()
-        evaluated = [pair.evaluate(kin) for pair in self.pairs]
-        proximities = tuple([e[0] for e in evaluated])
-        witnesses = tuple([e[1] for e in evaluated])
-        preference = self.preferred.compute(q, witnesses)
-        out = self._solve(q, twist, jac, preference, proximities, witnesses)
-        last, self._last_qdot = self._last_qdot, out.qdot
-        if last is not None:
-            out = out._replace(qdot_change=float(np.max(np.abs(out.qdot - last))))
-        return out
+        # into the kernels' own buffers: a caller's read-only or strided array would make
+        # numba compile another version in the middle of the loop
+        if type(q) is np.ndarray and q.shape == self._q.shape and q.dtype == np.float64:
+            self._q[:] = q
+        else:
+            self._q[:] = check_vector("q", q, kin.nq)
+        if type(twist) is np.ndarray and twist.shape == (6,) and twist.dtype == np.float64:
+            self._twist[:] = twist
+        else:
+            self._twist[:] = check_vector("twist", twist, 6)
+        q, twist = self._q, self._twist
+        if not K.inputs_ok(q, twist, MAX_INPUT):
+            check_vector("q", q, kin.nq)  # raises, naming the entries
+            check_vector("twist", twist, 6)
+        fs = self._features
+        if fs.compiled:  # the compiled pairs need no frame placements
+            kin.update(q, False)
+            jac = self._jac = kin.jacobian()
+        else:
+            kin.update(q)
+            jac = self._jac = kin.jacobian()
+            fs.evaluate(q, kin)
+        return self._resolve(q, twist, jac)
+
+    def _result(self, qdot: np.ndarray | None, task_residual: float, damped: bool = False, damping: float = 0.0,
+                relaxed: bool = False, fallback: bool = False, status: str = "ok", solve_time_s: float = math.nan,
+                constraint_violation: float = math.nan, change: float | None = None) -> StepResult:
+        """The step result of this tick. ``qdot`` None: the kernel's (already kept for
+        the next tick, ``change`` its change when known); else it is put in the record
+        and kept. The result holds a copy of the record (its q̇ a view of it)."""
+        if qdot is not None:
+            self._V[K.V_QDOT] = qdot
+            K.remember(self._q, self._V, self._info)
+            change = None
+        if change is None:
+            change = self._info[K.I_CHANGE].item()
+        record = self._ws[:self._record_size].copy()
+        at = self._qdot_at
+        return StepResult(record[at:at + self._nv], None, None, task_residual, damped, damping, relaxed,
+                          fallback, status, solve_time_s, constraint_violation, change,
+                          _Lazy(record, self._features, self._lay))
 
     @abstractmethod
-    def _solve(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray, preference: Preference,
-               proximities: tuple[Proximity, ...], witnesses: tuple[Witnesses, ...]) -> StepResult:
-        """Resolve one tick from the updated kinematics."""
+    def _resolve(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray) -> StepResult:
+        """Resolve one tick from the updated kinematics and features."""
+
+
+_WARM: list[float] = []
+
+
+def _warm_kernels() -> float:
+    """Compile or load the kernels once per process; the time it took [s] (0 after)."""
+    if _WARM:
+        return 0.0
+    _WARM.append(K.warm_up())
+    return _WARM[0]

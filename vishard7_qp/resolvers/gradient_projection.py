@@ -17,15 +17,18 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.linalg.lapack import dposv as _dposv
 
-from ..criteria import Preference, PreferredVelocity
+from .. import kernels
+from ..criteria import PreferredVelocity
 from ..errors import ConfigError
-from ..proximity import DistancePair, Proximity, Witnesses
+from ..proximity import DistancePair
 from ..robot import Robot
 from .base import Resolver, StepResult
 
 __all__ = ["GradientProjectionResolver", "TaskProjector"]
+
+_run_tick = kernels.run_tick
+_LAM, _EQ, _CHANGE = kernels.I_LAM, kernels.I_EQ, kernels.I_CHANGE
 
 
 class TaskProjector:
@@ -50,32 +53,30 @@ class TaskProjector:
         self.identity = self.uniform and self.w_inv[0] == 1.0
         self.damping_threshold = float(damping_threshold)
         self.damping_max = float(damping_max)
-        self._eye = np.eye(6)
+        self._factor = np.zeros((6, 6))
 
     def __call__(self, jac: np.ndarray, twist: np.ndarray, qdot0: np.ndarray) -> tuple[np.ndarray, float]:
         """Returns (q̇, λ); λ is NaN when even the damped system was singular
         (λ_max = 0) and least squares was used.
 
-        One Cholesky solve (LAPACK dposv); its factor L also gives the manipulability
-        w = Π L_ii that decides the damping.
+        One Cholesky solve (:func:`vishard7_qp.kernels.project`); its factor L also
+        gives the manipulability w = Π L_ii that decides the damping.
         """
-        if self.identity:
-            wjt = jac.T
-        else:
-            wjt = jac.T * self.w_inv[0] if self.uniform else self.w_inv[:, None] * jac.T
-        gram = jac @ wjt
-        rhs = twist - jac @ qdot0
-        factor, y, info = _dposv(gram, rhs)
-        manipulability = math.prod(factor.diagonal().tolist()) if info == 0 else 0.0
-        lam = 0.0
-        if manipulability < self.damping_threshold or info != 0:
-            lam = self.damping_max * (1.0 - manipulability / self.damping_threshold) \
-                if self.damping_threshold > 0.0 else 0.0
-            factor, y, info = _dposv(gram + (lam * lam) * self._eye, rhs)
-            if info != 0:  # exactly singular with no damping: least squares
-                y = np.linalg.lstsq(gram, rhs, rcond=None)[0]
-                lam = math.nan
-        return qdot0 + wjt @ y, lam
+        out = np.empty(jac.shape[1])
+        lam, _ = kernels.project(np.ascontiguousarray(jac, dtype=float), np.ascontiguousarray(twist, dtype=float),
+                                 np.ascontiguousarray(qdot0, dtype=float), self.w_inv, self.damping_threshold,
+                                 self.damping_max, out, self._factor)
+        if math.isnan(lam):
+            return least_squares(jac, twist, qdot0, self.w_inv), lam
+        return out, lam
+
+
+def least_squares(jac: np.ndarray, twist: np.ndarray, qdot0: np.ndarray, w_inv: np.ndarray) -> np.ndarray:
+    """q̇₀ + W⁻¹Jᵀ y with y the least-squares solution of (JW⁻¹Jᵀ) y = ω − J q̇₀: the
+    projection when J W⁻¹ Jᵀ is exactly singular and no damping is allowed."""
+    wjt = w_inv[:, None] * jac.T
+    y = np.linalg.lstsq(jac @ wjt, twist - jac @ qdot0, rcond=None)[0]
+    return qdot0 + wjt @ y
 
 
 class GradientProjectionResolver(Resolver):
@@ -95,13 +96,16 @@ class GradientProjectionResolver(Resolver):
         super().__init__(robot, preferred, pairs, joint_weights, dt)
         self.kind = kind
         self.project = TaskProjector(self.weights, damping_threshold, damping_max)
+        self._prm[kernels.P_THRESH] = damping_threshold
+        self._prm[kernels.P_LAMMAX] = damping_max
 
-    def _solve(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray, preference: Preference,
-               proximities: tuple[Proximity, ...], witnesses: tuple[Witnesses, ...]) -> StepResult:
-        qdot, lam = self.project(jac, twist, preference.qdot0)
-        err = jac @ qdot
-        err -= twist
-        damped = lam != 0.0
-        return StepResult(qdot, preference, proximities, max(map(abs, err.tolist())), damped,
-                          0.0 if math.isnan(lam) else lam, False, False,
-                          "damped" if damped else "ok")
+    def _resolve(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray) -> StepResult:
+        _run_tick(False, q, twist, jac, self._kinds, self._params, self._ws, self._lay)
+        i = self._info.tolist()
+        lam = i[_LAM]
+        if lam == 0.0:
+            return self._result(None, i[_EQ], False, 0.0, False, False, "ok", math.nan, math.nan, i[_CHANGE])
+        if math.isnan(lam):  # even the damped matrix was singular (λ_max = 0): least squares
+            qdot = least_squares(jac, twist, self._V[kernels.V_QDOT0], self._V[kernels.V_WINV])
+            return self._result(qdot, float(np.abs(jac @ qdot - twist).max()), True, 0.0, status="damped")
+        return self._result(None, i[_EQ], True, lam, False, False, "damped", math.nan, math.nan, i[_CHANGE])

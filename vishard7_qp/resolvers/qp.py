@@ -6,57 +6,60 @@ equality; velocity dampers on every feature of every distance pair and on the
 singularity margin of q6; joint position limits as dampers and speed limits as bounds
 (SPEC.md section 4).
 
+The structural solve (``resolver.solver = "nullspace"``, the default): for a 6-D task
+on 7 joints the feasible set of the hard QP is the line q̇ = q̇_gp + t n, with q̇_gp the
+task-only optimum (gradient projection with the QP's q̇₀ and W) and n spanning the null
+space of J. On it the cost is ½ t² nᵀWn + const (nᵀW(q̇_gp − q̇₀) = 0), so the
+optimum is t = clamp(0, t_lo, t_hi), t_lo and t_hi from the damper rows and the bounds:
+exact, a few hundred flops (:func:`vishard7_qp.kernels.nullspace_solve`), accepted when
+the equality, rows and bounds hold to ``ACCEPT_TOL`` (KKT then holds: the one active
+constraint's multiplier has the sign of t). t_lo > t_hi means the hard task is
+infeasible. Any other solver name calls that backend on every tick's hard QP.
+
 Degradation, never an exception or a NaN inside the loop:
 
-1. Away from rank loss (manipulability above ``resolver.damping_threshold``) the
-   hard-task QP is solved; its solution is accepted only if it is finite and meets the
-   equality, the damper rows and the bounds to ``ACCEPT_TOL``.
-2. Near a rank loss the task is damped instead, exactly as gradient projection damps
-   its pseudoinverse: the soft-task problem with ρ = 1/λ², whose optimum without
-   active rows *is* the DLS solution (``damped``). A hard task there asks for joint
-   speeds of 1/σ_min: bounded by the speed limits they flipped sign tick after tick.
-3. A hard task that is infeasible (or a backend failure) is relaxed: its equality
+1. Near a rank loss (manipulability below ``resolver.damping_threshold``) the task is
+   damped, exactly as gradient projection damps its pseudoinverse: the soft-task
+   problem with ρ = 1/λ², whose optimum without active rows *is* the DLS solution
+   (``damped``). A hard task there asks for joint speeds of 1/σ_min.
+2. A hard task that is infeasible (or a backend failure) is relaxed: its equality
    becomes the cost ½ ρ |J q̇ − ω|² (ρ = ``qp.slack_weight``), solved by
-   ``qp.relaxed_solver`` (``relaxed``).
-4. If that fails too, the returned q̇ is the damped gradient-projection q̇ scaled down
+   ``qp.relaxed_solver`` (``relaxed``; DAQP through its own API by default), first with
+   the per-tick bound on the change of q̇, then without it.
+3. If that fails too, the returned q̇ is the damped gradient-projection q̇ scaled down
    until it meets every damper row and bound that standing still meets (``fallback``):
    it never approaches an obstacle or a limit faster than the dampers allow.
-
-Shortcut (``qp.shortcut``, on by default): the equality-constrained optimum is the
-gradient-projection q̇ with the same W and q̇₀ (one 6 x 6 Cholesky solve). When it
-already meets every damper row and bound, it *is* the QP's solution (KKT holds with
-zero inequality multipliers), and the backend is not called; status
-"solved (no active row)". When it breaks one to three rows (dampers, joints' bounds),
-each is tried as the only active one: the equality-constrained optimum with the row
-added (one 7 x 7 Cholesky solve) is the QP's solution if it meets every other row, the
-row's multiplier being ≥ 0 (KKT again; status "solved (one active row)"). For a 7-DOF
-arm under a 6-D task this settles every feasible tick with at most three broken rows.
-Otherwise the backend solves it. Turn the shortcut off to time or compare the backends
-themselves.
 """
 
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.linalg.lapack import dposv as _dposv
 
+from .. import kernels as K
 from ..backends import Backend, make_backend
 from ..config import Config
-from ..constraints import Constraint, JointLimits, SingularityDamper, VelocityDamper
-from ..criteria import Preference, PreferredVelocity
-from ..proximity import DistancePair, Proximity, Witnesses
-from ..qp_problem import QPProblem, Residuals, build_qp, relax
+from ..constraints import JointLimits, SingularityDamper, VelocityDamper
+from ..criteria import PreferredVelocity
+from ..proximity import DistancePair
+from ..qp_problem import QPProblem, relax
 from ..robot import Robot
 from .base import Resolver, StepResult
-from .gradient_projection import TaskProjector
+from .gradient_projection import TaskProjector, least_squares
 
 __all__ = ["QPResolver", "ACCEPT_TOL"]
 
 #: A solution is accepted when equality, damper and bound residuals are within this.
 ACCEPT_TOL = 1e-6
+
+# the hot path's names, bound once
+_clock = time.perf_counter
+_run_tick = K.run_tick
+_CODE, _SOLVED, _EQ, _INEQ, _BND, _ACTIVE, _CHANGE = (K.I_CODE, K.CODE_SOLVED, K.I_EQ, K.I_INEQ, K.I_BND,
+                                                      K.I_ACTIVE, K.I_CHANGE)
 
 
 class QPResolver(Resolver):
@@ -66,8 +69,9 @@ class QPResolver(Resolver):
         robot: The robot. preferred: The criteria making q̇₀ (as for ``gp``).
         pairs: Distance pairs; each gets a velocity damper.
         config: Damper, QP, W, DLS and ``simulation.dt`` settings; ``resolver.solver``
-            names the backend.
-        backend: A ready backend instead of the one ``config`` names (optional).
+            names the backend ("nullspace": the structural solve).
+        backend: A ready backend for the hard QP instead of the one ``config`` names
+            (optional; it is then called on every tick).
     """
 
     kind = "qp"
@@ -76,8 +80,6 @@ class QPResolver(Resolver):
                  config: Config | None = None, backend: Backend | None = None) -> None:
         config = config or Config()
         r = config.resolver
-        super().__init__(robot, preferred, pairs, r.joint_weights or None, config.simulation.dt)
-        self.config = config
         d = config.damper
         self.damper = VelocityDamper(d.influence, d.safety, d.xi)
         joint = getattr(robot, "singularity_joint", None)
@@ -85,164 +87,134 @@ class QPResolver(Resolver):
             SingularityDamper(joint, robot.nv, d.singularity_influence, d.singularity_safety, d.singularity_xi)
             if d.singularity and joint is not None else None
         )
+        super().__init__(robot, preferred, pairs, r.joint_weights or None, config.simulation.dt)
+        self.config = config
         lim = config.limits
         self.limits = JointLimits(robot, lim.gain, lim.margin, lim.return_rate)
-        self.backend = backend or make_backend(r.solver, config.qp)
-        # The relaxed problem has other dimensions: its own backend (own warm start).
+        name = backend.name if backend is not None else r.solver
+        #: True when the tick's hard QP is solved by the structural solve in the kernel.
+        self.structural = backend is None and name == "nullspace"
+        self.backend = backend or make_backend(name, config.qp)
         relaxed = config.qp.relaxed_solver
-        self.relaxed_backend = make_backend(self.backend.name if relaxed == "same" else relaxed, config.qp)
+        if relaxed == "same":
+            relaxed = "daqp" if name == "nullspace" else name  # the structural solve has no soft form
+        # The relaxed problem has other dimensions: its own backend (own warm start).
+        self.relaxed_backend = make_backend(relaxed, config.qp)
+        #: Solves the hard QP when the structural solve does not apply (no 1-D null space).
+        self.general_backend = self.relaxed_backend if self.structural else self.backend
         self.solver_name = self.backend.name
         self.slack_weight = config.qp.slack_weight
         self.max_change = config.qp.max_qdot_change or None
-        self._last_q: np.ndarray | None = None
-        self._tick_reach = 2.0 * self.dt * robot.v_max + 1e-12
-        self.shortcut = config.qp.shortcut
         self.projector = TaskProjector(self.weights, r.damping_threshold, r.damping_max)
-        self.last_problem: QPProblem | None = None
         self._P = np.diag(self.weights)
         self._P.flags.writeable = False
-        self._eye = np.eye(robot.nv)
+        # the kernel's constants
+        prm, V = self._prm, self._V
+        prm[K.P_THRESH], prm[K.P_LAMMAX] = r.damping_threshold, r.damping_max
+        prm[K.P_DGAIN], prm[K.P_DSAFE] = self.damper.xi / (d.influence - d.safety), d.safety
+        sd = self.singularity_damper
+        if sd is not None:
+            prm[K.P_SDAMP], prm[K.P_SINF], prm[K.P_SSAFE], prm[K.P_SXI] = 1.0, sd.influence, sd.safety, sd.xi
+        prm[K.P_LGAIN], prm[K.P_RETURN] = lim.gain, lim.return_rate
+        prm[K.P_MAXCHANGE] = config.qp.max_qdot_change
+        prm[K.P_REACH] = 2.0 * self.dt * float(np.max(robot.v_max)) + 1e-12
+        prm[K.P_NULLSPACE] = 1.0 if self.structural else 0.0
+        V[K.V_LOW], V[K.V_HIGH] = self.limits.low, self.limits.high
+        self._allocate_rows()
 
-    def inequalities(self, q: np.ndarray, witnesses: Sequence[Witnesses | Proximity]) -> Constraint:
-        """All damper rows for this posture (constant count from tick to tick)."""
-        rows = self.damper.rows(witnesses, self.robot.nv, self.pair_names)
-        if self.singularity_damper is None:
-            return rows
-        extra = self.singularity_damper.rows(q)
-        return Constraint(np.vstack((rows.G, extra.G)), np.concatenate((rows.h, extra.h)),
-                          rows.names + extra.names)
+    def _extra_rows(self) -> int:
+        return 0 if self.singularity_damper is None else 1
 
-    def preferred_velocity(self, q: np.ndarray, preference: Preference) -> np.ndarray:
-        """The QP's q̇₀: the criteria's, plus the pull back into range of a joint outside
-        its limits (:meth:`JointLimits.return_velocity`), without the singularity term
-        while the wrist is past 0 or π (where it would pull it through)."""
-        qdot0 = preference.qdot0
-        damper = self.singularity_damper
-        if damper is not None and not 0.0 <= float(q[damper.joint]) <= math.pi:
-            # past a singular value H_SA's pull towards π/2 leads through it: the damper
-            # keeps the wrist on its side instead
-            qdot0 = qdot0 - preference.singularity_term
-        pull = self.limits.return_velocity(q)
-        return qdot0 if pull is None else qdot0 + pull
+    def _allocate_rows(self) -> None:
+        """The damper rows' labels and status texts for the current pairs."""
+        robot, sd = self.robot, self.singularity_damper
+        n_rows = self._GH.shape[0]
+        self.row_names = self.damper.labels(self.pair_names, [p.witness_count for p in self.pairs]) + (
+            ("damper:singularity",) if sd is not None else ())
+        m, nv = n_rows, robot.nv
+        active = ["none"] + list(self.row_names) + [f"lower bound of {j}" for j in robot.joint_names] + [
+            f"upper bound of {j}" for j in robot.joint_names]
+        self._solved = tuple("solved (nullspace)" if a == "none" else f"solved (nullspace, active: {a})"
+                             for a in active)
+        assert len(self._solved) == m + 2 * nv + 1
+        self._problem_cache: QPProblem | None = None
+        self._has_problem = False
 
-    def build(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray, preference: Preference,
-              witnesses: Sequence[Witnesses | Proximity]) -> QPProblem:
-        """The hard-task QP of this tick (inspectable; :meth:`step` calls it)."""
-        return build_qp(self.weights, self.preferred_velocity(q, preference), jac, twist,
-                        self.inequalities(q, witnesses), self.limits.bounds(q), self._P)
-
-    def _one_active_row(self, problem: QPProblem, jac: np.ndarray, twist: np.ndarray,
-                        qdot0: np.ndarray, unconstrained: np.ndarray,
-                        residuals: Residuals) -> tuple[np.ndarray, Residuals] | None:
-        """The optimum if one of the rows that ``unconstrained`` (the task-only optimum)
-        breaks is the only active row, with its residuals; else None. ``residuals``
-        are those of ``unconstrained``.
-
-        With a row g q̇ ≤ h as an equality beside J q̇ = ω: q̇ = q̇₀ + W⁻¹Aᵀy with
-        (A W⁻¹ Aᵀ) y = b − A q̇₀, A = [J; g], b = [ω; h]. Stationarity holds by
-        construction and the row's multiplier μ = −y_g is > 0 for a broken row; the
-        candidate is the optimum iff it meets every other row and bound (KKT). With a
-        one-dimensional null space (a 7-DOF arm, 6-D task) this settles every feasible
-        tick with at most three broken rows: the feasible set is a segment of the task's
-        line and the optimum its end nearest the task-only optimum. Each broken row is tried in turn (the caller
-        checks feasibility; several broken rows are rare). A row (nearly) in the row
-        space of J is skipped: its 7 x 7 system is ill-conditioned.
-        """
-        candidates = []
-        if residuals.inequality > 0.0:
-            over = problem.G @ unconstrained - problem.h  # −inf on inactive rows
-            candidates += [(problem.G[i], problem.h[i]) for i in np.flatnonzero(over > 0.0)]
-        if residuals.bounds > 0.0:
-            for j in np.flatnonzero(unconstrained < problem.lb):  # −q̇_j ≤ −lb_j
-                candidates.append((-self._eye[j], -problem.lb[j]))
-            for j in np.flatnonzero(unconstrained > problem.ub):  # q̇_j ≤ ub_j
-                candidates.append((self._eye[j], problem.ub[j]))
-        if not candidates or len(candidates) > 3:
+    @property
+    def last_problem(self) -> QPProblem | None:
+        """The hard-task QP of the last tick as arrays any QP solver takes (P = W,
+        q = −W q̇₀, A = J, b = ω, G, h with +inf on unused rows, lb, ub with the per-tick
+        bound when it applied); None before the first step. Made when read."""
+        if not self._has_problem:
             return None
-        m = jac.shape[0]
-        a = np.empty((m + 1, jac.shape[1]))
-        a[:m] = jac
-        b = np.empty(m + 1)
-        b[:m] = twist
-        w_inv = self.projector.w_inv[:, None]
-        for g, h in candidates:
-            a[m] = g
-            b[m] = h
-            wat = w_inv * a.T
-            gram = a @ wat
-            factor, y, info = _dposv(gram, b - a @ qdot0)
-            # L_77² = W⁻¹-norm² of g's part outside the row space of J
-            if info != 0 or factor[m, m] ** 2 <= 1e-10 * gram[m, m] or y[m] > 0.0:
-                continue
-            qdot = qdot0 + wat @ y
-            r = problem.residuals(qdot)
-            if r.ok(ACCEPT_TOL):
-                return qdot, r
-        return None
+        if self._problem_cache is None:
+            self._problem_cache = self._problem(rate_box=True)
+        return self._problem_cache
 
-    def reset(self) -> None:
-        super().reset()
-        self._last_q = None
+    def _problem(self, rate_box: bool) -> QPProblem:
+        """The hard QP from the tick's arrays (copies)."""
+        V, nv = self._V, self.robot.nv
+        if rate_box or self._info[K.I_RATEBOX] == 0.0:
+            lb, ub = V[K.V_LB].copy(), V[K.V_UB].copy()
+        else:
+            lb, ub = self.limits.bounds(self._q)
+        return QPProblem(self._P, -self.weights * V[K.V_QP0], self._jac.copy(), self._twist.copy(),
+                         self._GH[:, :nv].copy(), self._GH[:, nv].copy(), lb, ub, self.row_names)
 
-    def rate_bounds(self, problem: QPProblem, last: np.ndarray | None) -> QPProblem:
-        """``problem`` with q̇ kept within ``qp.max_qdot_change`` of the last step's q̇
-        (a bounded change per tick), or ``problem`` itself without a last step or when
-        the box would leave no q̇ within the bounds."""
-        if last is None or self.max_change is None:
-            return problem
-        lb = np.maximum(problem.lb, last - self.max_change)
-        ub = np.minimum(problem.ub, last + self.max_change)
-        return problem._replace(lb=lb, ub=ub) if np.all(lb <= ub) else problem
+    def _resolve(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray) -> StepResult:
+        info = self._info
+        self._problem_cache = None
+        self._has_problem = True
+        t0 = _clock()
+        _run_tick(True, q, twist, jac, self._kinds, self._params, self._ws, self._lay)
+        i = info.tolist()
+        if i[_CODE] == _SOLVED:
+            return self._result(None, i[_EQ], False, 0.0, False, False, self._solved[int(i[_ACTIVE]) + 1],
+                                _clock() - t0, max(i[_INEQ], i[_BND]), i[_CHANGE])
+        return self._resolve_hard_case(int(i[_CODE]), q, twist, jac, _clock() - t0)
 
-    def _solve(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray, preference: Preference,
-               proximities: tuple[Proximity, ...], witnesses: tuple[Witnesses, ...]) -> StepResult:
-        # The per-tick bound is about one motion: only when q moved at most two ticks'
-        # worth of speed limit since the last step (else: unrelated postures, no bound).
-        prev, self._last_q = self._last_q, q.copy()
-        last = self._last_qdot
-        if prev is None or not np.all(np.abs(q - prev) <= self._tick_reach):
-            last = None
-        qdot0 = self.preferred_velocity(q, preference)
-        full = build_qp(self.weights, qdot0, jac, twist, self.inequalities(q, witnesses), self.limits.bounds(q),
-                        self._P)  # = self.build(...), q̇₀ kept
-        problem = self.rate_bounds(full, last)
-        self.last_problem = problem
-        qdot, lam = self.projector(jac, twist, qdot0)  # gp's q̇: the task-only optimum
-        damped = lam != 0.0
-        solve_time = 0.0
-        if not damped:
-            if self.shortcut:
-                r = problem.residuals(qdot)
-                if r.inequality <= 0.0 and r.bounds <= 0.0 and r.equality <= ACCEPT_TOL:
-                    return StepResult(qdot, preference, proximities, r.equality, False, 0.0, False, False,
-                                      "solved (no active row)", 0.0, max(r.inequality, r.bounds))
-                found = self._one_active_row(problem, jac, twist, qdot0, qdot, r)
-                if found is not None:
-                    x, r = found
-                    return StepResult(x, preference, proximities, r.equality, False, 0.0, False, False,
-                                      "solved (one active row)", 0.0, max(r.inequality, r.bounds))
-            res = self.backend.solve(problem)
-            solve_time = res.solve_time_s
+    def _resolve_hard_case(self, code: int, q: np.ndarray, twist: np.ndarray, jac: np.ndarray,
+                           solve_time: float) -> StepResult:
+        """Every tick the structural solve does not settle: a general backend, the
+        damped or relaxed soft problem, the fallback."""
+        info, V = self._info, self._V
+        lam = float(info[K.I_LAM])
+        problem = self._problem(rate_box=True)
+        self._problem_cache = problem
+        qdot = V[K.V_GP].copy()
+        damped = lam != 0.0  # NaN too: even the damped matrix was singular
+        first_status = "infeasible"
+        if code == K.CODE_SINGULAR:
+            qdot = least_squares(jac, twist, V[K.V_QP0], V[K.V_WINV])
+        if code == K.CODE_DAMPED:  # the kernel's q̇, already kept
+            return self._result(None, float(info[K.I_EQ]), True, lam, False, False, "damped", solve_time,
+                              max(float(info[K.I_INEQ]), float(info[K.I_BND])))
+        if code == K.CODE_NEED_GENERAL:
+            res = self.general_backend.solve(problem)
+            solve_time += res.solve_time_s
             if res.found:
                 r = problem.residuals(res.x)
                 if r.ok(ACCEPT_TOL):
-                    return StepResult(res.x, preference, proximities, r.equality, False, 0.0, False, False,
-                                      res.status, solve_time, max(r.inequality, r.bounds))
+                    return self._result(res.x, r.equality, False, 0.0, False, False, res.status,
+                                      solve_time, max(r.inequality, r.bounds))
             first_status = res.status if not res.found else "inaccurate"
-            rho = self.slack_weight
-        else:
+        if damped:
             # DLS: ½|q̇ − q̇₀|²_W + ½ (1/λ²)|J q̇ − ω|², whose free optimum is gp's q̇
             # (ρ → ∞ as λ → 0 at the threshold: continuous with the hard task)
             first_status = "damped"
             rho = min(1.0 / (lam * lam), 1e12) if lam > 0.0 else self.slack_weight
+        else:
+            rho = self.slack_weight
         soft = relax(problem, rho)
-        if damped and math.isfinite(float(qdot.sum())):
+        if code == K.CODE_SINGULAR and math.isfinite(float(qdot.sum())):
             r = soft.residuals(qdot)
-            if r.inequality <= 0.0 and r.bounds <= 0.0:  # no active row: the DLS q̇ itself
-                return StepResult(qdot, preference, proximities, float(np.abs(jac @ qdot - twist).max()),
-                                  True, lam, False, False, "damped", 0.0, max(r.inequality, r.bounds))
-        # with the per-tick bound, then without it: dampers and limits come first
-        for attempt in (soft, relax(full, rho)) if problem is not full else (soft,):
+            if r.inequality <= 0.0 and r.bounds <= 0.0:  # no active row: the least-squares q̇ itself
+                return self._result(qdot, float(np.abs(jac @ qdot - twist).max()), True, 0.0, False,
+                                  False, "damped", solve_time, max(r.inequality, r.bounds))
+        attempts = [soft]
+        if info[K.I_RATEBOX] != 0.0:  # with the per-tick bound, then without it: dampers and limits first
+            attempts.append(relax(self._problem(rate_box=False), rho))
+        for attempt in attempts:
             res = self.relaxed_backend.solve(attempt)
             solve_time += res.solve_time_s
             if res.found:
@@ -251,15 +223,15 @@ class QPResolver(Resolver):
                     status = f"damped ({res.status})" if damped else f"relaxed ({first_status})"
                     if attempt is not soft:
                         status += ", per-tick bound dropped"
-                    return StepResult(res.x, preference, proximities, float(np.abs(jac @ res.x - twist).max()),
-                                      damped, lam if damped else 0.0, not damped, False, status, solve_time,
-                                      max(r.inequality, r.bounds))
+                    return self._result(res.x, float(np.abs(jac @ res.x - twist).max()), damped,
+                                      lam if damped and math.isfinite(lam) else 0.0, not damped, False, status,
+                                      solve_time, max(r.inequality, r.bounds))
+        full = self._problem(rate_box=False)
         qdot = self.safe_velocity(full, qdot)
         r = full.residuals(qdot)
-        return StepResult(qdot, preference, proximities, r.equality,
-                          damped=damped, damping=lam if damped and math.isfinite(lam) else 0.0, relaxed=True,
-                          fallback=True, status=f"fallback ({first_status}; relaxed: {res.status})",
-                          solve_time_s=solve_time, constraint_violation=max(r.inequality, r.bounds))
+        return self._result(qdot, r.equality, damped, lam if damped and math.isfinite(lam) else 0.0,
+                          True, True, f"fallback ({first_status}; relaxed: {res.status})", solve_time,
+                          max(r.inequality, r.bounds))
 
     @staticmethod
     def safe_velocity(problem: QPProblem, candidate: np.ndarray) -> np.ndarray:

@@ -1,0 +1,168 @@
+"""The features of a resolver's distance pairs, evaluated into preallocated arrays.
+
+:class:`FeatureSet` holds, for a fixed list of pairs, the arrays of
+:mod:`~vishard7_qp.kernels` (``FE``: distance, link row and rate row of every
+feature). VISHARD7's pairs on the closed-form link 4 are computed by one compiled
+call (:func:`~vishard7_qp.kernels.pair_features`); any other pair (pinocchio frames,
+coal, a robot of the user's) by its own :meth:`~vishard7_qp.proximity.DistancePair.
+evaluate`, copied in. The typed :class:`~vishard7_qp.proximity.Proximity` of a pair is
+made only when asked for (:meth:`FeatureSet.snapshot`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from . import kernels as K
+from .proximity import DistancePair, Proximity, Witnesses
+
+__all__ = ["FeatureSet", "Snapshot", "link4_body_jacobian"]
+
+
+def link4_body_jacobian(L: np.ndarray, px: float, py: float, nv: int = 7) -> np.ndarray:
+    """2 x nv planar Jacobian of the link-4 material point (px, py) [m], from the link-4
+    state ``L`` of :func:`~vishard7_qp.kernels.link4_state` (paper eq. 17 off the axis)."""
+    rx, ry = px - float(L[0]), py - float(L[1])
+    jac = np.zeros((2, nv))
+    jac[0, 1:4] = (L[6] - ry, L[7] - ry, -ry)
+    jac[1, 1:4] = (L[8] + rx, L[9] + rx, rx)
+    return jac
+
+
+def _moving_point_jacobian(L: np.ndarray, k: float, ex: float, ey: float, nv: int) -> np.ndarray:
+    """Jacobian of the obstacle point X = P_EE + u e: (I − k (I − e eᵀ)) J_P5, k = u/r."""
+    dxdh = np.array(((1.0 - k + k * ex * ex, k * ex * ey), (k * ex * ey, 1.0 - k + k * ey * ey)))
+    return dxdh @ link4_body_jacobian(L, float(L[2]), float(L[3]), nv)
+
+
+class Snapshot:
+    """The feature arrays of one tick (views of a copy), from which proximities are
+    made when first asked for."""
+
+    __slots__ = ("owner", "dist", "feat", "aux", "link4", "_proximities")
+
+    def __init__(self, owner: FeatureSet, buffer: np.ndarray | None,
+                 proximities: tuple[Proximity, ...] | None = None) -> None:
+        self.owner = owner
+        self._proximities = proximities
+        if proximities is None:
+            FE, self.feat, self.aux, self.link4 = owner.views(buffer)
+            self.dist = FE[:, 0]
+
+    @property
+    def proximities(self) -> tuple[Proximity, ...]:
+        if self._proximities is None:
+            self._proximities = tuple(self.owner.proximity(j, self) for j in range(len(self.owner.pairs)))
+        return self._proximities
+
+    @property
+    def distances(self) -> tuple[float, ...]:
+        """Each pair's distance [m] (its closest feature), in pair order."""
+        if self._proximities is not None:
+            return tuple(p.distance for p in self._proximities)
+        return tuple(self.dist[self.aux[:, 3].astype(np.intp)].tolist())
+
+
+class FeatureSet:
+    """Preallocated feature arrays for ``pairs`` on a robot with ``nv`` joints.
+
+    Attributes:
+        FE: (K, 1 + 2 nv) distance, link row, rate row of every feature.
+        offsets: (npairs + 1,) first row of each pair.
+        compiled: True when every pair is computed by the compiled kernel.
+    """
+
+    def __init__(self, pairs: Sequence[DistancePair], nv: int, buffer: np.ndarray | None = None) -> None:
+        self.pairs = tuple(pairs)
+        self.nv = nv
+        counts = [int(p.witness_count) for p in self.pairs]
+        self.offsets = np.zeros(len(counts) + 1, dtype=np.int64)
+        self.offsets[1:] = np.cumsum(counts)
+        self.size = self.buffer_size(self.pairs, nv)
+        self.buffer = np.zeros(self.size) if buffer is None else buffer
+        if self.buffer.shape != (self.size,):
+            raise ValueError(f"feature buffer must have shape ({self.size},), got {self.buffer.shape}")
+        self.FE, self.feat, self.aux, self.link4 = self.views(self.buffer)
+        self.FE[:, 0] = np.inf
+        specs = [getattr(p, "kernel_spec", lambda: None)() for p in self.pairs]
+        self.compiled = bool(specs) and all(s is not None for s in specs) and nv == 7 and len(
+            {tuple(s[1][:3]) for s in specs}) == 1  # one link 4 for all of them
+        if self.compiled:
+            self.kinds = np.array([s[0] for s in specs], dtype=np.int64)
+            self.params = np.array([s[1] for s in specs], dtype=float)
+        else:
+            self.kinds = np.zeros(0, dtype=np.int64)
+            self.params = np.zeros((0, 12))
+        self._last: tuple[Proximity, ...] | None = None
+
+    @staticmethod
+    def buffer_size(pairs: Sequence[DistancePair], nv: int) -> int:
+        """Floats that the arrays of ``pairs`` take (FE, feat, aux, link 4)."""
+        k = sum(int(p.witness_count) for p in pairs)
+        return k * (1 + 2 * nv) + k * 8 + len(pairs) * 4 + 10
+
+    def views(self, buffer: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(FE, feat, aux, link4) as views of a buffer laid out like this set's."""
+        k, nv, npairs = int(self.offsets[-1]), self.nv, len(self.pairs)
+        a = k * (1 + 2 * nv)
+        b = a + 8 * k
+        c = b + 4 * npairs
+        return (buffer[:a].reshape(k, 1 + 2 * nv), buffer[a:b].reshape(k, 8), buffer[b:c].reshape(npairs, 4),
+                buffer[c:c + 10])
+
+    def evaluate(self, q: np.ndarray, robot: object) -> None:
+        """Fill the arrays for posture q (``robot`` updated to q for the generic pairs)."""
+        if self.compiled:
+            K.pair_features(q, self.kinds, self.params, self.offsets, self.FE, self.feat, self.aux, self.link4)
+            self._last = None
+            return
+        nv = self.nv
+        proxs = []
+        for j, pair in enumerate(self.pairs):
+            prox, w = pair.evaluate(robot)  # type: ignore[arg-type]
+            o, e = int(self.offsets[j]), int(self.offsets[j + 1])
+            self.FE[o:e, 0] = w.distance
+            self.FE[o:e, 1:1 + nv] = w.link_row
+            self.FE[o:e, 1 + nv:] = w.rate_row
+            proxs.append(prox)
+        self._last = tuple(proxs)
+
+    def snapshot(self, buffer: np.ndarray) -> Snapshot:
+        """The features of a copy of this set's buffer (the tick's proximities when the
+        pairs are not compiled)."""
+        return Snapshot(self, buffer, self._last)
+
+    def witnesses(self, j: int) -> Witnesses:
+        """The current features of pair j (copies)."""
+        o, e, nv = int(self.offsets[j]), int(self.offsets[j + 1]), self.nv
+        return Witnesses(self.FE[o:e, 0].copy(), self.FE[o:e, 1:1 + nv].copy(), self.FE[o:e, 1 + nv:].copy())
+
+    def proximity(self, j: int, snap: Snapshot | None = None) -> Proximity:
+        """The closest approach of pair j, from a snapshot (default: the current arrays)."""
+        if snap is None:
+            dist, feat, aux, L = self.FE[:, 0], self.feat, self.aux, self.link4
+        else:
+            dist, feat, aux, L = snap.dist, snap.feat, snap.aux, snap.link4
+        i = int(aux[j, 3])
+        px, py, ox, oy, nx, ny, s, k = feat[i].tolist()
+        kind = int(self.kinds[j])
+        jac_o = None
+        if kind == K.PAIR_ARM:
+            jac_o = np.zeros((2, self.nv)) if k < 0.0 else _moving_point_jacobian(L, k, aux[j, 0], aux[j, 1], self.nv)
+        elif kind == K.PAIR_ARM_POINT:
+            jac_o = _moving_point_jacobian(L, k, aux[j, 0], aux[j, 1], self.nv)
+        return Proximity(self.pairs[j].name, float(dist[i]), np.array((px, py)), np.array((ox, oy)),
+                         np.array((nx, ny)), s, link4_body_jacobian(L, px, py, self.nv), jac_o)
+
+
+def evaluate_one(pair: DistancePair, robot: object) -> tuple[Proximity, Witnesses]:
+    """A compiled pair's :meth:`~vishard7_qp.proximity.DistancePair.evaluate`."""
+    fs = FeatureSet((pair,), robot.nv)  # type: ignore[attr-defined]
+    if not fs.compiled:
+        from .errors import ModelError
+
+        raise ModelError(f"pair {pair.name!r} has no compiled form on a robot with {fs.nv} joints")
+    fs.evaluate(robot.q, robot)  # type: ignore[attr-defined]
+    return fs.proximity(0), fs.witnesses(0)

@@ -1,0 +1,981 @@
+"""The compiled numerics of one tick (numba, cached on disk, warmed at construction).
+
+This module is the *one* implementation of the per-tick mathematics; the Python
+classes (:mod:`~vishard7_qp.clearance`, :mod:`~vishard7_qp.criteria`,
+:mod:`~vishard7_qp.constraints`, the resolvers) call these functions, so what a
+test checks through a class is what the control loop runs.
+
+* VISHARD7's link 4 in closed form and the features of its distance pairs
+  (paper eqs. 3-8 and 17; the clearance model of ``docs/formulation.md``).
+* The preferred velocity q̇₀ (paper eqs. 16-22).
+* The QP's rows: velocity dampers, the wrist-margin damper, joint-limit bounds.
+* The task projection q̇ = q̇₀ + W⁻¹Jᵀ(JW⁻¹Jᵀ + λ²I)⁻¹(ω − Jq̇₀) (paper eqs. 1, 19).
+* The structural solve of the QP: for a 6-D task on 7 joints the feasible set is the
+  line q̇ = q̇_gp + t·n (n spanning the null space of J) and the optimum of
+  ½|q̇ − q̇₀|²_W on it is q̇_gp + clamp(0, t_lo, t_hi)·n, exactly.
+
+Array layouts (float64, C order) shared with the Python side:
+
+* ``FE`` (K, 1 + 2 nv), one row per feature: distance [m], link row nᵀJ_p (nv), rate
+  row nᵀ(J_p − J_o) (nv).
+* ``feat`` (K, 8): witness point on link 4 (x, y), on the obstacle (x, y), unit normal
+  (x, y), parameter s along link 4, obstacle-Jacobian factor k (−1: static).
+* ``link4`` (10,): P4 (x, y), P5 (x, y), u = (cos θ, sin θ), ∂P4/∂(q2, q3) as
+  (x2, x3, y2, y3).
+* ``V`` (NV_ROWS, nv): per-joint vectors, rows named by the ``V_*`` indices.
+* ``GH`` (m, nv + 1): damper rows G and right-hand sides h (+inf: inactive).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = [
+    "PAIR_COLUMN", "PAIR_ARM", "PAIR_POINT", "PAIR_ARM_POINT", "pair_features", "preferred_velocity",
+    "damper_rows", "limit_bounds", "return_velocity", "project", "nullspace_solve", "tick", "warm_up",
+]
+
+#: Compiled once and cached on disk; IEEE arithmetic (a division by zero gives inf or
+#: NaN, which the callers' checks catch, instead of raising inside the control loop).
+_kernel = njit(cache=True, error_model="numpy", nogil=True)
+
+PAIR_COLUMN, PAIR_ARM, PAIR_POINT, PAIR_ARM_POINT = 0, 1, 2, 3
+#: Features per pair kind.
+FEATURES = {PAIR_COLUMN: 10, PAIR_ARM: 8, PAIR_POINT: 1, PAIR_ARM_POINT: 1}
+
+_TINY = 1e-12
+_ARM_MIN = 1e-9
+
+# rows of V
+V_W, V_WINV, V_LOW, V_HIGH, V_VMAX, V_LASTQ, V_LASTQD = 0, 1, 2, 3, 4, 5, 6
+V_QDOT, V_QDOT0, V_QP0, V_SING, V_COLL, V_LB, V_UB, V_GP, V_N, V_WORK = 7, 8, 9, 10, 11, 12, 13, 14, 15, 16
+NV_ROWS = 17
+
+# prm (constant parameters of a resolver)
+(P_SING_JOINT, P_K_SA, P_ESCAPE, P_RADIUS, P_K_CA, P_DMIN, P_DMAX, P_THRESH, P_LAMMAX, P_DGAIN, P_DSAFE,
+ P_SDAMP, P_SINF, P_SSAFE, P_SXI, P_LGAIN, P_RETURN, P_MAXCHANGE, P_REACH, P_NULLSPACE) = range(20)
+N_PRM = 20
+
+# info (outputs of a tick)
+(I_CSA, I_LAM, I_MANIP, I_CODE, I_EQ, I_INEQ, I_BND, I_T, I_TLO, I_THI, I_RATEBOX, I_ACTIVE,
+ I_HAS_LAST, I_CHANGE, I_PULL) = range(15)
+N_INFO = 16
+
+# I_CODE values
+CODE_GP, CODE_SOLVED, CODE_DAMPED, CODE_NEED_SOFT, CODE_NEED_GENERAL, CODE_SINGULAR = 0, 1, 2, 3, 4, 5
+
+
+# --- VISHARD7's link 4 (paper eqs. 3, 17) -------------------------------------------
+
+@_kernel
+def link4_state(q, l2, l3, l4h, out):
+    """P4, P5, u and ∂P4/∂(q2, q3) of link 4 from q alone, into ``out`` (10,)."""
+    t2 = q[1]
+    t23 = t2 + q[2]
+    t234 = t23 + q[3]
+    c2, s2, c23, s23 = math.cos(t2), math.sin(t2), math.cos(t23), math.sin(t23)
+    c234, s234 = math.cos(t234), math.sin(t234)
+    x4 = l2 * c2 + l3 * c23
+    y4 = l2 * s2 + l3 * s23
+    out[0] = x4
+    out[1] = y4
+    out[2] = x4 + l4h * c234
+    out[3] = y4 + l4h * s234
+    out[4] = c234
+    out[5] = s234
+    out[6] = -l2 * s2 - l3 * s23
+    out[7] = -l3 * s23
+    out[8] = x4
+    out[9] = l3 * c23
+
+
+@_kernel
+def _body_row(L, px, py, nx, ny, row):
+    """nᵀ J_p of the link-4 material point p into ``row`` (nv,): v_p = v_P4 + θ̇ ẑ × (p − P4)."""
+    spin = ny * (px - L[0]) - nx * (py - L[1])
+    row[:] = 0.0
+    row[1] = nx * L[6] + ny * L[8] + spin
+    row[2] = nx * L[7] + ny * L[9] + spin
+    row[3] = spin
+
+
+@_kernel
+def _obstacle_rate(L, mx, my, nv, FE, i):
+    """rate row = link row − mᵀ J_P5 (the obstacle point moves with the handle)."""
+    r5x, r5y = L[2] - L[0], L[3] - L[1]
+    spin5 = my * r5x - mx * r5y
+    FE[i, 1 + nv:] = FE[i, 1:1 + nv]
+    FE[i, 2 + nv] -= mx * L[6] + my * L[8] + spin5
+    FE[i, 3 + nv] -= mx * L[7] + my * L[9] + spin5
+    FE[i, 4 + nv] -= spin5
+
+
+@_kernel
+def _segment_point(ax, ay, bx, by, x, y):
+    ux, uy = bx - ax, by - ay
+    length2 = ux * ux + uy * uy
+    t = ((x - ax) * ux + (y - ay) * uy) / length2 if length2 > 0.0 else 0.0
+    t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+    return t, ax + t * ux, ay + t * uy
+
+
+@_kernel
+def _box_point(x, y, lox, loy, hix, hiy):
+    """(d, n_x, n_y, c_x, c_y): signed distance of a point to an axis-aligned box, the
+    unit normal from the box to the point and the box's closest point. Inside: minus
+    the depth to the nearest face, normal out through it."""
+    cx = lox if x < lox else (hix if x > hix else x)
+    cy = loy if y < loy else (hiy if y > hiy else y)
+    dx, dy = x - cx, y - cy
+    d = math.sqrt(dx * dx + dy * dy)
+    if d > _TINY:
+        return d, dx / d, dy / d, cx, cy
+    best, bnx, bny = x - lox, -1.0, 0.0
+    for depth, nx, ny in ((hix - x, 1.0, 0.0), (y - loy, 0.0, -1.0), (hiy - y, 0.0, 1.0)):
+        if depth < best or (depth == best and (nx < bnx or (nx == bnx and ny < bny))):
+            best, bnx, bny = depth, nx, ny
+    return -best, bnx, bny, x + bnx * best, y + bny * best
+
+
+@_kernel
+def _link_closest(L, length, w, x, y):
+    """Closest point of link 4's box (length × 2w from P4 along u) to (x, y)."""
+    ux, uy = L[4], L[5]
+    rx, ry = x - L[0], y - L[1]
+    al, be = rx * ux + ry * uy, -rx * uy + ry * ux
+    al = 0.0 if al < 0.0 else (length if al > length else al)
+    be = -w if be < -w else (w if be > w else be)
+    return L[0] + al * ux - be * uy, L[1] + al * uy + be * ux
+
+
+@_kernel
+def _penetration(verts, other, axes):
+    """Separating-axis test of two convex point sets (tuples of (x, y)): (found,
+    depth [m], n_x, n_y), the normal pointing from ``other`` to ``verts``."""
+    best, bx, by = math.inf, 0.0, 0.0
+    for ax, ay in axes:
+        hv, lv, ho, lo = -math.inf, math.inf, -math.inf, math.inf
+        for x, y in verts:
+            p = x * ax + y * ay
+            hv = max(hv, p)
+            lv = min(lv, p)
+        for x, y in other:
+            p = x * ax + y * ay
+            ho = max(ho, p)
+            lo = min(lo, p)
+        overlap = min(hv - lo, ho - lv)
+        if overlap <= 0.0:
+            return False, 0.0, 0.0, 0.0
+        if overlap < best:
+            sign = 1.0 if (hv + lv) - (ho + lo) >= 0.0 else -1.0
+            best, bx, by = overlap, sign * ax, sign * ay
+    return True, best, bx, by
+
+
+@_kernel
+def _segments_apart(ax, ay, bx, by, cx, cy, dx, dy, gap):
+    """True when the segments a-b and c-d are certainly more than ``gap`` apart."""
+    pts = ((ax, ay, cx, cy, dx, dy), (bx, by, cx, cy, dx, dy), (cx, cy, ax, ay, bx, by), (dx, dy, ax, ay, bx, by))
+    for px, py, sx, sy, tx, ty in pts:
+        _, x, y = _segment_point(sx, sy, tx, ty, px, py)
+        if math.sqrt((px - x) ** 2 + (py - y) ** 2) <= gap:
+            return False
+    s1 = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+    s2 = (bx - ax) * (dy - ay) - (by - ay) * (dx - ax)
+    s3 = (dx - cx) * (ay - cy) - (dy - cy) * (ax - cx)
+    s4 = (dx - cx) * (by - cy) - (dy - cy) * (bx - cx)
+    return not (s1 * s2 < 0.0 and s3 * s4 < 0.0)
+
+
+@_kernel
+def _put(feat, FE, i, d, px, py, ox, oy, nx, ny):
+    FE[i, 0] = d
+    feat[i, 0] = px
+    feat[i, 1] = py
+    feat[i, 2] = ox
+    feat[i, 3] = oy
+    feat[i, 4] = nx
+    feat[i, 5] = ny
+    feat[i, 7] = -1.0
+
+
+@_kernel
+def _corners(L, length, w):
+    """Link 4's box corners ((x, y) x 4): P4 ∓ w v, then P5 ± w v (v ⟂ u)."""
+    ux, uy = L[4], L[5]
+    wx, wy = -uy * w, ux * w
+    ex, ey = L[0] + length * ux, L[1] + length * uy
+    return ((L[0] - wx, L[1] - wy), (L[0] + wx, L[1] + wy), (ex + wx, ey + wy), (ex - wx, ey - wy))
+
+
+@_kernel
+def _deepest(verts, nx, ny):
+    best, bx, by = math.inf, 0.0, 0.0
+    for x, y in verts:
+        p = x * nx + y * ny
+        if p < best:
+            best, bx, by = p, x, y
+    return bx, by
+
+
+@_kernel
+def _column_pair(L, p, FE, feat, o):
+    """Link 4's box and cylinder against the column's box: 10 features from row ``o``
+    (4 link corners, 4 column corners, the handle's cylinder, penetration)."""
+    length, w, rc = p[2], p[3], p[4]
+    lox, loy, hix, hiy, reach, ccx, ccy = p[5], p[6], p[7], p[8], p[9], p[10], p[11]
+    verts = _corners(L, length, w)
+    k = 0
+    for x, y in verts:
+        d, nx, ny, cx, cy = _box_point(x, y, lox, loy, hix, hiy)
+        _put(feat, FE, o + k, d, x, y, cx, cy, nx, ny)
+        k += 1
+    col = ((lox, loy), (hix, loy), (hix, hiy), (lox, hiy))
+    k = 4
+    for cx, cy in col:
+        x, y = _link_closest(L, length, w, cx, cy)
+        dx, dy = x - cx, y - cy
+        d = math.sqrt(dx * dx + dy * dy)
+        if d > _TINY:
+            _put(feat, FE, o + k, d, x, y, cx, cy, dx / d, dy / d)
+        else:  # the corner is inside link 4's box: the penetration feature covers it
+            _put(feat, FE, o + k, math.inf, x, y, cx, cy, 0.0, 0.0)
+        k += 1
+    x5, y5 = L[0] + length * L[4], L[1] + length * L[5]
+    d, nx, ny, cx, cy = _box_point(x5, y5, lox, loy, hix, hiy)
+    _put(feat, FE, o + 8, d - rc, x5 - rc * nx, y5 - rc * ny, cx, cy, nx, ny)
+    _, sx, sy = _segment_point(L[0], L[1], x5, y5, ccx, ccy)
+    hit = False
+    nx, ny = 0.0, 0.0
+    depth = 0.0
+    if math.sqrt((sx - ccx) ** 2 + (sy - ccy) ** 2) <= reach:  # else certainly apart
+        axes = ((1.0, 0.0), (0.0, 1.0), (L[4], L[5]), (-L[5], L[4]))
+        hit, depth, nx, ny = _penetration(verts, col, axes)
+    if not hit:
+        _put(feat, FE, o + 9, math.inf, x5, y5, x5, y5, 0.0, 0.0)
+    else:
+        x, y = _deepest(verts, nx, ny)
+        for k in range(9):  # overlapping bodies: only the penetration feature counts
+            FE[o + k, 0] = math.inf
+        _put(feat, FE, o + 9, -depth, x, y, x + depth * nx, y + depth * ny, nx, ny)
+    nv = (FE.shape[1] - 1) // 2
+    for k in range(10):
+        i = o + k
+        _body_row(L, feat[i, 0], feat[i, 1], feat[i, 4], feat[i, 5], FE[i, 1:1 + nv])
+        FE[i, 1 + nv:] = FE[i, 1:1 + nv]
+        feat[i, 6] = ((feat[i, 0] - L[0]) * L[4] + (feat[i, 1] - L[1]) * L[5]) / length
+
+
+@_kernel
+def _arm_direction(hx, hy, sx, sy):
+    ux, uy = sx - hx, sy - hy
+    r = math.sqrt(ux * ux + uy * uy)
+    if r < _ARM_MIN:
+        return 1.0, 0.0, r
+    return ux / r, uy / r, r
+
+
+@_kernel
+def _arm_feature(feat, FE, i, px, py, xx, xy, u, extra, ra, fx, fy):
+    dx, dy = px - xx, py - xy
+    dist = math.sqrt(dx * dx + dy * dy)
+    if dist > _TINY:
+        nx, ny = dx / dist, dy / dist
+    else:
+        nx, ny = fx, fy
+    _put(feat, FE, i, dist - ra - extra, px - extra * nx, py - extra * ny, xx + ra * nx, xy + ra * ny, nx, ny)
+    feat[i, 7] = u
+
+
+@_kernel
+def _arm_pair(L, p, FE, feat, aux, o):
+    """Link 4's box and cylinder against the forearm capsule: 8 features from row ``o``
+    (4 link corners, the capsule's 2 axis ends, the handle's cylinder, penetration)."""
+    length, w, rc = p[2], p[3], p[4]
+    shx, shy, ra, a0, b0 = p[5], p[6], p[7], p[8], p[9]
+    verts = _corners(L, length, w)
+    x4, y4 = L[0], L[1]
+    x5, y5 = x4 + length * L[4], y4 + length * L[5]
+    ex, ey, r = _arm_direction(x5, y5, shx, shy)
+    a, b = min(a0, r), min(b0, r)
+    sx, sy, tx, ty = x5 + a * ex, y5 + a * ey, x5 + b * ex, y5 + b * ey
+    fx = 0.5 * (verts[0][0] + verts[2][0] - sx - tx)
+    fy = 0.5 * (verts[0][1] + verts[2][1] - sy - ty)
+    f = math.sqrt(fx * fx + fy * fy)
+    if f > _TINY:
+        fx, fy = fx / f, fy / f
+    else:
+        fx, fy = -ey, ex
+    # feat[i, 7] holds the witness's distance u from the hand along the arm until the
+    # obstacle factor k = u / r replaces it below
+    k = 0
+    for x, y in verts:
+        t, xx, xy = _segment_point(sx, sy, tx, ty, x, y)
+        _arm_feature(feat, FE, o + k, x, y, xx, xy, a + t * (b - a), 0.0, ra, fx, fy)
+        k += 1
+    x, y = _link_closest(L, length, w, sx, sy)
+    _arm_feature(feat, FE, o + 4, x, y, sx, sy, a, 0.0, ra, fx, fy)
+    x, y = _link_closest(L, length, w, tx, ty)
+    _arm_feature(feat, FE, o + 5, x, y, tx, ty, b, 0.0, ra, fx, fy)
+    t, xx, xy = _segment_point(sx, sy, tx, ty, x5, y5)
+    _arm_feature(feat, FE, o + 6, x5, y5, xx, xy, a + t * (b - a), rc, ra, fx, fy)
+    hit, depth, nx, ny = False, 0.0, 0.0, 0.0
+    if not _segments_apart(x4, y4, x5, y5, sx, sy, tx, ty, w):
+        axes = ((L[4], L[5]), (-L[5], L[4]), (-ey, ex))
+        hit, depth, nx, ny = _penetration(verts, ((sx, sy), (tx, ty)), axes)
+    if not hit:
+        _put(feat, FE, o + 7, math.inf, x5, y5, x5, y5, 0.0, 0.0)
+        feat[o + 7, 7] = b
+    else:
+        x, y = _deepest(verts, nx, ny)
+        t, xx, xy = _segment_point(sx, sy, tx, ty, x, y)
+        for k in range(7):
+            FE[o + k, 0] = math.inf
+        _put(feat, FE, o + 7, -depth - ra, x, y, x + depth * nx, y + depth * ny, nx, ny)
+        feat[o + 7, 7] = a + t * (b - a)
+    nv = (FE.shape[1] - 1) // 2
+    for k in range(8):
+        i = o + k
+        nx, ny = feat[i, 4], feat[i, 5]
+        _body_row(L, feat[i, 0], feat[i, 1], nx, ny, FE[i, 1:1 + nv])
+        feat[i, 6] = ((feat[i, 0] - x4) * L[4] + (feat[i, 1] - y4) * L[5]) / length
+        # nᵀ dX/dP_EE = mᵀ, m = (1 − k) n + k (e·n) e, k = u / r; m = 0 at the shoulder
+        u = feat[i, 7]
+        if u >= r - _ARM_MIN:
+            FE[i, 1 + nv:] = FE[i, 1:1 + nv]
+            feat[i, 7] = -1.0
+        else:
+            kk = u / r
+            en = kk * (ex * nx + ey * ny)
+            _obstacle_rate(L, (1.0 - kk) * nx + en * ex, (1.0 - kk) * ny + en * ey, nv, FE, i)
+            feat[i, 7] = kk
+    aux[0], aux[1], aux[2] = ex, ey, r
+
+
+@_kernel
+def _point_feature(L, ox, oy, FE, feat, i):
+    """Link 4's axis P4-P5 against the point (o_x, o_y) (paper eqs. 4-6)."""
+    ax, ay, bx, by = L[0], L[1], L[2], L[3]
+    s, px, py = _segment_point(ax, ay, bx, by, ox, oy)
+    dx, dy = px - ox, py - oy
+    d = math.sqrt(dx * dx + dy * dy)
+    if d > _TINY:
+        nx, ny = dx / d, dy / d
+    else:  # touching: push along the segment's left normal
+        ux, uy = bx - ax, by - ay
+        norm = math.sqrt(ux * ux + uy * uy)
+        norm = norm if norm > 0.0 else 1.0
+        nx, ny = -uy / norm, ux / norm
+    _put(feat, FE, i, d, px, py, ox, oy, nx, ny)
+    feat[i, 6] = s
+    nv = (FE.shape[1] - 1) // 2
+    _body_row(L, px, py, nx, ny, FE[i, 1:1 + nv])
+    FE[i, 1 + nv:] = FE[i, 1:1 + nv]
+
+
+@_kernel
+def _arm_point_pair(L, p, FE, feat, aux, i):
+    """Link 4's axis against the paper's arm point P_h = P_EE + reach e (eqs. 7-8)."""
+    ex, ey, r = _arm_direction(L[2], L[3], p[5], p[6])
+    reach = p[7]
+    _point_feature(L, L[2] + reach * ex, L[3] + reach * ey, FE, feat, i)
+    k = reach / r if r > _ARM_MIN else 0.0
+    nx, ny = feat[i, 4], feat[i, 5]
+    en = k * (ex * nx + ey * ny)
+    nv = (FE.shape[1] - 1) // 2
+    _obstacle_rate(L, (1.0 - k) * nx + en * ex, (1.0 - k) * ny + en * ey, nv, FE, i)
+    feat[i, 7] = k
+    aux[0], aux[1], aux[2] = ex, ey, r
+
+
+@_kernel
+def pair_features(q, kinds, params, offsets, FE, feat, aux, L):
+    """Every feature of VISHARD7's pairs at posture q.
+
+    kinds (npairs,) int: PAIR_*; params (npairs, 12): l2, l3, link length, half width,
+    disc radius, then the pair's own (column box: lo, hi, reach, centre; capsule:
+    shoulder, radius, start, end; point: o; arm point: shoulder, reach); offsets
+    (npairs + 1,): first feature row of each pair. Writes FE, feat, aux (npairs, 4:
+    e_x, e_y, r of the arm, index of the closest feature) and L (link 4).
+    """
+    if kinds.shape[0] == 0:
+        return
+    link4_state(q, params[0, 0], params[0, 1], params[0, 2], L)
+    for j in range(kinds.shape[0]):
+        o = offsets[j]
+        kind = kinds[j]
+        p = params[j]
+        if kind == PAIR_COLUMN:
+            _column_pair(L, p, FE, feat, o)
+        elif kind == PAIR_ARM:
+            _arm_pair(L, p, FE, feat, aux[j], o)
+        elif kind == PAIR_POINT:
+            _point_feature(L, p[5], p[6], FE, feat, o)
+        else:
+            _arm_point_pair(L, p, FE, feat, aux[j], o)
+        best, k = math.inf, o
+        for i in range(o, offsets[j + 1]):
+            if FE[i, 0] < best:
+                best, k = FE[i, 0], i
+        aux[j, 3] = k
+
+
+# --- criteria (paper eqs. 16-22) -------------------------------------------------
+
+@_kernel
+def collision_weight(d, d_min, d_max):
+    """C_CA(d) (paper eq. 21)."""
+    if d >= d_max:
+        return 0.0
+    if d <= d_min:
+        return 1.0
+    return (d_max - d) / (d_max - d_min)
+
+
+@_kernel
+def preferred_velocity(q, FE, offsets, prm, V, c_ca):
+    """q̇₀ = k_SA C_SA ∇H_SA + k_CA Σ_i C_CA,i H_CA,i (eq. 19 with eqs. 16-18, 20-22) into
+    V[V_QDOT0] with its parts V[V_SING], V[V_COLL]; C_CA per pair into ``c_ca``.
+    Returns C_SA. Every feature i adds k_CA C_CA(d_i) J_p,iᵀn_i (d_f − d_i)/d_f; a
+    pair's C_CA is that of its closest feature; C_SA = 1 − max C_CA."""
+    nv = V.shape[1]
+    coll = V[V_COLL]
+    coll[:] = 0.0
+    npairs = offsets.shape[0] - 1
+    c_sa = 1.0
+    if prm[P_ESCAPE] != 0.0:
+        d_min, d_max, radius, k_ca = prm[P_DMIN], prm[P_DMAX], prm[P_RADIUS], prm[P_K_CA]
+        near = min(d_max, radius)
+        top = 0.0
+        for j in range(npairs):
+            closest = math.inf
+            for i in range(offsets[j], offsets[j + 1]):
+                d = FE[i, 0]
+                closest = min(closest, d)
+                if d < near:  # C_CA > 0 and the escape velocity is not 0
+                    c = min((d_max - d) / (d_max - d_min), 1.0)
+                    g = k_ca * (c * (radius - d) / radius)
+                    for k in range(nv):
+                        coll[k] += g * FE[i, 1 + k]
+            c_ca[j] = collision_weight(closest, d_min, d_max)
+            top = max(top, c_ca[j])
+        if npairs > 0:
+            c_sa = 1.0 - top
+    else:
+        c_ca[:] = 0.0
+    sing = V[V_SING]
+    sing[:] = 0.0
+    joint = int(prm[P_SING_JOINT])
+    if joint >= 0:  # k_SA C_SA ∇H_SA (eq. 20)
+        sing[joint] = prm[P_K_SA] * c_sa * (2.0 * q[joint] - math.pi) / math.pi
+    for k in range(nv):
+        V[V_QDOT0, k] = sing[k] + coll[k]
+    return c_sa
+
+
+# --- rows of the QP (SPEC.md section 4) ------------------------------------------
+
+@_kernel
+def damper_rows(FE, gain, safety, GH, start):
+    """−ḋ ≤ gain (d − d_s) per feature into GH[start:start + K]: G = −rate row, h =
+    gain (d − d_s); an unused feature (d = +inf) gives G = 0, h = +inf."""
+    nv = GH.shape[1] - 1
+    for i in range(FE.shape[0]):
+        r = start + i
+        d = FE[i, 0]
+        if d < math.inf:
+            for k in range(nv):
+                GH[r, k] = -FE[i, 1 + nv + k]
+            GH[r, nv] = gain * (d - safety)
+        else:
+            GH[r, :nv] = 0.0
+            GH[r, nv] = math.inf
+
+
+@_kernel
+def singularity_row(q, joint, influence, safety, xi, GH, r):
+    """−ṁ ≤ ξ (m − m_s)/(m_inf − m_s), m = |q_j − nearest of 0, π| (kept on its side)."""
+    nv = GH.shape[1] - 1
+    x = q[joint]
+    nearest = 0.0 if x <= math.pi / 2 else math.pi
+    margin = abs(x - nearest)
+    sign = 1.0 if x >= nearest else -1.0
+    GH[r, :nv] = 0.0
+    GH[r, joint] = -sign
+    GH[r, nv] = xi * (margin - safety) / (influence - safety)
+
+
+@_kernel
+def limit_bounds(q, low, high, vmax, gain, lb, ub):
+    """lb = max(−v, min(0, −gain (q − low))), ub = min(v, max(0, gain (high − q)))."""
+    for k in range(q.shape[0]):
+        lb[k] = max(-vmax[k], min(gain * (low[k] - q[k]), 0.0))
+        ub[k] = min(vmax[k], max(gain * (high[k] - q[k]), 0.0))
+
+
+@_kernel
+def return_velocity(q, low, high, gain, rate, out):
+    """The pull back into range of joints outside it into ``out``; False (and ``out``
+    zero) when every joint is within its range."""
+    any_out = False
+    for k in range(q.shape[0]):
+        below = low[k] - q[k]
+        above = q[k] - high[k]
+        out[k] = min(gain * max(below, 0.0), rate) - min(gain * max(above, 0.0), rate)
+        if below > 0.0 or above > 0.0:
+            any_out = True
+    return any_out
+
+
+# --- task projection (paper eqs. 1, 19) ------------------------------------------
+
+@_kernel
+def _cholesky(A, Lf):
+    """Lower Cholesky factor of A into Lf; False if A is not positive definite."""
+    n = A.shape[0]
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= Lf[j, k] * Lf[j, k]
+        if not s > 0.0:
+            return False
+        d = math.sqrt(s)
+        Lf[j, j] = d
+        for i in range(j + 1, n):
+            s = A[i, j]
+            for k in range(j):
+                s -= Lf[i, k] * Lf[j, k]
+            Lf[i, j] = s / d
+        for i in range(j):
+            Lf[i, j] = 0.0
+    return True
+
+
+@_kernel
+def _chol_solve(Lf, b, x):
+    n = b.shape[0]
+    for i in range(n):
+        s = b[i]
+        for k in range(i):
+            s -= Lf[i, k] * x[k]
+        x[i] = s / Lf[i, i]
+    for i in range(n - 1, -1, -1):
+        s = x[i]
+        for k in range(i + 1, n):
+            s -= Lf[k, i] * x[k]
+        x[i] = s / Lf[i, i]
+
+
+@_kernel
+def project(jac, twist, qdot0, w_inv, threshold, lam_max, out, Lf):
+    """q̇ = q̇₀ + W⁻¹Jᵀ(JW⁻¹Jᵀ + λ²I)⁻¹(ω − Jq̇₀) into ``out``; Lf: the Cholesky factor
+    of JW⁻¹Jᵀ (undamped). λ = λ_max (1 − w/w₀) when the manipulability
+    w = sqrt(det JW⁻¹Jᵀ) = Π L_ii is below w₀ (DLS). Returns (λ, w); λ = NaN when even
+    the damped matrix is singular (the caller then takes least squares)."""
+    m, nv = jac.shape
+    gram = np.empty((m, m))
+    for i in range(m):
+        for j in range(i + 1):
+            s = 0.0
+            for k in range(nv):
+                s += jac[i, k] * w_inv[k] * jac[j, k]
+            gram[i, j] = s
+            gram[j, i] = s
+    rhs = np.empty(m)
+    for i in range(m):
+        s = twist[i]
+        for k in range(nv):
+            s -= jac[i, k] * qdot0[k]
+        rhs[i] = s
+    ok = _cholesky(gram, Lf)
+    manip = 1.0
+    if ok:
+        for i in range(m):
+            manip *= Lf[i, i]
+    else:
+        manip = 0.0
+    lam = 0.0
+    y = np.empty(m)
+    if manip < threshold or not ok:
+        lam = lam_max * (1.0 - manip / threshold) if threshold > 0.0 else 0.0
+        damped = gram.copy()
+        for i in range(m):
+            damped[i, i] += lam * lam
+        Ld = np.empty((m, m))
+        if not _cholesky(damped, Ld):
+            return math.nan, manip
+        _chol_solve(Ld, rhs, y)
+    else:
+        _chol_solve(Lf, rhs, y)
+    for k in range(nv):
+        s = 0.0
+        for i in range(m):
+            s += jac[i, k] * y[i]
+        out[k] = qdot0[k] + w_inv[k] * s
+    return lam, manip
+
+
+@_kernel
+def _null_vector(jac, w_inv, Lf, n):
+    """Unit vector spanning the null space of J (6 x 7, full rank; Lf: factor of
+    JW⁻¹Jᵀ): the largest column of the W-projector I − W⁻¹Jᵀ(JW⁻¹Jᵀ)⁻¹J, projected
+    once more to clean its task component (|J n| ~ 1e-16)."""
+    m, nv = jac.shape
+    Z = np.empty((m, nv))  # L⁻¹ J
+    for c in range(nv):
+        for i in range(m):
+            s = jac[i, c]
+            for k in range(i):
+                s -= Lf[i, k] * Z[k, c]
+            Z[i, c] = s / Lf[i, i]
+    best, col = -1.0, 0
+    for c in range(nv):
+        s = 0.0
+        for i in range(m):
+            s += Z[i, c] * Z[i, c]
+        p = 1.0 - w_inv[c] * s
+        if p > best:
+            best, col = p, c
+    for r in range(nv):
+        s = 0.0
+        for i in range(m):
+            s += Z[i, r] * Z[i, col]
+        n[r] = (1.0 if r == col else 0.0) - w_inv[r] * s
+    jn = np.empty(m)
+    y = np.empty(m)
+    for _ in range(1):  # n −= W⁻¹Jᵀ(JW⁻¹Jᵀ)⁻¹ J n: the part that still moves the handle
+        for i in range(m):
+            s = 0.0
+            for k in range(nv):
+                s += jac[i, k] * n[k]
+            jn[i] = s
+        _chol_solve(Lf, jn, y)
+        for k in range(nv):
+            s = 0.0
+            for i in range(m):
+                s += jac[i, k] * y[i]
+            n[k] -= w_inv[k] * s
+    norm = 0.0
+    for k in range(nv):
+        norm += n[k] * n[k]
+    norm = math.sqrt(norm)
+    for k in range(nv):
+        n[k] /= norm
+
+
+@_kernel
+def task_residual(jac, twist, x):
+    """|J x − ω|∞."""
+    m, nv = jac.shape
+    eq = 0.0
+    for i in range(m):
+        s = -twist[i]
+        for k in range(nv):
+            s += jac[i, k] * x[k]
+        eq = max(eq, abs(s))
+    return eq
+
+
+@_kernel
+def residuals(jac, twist, GH, lb, ub, x):
+    """(|Jx − ω|∞, max(Gx − h) over active rows, max(lb − x, x − ub))."""
+    nv = jac.shape[1]
+    eq = task_residual(jac, twist, x)
+    ineq = -math.inf
+    for r in range(GH.shape[0]):
+        h = GH[r, nv]
+        if h < math.inf:
+            s = -h
+            for k in range(nv):
+                s += GH[r, k] * x[k]
+            ineq = max(ineq, s)
+    bnd = -math.inf
+    for k in range(nv):
+        bnd = max(bnd, lb[k] - x[k], x[k] - ub[k])
+    return eq, ineq, bnd
+
+
+@_kernel
+def nullspace_solve(qgp, n, GH, lb, ub, out):
+    """The optimum on the task's line q̇ = q̇_gp + t n (q̇_gp the task-only optimum, t = 0):
+    t = clamp(0, t_lo, t_hi), t_lo and t_hi from the damper rows and bounds. Returns
+    (feasible, t, t_lo, t_hi, active) with ``active`` the constraint that sets t (−1:
+    none; r < m: damper row r; m + k: lower bound of joint k; m + nv + k: upper). A
+    row along the task (g·n ≈ 0) that q̇_gp breaks makes it infeasible."""
+    nv = n.shape[0]
+    m = GH.shape[0]
+    t_lo, t_hi = -math.inf, math.inf
+    i_lo, i_hi = -1, -1
+    feasible = True
+    for r in range(m):
+        h = GH[r, nv]
+        if not h < math.inf:
+            continue
+        a = 0.0
+        g0 = 0.0
+        gn = 0.0
+        for k in range(nv):
+            a += GH[r, k] * n[k]
+            g0 += GH[r, k] * qgp[k]
+            gn += GH[r, k] * GH[r, k]
+        rhs = h - g0
+        if abs(a) <= 1e-12 * math.sqrt(gn):
+            if rhs < -1e-9:
+                feasible = False
+        elif a > 0.0:
+            if rhs / a < t_hi:
+                t_hi, i_hi = rhs / a, r
+        else:
+            if rhs / a > t_lo:
+                t_lo, i_lo = rhs / a, r
+    for k in range(nv):
+        a = n[k]
+        lo, hi = lb[k] - qgp[k], ub[k] - qgp[k]
+        if abs(a) <= 1e-12:
+            if lo > 1e-9 or hi < -1e-9:
+                feasible = False
+            continue
+        if a > 0.0:
+            if lo / a > t_lo:
+                t_lo, i_lo = lo / a, m + k
+            if hi / a < t_hi:
+                t_hi, i_hi = hi / a, m + nv + k
+        else:
+            if hi / a > t_lo:
+                t_lo, i_lo = hi / a, m + nv + k
+            if lo / a < t_hi:
+                t_hi, i_hi = lo / a, m + k
+    if t_lo > t_hi:
+        feasible = False
+    t, active = 0.0, -1
+    if t_lo > 0.0:
+        t, active = t_lo, i_lo
+    elif t_hi < 0.0:
+        t, active = t_hi, i_hi
+    if not feasible and t_lo > t_hi:  # the least-violating point between them
+        t = 0.5 * (t_lo + t_hi)
+    for k in range(nv):
+        out[k] = qgp[k] + t * n[k]
+    return feasible, t, t_lo, t_hi, active
+
+
+# --- the whole tick --------------------------------------------------------------
+
+@_kernel
+def tick(qp, q, twist, jac, FE, offsets, prm, V, GH, c_ca, info, Lf):
+    """One tick after the kinematics and the features: q̇₀, the task projection and,
+    for the QP (``qp`` True), its rows, bounds and the structural solve.
+
+    Writes V (rows V_QDOT0 .. V_N), GH, c_ca, Lf and info; info[I_CODE] says what is
+    left to the caller: CODE_GP (gradient projection done), CODE_SOLVED (the QP's
+    optimum in V[V_QDOT]), CODE_DAMPED (DLS q̇ meets every row: done), CODE_NEED_SOFT
+    (infeasible hard task, or DLS with active rows: solve the soft problem),
+    CODE_NEED_GENERAL (no 1-D structure, or the general backend was asked for: solve
+    the hard problem), CODE_SINGULAR (even the damped system was singular).
+    """
+    nv = V.shape[1]
+    c_sa = preferred_velocity(q, FE, offsets, prm, V, c_ca)
+    info[I_CSA] = c_sa
+    qp0 = V[V_QP0]
+    qp0[:] = V[V_QDOT0]
+    info[I_PULL] = 0.0
+    if qp:
+        joint = int(prm[P_SING_JOINT])
+        if prm[P_SDAMP] != 0.0 and joint >= 0 and not (0.0 <= q[joint] <= math.pi):
+            # past a singular value H_SA's pull towards π/2 leads through it
+            for k in range(nv):
+                qp0[k] -= V[V_SING, k]
+        if return_velocity(q, V[V_LOW], V[V_HIGH], prm[P_LGAIN], prm[P_RETURN], V[V_WORK]):
+            info[I_PULL] = 1.0
+            for k in range(nv):
+                qp0[k] += V[V_WORK, k]
+    lam, manip = project(jac, twist, qp0, V[V_WINV], prm[P_THRESH], prm[P_LAMMAX], V[V_GP], Lf)
+    info[I_LAM] = lam
+    info[I_MANIP] = manip
+    V[V_QDOT] = V[V_GP]
+    if not qp:
+        info[I_CODE] = CODE_SINGULAR if math.isnan(lam) else CODE_GP
+        info[I_EQ] = task_residual(jac, twist, V[V_QDOT])
+        return
+    _qp_tick(q, twist, jac, FE, prm, V, GH, info, Lf, lam)
+
+
+@_kernel
+def remember(q, V, info):
+    """The step's q and q̇ kept for the next (the per-tick bound, the change of q̇):
+    info[I_CHANGE] = max |q̇ − previous q̇| (NaN after a reset)."""
+    info[I_CHANGE] = max_abs_diff(V[V_QDOT], V[V_LASTQD]) if info[I_HAS_LAST] != 0.0 else math.nan
+    V[V_LASTQ] = q
+    V[V_LASTQD] = V[V_QDOT]
+    info[I_HAS_LAST] = 1.0
+
+
+@_kernel
+def _qp_tick(q, twist, jac, FE, prm, V, GH, info, Lf, lam):
+    """The QP part of :func:`tick`: rows, bounds, per-tick bound, structural solve."""
+    nv = V.shape[1]
+    K = FE.shape[0]
+    damper_rows(FE, prm[P_DGAIN], prm[P_DSAFE], GH, 0)
+    if prm[P_SDAMP] != 0.0:
+        singularity_row(q, int(prm[P_SING_JOINT]), prm[P_SINF], prm[P_SSAFE], prm[P_SXI], GH, K)
+    lb, ub = V[V_LB], V[V_UB]
+    limit_bounds(q, V[V_LOW], V[V_HIGH], V[V_VMAX], prm[P_LGAIN], lb, ub)
+    # the per-tick bound: only within one motion (q moved at most two ticks of speed limit)
+    info[I_RATEBOX] = 0.0
+    c = prm[P_MAXCHANGE]
+    if info[I_HAS_LAST] != 0.0 and c > 0.0:
+        same = True
+        for k in range(nv):
+            if abs(q[k] - V[V_LASTQ, k]) > prm[P_REACH]:
+                same = False
+        if same:
+            fits = True
+            for k in range(nv):
+                if max(lb[k], V[V_LASTQD, k] - c) > min(ub[k], V[V_LASTQD, k] + c):
+                    fits = False
+            if fits:
+                info[I_RATEBOX] = 1.0
+                for k in range(nv):
+                    lb[k] = max(lb[k], V[V_LASTQD, k] - c)
+                    ub[k] = min(ub[k], V[V_LASTQD, k] + c)
+    if math.isnan(lam):
+        info[I_CODE] = CODE_SINGULAR
+        return
+    if lam != 0.0:  # DLS: the soft problem with ρ = 1/λ², whose free optimum is V_GP
+        eq, ineq, bnd = residuals(jac, twist, GH, lb, ub, V[V_QDOT])
+        info[I_EQ], info[I_INEQ], info[I_BND] = eq, ineq, bnd
+        info[I_CODE] = CODE_DAMPED if (ineq <= 0.0 and bnd <= 0.0) else CODE_NEED_SOFT
+        return
+    if prm[P_NULLSPACE] == 0.0 or nv != jac.shape[0] + 1:
+        info[I_CODE] = CODE_NEED_GENERAL
+        return
+    _null_vector(jac, V[V_WINV], Lf, V[V_N])
+    feasible, t, t_lo, t_hi, active = nullspace_solve(V[V_GP], V[V_N], GH, lb, ub, V[V_QDOT])
+    info[I_T], info[I_TLO], info[I_THI], info[I_ACTIVE] = t, t_lo, t_hi, active
+    eq, ineq, bnd = residuals(jac, twist, GH, lb, ub, V[V_QDOT])
+    info[I_EQ], info[I_INEQ], info[I_BND] = eq, ineq, bnd
+    tol = 1e-6
+    if eq <= tol and ineq <= tol and bnd <= tol:
+        info[I_CODE] = CODE_SOLVED  # feasible within tolerance: KKT holds on the line
+    else:
+        info[I_CODE] = CODE_NEED_SOFT if not feasible else CODE_NEED_GENERAL
+
+
+@_kernel
+def inputs_ok(q, twist, limit):
+    """True when every entry of q and twist is finite and within ±limit."""
+    for x in q:
+        if not abs(x) <= limit:
+            return False
+    for x in twist:
+        if not abs(x) <= limit:
+            return False
+    return True
+
+
+@_kernel
+def max_abs_diff(a, b):
+    """max |a − b| (the per-tick change of q̇)."""
+    m = 0.0
+    for k in range(a.shape[0]):
+        m = max(m, abs(a[k] - b[k]))
+    return m
+
+
+# layout of a resolver's workspace (``lay``, int64)
+(L_K, L_NPAIRS, L_NV, L_M, L_FE, L_FEAT, L_AUX, L_LINK4, L_V, L_CCA, L_INFO, L_GH, L_LF, L_PRM, L_END,
+ L_OFFSETS) = range(16)
+
+
+def layout(counts: list[int], nv: int, m: int) -> np.ndarray:
+    """The workspace layout for pairs of ``counts`` features, ``nv`` joints and ``m``
+    damper rows: offsets of each array in one float64 buffer; the record a step result
+    copies is ``ws[:lay[L_GH]]`` (features, V, C_CA, info)."""
+    k, npairs = sum(counts), len(counts)
+    sizes = [k * (1 + 2 * nv), 8 * k, 4 * npairs, 10, NV_ROWS * nv, npairs, N_INFO, m * (nv + 1), 36, N_PRM]
+    offsets = np.concatenate(([0], np.cumsum(sizes)))
+    pair_offsets = np.concatenate(([0], np.cumsum(counts))).astype(np.int64)
+    return np.array([k, npairs, nv, m, *offsets[:10], offsets[10], *pair_offsets], dtype=np.int64)
+
+
+@_kernel
+def views(ws, lay):
+    """The arrays of a workspace: FE, feat, aux, link4, V, c_ca, info, GH, Lf, prm, offsets."""
+    k, npairs, nv, m = lay[L_K], lay[L_NPAIRS], lay[L_NV], lay[L_M]
+    FE = ws[lay[L_FE]:lay[L_FEAT]].reshape((k, 1 + 2 * nv))
+    feat = ws[lay[L_FEAT]:lay[L_AUX]].reshape((k, 8))
+    aux = ws[lay[L_AUX]:lay[L_LINK4]].reshape((npairs, 4))
+    L = ws[lay[L_LINK4]:lay[L_V]]
+    V = ws[lay[L_V]:lay[L_CCA]].reshape((NV_ROWS, nv))
+    c_ca = ws[lay[L_CCA]:lay[L_INFO]]
+    info = ws[lay[L_INFO]:lay[L_GH]]
+    GH = ws[lay[L_GH]:lay[L_LF]].reshape((m, nv + 1))
+    Lf = ws[lay[L_LF]:lay[L_PRM]].reshape((6, 6))
+    prm = ws[lay[L_PRM]:lay[L_END]]
+    offsets = lay[L_OFFSETS:L_OFFSETS + npairs + 1]
+    return FE, feat, aux, L, V, c_ca, info, GH, Lf, prm, offsets
+
+
+@_kernel
+def run_tick(qp, q, twist, jac, kinds, params, ws, lay):
+    """One whole tick after pinocchio's kinematics, in one call: the compiled pairs'
+    features (when ``kinds`` is not empty; else FE was filled by the caller),
+    :func:`tick`, and the q and q̇ kept for the next tick when it is settled here."""
+    FE, feat, aux, L, V, c_ca, info, GH, Lf, prm, offsets = views(ws, lay)
+    if kinds.shape[0] > 0:
+        pair_features(q, kinds, params, offsets, FE, feat, aux, L)
+    tick(qp, q, twist, jac, FE, offsets, prm, V, GH, c_ca, info, Lf)
+    code = info[I_CODE]
+    if code == CODE_GP or code == CODE_SOLVED or code == CODE_DAMPED:
+        remember(q, V, info)
+
+
+def warm_up() -> float:
+    """Compile (or load from numba's cache) every kernel once; returns the time [s]."""
+    import time
+
+    t0 = time.perf_counter()
+    nv = 7
+    kinds = np.array([PAIR_COLUMN, PAIR_ARM, PAIR_POINT, PAIR_ARM_POINT], dtype=np.int64)
+    offsets = np.array([0, 10, 18, 19, 20], dtype=np.int64)
+    params = np.zeros((4, 12))
+    params[:, 0] = params[:, 1] = 0.35
+    params[:, 2] = 0.33
+    params[:, 3], params[:, 4] = 0.02, 0.015
+    params[0, 5:12] = (-0.04, -0.04, 0.04, 0.04, 0.1, 0.0, 0.0)
+    params[1, 5:10] = (0.7, 0.0, 0.04, 0.2, 0.48)
+    params[3, 5:8] = (0.7, 0.0, 0.33)
+    FE = np.zeros((20, 1 + 2 * nv))
+    feat = np.zeros((20, 8))
+    aux = np.zeros((4, 4))
+    L = np.zeros(10)
+    q = np.array((0.0, -0.5, 1.5, 0.5, 0.0, 1.5, 0.0))
+    pair_features(q, kinds, params, offsets, FE, feat, aux, L)
+    prm = np.zeros(N_PRM)
+    prm[P_SING_JOINT], prm[P_K_SA], prm[P_ESCAPE], prm[P_RADIUS], prm[P_K_CA] = 5, -2.0, 1.0, 0.2, 20.0
+    prm[P_DMIN], prm[P_DMAX], prm[P_THRESH], prm[P_LAMMAX] = 0.05, 0.15, 5e-3, 0.05
+    prm[P_DGAIN], prm[P_DSAFE], prm[P_SDAMP], prm[P_SINF], prm[P_SSAFE], prm[P_SXI] = 1, 0.05, 1, 0.5, 0.1, 1
+    prm[P_LGAIN], prm[P_RETURN], prm[P_MAXCHANGE], prm[P_REACH], prm[P_NULLSPACE] = 10, 0.5, 0.25, 1e-2, 1
+    V = np.zeros((NV_ROWS, nv))
+    V[V_W] = V[V_WINV] = 1.0
+    V[V_LOW], V[V_HIGH], V[V_VMAX] = -3.0, 3.0, 3.0
+    jac = np.eye(6, nv) + 0.1
+    GH = np.zeros((21, nv + 1))
+    info = np.zeros(N_INFO)
+    Lf = np.zeros((6, 6))
+    c_ca = np.zeros(4)
+    tick(True, q, np.zeros(6), jac, FE, offsets, prm, V, GH, c_ca, info, Lf)
+    tick(False, q, np.zeros(6), jac, FE, offsets, prm, V, GH, c_ca, info, Lf)
+    inputs_ok(q, np.zeros(6), 1e6)
+    max_abs_diff(q, q)
+    remember(q, V, info)
+    for qp in (True, False):
+        lay = layout([10, 8], nv, 19)
+        ws = np.zeros(int(lay[L_END]))
+        ws[lay[L_V] + V_W * nv:lay[L_V] + (V_WINV + 1) * nv] = 1.0
+        run_tick(qp, q, np.zeros(6), jac, kinds[:2], params[:2], ws, lay)
+        run_tick(qp, q, np.zeros(6), jac, kinds[:0], params[:0], ws, lay)
+    return time.perf_counter() - t0
