@@ -37,7 +37,7 @@ geometry.arm_end              0.48           capsule end, from the hand (clipped
 qp.slack_weight               400.0          weight ρ of the task slack when relaxed (1/0.05²)
 qp.eps_abs                    1e-9           absolute solver tolerance
 qp.max_iter                   200            iteration cap of iterative backends
-qp.relaxed_solver             "daqp"         backend of the relaxed (soft-task) problem
+qp.relaxed_solver             "builtin"      solver of the relaxed (soft-task) problem ("builtin": compiled dual active set)
 qp.max_qdot_change            0.25           bound on the per-tick change of q̇ [rad/s per tick]
 simulation.dt                 0.001          control period [s]
 simulation.pose_gain          20.0           pose-error feedback [1/s]
@@ -207,11 +207,13 @@ class QPConfig:
     slack_weight: float = 400.0
     eps_abs: float = 1e-9
     max_iter: int = 200
-    #: Backend of the relaxed problem, whose cost has the condition number of ρ: an
-    #: active-set solver ends in a finite number of steps where ProxSuite's iterations
-    #: stalled (PROXQP_MAX_ITER_REACHED on thousands of Panda ticks). "same": the
-    #: hard problem's backend.
-    relaxed_solver: str = "daqp"
+    #: Solver of the relaxed (soft-task) problem, whose cost has the condition number of
+    #: ρ: "builtin" is the compiled dual active-set method (Goldfarb-Idnani) inside the
+    #: tick (~2 µs; an active-set solver ends in a finite number of steps where
+    #: ProxSuite's iterations stalled, PROXQP_MAX_ITER_REACHED on thousands of Panda
+    #: ticks); DAQP takes over when it fails. Any backend name solves it from Python;
+    #: "same": the hard problem's backend.
+    relaxed_solver: str = "builtin"
     #: Largest change of any joint's q̇ from one tick to the next within one motion
     #: [rad/s or m/s per tick] (250 rad/s² at 1 kHz), a bound of the QP dropped only when
     #: it conflicts with a damper or a limit; 0 turns it off.
@@ -226,8 +228,8 @@ class QPConfig:
             raise ConfigError("qp.max_qdot_change", f"got {self.max_qdot_change!r}",
                               "a change >= 0 [rad/s or m/s per tick] (0: no bound)")
         solvers = available_solvers()
-        if self.relaxed_solver != "same" and self.relaxed_solver not in solvers:
-            raise UnknownSolverError(self.relaxed_solver, ("same",) + solvers, key="qp.relaxed_solver")
+        if self.relaxed_solver not in ("same", "builtin") and self.relaxed_solver not in solvers:
+            raise UnknownSolverError(self.relaxed_solver, ("builtin", "same") + solvers, key="qp.relaxed_solver")
 
 
 @dataclass(frozen=True)

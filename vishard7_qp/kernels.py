@@ -56,16 +56,18 @@ NV_ROWS = 17
 
 # prm (constant parameters of a resolver)
 (P_SING_JOINT, P_K_SA, P_ESCAPE, P_RADIUS, P_K_CA, P_DMIN, P_DMAX, P_THRESH, P_LAMMAX, P_DGAIN, P_DSAFE,
- P_SDAMP, P_SINF, P_SSAFE, P_SXI, P_LGAIN, P_RETURN, P_MAXCHANGE, P_REACH, P_NULLSPACE) = range(20)
-N_PRM = 20
+ P_SDAMP, P_SINF, P_SSAFE, P_SXI, P_LGAIN, P_RETURN, P_MAXCHANGE, P_REACH, P_NULLSPACE, P_SOFT,
+ P_SLACK) = range(22)
+N_PRM = 22
 
 # info (outputs of a tick)
 (I_CSA, I_LAM, I_MANIP, I_CODE, I_EQ, I_INEQ, I_BND, I_T, I_TLO, I_THI, I_RATEBOX, I_ACTIVE,
- I_HAS_LAST, I_CHANGE, I_PULL) = range(15)
+ I_HAS_LAST, I_CHANGE, I_PULL, I_DROPPED) = range(16)
 N_INFO = 16
 
 # I_CODE values
-CODE_GP, CODE_SOLVED, CODE_DAMPED, CODE_NEED_SOFT, CODE_NEED_GENERAL, CODE_SINGULAR = 0, 1, 2, 3, 4, 5
+(CODE_GP, CODE_SOLVED, CODE_DAMPED, CODE_NEED_SOFT, CODE_NEED_GENERAL, CODE_SINGULAR, CODE_RELAXED,
+ CODE_DAMPED_SOFT) = range(8)
 
 
 # --- VISHARD7's link 4 (paper eqs. 3, 17) -------------------------------------------
@@ -841,13 +843,18 @@ def _qp_tick(q, twist, jac, FE, prm, V, GH, info, Lf, lam):
                 for k in range(nv):
                     lb[k] = max(lb[k], V[V_LASTQD, k] - c)
                     ub[k] = min(ub[k], V[V_LASTQD, k] + c)
+    info[I_DROPPED] = 0.0
     if math.isnan(lam):
         info[I_CODE] = CODE_SINGULAR
         return
     if lam != 0.0:  # DLS: the soft problem with ρ = 1/λ², whose free optimum is V_GP
         eq, ineq, bnd = residuals(jac, twist, GH, lb, ub, V[V_QDOT])
         info[I_EQ], info[I_INEQ], info[I_BND] = eq, ineq, bnd
-        info[I_CODE] = CODE_DAMPED if (ineq <= 0.0 and bnd <= 0.0) else CODE_NEED_SOFT
+        if ineq <= 0.0 and bnd <= 0.0:
+            info[I_CODE] = CODE_DAMPED
+        else:
+            info[I_CODE] = CODE_NEED_SOFT
+            _soft(q, twist, jac, prm, V, GH, info, min(1.0 / (lam * lam), 1e12), CODE_DAMPED_SOFT)
         return
     if prm[P_NULLSPACE] == 0.0 or nv != jac.shape[0] + 1:
         info[I_CODE] = CODE_NEED_GENERAL
@@ -860,8 +867,33 @@ def _qp_tick(q, twist, jac, FE, prm, V, GH, info, Lf, lam):
     tol = 1e-6
     if eq <= tol and ineq <= tol and bnd <= tol:
         info[I_CODE] = CODE_SOLVED  # feasible within tolerance: KKT holds on the line
-    else:
-        info[I_CODE] = CODE_NEED_SOFT if not feasible else CODE_NEED_GENERAL
+    elif feasible:
+        info[I_CODE] = CODE_NEED_GENERAL
+    else:  # the hard task is infeasible: relax it
+        info[I_CODE] = CODE_NEED_SOFT
+        _soft(q, twist, jac, prm, V, GH, info, prm[P_SLACK], CODE_RELAXED)
+
+
+@_kernel
+def _soft(q, twist, jac, prm, V, GH, info, rho, code):
+    """The soft problem in the tick, when the built-in solver is configured: with the
+    per-tick bound, then without it (dampers and limits come first, then smoothness);
+    info[I_CODE] = ``code`` when solved, else left at CODE_NEED_SOFT for the caller."""
+    if prm[P_SOFT] == 0.0:
+        return
+    lb, ub = V[V_LB], V[V_UB]
+    for attempt in range(2):
+        if attempt == 1:
+            if info[I_RATEBOX] == 0.0:
+                return
+            limit_bounds(q, V[V_LOW], V[V_HIGH], V[V_VMAX], prm[P_LGAIN], lb, ub)
+            info[I_DROPPED] = 1.0
+        ok, eq, ineq, bnd = soft_solve(jac, twist, V, GH, lb, ub, rho, V[V_WORK])
+        if ok:
+            V[V_QDOT] = V[V_WORK]
+            info[I_EQ], info[I_INEQ], info[I_BND] = eq, ineq, bnd
+            info[I_CODE] = code
+            return
 
 
 @_kernel
@@ -883,6 +915,232 @@ def max_abs_diff(a, b):
     for k in range(a.shape[0]):
         m = max(m, abs(a[k] - b[k]))
     return m
+
+
+# --- the soft-task problem: a compiled dual active-set solver ----------------------
+
+@_kernel
+def _givens(a, b):
+    """(c, s, r) with [c s; -s c] [a; b] = [r; 0]."""
+    if b == 0.0:
+        return 1.0, 0.0, a
+    r = math.sqrt(a * a + b * b)
+    return a / r, b / r, r
+
+@_kernel
+def dual_active_set(Hf, f, C, b, nc, x, u, active, work):
+    """min ½ xᵀHx + fᵀx s.t. C[i]·x ≥ b[i] (i < nc), H symmetric positive definite
+    (n x n): the dual active-set method of Goldfarb and Idnani (Math. Prog. 27, 1983),
+    as in quadprog. It starts at the unconstrained minimum and adds the most violated
+    constraint, dropping those whose multiplier would turn negative, with J = L⁻ᵀQ and
+    the upper triangular R kept by Givens rotations; it ends in finitely many steps and
+    proves infeasibility when a violated constraint can be met by no step. Hf: H,
+    overwritten by its Cholesky factor; u, active (n + 1,): multipliers and indices of
+    the active constraints; work (n,). Returns (status, iterations): 0 solved,
+    1 infeasible, 2 iteration limit, 3 H not positive definite."""
+    n = x.shape[0]
+    # Cholesky H = L Lᵀ (lower, in place)
+    for j in range(n):
+        s = Hf[j, j]
+        for k in range(j):
+            s -= Hf[j, k] * Hf[j, k]
+        if not s > 0.0:
+            return 3, 0
+        d = math.sqrt(s)
+        Hf[j, j] = d
+        for i in range(j + 1, n):
+            s = Hf[i, j]
+            for k in range(j):
+                s -= Hf[i, k] * Hf[j, k]
+            Hf[i, j] = s / d
+    # J = L^-T (upper triangular): solve Lᵀ J = I
+    J = np.zeros((n, n))
+    for c in range(n):
+        for i in range(n - 1, -1, -1):
+            s = 1.0 if i == c else 0.0
+            for k in range(i + 1, n):
+                s -= Hf[k, i] * J[k, c]
+            J[i, c] = s / Hf[i, i]
+    # unconstrained minimum x = −H⁻¹ f = −J Jᵀ f
+    for i in range(n):
+        s = 0.0
+        for k in range(n):
+            s += J[k, i] * f[k]
+        work[i] = s
+    for i in range(n):
+        s = 0.0
+        for k in range(n):
+            s += J[i, k] * work[k]
+        x[i] = -s
+    R = np.zeros((n, n))
+    q = 0
+    d = np.zeros(n)
+    z = np.zeros(n)
+    r = np.zeros(n)
+    iters = 0
+    inactive = np.ones(nc, dtype=np.bool_)
+    while True:
+        # most violated constraint
+        p, worst = -1, 0.0
+        for i in range(nc):
+            if inactive[i]:
+                s = -b[i]
+                for k in range(n):
+                    s += C[i, k] * x[k]
+                scale = 1.0 + abs(b[i])
+                if s < -1e-12 * scale and s / scale < worst:
+                    worst, p = s / scale, i
+        if p < 0:
+            return 0, iters
+        sp = -b[p]
+        for k in range(n):
+            sp += C[p, k] * x[k]
+        u[q] = 0.0  # multiplier of p (slot q)
+        while True:
+            iters += 1
+            if iters > 10 * (nc + n) + 50:
+                return 2, iters
+            # d = Jᵀ n_p
+            for i in range(n):
+                s = 0.0
+                for k in range(n):
+                    s += J[k, i] * C[p, k]
+                d[i] = s
+            # z = J[:, q:] d[q:]
+            for i in range(n):
+                s = 0.0
+                for k in range(q, n):
+                    s += J[i, k] * d[k]
+                z[i] = s
+            # r = R⁻¹ d[:q]
+            for i in range(q - 1, -1, -1):
+                s = d[i]
+                for k in range(i + 1, q):
+                    s -= R[i, k] * r[k]
+                r[i] = s / R[i, i]
+            # partial (dual) step
+            t1, l = math.inf, -1
+            for j in range(q):
+                if r[j] > 0.0 and u[j] / r[j] < t1:
+                    t1, l = u[j] / r[j], j
+            zn = 0.0
+            for k in range(n):
+                zn += z[k] * C[p, k]
+            zz = 0.0
+            for k in range(n):
+                zz += z[k] * z[k]
+            t2 = -sp / zn if zz > 1e-24 and zn > 0.0 else math.inf
+            t = min(t1, t2)
+            if t == math.inf:
+                return 1, iters
+            if t2 == math.inf:  # dual step only
+                for j in range(q):
+                    u[j] -= t * r[j]
+                u[q] += t
+                # drop l
+                _drop(J, R, u, active, inactive, l, q, n)
+                q -= 1
+                continue
+            for k in range(n):
+                x[k] += t * z[k]
+            for j in range(q):
+                u[j] -= t * r[j]
+            u[q] += t
+            sp += t * zn
+            if t == t2:  # full step: p joins the active set
+                # Givens on d[q:] so that only d[q] stays, applied to J's columns
+                for j in range(n - 1, q, -1):
+                    c, s, rr = _givens(d[j - 1], d[j])
+                    d[j - 1], d[j] = rr, 0.0
+                    for i in range(n):
+                        a1, a2 = J[i, j - 1], J[i, j]
+                        J[i, j - 1] = c * a1 + s * a2
+                        J[i, j] = -s * a1 + c * a2
+                for i in range(q + 1):
+                    R[i, q] = d[i]
+                active[q] = p
+                inactive[p] = False
+                q += 1
+                break
+            # partial step: drop l, keep p
+            ul = u[q]
+            _drop(J, R, u, active, inactive, l, q, n)
+            q -= 1
+            u[q] = ul
+
+
+@_kernel
+def _drop(J, R, u, active, inactive, l, q, n):
+    """Remove active constraint l (of q) from the factorisation (R upper q x q, J)."""
+    inactive[active[l]] = True
+    for j in range(l, q - 1):
+        active[j] = active[j + 1]
+        u[j] = u[j + 1]
+        for i in range(q):
+            R[i, j] = R[i, j + 1]
+    for i in range(q):
+        R[i, q - 1] = 0.0
+    # restore upper triangular: rows j, j+1 for columns j..q-2
+    for j in range(l, q - 1):
+        c, s, rr = _givens(R[j, j], R[j + 1, j])
+        R[j, j], R[j + 1, j] = rr, 0.0
+        for k in range(j + 1, q - 1):
+            a1, a2 = R[j, k], R[j + 1, k]
+            R[j, k] = c * a1 + s * a2
+            R[j + 1, k] = -s * a1 + c * a2
+        for i in range(n):
+            a1, a2 = J[i, j], J[i, j + 1]
+            J[i, j] = c * a1 + s * a2
+            J[i, j + 1] = -s * a1 + c * a2
+
+
+@_kernel
+def soft_solve(jac, twist, V, GH, lb, ub, rho, out):
+    """The relaxed (soft-task) QP: min ½|q̇ − q̇₀|²_W + ½ρ|Jq̇ − ω|² s.t. Gq̇ ≤ h (active
+    rows), lb ≤ q̇ ≤ ub, q̇₀ = V[V_QP0], W = V[V_W], by :func:`dual_active_set`.
+    Returns (solved, |Jq̇ − ω|∞, max(Gq̇ − h), max(lb − q̇, q̇ − ub)); ``out`` gets q̇."""
+    m, nv = jac.shape
+    H = np.empty((nv, nv))
+    f = np.empty(nv)
+    for i in range(nv):
+        for j in range(i + 1):
+            s = 0.0
+            for k in range(m):
+                s += jac[k, i] * jac[k, j]
+            H[i, j] = rho * s
+            H[j, i] = rho * s
+        H[i, i] += V[V_W, i]
+        s = 0.0
+        for k in range(m):
+            s += jac[k, i] * twist[k]
+        f[i] = -V[V_W, i] * V[V_QP0, i] - rho * s
+    rows = GH.shape[0]
+    C = np.empty((rows + 2 * nv, nv))
+    b = np.empty(rows + 2 * nv)
+    nc = 0
+    for r in range(rows):
+        if GH[r, nv] < math.inf:  # G q̇ ≤ h as −G q̇ ≥ −h
+            for k in range(nv):
+                C[nc, k] = -GH[r, k]
+            b[nc] = -GH[r, nv]
+            nc += 1
+    for k in range(nv):
+        C[nc, :] = 0.0
+        C[nc, k] = 1.0
+        b[nc] = lb[k]
+        C[nc + 1, :] = 0.0
+        C[nc + 1, k] = -1.0
+        b[nc + 1] = -ub[k]
+        nc += 2
+    u = np.zeros(nv + 1)
+    active = np.zeros(nv + 1, dtype=np.int64)
+    work = np.empty(nv)
+    status, _ = dual_active_set(H, f, C, b, nc, out, u, active, work)
+    eq, ineq, bnd = residuals(jac, twist, GH, lb, ub, out)
+    ok = status == 0 and ineq <= 1e-6 and bnd <= 1e-6
+    for k in range(nv):
+        ok = ok and math.isfinite(out[k])
+    return ok, eq, ineq, bnd
 
 
 # layout of a resolver's workspace (``lay``, int64)
@@ -929,7 +1187,8 @@ def run_tick(qp, q, twist, jac, kinds, params, ws, lay):
         pair_features(q, kinds, params, offsets, FE, feat, aux, L)
     tick(qp, q, twist, jac, FE, offsets, prm, V, GH, c_ca, info, Lf)
     code = info[I_CODE]
-    if code == CODE_GP or code == CODE_SOLVED or code == CODE_DAMPED:
+    if code == CODE_GP or code == CODE_SOLVED or code == CODE_DAMPED or code == CODE_RELAXED \
+            or code == CODE_DAMPED_SOFT:
         remember(q, V, info)
 
 
@@ -959,6 +1218,7 @@ def warm_up() -> float:
     prm[P_DMIN], prm[P_DMAX], prm[P_THRESH], prm[P_LAMMAX] = 0.05, 0.15, 5e-3, 0.05
     prm[P_DGAIN], prm[P_DSAFE], prm[P_SDAMP], prm[P_SINF], prm[P_SSAFE], prm[P_SXI] = 1, 0.05, 1, 0.5, 0.1, 1
     prm[P_LGAIN], prm[P_RETURN], prm[P_MAXCHANGE], prm[P_REACH], prm[P_NULLSPACE] = 10, 0.5, 0.25, 1e-2, 1
+    prm[P_SOFT], prm[P_SLACK] = 1.0, 400.0
     V = np.zeros((NV_ROWS, nv))
     V[V_W] = V[V_WINV] = 1.0
     V[V_LOW], V[V_HIGH], V[V_VMAX] = -3.0, 3.0, 3.0

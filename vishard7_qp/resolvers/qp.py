@@ -60,6 +60,9 @@ _clock = time.perf_counter
 _run_tick = K.run_tick
 _CODE, _SOLVED, _EQ, _INEQ, _BND, _ACTIVE, _CHANGE = (K.I_CODE, K.CODE_SOLVED, K.I_EQ, K.I_INEQ, K.I_BND,
                                                       K.I_ACTIVE, K.I_CHANGE)
+_RELAXED, _DAMPED_SOFT, _DROPPED, _LAM = K.CODE_RELAXED, K.CODE_DAMPED_SOFT, K.I_DROPPED, K.I_LAM
+_RELAXED_STATUS = ("relaxed (infeasible)", "relaxed (infeasible), per-tick bound dropped")
+_DAMPED_STATUS = ("damped (active set)", "damped (active set), per-tick bound dropped")
 
 
 class QPResolver(Resolver):
@@ -96,7 +99,11 @@ class QPResolver(Resolver):
         self.structural = backend is None and name == "nullspace"
         self.backend = backend or make_backend(name, config.qp)
         relaxed = config.qp.relaxed_solver
-        if relaxed == "same":
+        #: True when relaxed and damped soft problems are solved inside the compiled tick.
+        self.builtin_soft = relaxed == "builtin"
+        if relaxed == "builtin":
+            relaxed = "daqp"  # the second opinion when the built-in solver fails
+        elif relaxed == "same":
             relaxed = "daqp" if name == "nullspace" else name  # the structural solve has no soft form
         # The relaxed problem has other dimensions: its own backend (own warm start).
         self.relaxed_backend = make_backend(relaxed, config.qp)
@@ -119,6 +126,8 @@ class QPResolver(Resolver):
         prm[K.P_MAXCHANGE] = config.qp.max_qdot_change
         prm[K.P_REACH] = 2.0 * self.dt * float(np.max(robot.v_max)) + 1e-12
         prm[K.P_NULLSPACE] = 1.0 if self.structural else 0.0
+        prm[K.P_SOFT] = 1.0 if self.builtin_soft else 0.0
+        prm[K.P_SLACK] = self.slack_weight
         V[K.V_LOW], V[K.V_HIGH] = self.limits.low, self.limits.high
         self._allocate_rows()
 
@@ -168,10 +177,17 @@ class QPResolver(Resolver):
         t0 = _clock()
         _run_tick(True, q, twist, jac, self._kinds, self._params, self._ws, self._lay)
         i = info.tolist()
-        if i[_CODE] == _SOLVED:
+        code = i[_CODE]
+        if code == _SOLVED:
             return self._result(None, i[_EQ], False, 0.0, False, False, self._solved[int(i[_ACTIVE]) + 1],
                                 _clock() - t0, max(i[_INEQ], i[_BND]), i[_CHANGE])
-        return self._resolve_hard_case(int(i[_CODE]), q, twist, jac, _clock() - t0)
+        if code == _RELAXED:
+            return self._result(None, i[_EQ], False, 0.0, True, False, _RELAXED_STATUS[int(i[_DROPPED])],
+                                _clock() - t0, max(i[_INEQ], i[_BND]), i[_CHANGE])
+        if code == _DAMPED_SOFT:
+            return self._result(None, i[_EQ], True, i[_LAM], False, False, _DAMPED_STATUS[int(i[_DROPPED])],
+                                _clock() - t0, max(i[_INEQ], i[_BND]), i[_CHANGE])
+        return self._resolve_hard_case(int(code), q, twist, jac, _clock() - t0)
 
     def _resolve_hard_case(self, code: int, q: np.ndarray, twist: np.ndarray, jac: np.ndarray,
                            solve_time: float) -> StepResult:
@@ -215,6 +231,17 @@ class QPResolver(Resolver):
         if info[K.I_RATEBOX] != 0.0:  # with the per-tick bound, then without it: dampers and limits first
             attempts.append(relax(self._problem(rate_box=False), rho))
         for attempt in attempts:
+            if self.builtin_soft and code == K.CODE_NEED_GENERAL:  # not yet tried in the tick
+                t0 = _clock()
+                x = np.empty(self._nv)
+                ok, eq, ineq, bnd = K.soft_solve(jac, twist, V, self._GH, attempt.lb, attempt.ub, rho, x)
+                solve_time += _clock() - t0
+                if ok:
+                    status = "damped (active set)" if damped else f"relaxed ({first_status})"
+                    if attempt is not soft:
+                        status += ", per-tick bound dropped"
+                    return self._result(x, eq, damped, lam if damped and math.isfinite(lam) else 0.0, not damped,
+                                        False, status, solve_time, max(ineq, bnd))
             res = self.relaxed_backend.solve(attempt)
             solve_time += res.solve_time_s
             if res.found:

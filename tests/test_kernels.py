@@ -1,0 +1,121 @@
+"""The compiled kernels: the dual active-set solver of the soft problem, the
+structural solve as a backend, the workspace layout."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import vishard7_qp as v7
+from vishard7_qp import kernels as K
+from vishard7_qp.backends import DaqpBackend, NullspaceBackend, make_backend
+from vishard7_qp.qp_problem import QPProblem, relax
+
+
+def _solve(H, f, G, h, lb, ub):
+    n = f.shape[0]
+    C = np.vstack((-G, np.eye(n), -np.eye(n)))
+    b = np.concatenate((-h, lb, -ub))
+    x = np.zeros(n)
+    status, _ = K.dual_active_set(H.copy(), f, C, b, C.shape[0], x, np.zeros(n + 1), np.zeros(n + 1, np.int64),
+                                  np.zeros(n))
+    return status, x
+
+
+def _random_problem(rng, duplicate):
+    n, m = 7, int(rng.integers(1, 25))
+    A = rng.normal(size=(n, n))
+    H = A @ A.T + 10.0 ** rng.uniform(-3, 1) * np.eye(n)
+    f = 3.0 * rng.normal(size=n)
+    G = rng.normal(size=(m, n))
+    h = 0.5 * rng.normal(size=m) + (rng.random() < 0.5)
+    if duplicate:  # repeated and parallel rows, as neighbouring features give
+        G = np.vstack((G, G[:3], 2.0 * G[:2]))
+        h = np.concatenate((h, h[:3], 2.0 * h[:2]))
+    lb, ub = -rng.uniform(0.1, 2.0, size=n), rng.uniform(0.1, 2.0, size=n)
+    return H, f, G, h, lb, ub
+
+
+@pytest.mark.parametrize("duplicate", [False, True], ids=["plain", "repeated rows"])
+def test_dual_active_set_matches_daqp(duplicate):
+    rng = np.random.default_rng(5)
+    daqp = DaqpBackend()
+    worst, solved, infeasible = 0.0, 0, 0
+    for _ in range(600):
+        H, f, G, h, lb, ub = _random_problem(rng, duplicate)
+        status, x = _solve(H, f, G, h, lb, ub)
+        ref = daqp.solve(QPProblem(H, f, None, None, G, h, lb, ub, ()))
+        if ref.found:
+            assert status == 0
+            worst = max(worst, float(np.abs(x - ref.x).max()))
+            solved += 1
+        else:  # DAQP proves infeasibility: so must we
+            assert status == 1
+            infeasible += 1
+    assert worst <= 1e-8
+    assert solved > 200 and infeasible > 50  # both outcomes were exercised
+
+
+def test_dual_active_set_reports_an_infeasible_row_and_a_bad_hessian():
+    H, f = np.eye(7), np.zeros(7)
+    zero_row = np.zeros((1, 7))
+    lb, ub = -np.ones(7), np.ones(7)
+    assert _solve(H, f, zero_row, np.array([-1.0]), lb, ub)[0] == 1  # 0 · x ≤ −1
+    assert _solve(H, f, zero_row, np.array([1.0]), lb, ub)[0] == 0
+    assert _solve(-H, f, zero_row, np.array([1.0]), lb, ub)[0] == 3
+
+
+@pytest.mark.parametrize("model, x, heading", [("paper", 0.03, 0.0), ("clearance", 0.09, math.pi)])
+def test_builtin_relaxed_solve_equals_daqp(robot, model, x, heading):
+    """An infeasible hard task (the handle pushed into the column) is relaxed inside
+    the compiled tick; DAQP, called on the same soft problem, finds the same q̇."""
+    q = robot.posture_from_handle((x, 0.0), heading)
+    twist = np.array([-0.2, 0.0, 0.0, 0.0, 0.0, 0.0])
+    config = v7.Config().with_overrides(geometry={"model": model})
+    builtin = v7.make_resolver(robot, config, kind="qp")
+    daqp = v7.make_resolver(robot, config.with_overrides(qp={"relaxed_solver": "daqp"}), kind="qp")
+    a, b = builtin.step(q, twist), daqp.step(q, twist)
+    assert a.relaxed and b.relaxed and not a.fallback and not b.fallback
+    assert a.status == "relaxed (infeasible)" and b.status.startswith("relaxed")
+    np.testing.assert_allclose(a.qdot, b.qdot, atol=1e-8)
+    soft = relax(builtin.last_problem, builtin.slack_weight)
+    ref = DaqpBackend().solve(soft)
+    np.testing.assert_allclose(a.qdot, ref.x, atol=1e-8)
+
+
+def test_nullspace_backend_solves_a_structured_problem_and_hands_on_the_rest(robot, rng):
+    from conftest import random_posture
+
+    resolver = v7.make_resolver(robot, kind="qp")
+    backend = make_backend("nullspace")
+    assert isinstance(backend, NullspaceBackend)
+    quadprog = make_backend("quadprog")
+    agreed = 0
+    for _ in range(40):
+        out = resolver.step(random_posture(robot, rng), 0.2 * rng.normal(size=6))
+        problem = resolver.last_problem
+        if not out.status.startswith("solved (nullspace"):
+            continue
+        res, ref = backend.solve(problem), quadprog.solve(problem)
+        assert res.found and res.status == "solved (nullspace)"
+        np.testing.assert_allclose(res.x, ref.x, atol=1e-8)
+        np.testing.assert_allclose(res.x, out.qdot, atol=1e-12)
+        agreed += 1
+    assert agreed > 10
+    soft = relax(problem, 400.0)  # no equality: no 1-D structure
+    res = backend.solve(soft)
+    assert res.found and "no 1-D structure" in res.status
+    np.testing.assert_allclose(res.x, quadprog.solve(soft).x, atol=1e-8)
+
+
+def test_layout_views_do_not_overlap():
+    lay = K.layout([10, 8], 7, 19)
+    ws = np.arange(int(lay[K.L_END]), dtype=float)
+    views = K.views(ws, lay)[:-1]
+    seen = np.zeros(ws.size, int)
+    for v in views:
+        idx = v.reshape(-1).astype(int)
+        seen[idx] += 1
+    assert np.all(seen == 1)  # every float belongs to exactly one array
