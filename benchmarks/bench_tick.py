@@ -156,6 +156,7 @@ def time_pink(robot: v7.Vishard7, qs: np.ndarray, twists: np.ndarray, dt: float,
     ``solve_ik``. Returns the percentiles and the worst |J q̇ − ω|∞ (first-order check).
     """
     import pink
+    from pink.exceptions import NoSolutionFound
     from pink.limits import ConfigurationLimit, VelocityLimit
     from pink.tasks import FrameTask
 
@@ -167,6 +168,7 @@ def time_pink(robot: v7.Vishard7, qs: np.ndarray, twists: np.ndarray, dt: float,
     clock = time.perf_counter
     out = np.empty(len(qs))
     worst = 0.0
+    failed = 0
     for k in range(-50, len(qs)):  # 50 warm-up ticks
         q, w = qs[max(k, 0)], twists[max(k, 0)]
         t0 = clock()
@@ -175,11 +177,18 @@ def time_pink(robot: v7.Vishard7, qs: np.ndarray, twists: np.ndarray, dt: float,
         # the twist is world-aligned at the frame origin: a left translation and rotation
         target = pin.SE3(pin.exp3(w[3:] * dt) @ pose.rotation, pose.translation + w[:3] * dt)
         task.set_target(target)
-        qdot = pink.solve_ik(configuration, [], dt, solver=solver, constraints=[task], limits=limits,
-                             safety_break=False)
+        try:
+            qdot = pink.solve_ik(configuration, [], dt, solver=solver, constraints=[task], limits=limits,
+                                 safety_break=False)
+        except NoSolutionFound:  # the hard task and the limits conflict (sweep states): pink gives up
+            qdot = None
         elapsed = (clock() - t0) * 1e6
+        if k >= 0 and qdot is None:
+            failed += 1
         if k >= 0:
             out[k] = elapsed
+        if qdot is None:
+            continue
             jac = configuration.get_frame_jacobian(frame)  # LOCAL
             rot = pose.rotation
             v = jac @ qdot
@@ -187,6 +196,7 @@ def time_pink(robot: v7.Vishard7, qs: np.ndarray, twists: np.ndarray, dt: float,
             worst = max(worst, float(np.abs(world - w).max()))
     stats = percentiles(out)
     stats["first_order_task_residual"] = worst
+    stats["no_solution"] = failed
     return stats
 
 
@@ -434,10 +444,10 @@ def markdown(payload: dict[str, Any]) -> str:
     if rows:
         lines += ["## Pink's problem", "", "Handle task as equality, configuration and velocity limits, no "
                   "criteria, no dampers, on the postures and twists of our qp runs:", "",
-                  "| variant | states | median | p90 | p99 | max |", "|---|---|---|---|---|---|"]
+                  "| variant | states | median | p90 | p99 | max | no solution |", "|---|---|---|---|---|---|---|"]
         for r in rows:
             lines.append(f"| {r['variant']} | {r['states']} | {_f(r['median'])} | {_f(r['p90'])} | {_f(r['p99'])} | "
-                         f"{_f(r['max'])} |")
+                         f"{_f(r['max'])} | {r.get('no_solution', '–')} |")
     for where, ratio in (payload.get("ratios") or {}).items():
         lines += ["", f"On the {where} states, fastest pink: {ratio['pink_fastest']} "
                   f"({_f(ratio['pink_fastest_median_us'])} µs); pink median / ours: our full qp "

@@ -23,7 +23,7 @@ __all__ = ["TABLE_COLUMNS", "variants", "run_all", "markdown_table", "write_outp
 TABLE_COLUMNS = (
     "scenario", "resolver", "solver", "min_distance_machine", "min_distance_human", "max_task_residual",
     "max_position_error", "max_orientation_error", "min_singularity_margin", "joint_limit_violations",
-    "damper_violations", "relaxed_ticks", "tick_us_median", "tick_us_p99",
+    "damper_violations", "relaxed_ticks", "tick_us_median", "tick_us_p99", "solve_us_median",
 )
 
 
@@ -86,7 +86,9 @@ def write_outputs(results: Sequence[SimulationResult], robot: Robot, config: Con
         f"d_m = {c.dist_min} m, d_M = {c.dist_max} m, k_SA = {c.k_sa}, k_CA = {c.k_ca} 1/s, "
         f"d_s = {config.damper.safety} m, d_inf = {config.damper.influence} m, xi = {config.damper.xi} m/s, "
         f"dt = {config.simulation.dt} s. Distances in m, residuals in m/s or rad/s, angles in rad, "
-        "tick times in µs.\n\n"
+        "tick times in µs. `solve_us_median`: the QP's share of a tick (for `nullspace` the whole compiled "
+        "tick — features, criteria, rows and the structural solve; for the others the backend call, made on "
+        "every tick).\n\n"
     )
     (out / "comparison.md").write_text(header + markdown_table(summaries))
     by_scenario: dict[str, list[SimulationResult]] = {}

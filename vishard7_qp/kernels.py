@@ -67,7 +67,10 @@ N_INFO = 16
 
 # I_CODE values
 (CODE_GP, CODE_SOLVED, CODE_DAMPED, CODE_NEED_SOFT, CODE_NEED_GENERAL, CODE_SINGULAR, CODE_RELAXED,
- CODE_DAMPED_SOFT) = range(8)
+ CODE_DAMPED_SOFT, CODE_BAD_INPUT) = range(9)
+
+#: Largest |entry| of q or of a twist (as :data:`vishard7_qp.robot.MAX_INPUT`).
+MAX_INPUT = 1e6
 
 
 # --- VISHARD7's link 4 (paper eqs. 3, 17) -------------------------------------------
@@ -1183,6 +1186,9 @@ def run_tick(qp, q, twist, jac, kinds, params, ws, lay):
     features (when ``kinds`` is not empty; else FE was filled by the caller),
     :func:`tick`, and the q and q̇ kept for the next tick when it is settled here."""
     FE, feat, aux, L, V, c_ca, info, GH, Lf, prm, offsets = views(ws, lay)
+    if not inputs_ok(q, twist, MAX_INPUT):
+        info[I_CODE] = CODE_BAD_INPUT  # the caller raises, naming the entries
+        return
     if kinds.shape[0] > 0:
         pair_features(q, kinds, params, offsets, FE, feat, aux, L)
     tick(qp, q, twist, jac, FE, offsets, prm, V, GH, c_ca, info, Lf)

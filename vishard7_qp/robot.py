@@ -151,6 +151,14 @@ class Robot:
                 self.geometry_data = gd = gm.createData()
             pin.updateGeometryPlacements(self.model, self.data, gm, gd)
 
+    def jacobian_at(self, q: np.ndarray) -> np.ndarray:
+        """The end effector's 6 x nv Jacobian (LOCAL_WORLD_ALIGNED) at posture ``q``, in
+        one pinocchio call that updates only the joints' placements (what the compiled
+        tick needs); :meth:`position` and the other frames are not updated by it."""
+        self._q = q
+        self.revision += 1
+        return pin.computeFrameJacobian(self.model, self.data, q, self.frame_id, _LWA)
+
     @property
     def q(self) -> np.ndarray:
         """The posture of the last :meth:`update`."""

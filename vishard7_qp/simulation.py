@@ -139,6 +139,9 @@ def _summarize(result: SimulationResult, robot: Robot, config: Config) -> dict[s
     s["relaxed_ticks"] = int(lg["relaxed"].sum())
     s["tick_us_median"] = float(np.median(lg["tick_us"]))
     s["tick_us_p99"] = float(np.percentile(lg["tick_us"], 99))
+    solve = lg["solve_us"][np.isfinite(lg["solve_us"])]
+    # the QP solve's own share of a tick (structural solve or backend call); None for gp
+    s["solve_us_median"] = float(np.median(solve)) if solve.size else None
     s["fallback_ticks"] = int(lg["fallback"].sum())
     s["damped_ticks"] = int(lg["damped"].sum())
     viol = lg["constraint_violation"]

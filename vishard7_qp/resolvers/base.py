@@ -70,18 +70,23 @@ class StepResult:
         self.constraint_violation = constraint_violation
         self.qdot_change = qdot_change
 
+    def _record(self) -> _Lazy:
+        if not isinstance(self._lazy, _Lazy):
+            self._lazy = _Lazy(*self._lazy)  # type: ignore[misc]
+        return self._lazy
+
     @property
     def preference(self) -> Preference:
         """q̇₀ and its parts (:class:`~vishard7_qp.criteria.Preference`)."""
         if self._preference is None:
-            self._preference = self._lazy.preference()  # type: ignore[union-attr]
+            self._preference = self._record().preference()
         return self._preference
 
     @property
     def proximities(self) -> tuple[Proximity, ...]:
         """Each pair's closest approach, in pair order."""
         if self._proximities is None:
-            self._proximities = self._lazy.features.proximities  # type: ignore[union-attr]
+            self._proximities = self._record().features.proximities
         return self._proximities
 
     @property
@@ -93,7 +98,7 @@ class StepResult:
     def distances(self) -> tuple[float, ...]:
         """Distance [m] of each pair, in pair order."""
         if self._proximities is None and self._lazy is not None:
-            return self._lazy.features.distances  # type: ignore[union-attr]
+            return self._record().features.distances
         return tuple(p.distance for p in self.proximities)
 
     def _replace(self, **changes: object) -> StepResult:
@@ -271,18 +276,22 @@ class Resolver(ABC):
         else:
             self._twist[:] = check_vector("twist", twist, 6)
         q, twist = self._q, self._twist
-        if not K.inputs_ok(q, twist, MAX_INPUT):
-            check_vector("q", q, kin.nq)  # raises, naming the entries
-            check_vector("twist", twist, 6)
         fs = self._features
-        if fs.compiled:  # the compiled pairs need no frame placements
-            kin.update(q, False)
-            jac = self._jac = kin.jacobian()
+        if fs.compiled:  # the compiled tick checks q and twist, and needs no frame placements
+            jac = self._jac = kin.jacobian_at(q)
         else:
+            self._check(q, twist)
             kin.update(q)
             jac = self._jac = kin.jacobian()
             fs.evaluate(q, kin)
         return self._resolve(q, twist, jac)
+
+    def _check(self, q: np.ndarray, twist: np.ndarray) -> None:
+        """Raise InputError unless every entry of q and twist is finite and within
+        ±MAX_INPUT (the compiled tick's :func:`~vishard7_qp.kernels.inputs_ok`)."""
+        if not K.inputs_ok(q, twist, MAX_INPUT):
+            check_vector("q", q, q.shape[0])  # raises, naming the entries
+            check_vector("twist", twist, 6)
 
     def _result(self, qdot: np.ndarray | None, task_residual: float, damped: bool = False, damping: float = 0.0,
                 relaxed: bool = False, fallback: bool = False, status: str = "ok", solve_time_s: float = math.nan,
@@ -300,7 +309,7 @@ class Resolver(ABC):
         at = self._qdot_at
         return StepResult(record[at:at + self._nv], None, None, task_residual, damped, damping, relaxed,
                           fallback, status, solve_time_s, constraint_violation, change,
-                          _Lazy(record, self._features, self._lay))
+                          (record, self._features, self._lay))
 
     @abstractmethod
     def _resolve(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray) -> StepResult:

@@ -28,7 +28,8 @@ from .base import Resolver, StepResult
 __all__ = ["GradientProjectionResolver", "TaskProjector"]
 
 _run_tick = kernels.run_tick
-_LAM, _EQ, _CHANGE = kernels.I_LAM, kernels.I_EQ, kernels.I_CHANGE
+_LAM, _EQ, _CHANGE, _CODE, _BAD_INPUT = (kernels.I_LAM, kernels.I_EQ, kernels.I_CHANGE, kernels.I_CODE,
+                                         kernels.CODE_BAD_INPUT)
 
 
 class TaskProjector:
@@ -102,6 +103,8 @@ class GradientProjectionResolver(Resolver):
     def _resolve(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray) -> StepResult:
         _run_tick(False, q, twist, jac, self._kinds, self._params, self._ws, self._lay)
         i = self._info.tolist()
+        if i[_CODE] == _BAD_INPUT:
+            self._check(q, twist)  # raises
         lam = i[_LAM]
         if lam == 0.0:
             return self._result(None, i[_EQ], False, 0.0, False, False, "ok", math.nan, math.nan, i[_CHANGE])

@@ -193,6 +193,8 @@ class QPResolver(Resolver):
                            solve_time: float) -> StepResult:
         """Every tick the structural solve does not settle: a general backend, the
         damped or relaxed soft problem, the fallback."""
+        if code == K.CODE_BAD_INPUT:
+            self._check(q, twist)  # raises
         info, V = self._info, self._V
         lam = float(info[K.I_LAM])
         problem = self._problem(rate_box=True)
