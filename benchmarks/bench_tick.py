@@ -16,8 +16,8 @@ scenario. Garbage collection stays on, as in a real loop.
   sweep (starts near limits, outside a limit, near the wrist singularity, motions into
   the obstacles), median, p99, p99.9 and max over all ticks, and over relaxed ticks
   alone.
-* The floor: pinocchio's kinematics alone (``robot.update`` + ``robot.jacobian`` on the
-  same postures).
+* The floor: pinocchio's kinematics alone (``robot.jacobian_at`` on the same postures,
+  the one pinocchio call of a compiled tick).
 * pink (``pip install ".[bench]"``): ``solve_ik`` with the handle frame task as an
   equality constraint plus ``ConfigurationLimit`` and ``VelocityLimit``, on the
   postures and twists of our qp runs (scenario and sweep), each backend pink can use;
@@ -131,13 +131,13 @@ def reference_qp(robot: v7.Vishard7, config: v7.Config, results: Sequence[Simula
 
 
 def kinematics_floor(robot: v7.Vishard7, qs: np.ndarray) -> np.ndarray:
-    """Time of ``robot.update(q)`` + ``robot.jacobian()`` per posture [µs]."""
+    """Time of ``robot.jacobian_at(q)`` per posture [µs]: the pinocchio call of the
+    compiled tick (``pinocchio.computeFrameJacobian``)."""
     clock = time.perf_counter
     out = np.empty(len(qs))
     for k, q in enumerate(qs):
         t0 = clock()
-        robot.update(q)
-        robot.jacobian()
+        robot.jacobian_at(q)
         out[k] = (clock() - t0) * 1e6
     return out
 
@@ -165,10 +165,15 @@ def time_pink(robot: v7.Vishard7, qs: np.ndarray, twists: np.ndarray, dt: float,
     configuration = pink.Configuration(model, model.createData(), qs[0])
     task = FrameTask(frame, position_cost=1.0, orientation_cost=1.0)
     limits = [ConfigurationLimit(model), VelocityLimit(model, robot.v_max)]
+    import logging
+
     clock = time.perf_counter
     out = np.empty(len(qs))
     worst = 0.0
     failed = 0
+    # pink logs a warning on every tick whose posture is outside a limit (sweep starts):
+    # silenced, so that neither the log nor pink's times are about logging
+    logging.disable(logging.WARNING)
     for k in range(-50, len(qs)):  # 50 warm-up ticks
         q, w = qs[max(k, 0)], twists[max(k, 0)]
         t0 = clock()
@@ -194,6 +199,7 @@ def time_pink(robot: v7.Vishard7, qs: np.ndarray, twists: np.ndarray, dt: float,
             v = jac @ qdot
             world = np.concatenate((rot @ v[:3], rot @ v[3:]))
             worst = max(worst, float(np.abs(world - w).max()))
+    logging.disable(logging.NOTSET)
     stats = percentiles(out)
     stats["first_order_task_residual"] = worst
     stats["no_solution"] = failed
@@ -424,7 +430,7 @@ def markdown(payload: dict[str, Any]) -> str:
                      f"{_f(r['solve_us_median'])} | {_f(r['verified'])} ({r['verified_max_error']:.1e}) | "
                      f"{r['relaxed_ticks']} |")
     k = payload["kinematics_floor"]
-    lines += ["", f"Floor: pinocchio kinematics alone (`robot.update` + `robot.jacobian`): median {_f(k['median'])} "
+    lines += ["", f"Floor: pinocchio's kinematics alone (`robot.jacobian_at`, the Jacobian the compiled tick takes): median {_f(k['median'])} "
               f"µs, p99 {_f(k['p99'])} µs.", ""]
     sweep = payload.get("sweep")
     if sweep:

@@ -290,12 +290,13 @@ class NullspaceBackend(Backend):
         jac = np.ascontiguousarray(problem.A, dtype=float)
         b = np.ascontiguousarray(problem.b, dtype=float)
         x_task, null, x = np.empty(n), np.empty(n), np.empty(n)
-        lam, _ = kernels.project(jac, b, -problem.q * w_inv, w_inv, 0.0, 0.0, x_task, self._factor)
+        scratch = np.empty(kernels.N_SCRATCH)
+        lam, _ = kernels.project(jac, b, -problem.q * w_inv, w_inv, 0.0, 0.0, x_task, self._factor, scratch)
         GH = np.ascontiguousarray(np.column_stack((problem.G, problem.h)), dtype=float)
         lb = np.ascontiguousarray(problem.lb, dtype=float)
         ub = np.ascontiguousarray(problem.ub, dtype=float)
         if not math.isnan(lam):
-            kernels._null_vector(jac, w_inv, self._factor, null)
+            kernels._null_vector(jac, w_inv, self._factor, null, scratch)
             feasible, *_ = kernels.nullspace_solve(x_task, null, GH, lb, ub, x)
             eq, ineq, bnd = kernels.residuals(jac, b, GH, lb, ub, x)
             if feasible and max(eq, ineq, bnd) <= 1e-6:

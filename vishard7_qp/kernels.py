@@ -575,13 +575,14 @@ def _chol_solve(Lf, b, x):
 
 
 @_kernel
-def project(jac, twist, qdot0, w_inv, threshold, lam_max, out, Lf):
+def project(jac, twist, qdot0, w_inv, threshold, lam_max, out, Lf, scratch):
     """q̇ = q̇₀ + W⁻¹Jᵀ(JW⁻¹Jᵀ + λ²I)⁻¹(ω − Jq̇₀) into ``out``; Lf: the Cholesky factor
     of JW⁻¹Jᵀ (undamped). λ = λ_max (1 − w/w₀) when the manipulability
     w = sqrt(det JW⁻¹Jᵀ) = Π L_ii is below w₀ (DLS). Returns (λ, w); λ = NaN when even
-    the damped matrix is singular (the caller then takes least squares)."""
+    the damped matrix is singular (the caller then takes least squares). ``scratch``:
+    at least m² + 2m floats of work space."""
     m, nv = jac.shape
-    gram = np.empty((m, m))
+    gram = scratch[:m * m].reshape((m, m))
     for i in range(m):
         for j in range(i + 1):
             s = 0.0
@@ -589,7 +590,7 @@ def project(jac, twist, qdot0, w_inv, threshold, lam_max, out, Lf):
                 s += jac[i, k] * w_inv[k] * jac[j, k]
             gram[i, j] = s
             gram[j, i] = s
-    rhs = np.empty(m)
+    rhs = scratch[m * m:m * m + m]
     for i in range(m):
         s = twist[i]
         for k in range(nv):
@@ -603,7 +604,7 @@ def project(jac, twist, qdot0, w_inv, threshold, lam_max, out, Lf):
     else:
         manip = 0.0
     lam = 0.0
-    y = np.empty(m)
+    y = scratch[m * m + m:m * m + 2 * m]
     if manip < threshold or not ok:
         lam = lam_max * (1.0 - manip / threshold) if threshold > 0.0 else 0.0
         damped = gram.copy()
@@ -624,12 +625,12 @@ def project(jac, twist, qdot0, w_inv, threshold, lam_max, out, Lf):
 
 
 @_kernel
-def _null_vector(jac, w_inv, Lf, n):
+def _null_vector(jac, w_inv, Lf, n, scratch):
     """Unit vector spanning the null space of J (6 x 7, full rank; Lf: factor of
     JW⁻¹Jᵀ): the largest column of the W-projector I − W⁻¹Jᵀ(JW⁻¹Jᵀ)⁻¹J, projected
     once more to clean its task component (|J n| ~ 1e-16)."""
     m, nv = jac.shape
-    Z = np.empty((m, nv))  # L⁻¹ J
+    Z = scratch[:m * nv].reshape((m, nv))  # L⁻¹ J
     for c in range(nv):
         for i in range(m):
             s = jac[i, c]
@@ -649,8 +650,8 @@ def _null_vector(jac, w_inv, Lf, n):
         for i in range(m):
             s += Z[i, r] * Z[i, col]
         n[r] = (1.0 if r == col else 0.0) - w_inv[r] * s
-    jn = np.empty(m)
-    y = np.empty(m)
+    jn = scratch[m * nv:m * nv + m]
+    y = scratch[m * nv + m:m * nv + 2 * m]
     for _ in range(1):  # n −= W⁻¹Jᵀ(JW⁻¹Jᵀ)⁻¹ J n: the part that still moves the handle
         for i in range(m):
             s = 0.0
@@ -770,7 +771,7 @@ def nullspace_solve(qgp, n, GH, lb, ub, out):
 # --- the whole tick --------------------------------------------------------------
 
 @_kernel
-def tick(qp, q, twist, jac, FE, offsets, prm, V, GH, c_ca, info, Lf):
+def tick(qp, q, twist, jac, FE, offsets, prm, V, GH, c_ca, info, Lf, scratch):
     """One tick after the kinematics and the features: q̇₀, the task projection and,
     for the QP (``qp`` True), its rows, bounds and the structural solve.
 
@@ -797,7 +798,7 @@ def tick(qp, q, twist, jac, FE, offsets, prm, V, GH, c_ca, info, Lf):
             info[I_PULL] = 1.0
             for k in range(nv):
                 qp0[k] += V[V_WORK, k]
-    lam, manip = project(jac, twist, qp0, V[V_WINV], prm[P_THRESH], prm[P_LAMMAX], V[V_GP], Lf)
+    lam, manip = project(jac, twist, qp0, V[V_WINV], prm[P_THRESH], prm[P_LAMMAX], V[V_GP], Lf, scratch)
     info[I_LAM] = lam
     info[I_MANIP] = manip
     V[V_QDOT] = V[V_GP]
@@ -805,7 +806,7 @@ def tick(qp, q, twist, jac, FE, offsets, prm, V, GH, c_ca, info, Lf):
         info[I_CODE] = CODE_SINGULAR if math.isnan(lam) else CODE_GP
         info[I_EQ] = task_residual(jac, twist, V[V_QDOT])
         return
-    _qp_tick(q, twist, jac, FE, prm, V, GH, info, Lf, lam)
+    _qp_tick(q, twist, jac, FE, prm, V, GH, info, Lf, lam, scratch)
 
 
 @_kernel
@@ -819,7 +820,7 @@ def remember(q, V, info):
 
 
 @_kernel
-def _qp_tick(q, twist, jac, FE, prm, V, GH, info, Lf, lam):
+def _qp_tick(q, twist, jac, FE, prm, V, GH, info, Lf, lam, scratch):
     """The QP part of :func:`tick`: rows, bounds, per-tick bound, structural solve."""
     nv = V.shape[1]
     K = FE.shape[0]
@@ -862,7 +863,7 @@ def _qp_tick(q, twist, jac, FE, prm, V, GH, info, Lf, lam):
     if prm[P_NULLSPACE] == 0.0 or nv != jac.shape[0] + 1:
         info[I_CODE] = CODE_NEED_GENERAL
         return
-    _null_vector(jac, V[V_WINV], Lf, V[V_N])
+    _null_vector(jac, V[V_WINV], Lf, V[V_N], scratch)
     feasible, t, t_lo, t_hi, active = nullspace_solve(V[V_GP], V[V_N], GH, lb, ub, V[V_QDOT])
     info[I_T], info[I_TLO], info[I_THI], info[I_ACTIVE] = t, t_lo, t_hi, active
     eq, ineq, bnd = residuals(jac, twist, GH, lb, ub, V[V_QDOT])
@@ -1147,8 +1148,10 @@ def soft_solve(jac, twist, V, GH, lb, ub, rho, out):
 
 
 # layout of a resolver's workspace (``lay``, int64)
-(L_K, L_NPAIRS, L_NV, L_M, L_FE, L_FEAT, L_AUX, L_LINK4, L_V, L_CCA, L_INFO, L_GH, L_LF, L_PRM, L_END,
- L_OFFSETS) = range(16)
+(L_K, L_NPAIRS, L_NV, L_M, L_FE, L_FEAT, L_AUX, L_LINK4, L_V, L_CCA, L_INFO, L_GH, L_LF, L_SCRATCH, L_PRM,
+ L_END, L_OFFSETS) = range(17)
+#: Floats of work space of :func:`project` and :func:`_null_vector` (6-D task, ≤ 9 joints).
+N_SCRATCH = 72
 
 
 def layout(counts: list[int], nv: int, m: int) -> np.ndarray:
@@ -1156,15 +1159,17 @@ def layout(counts: list[int], nv: int, m: int) -> np.ndarray:
     damper rows: offsets of each array in one float64 buffer; the record a step result
     copies is ``ws[:lay[L_GH]]`` (features, V, C_CA, info)."""
     k, npairs = sum(counts), len(counts)
-    sizes = [k * (1 + 2 * nv), 8 * k, 4 * npairs, 10, NV_ROWS * nv, npairs, N_INFO, m * (nv + 1), 36, N_PRM]
+    sizes = [k * (1 + 2 * nv), 8 * k, 4 * npairs, 10, NV_ROWS * nv, npairs, N_INFO, m * (nv + 1), 36,
+             max(N_SCRATCH, 6 * nv + 12), N_PRM]
     offsets = np.concatenate(([0], np.cumsum(sizes)))
     pair_offsets = np.concatenate(([0], np.cumsum(counts))).astype(np.int64)
-    return np.array([k, npairs, nv, m, *offsets[:10], offsets[10], *pair_offsets], dtype=np.int64)
+    return np.array([k, npairs, nv, m, *offsets, *pair_offsets], dtype=np.int64)
 
 
 @_kernel
 def views(ws, lay):
-    """The arrays of a workspace: FE, feat, aux, link4, V, c_ca, info, GH, Lf, prm, offsets."""
+    """The arrays of a workspace: FE, feat, aux, link4, V, c_ca, info, GH, Lf, scratch, prm,
+    offsets."""
     k, npairs, nv, m = lay[L_K], lay[L_NPAIRS], lay[L_NV], lay[L_M]
     FE = ws[lay[L_FE]:lay[L_FEAT]].reshape((k, 1 + 2 * nv))
     feat = ws[lay[L_FEAT]:lay[L_AUX]].reshape((k, 8))
@@ -1174,10 +1179,11 @@ def views(ws, lay):
     c_ca = ws[lay[L_CCA]:lay[L_INFO]]
     info = ws[lay[L_INFO]:lay[L_GH]]
     GH = ws[lay[L_GH]:lay[L_LF]].reshape((m, nv + 1))
-    Lf = ws[lay[L_LF]:lay[L_PRM]].reshape((6, 6))
+    Lf = ws[lay[L_LF]:lay[L_SCRATCH]].reshape((6, 6))
+    scratch = ws[lay[L_SCRATCH]:lay[L_PRM]]
     prm = ws[lay[L_PRM]:lay[L_END]]
     offsets = lay[L_OFFSETS:L_OFFSETS + npairs + 1]
-    return FE, feat, aux, L, V, c_ca, info, GH, Lf, prm, offsets
+    return FE, feat, aux, L, V, c_ca, info, GH, Lf, scratch, prm, offsets
 
 
 @_kernel
@@ -1185,13 +1191,13 @@ def run_tick(qp, q, twist, jac, kinds, params, ws, lay):
     """One whole tick after pinocchio's kinematics, in one call: the compiled pairs'
     features (when ``kinds`` is not empty; else FE was filled by the caller),
     :func:`tick`, and the q and q̇ kept for the next tick when it is settled here."""
-    FE, feat, aux, L, V, c_ca, info, GH, Lf, prm, offsets = views(ws, lay)
+    FE, feat, aux, L, V, c_ca, info, GH, Lf, scratch, prm, offsets = views(ws, lay)
     if not inputs_ok(q, twist, MAX_INPUT):
         info[I_CODE] = CODE_BAD_INPUT  # the caller raises, naming the entries
         return
     if kinds.shape[0] > 0:
         pair_features(q, kinds, params, offsets, FE, feat, aux, L)
-    tick(qp, q, twist, jac, FE, offsets, prm, V, GH, c_ca, info, Lf)
+    tick(qp, q, twist, jac, FE, offsets, prm, V, GH, c_ca, info, Lf, scratch)
     code = info[I_CODE]
     if code == CODE_GP or code == CODE_SOLVED or code == CODE_DAMPED or code == CODE_RELAXED \
             or code == CODE_DAMPED_SOFT:
@@ -1233,8 +1239,9 @@ def warm_up() -> float:
     info = np.zeros(N_INFO)
     Lf = np.zeros((6, 6))
     c_ca = np.zeros(4)
-    tick(True, q, np.zeros(6), jac, FE, offsets, prm, V, GH, c_ca, info, Lf)
-    tick(False, q, np.zeros(6), jac, FE, offsets, prm, V, GH, c_ca, info, Lf)
+    scratch = np.zeros(N_SCRATCH)
+    tick(True, q, np.zeros(6), jac, FE, offsets, prm, V, GH, c_ca, info, Lf, scratch)
+    tick(False, q, np.zeros(6), jac, FE, offsets, prm, V, GH, c_ca, info, Lf, scratch)
     inputs_ok(q, np.zeros(6), 1e6)
     max_abs_diff(q, q)
     remember(q, V, info)

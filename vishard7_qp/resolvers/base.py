@@ -3,12 +3,13 @@ and the typed result of a tick."""
 
 from __future__ import annotations
 
-import copy
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
+import pinocchio as pin
 
 from .. import kernels as K
 from ..config import Config
@@ -24,70 +25,56 @@ __all__ = ["StepResult", "Resolver", "MAX_WEIGHT_RATIO"]
 MAX_WEIGHT_RATIO = 1e12
 
 
-class StepResult:
+class StepResult(NamedTuple):
     """The output of one resolver tick.
 
     Attributes:
         qdot: Joint velocities q̇ (nv,) [rad/s or m/s], always finite.
-        preference: The preferred velocity q̇₀ and its parts (C weights, criteria terms).
-        proximities: The distance pairs' closest approaches at this posture.
         task_residual: |J q̇ − ω|∞ [m/s or rad/s].
         damped: True when the pseudoinverse was damped near a rank loss (DLS).
         damping: The damping factor λ used (0 when not damped).
         relaxed: True when the QP's task equality had to be relaxed (soft task).
         fallback: True when the QP failed and a safe fallback q̇ was returned.
-        status: Short status text ("ok", "damped", solver status, ...).
-        solve_time_s: Wall time of the QP solve [s]: the structural solve's or the
-            backend calls' (NaN for gradient projection).
+        status: Short status text ("ok", "damped", "solved (nullspace)", ...).
+        solve_time_s: Wall time of the QP's part of the tick [s]: the compiled tick for
+            the structural solve, the backend calls for the others (NaN for gradient
+            projection).
         constraint_violation: Largest violation of the QP's built damper rows and
             bounds by q̇ (≤ 0: all hold; NaN for gradient projection, which has none).
         qdot_change: max |q̇ − q̇ of the previous step| [rad/s or m/s], the per-tick
             change (NaN on a resolver's first step, or after :meth:`Resolver.reset`).
+        preference: (property) q̇₀ and its parts (C weights, criteria terms).
+        proximities: (property) the distance pairs' closest approaches at this posture.
 
-    ``preference`` and ``proximities`` are made when first read, from copies of the
-    tick's arrays: a control loop that reads only ``qdot`` does not pay for them.
+    ``preference`` and ``proximities`` are made when first read, from the copy of the
+    tick's arrays that the result keeps: a control loop that reads only ``qdot`` does not
+    pay for them.
     """
 
-    __slots__ = ("qdot", "task_residual", "damped", "damping", "relaxed", "fallback", "status", "solve_time_s",
-                 "constraint_violation", "qdot_change", "_preference", "_proximities", "_lazy")
-
-    def __init__(self, qdot: np.ndarray, preference: Preference | None, proximities: tuple[Proximity, ...] | None,
-                 task_residual: float, damped: bool = False, damping: float = 0.0, relaxed: bool = False,
-                 fallback: bool = False, status: str = "ok", solve_time_s: float = math.nan,
-                 constraint_violation: float = math.nan, qdot_change: float = math.nan,
-                 lazy: object = None) -> None:
-        self.qdot = qdot
-        self._preference = preference
-        self._proximities = proximities
-        self._lazy = lazy
-        self.task_residual = task_residual
-        self.damped = damped
-        self.damping = damping
-        self.relaxed = relaxed
-        self.fallback = fallback
-        self.status = status
-        self.solve_time_s = solve_time_s
-        self.constraint_violation = constraint_violation
-        self.qdot_change = qdot_change
-
-    def _record(self) -> _Lazy:
-        if not isinstance(self._lazy, _Lazy):
-            self._lazy = _Lazy(*self._lazy)  # type: ignore[misc]
-        return self._lazy
+    qdot: np.ndarray
+    task_residual: float
+    damped: bool = False
+    damping: float = 0.0
+    relaxed: bool = False
+    fallback: bool = False
+    status: str = "ok"
+    solve_time_s: float = math.nan
+    constraint_violation: float = math.nan
+    qdot_change: float = math.nan
+    lazy: list | None = None  #: internal: [record, feature set, layout, preference, snapshot]
 
     @property
     def preference(self) -> Preference:
         """q̇₀ and its parts (:class:`~vishard7_qp.criteria.Preference`)."""
-        if self._preference is None:
-            self._preference = self._record().preference()
-        return self._preference
+        lazy = self.lazy
+        if lazy[3] is None:  # type: ignore[index]
+            lazy[3] = _preference(lazy)  # type: ignore[index]
+        return lazy[3]  # type: ignore[index]
 
     @property
     def proximities(self) -> tuple[Proximity, ...]:
         """Each pair's closest approach, in pair order."""
-        if self._proximities is None:
-            self._proximities = self._record().features.proximities
-        return self._proximities
+        return _features(self.lazy).proximities
 
     @property
     def qdot0(self) -> np.ndarray:
@@ -97,45 +84,31 @@ class StepResult:
     @property
     def distances(self) -> tuple[float, ...]:
         """Distance [m] of each pair, in pair order."""
-        if self._proximities is None and self._lazy is not None:
-            return self._record().features.distances
-        return tuple(p.distance for p in self.proximities)
-
-    def _replace(self, **changes: object) -> StepResult:
-        """A copy with some attributes changed (as for a named tuple)."""
-        out = copy.copy(self)
-        for key, value in changes.items():
-            setattr(out, key, value)
-        return out
+        return _features(self.lazy).distances
 
     def __repr__(self) -> str:
         return (f"StepResult(qdot={self.qdot!r}, status={self.status!r}, task_residual={self.task_residual:.3g}, "
                 f"damped={self.damped}, relaxed={self.relaxed}, fallback={self.fallback})")
 
 
-class _Lazy:
-    """What a step result keeps to make its preference and proximities on demand: a
-    copy of the resolver's tick record (features, V, C_CA, info)."""
+def _features(lazy: list) -> Snapshot:
+    """The features of a step result's record (made once)."""
+    if lazy[4] is None:
+        fs = lazy[1]
+        lazy[4] = fs.snapshot(lazy[0][:fs.size])
+    return lazy[4]
 
-    __slots__ = ("record", "fs", "lay", "_features")
 
-    def __init__(self, record: np.ndarray, fs: FeatureSet, lay: np.ndarray) -> None:
-        self.record = record
-        self.fs = fs
-        self.lay = lay
-        self._features: Snapshot | None = None
+def _preference(lazy: list) -> Preference:
+    record, lay = lazy[0], lazy[2]
+    V = record[lay[K.L_V]:lay[K.L_CCA]].reshape(K.NV_ROWS, -1)
+    c_ca, info = record[lay[K.L_CCA]:lay[K.L_INFO]], record[lay[K.L_INFO]:lay[K.L_GH]]
+    return Preference(V[K.V_QDOT0], V[K.V_SING], V[K.V_COLL], tuple(c_ca.tolist()), float(info[K.I_CSA]))
 
-    @property
-    def features(self) -> Snapshot:
-        if self._features is None:
-            self._features = self.fs.snapshot(self.record[:self.fs.size])
-        return self._features
 
-    def preference(self) -> Preference:
-        lay, r = self.lay, self.record
-        V = r[lay[K.L_V]:lay[K.L_CCA]].reshape(K.NV_ROWS, -1)
-        c_ca, info = r[lay[K.L_CCA]:lay[K.L_INFO]], r[lay[K.L_INFO]:lay[K.L_GH]]
-        return Preference(V[K.V_QDOT0], V[K.V_SING], V[K.V_COLL], tuple(c_ca.tolist()), float(info[K.I_CSA]))
+_new_result = tuple.__new__
+_frame_jacobian = pin.computeFrameJacobian
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
 class Resolver(ABC):
@@ -228,7 +201,7 @@ class Resolver(ABC):
         lay = self._lay
         self._record_size = int(lay[K.L_GH])
         self._features = FeatureSet(self._pairs, nv, self._ws[:int(lay[K.L_V])])
-        (_, _, _, _, self._V, self._c_ca, self._info, self._GH, self._Lf, self._prm,
+        (_, _, _, _, self._V, self._c_ca, self._info, self._GH, self._Lf, _, self._prm,
          _) = K.views(self._ws, lay)
         self._qdot_at = int(lay[K.L_V]) + K.V_QDOT * nv  # where q̇ sits in the record
         self._nv = nv
@@ -278,7 +251,7 @@ class Resolver(ABC):
         q, twist = self._q, self._twist
         fs = self._features
         if fs.compiled:  # the compiled tick checks q and twist, and needs no frame placements
-            jac = self._jac = kin.jacobian_at(q)
+            jac = self._jac = _frame_jacobian(kin.model, kin.data, q, kin.frame_id, _LWA)  # = kin.jacobian_at(q)
         else:
             self._check(q, twist)
             kin.update(q)
@@ -307,9 +280,9 @@ class Resolver(ABC):
             change = self._info[K.I_CHANGE].item()
         record = self._ws[:self._record_size].copy()
         at = self._qdot_at
-        return StepResult(record[at:at + self._nv], None, None, task_residual, damped, damping, relaxed,
-                          fallback, status, solve_time_s, constraint_violation, change,
-                          (record, self._features, self._lay))
+        return _new_result(StepResult, (record[at:at + self._nv], task_residual, damped, damping, relaxed,
+                                        fallback, status, solve_time_s, constraint_violation, change,
+                                        [record, self._features, self._lay, None, None]))
 
     @abstractmethod
     def _resolve(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray) -> StepResult:

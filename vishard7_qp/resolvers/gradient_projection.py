@@ -55,6 +55,7 @@ class TaskProjector:
         self.damping_threshold = float(damping_threshold)
         self.damping_max = float(damping_max)
         self._factor = np.zeros((6, 6))
+        self._scratch = np.zeros(kernels.N_SCRATCH)
 
     def __call__(self, jac: np.ndarray, twist: np.ndarray, qdot0: np.ndarray) -> tuple[np.ndarray, float]:
         """Returns (q̇, λ); λ is NaN when even the damped system was singular
@@ -66,7 +67,7 @@ class TaskProjector:
         out = np.empty(jac.shape[1])
         lam, _ = kernels.project(np.ascontiguousarray(jac, dtype=float), np.ascontiguousarray(twist, dtype=float),
                                  np.ascontiguousarray(qdot0, dtype=float), self.w_inv, self.damping_threshold,
-                                 self.damping_max, out, self._factor)
+                                 self.damping_max, out, self._factor, self._scratch)
         if math.isnan(lam):
             return least_squares(jac, twist, qdot0, self.w_inv), lam
         return out, lam
