@@ -375,11 +375,10 @@ def run_panda(config: v7.Config) -> list[dict[str, Any]]:
     rows = []
     for label, kind, k_ca in (("gp, k_CA = 0 (no avoidance)", "gp", 0.0),
                               (f"gp, k_CA = {config.criteria.k_ca:g}", "gp", config.criteria.k_ca),
-                              ("qp (proxsuite)", "qp", config.criteria.k_ca)):
+                              ("qp (nullspace)", "qp", config.criteria.k_ca)):
         robot, pairs, q0, scenario = panda_obstacle_demo()
         cfg = config.with_overrides(criteria={"k_ca": k_ca})
-        resolver = v7.make_resolver(robot, cfg, kind=kind, solver="proxsuite" if kind == "qp" else None,
-                                    pairs=pairs)
+        resolver = v7.make_resolver(robot, cfg, kind=kind, pairs=pairs)
         res = v7.simulate(robot, resolver, scenario, config=cfg, q0=q0)
         s = res.summary
         rows.append({"variant": label, "min_distance": float(res.log["distance"].min()), **{

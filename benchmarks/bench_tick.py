@@ -280,10 +280,14 @@ def startup(cold: bool) -> dict[str, float]:
         "robot = v7.Vishard7()\n"
         "r = v7.make_resolver(robot, kind='qp')\n"
         "t2 = time.perf_counter()\n"
-        "r.step(robot.posture_from_handle((0.3, 0.1), -1.2), np.zeros(6))\n"
+        "q, w = robot.posture_from_handle((0.3, 0.1), -1.2), np.array([0.05, 0.0, 0.0, 0.0, 0.0, 0.1])\n"
         "t3 = time.perf_counter()\n"
-        "print(json.dumps({'import_s': t1 - t0, 'construct_s': t2 - t1, 'first_tick_s': t3 - t2, "
-        "'warm_up_s': r.warm_up_s}))\n")
+        "r.step(q, w)\n"
+        "t4 = time.perf_counter()\n"
+        "r.step(q, w)\n"
+        "t5 = time.perf_counter()\n"
+        "print(json.dumps({'import_s': t1 - t0, 'construct_s': t2 - t1, 'first_tick_s': t4 - t3, "
+        "'second_tick_s': t5 - t4, 'warm_up_s': r.warm_up_s}))\n")
     env = dict(os.environ)
     with tempfile.TemporaryDirectory() as tmp:
         if cold:
@@ -466,10 +470,11 @@ def markdown(payload: dict[str, Any]) -> str:
     if st:
         lines += ["", "Start-up in a fresh process [s] (import `vishard7_qp`; `Vishard7()` + `make_resolver(kind='qp')`, "
                   "which loads or compiles the kernels; the first `step`):", "",
-                  "| numba cache | import | construction | of which kernels | first tick |", "|---|---|---|---|---|"]
+                  "| numba cache | import | construction | of which kernels | first tick | second tick |",
+                  "|---|---|---|---|---|---|"]
         for name, t in (("filled", st["cached"]), ("empty (compiles)", st["cold"])):
             lines.append(f"| {name} | {t['import_s']:.2f} | {t['construct_s']:.2f} | {t['warm_up_s']:.2f} | "
-                         f"{t['first_tick_s'] * 1e6:.0f} µs |")
+                         f"{t['first_tick_s'] * 1e6:.0f} µs | {t['second_tick_s'] * 1e6:.0f} µs |")
     return "\n".join(lines) + "\n"
 
 

@@ -70,6 +70,8 @@ pose_gain = 20.0
     ("[resolver]\njoint_weights = [1, 0, 1, 1, 1, 1, 1]\n", "resolver.joint_weights[1]", "> 0"),
     ("[qp]\nmax_iter = 1.5\n", "qp.max_iter", "integer"),
     ("[damper]\nxi = 200.0\n", "damper.xi", "xi * dt"),
+    ("[qp]\nshortcut = true\n", "qp.shortcut", 'resolver.solver = "nullspace"'),
+    ("[qp]\nrelaxed_solver = 'simplex'\n", "qp.relaxed_solver", "builtin"),
 ])
 def test_bad_values_are_refused_with_the_key(tmp_path, text, key, fragment):
     with pytest.raises(v7.ConfigError) as info:
