@@ -48,7 +48,7 @@ from vishard7_qp.scenarios import Scenario, random_scenario  # noqa: E402
 from vishard7_qp.simulation import DAMPER_TOLERANCE  # noqa: E402
 
 #: Resolvers of the sweep: (kind, solver).
-SWEEP_VARIANTS: tuple[tuple[str, str | None], ...] = (("gp-sa", None), ("gp", None), ("qp", "proxsuite"))
+SWEEP_VARIANTS: tuple[tuple[str, str | None], ...] = (("gp-sa", None), ("gp", None), ("qp", None))
 #: The run that screens a random case: without collision avoidance, does link 4 come
 #: within d_inf of the column or the arm? Only such cases enter the sweep.
 SCREEN_VARIANT: tuple[str, str | None] = ("gp-sa", None)
