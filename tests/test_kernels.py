@@ -58,6 +58,38 @@ def test_dual_active_set_matches_daqp(duplicate):
     assert solved > 200 and infeasible > 50  # both outcomes were exercised
 
 
+def test_dual_active_set_matches_daqp_on_degenerate_problems():
+    """Many rows in a low-dimensional subspace (as the features of one pair and a tight
+    per-tick box give): the active set fills the subspace and a violated row lies in
+    its span, which takes the method's dual-only steps. (A multiplier lost in that step
+    once returned a feasible, non-optimal q̇ on 0.15 % of the 10,000-run sweep's ticks.)"""
+    rng = np.random.default_rng(9)
+    daqp = DaqpBackend()
+    worst, compared = 0.0, 0
+    for _ in range(800):
+        n = 7
+        A = rng.normal(size=(n, n))
+        H = A @ A.T + 0.1 * np.eye(n)
+        f = 5.0 * rng.normal(size=n)
+        dims = rng.choice(n, size=int(rng.integers(1, 4)), replace=False)
+        m = int(rng.integers(3, 20))
+        G = np.zeros((m, n))
+        G[:, dims] = rng.normal(size=(m, dims.size))
+        h = 0.3 * rng.normal(size=m) + 0.5
+        centre = 0.1 * rng.normal(size=n)
+        lb, ub = centre - rng.uniform(0.05, 0.3, size=n), centre + rng.uniform(0.05, 0.3, size=n)
+        status, x = _solve(H, f, G, h, lb, ub)
+        ref = daqp.solve(QPProblem(H, f, None, None, G, h, lb, ub, ()))
+        if not ref.found:
+            assert status != 0 or max((G @ x - h).max(), (lb - x).max(), (x - ub).max()) > 1e-9
+            continue
+        assert status == 0
+        worst = max(worst, float(np.abs(x - ref.x).max()))
+        compared += 1
+    assert compared > 300
+    assert worst <= 1e-8
+
+
 def test_dual_active_set_reports_an_infeasible_row_and_a_bad_hessian():
     H, f = np.eye(7), np.zeros(7)
     zero_row = np.zeros((1, 7))

@@ -1037,13 +1037,14 @@ def dual_active_set(Hf, f, C, b, nc, x, u, active, work):
             t = min(t1, t2)
             if t == math.inf:
                 return 1, iters
-            if t2 == math.inf:  # dual step only
+            if t2 == math.inf:  # dual step only: drop l, keep p (its multiplier moves down a slot)
                 for j in range(q):
                     u[j] -= t * r[j]
                 u[q] += t
-                # drop l
+                ul = u[q]
                 _drop(J, R, u, active, inactive, l, q, n)
                 q -= 1
+                u[q] = ul
                 continue
             for k in range(n):
                 x[k] += t * z[k]
