@@ -106,7 +106,7 @@ def test_builtin_relaxed_solve_equals_daqp(robot, model, x, heading):
     q = robot.posture_from_handle((x, 0.0), heading)
     twist = np.array([-0.2, 0.0, 0.0, 0.0, 0.0, 0.0])
     config = v7.Config().with_overrides(geometry={"model": model})
-    builtin = v7.make_resolver(robot, config, kind="qp")
+    builtin = v7.make_resolver(robot, config.with_overrides(qp={"relaxed_solver": "builtin"}), kind="qp")
     daqp = v7.make_resolver(robot, config.with_overrides(qp={"relaxed_solver": "daqp"}), kind="qp")
     a, b = builtin.step(q, twist), daqp.step(q, twist)
     assert a.relaxed and b.relaxed and not a.fallback and not b.fallback
