@@ -943,20 +943,8 @@ def dual_active_set(Hf, f, C, b, nc, x, u, active, work):
     the active constraints; work (n,). Returns (status, iterations): 0 solved,
     1 infeasible, 2 iteration limit, 3 H not positive definite."""
     n = x.shape[0]
-    # Cholesky H = L Lᵀ (lower, in place)
-    for j in range(n):
-        s = Hf[j, j]
-        for k in range(j):
-            s -= Hf[j, k] * Hf[j, k]
-        if not s > 0.0:
-            return 3, 0
-        d = math.sqrt(s)
-        Hf[j, j] = d
-        for i in range(j + 1, n):
-            s = Hf[i, j]
-            for k in range(j):
-                s -= Hf[i, k] * Hf[j, k]
-            Hf[i, j] = s / d
+    if not _cholesky(Hf, Hf):  # H = L Lᵀ in place (it reads only what it has not yet written)
+        return 3, 0
     # J = L^-T (upper triangular): solve Lᵀ J = I
     J = np.zeros((n, n))
     for c in range(n):
