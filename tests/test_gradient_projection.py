@@ -12,7 +12,10 @@ import vishard7_qp as v7
 
 
 def test_null_space_term_never_changes_the_twist(robot, rng):
-    resolver = v7.make_resolver(robot, kind="gp")
+    # eq. 1 as it stands: without the discrete-time damping, which N(0, 1) twists (up to
+    # ~3 m/s) trigger at the few random postures close to a singularity (test_damping.py)
+    config = v7.Config.from_dict({"resolver": {"damping_length": 0.0}})
+    resolver = v7.make_resolver(robot, config, kind="gp")
     for _ in range(200):
         q = random_posture(robot, rng)
         robot.update(q)

@@ -208,9 +208,12 @@ def test_property_constraints_or_relaxed(robot, data):
     assert np.all(np.abs(out.qdot) <= robot.v_max + 1e-6)
     problem = resolver.last_problem
     r = problem.residuals(out.qdot)
-    if not out.relaxed:
+    if not out.relaxed and not out.damped:
         assert r.ok(ACCEPT_TOL)
         assert out.task_residual <= ACCEPT_TOL
+    elif not out.relaxed:  # DLS near a singularity: the task gives a little, no row or bound does
+        assert out.status.startswith("damped")
+        assert max(r.inequality, r.bounds) <= ACCEPT_TOL
     else:
         assert out.status.startswith(("relaxed", "fallback"))
         if not out.fallback:

@@ -291,7 +291,9 @@ class NullspaceBackend(Backend):
         b = np.ascontiguousarray(problem.b, dtype=float)
         x_task, null, x = np.empty(n), np.empty(n), np.empty(n)
         scratch = np.empty(kernels.N_SCRATCH)
-        lam, _ = kernels.project(jac, b, -problem.q * w_inv, w_inv, 0.0, 0.0, x_task, self._factor, scratch)
+        # the given QP as it stands: no damping (threshold, λ_max, discrete-time bound 0)
+        lam, _ = kernels.project(jac, b, -problem.q * w_inv, w_inv, np.ones(n), 0.0, 0.0, 0.0, 0.0,
+                                 x_task, self._factor, scratch)
         GH = np.ascontiguousarray(np.column_stack((problem.G, problem.h)), dtype=float)
         lb = np.ascontiguousarray(problem.lb, dtype=float)
         ub = np.ascontiguousarray(problem.ub, dtype=float)

@@ -15,6 +15,7 @@ resolver.solver               "nullspace"    QP backend ("nullspace" = exact str
 resolver.joint_weights        [] (= ones)    diagonal of W, one positive value per joint
 resolver.damping_threshold    5e-3           manipulability sqrt(det JW⁻¹Jᵀ) below which DLS damps
 resolver.damping_max          0.05           largest damping factor lambda
+resolver.damping_length       0.35           [m] discrete-time damping: sigma² + lambda² >= dt (l |v| + |w|)
 criteria.k_sa                 -2.0           singularity gain (descent: <= 0)
 criteria.k_ca                 20.0           escape-velocity gain [1/s] (>= 0)
 criteria.dist_min             0.05           d_m [m]
@@ -121,6 +122,13 @@ class ResolverConfig:
     joint_weights: tuple[float, ...] = ()
     damping_threshold: float = 5e-3
     damping_max: float = 0.05
+    #: ℓ [m]: how fast a singular value of J may change per radian of joint motion
+    #: (translation; rotation uses 1). Near a singularity the projection's q̇ is damped
+    #: so that σ² + λ² ≥ dt (ℓ |v| + |ω|): one control period then cannot step over the
+    #: singular posture and q̇ cannot reverse tick after tick. VISHARD7: l2 = l3 = 0.35 m
+    #: (the stretched arm's singular value changes by l2 l3/(l2 + l3) = 0.175 m/rad);
+    #: for another arm, its longest link. 0 disables it.
+    damping_length: float = 0.35
 
     def __post_init__(self) -> None:
         if self.kind not in RESOLVER_KINDS:
@@ -138,6 +146,9 @@ class ResolverConfig:
                               "a number >= 0 (0 disables damping)")
         if self.damping_max < 0.0:
             raise ConfigError("resolver.damping_max", f"got {self.damping_max!r}", "a number >= 0")
+        if not (self.damping_length >= 0.0 and math.isfinite(self.damping_length)):
+            raise ConfigError("resolver.damping_length", f"got {self.damping_length!r}",
+                              "a finite length >= 0 [m] (0 disables the discrete-time damping)")
 
 
 @dataclass(frozen=True)

@@ -51,14 +51,14 @@ _ARM_MIN = 1e-9
 
 # rows of V
 V_W, V_WINV, V_LOW, V_HIGH, V_VMAX, V_LASTQ, V_LASTQD = 0, 1, 2, 3, 4, 5, 6
-V_QDOT, V_QDOT0, V_QP0, V_SING, V_COLL, V_LB, V_UB, V_GP, V_N, V_WORK = 7, 8, 9, 10, 11, 12, 13, 14, 15, 16
-NV_ROWS = 17
+V_QDOT, V_QDOT0, V_QP0, V_SING, V_COLL, V_LB, V_UB, V_GP, V_N, V_WORK, V_AVAIL = 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17
+NV_ROWS = 18
 
 # prm (constant parameters of a resolver)
 (P_SING_JOINT, P_K_SA, P_ESCAPE, P_RADIUS, P_K_CA, P_DMIN, P_DMAX, P_THRESH, P_LAMMAX, P_DGAIN, P_DSAFE,
  P_SDAMP, P_SINF, P_SSAFE, P_SXI, P_LGAIN, P_RETURN, P_MAXCHANGE, P_REACH, P_NULLSPACE, P_SOFT,
- P_SLACK) = range(22)
-N_PRM = 22
+ P_SLACK, P_RATE_LIN, P_RATE_ANG) = range(24)
+N_PRM = 24
 
 # info (outputs of a tick)
 (I_CSA, I_LAM, I_MANIP, I_CODE, I_EQ, I_INEQ, I_BND, I_T, I_TLO, I_THI, I_RATEBOX, I_ACTIVE,
@@ -68,6 +68,9 @@ N_INFO = 16
 # I_CODE values
 (CODE_GP, CODE_SOLVED, CODE_DAMPED, CODE_NEED_SOFT, CODE_NEED_GENERAL, CODE_SINGULAR, CODE_RELAXED,
  CODE_DAMPED_SOFT, CODE_BAD_INPUT) = range(9)
+
+#: Smallest DLS factor λ that is applied (see :func:`damping`).
+LAMBDA_MIN = 1e-4
 
 #: Largest |entry| of q or of a twist (as :data:`vishard7_qp.robot.MAX_INPUT`).
 MAX_INPUT = 1e6
@@ -575,12 +578,86 @@ def _chol_solve(Lf, b, x):
 
 
 @_kernel
-def project(jac, twist, qdot0, w_inv, threshold, lam_max, out, Lf, scratch):
+def _inverse_trace(Lf, col):
+    """tr (L Lᵀ)⁻¹ = |L⁻¹|²_F, column by column (``col``: m floats of work space)."""
+    m = Lf.shape[0]
+    total = 0.0
+    for j in range(m):
+        for i in range(j, m):
+            s = 1.0 if i == j else 0.0
+            for k in range(j, i):
+                s -= Lf[i, k] * col[k]
+            col[i] = s / Lf[i, i]
+            total += col[i] * col[i]
+    return total
+
+
+@_kernel
+def damping(jac, twist, w_inv, avail, manip, ok, Lf, threshold, lam_max, rate_lin, rate_ang, col):
+    """The DLS factor λ of a tick: the larger of
+
+    - λ_w = λ_max (1 − w/w₀) while the manipulability w = Π L_ii is below w₀, and
+    - λ_r = sqrt(max(0, dt (ℓ |v| + |ω|) − s²)), s² = 1/tr(JW⁻¹Jᵀ)⁻¹ ≤ σ²_min:
+      the discrete-time bound. Near a singular direction of J whose singular value
+      changes by κ per radian, the projection's q̇ along it has a gain
+      κ e/(σ² + λ²) towards the singular posture (e: the twist along that direction);
+      one tick of dt steps over it, and q̇ reverses every tick, once that gain
+      exceeds 1/dt. σ² + λ² ≥ dt κ e keeps the approach monotone; κ ≤ ℓ for
+      translation (``rate_lin`` = dt ℓ) and κ ≤ 1 for rotation (``rate_ang`` = dt).
+      Joints that their bounds hold still do not help: s² is that of
+      J diag(a²) W⁻¹ Jᵀ, a_k ∈ [0, 1] the share of its speed limit joint k may use
+      (``avail``, continuous in q; all 1 gives JW⁻¹Jᵀ's own factor Lf).
+
+    ``ok``: whether Lf is the Cholesky factor of JW⁻¹Jᵀ (False: singular, λ = λ_max
+    or λ_r from s² = 0). ``col``: m floats of work space.
+    """
+    lam = 0.0
+    if not ok or manip < threshold:
+        lam = lam_max * (1.0 - manip / threshold) if threshold > 0.0 else 0.0
+    if rate_lin > 0.0 or rate_ang > 0.0:
+        m = twist.shape[0]
+        lin, ang = 0.0, 0.0
+        if m == 6:
+            for i in range(3):
+                lin += twist[i] * twist[i]
+                ang += twist[3 + i] * twist[3 + i]
+            need = rate_lin * math.sqrt(lin) + rate_ang * math.sqrt(ang)
+        else:
+            for i in range(m):
+                lin += twist[i] * twist[i]
+            need = rate_lin * math.sqrt(lin)
+        full = True
+        for k in range(avail.shape[0]):
+            if avail[k] < 1.0:
+                full = False
+        if full:
+            s2 = 1.0 / _inverse_trace(Lf, col) if ok else 0.0
+        else:
+            nv = jac.shape[1]
+            gram = np.empty((m, m))
+            for i in range(m):
+                for j in range(i + 1):
+                    s = 0.0
+                    for k in range(nv):
+                        s += jac[i, k] * (w_inv[k] * avail[k] * avail[k]) * jac[j, k]
+                    gram[i, j] = s
+                    gram[j, i] = s
+            Le = np.empty((m, m))
+            s2 = 1.0 / _inverse_trace(Le, col) if _cholesky(gram, Le) else 0.0
+        if need > s2:
+            lam = max(lam, math.sqrt(need - s2))
+    # below λ = 1e-4 (ρ = 1/λ² > 1e8) damping changes q̇ by less than the solvers'
+    # tolerances but makes the soft problem's Hessian W + ρJᵀJ too ill-conditioned
+    return lam if lam >= LAMBDA_MIN else 0.0
+
+
+@_kernel
+def project(jac, twist, qdot0, w_inv, avail, threshold, lam_max, rate_lin, rate_ang, out, Lf, scratch):
     """q̇ = q̇₀ + W⁻¹Jᵀ(JW⁻¹Jᵀ + λ²I)⁻¹(ω − Jq̇₀) into ``out``; Lf: the Cholesky factor
-    of JW⁻¹Jᵀ (undamped). λ = λ_max (1 − w/w₀) when the manipulability
-    w = sqrt(det JW⁻¹Jᵀ) = Π L_ii is below w₀ (DLS). Returns (λ, w); λ = NaN when even
-    the damped matrix is singular (the caller then takes least squares). ``scratch``:
-    at least m² + 2m floats of work space."""
+    of JW⁻¹Jᵀ (undamped); λ from :func:`damping` (manipulability w = Π L_ii below w₀,
+    or the discrete-time bound). Returns (λ, w); λ = NaN when even the damped matrix
+    is singular (the caller then takes least squares). ``scratch``: at least
+    m² + 2m floats of work space."""
     m, nv = jac.shape
     gram = scratch[:m * m].reshape((m, m))
     for i in range(m):
@@ -603,10 +680,9 @@ def project(jac, twist, qdot0, w_inv, threshold, lam_max, out, Lf, scratch):
             manip *= Lf[i, i]
     else:
         manip = 0.0
-    lam = 0.0
     y = scratch[m * m + m:m * m + 2 * m]
-    if manip < threshold or not ok:
-        lam = lam_max * (1.0 - manip / threshold) if threshold > 0.0 else 0.0
+    lam = damping(jac, twist, w_inv, avail, manip, ok, Lf, threshold, lam_max, rate_lin, rate_ang, y)
+    if lam > 0.0 or not ok:
         damped = gram.copy()
         for i in range(m):
             damped[i, i] += lam * lam
@@ -798,7 +874,9 @@ def tick(qp, q, twist, jac, FE, offsets, prm, V, GH, c_ca, info, Lf, scratch):
             info[I_PULL] = 1.0
             for k in range(nv):
                 qp0[k] += V[V_WORK, k]
-    lam, manip = project(jac, twist, qp0, V[V_WINV], prm[P_THRESH], prm[P_LAMMAX], V[V_GP], Lf, scratch)
+    availability(qp, q, prm, V)
+    lam, manip = project(jac, twist, qp0, V[V_WINV], V[V_AVAIL], prm[P_THRESH], prm[P_LAMMAX], prm[P_RATE_LIN],
+                         prm[P_RATE_ANG], V[V_GP], Lf, scratch)
     info[I_LAM] = lam
     info[I_MANIP] = manip
     V[V_QDOT] = V[V_GP]
@@ -807,6 +885,28 @@ def tick(qp, q, twist, jac, FE, offsets, prm, V, GH, c_ca, info, Lf, scratch):
         info[I_EQ] = task_residual(jac, twist, V[V_QDOT])
         return
     _qp_tick(q, twist, jac, FE, prm, V, GH, info, Lf, lam, scratch)
+
+
+@_kernel
+def availability(qp, q, prm, V):
+    """V[V_AVAIL]: the share a_k ∈ [0, 1] of its speed limit joint k may use both ways
+    under the QP's limit bounds and the wrist margin's row (all 1 for gradient
+    projection, which has neither), continuous in q (see :func:`damping`)."""
+    a = V[V_AVAIL]
+    nv = a.shape[0]
+    if not qp:
+        a[:] = 1.0
+        return
+    lb, ub = V[V_LB], V[V_UB]
+    limit_bounds(q, V[V_LOW], V[V_HIGH], V[V_VMAX], prm[P_LGAIN], lb, ub)
+    for k in range(nv):
+        a[k] = min(1.0, max(0.0, min(ub[k], -lb[k]) / V[V_VMAX, k]))
+    joint = int(prm[P_SING_JOINT])
+    if prm[P_SDAMP] != 0.0 and joint >= 0:
+        x = q[joint]
+        nearest = 0.0 if x <= math.pi / 2 else math.pi
+        h = prm[P_SXI] * (abs(x - nearest) - prm[P_SSAFE]) / (prm[P_SINF] - prm[P_SSAFE])
+        a[joint] = min(a[joint], max(0.0, h / V[V_VMAX, joint]))
 
 
 @_kernel
@@ -1219,7 +1319,7 @@ def warm_up() -> float:
     prm[P_DMIN], prm[P_DMAX], prm[P_THRESH], prm[P_LAMMAX] = 0.05, 0.15, 5e-3, 0.05
     prm[P_DGAIN], prm[P_DSAFE], prm[P_SDAMP], prm[P_SINF], prm[P_SSAFE], prm[P_SXI] = 1, 0.05, 1, 0.5, 0.1, 1
     prm[P_LGAIN], prm[P_RETURN], prm[P_MAXCHANGE], prm[P_REACH], prm[P_NULLSPACE] = 10, 0.5, 0.25, 1e-2, 1
-    prm[P_SOFT], prm[P_SLACK] = 1.0, 400.0
+    prm[P_SOFT], prm[P_SLACK], prm[P_RATE_LIN], prm[P_RATE_ANG] = 1.0, 400.0, 3.5e-4, 1e-3
     V = np.zeros((NV_ROWS, nv))
     V[V_W] = V[V_WINV] = 1.0
     V[V_LOW], V[V_HIGH], V[V_VMAX] = -3.0, 3.0, 3.0

@@ -36,26 +36,36 @@ class TaskProjector:
     """The least-W-norm correction of q̇₀ that meets the task: the core of eq. 19.
 
     q̇ = q̇₀ + W⁻¹ Jᵀ (J W⁻¹ Jᵀ + λ² I)⁻¹ (ω − J q̇₀), λ = 0 unless the manipulability
-    w = sqrt(det J W⁻¹ Jᵀ) is below ``damping_threshold``.
+    w = sqrt(det J W⁻¹ Jᵀ) is below ``damping_threshold`` or the twist is too fast for
+    one control period this close to a singularity (:func:`vishard7_qp.kernels.damping`).
 
     Args:
         weights: Diagonal of W (nv,), positive.
         damping_threshold: w₀ (≥ 0; 0 disables damping).
         damping_max: λ_max (≥ 0).
+        damping_length: ℓ [m], the bound on how fast a singular value of J changes
+            per radian (≥ 0; 0 disables the discrete-time bound).
+        dt: Control period [s].
     """
 
     def __init__(self, weights: np.ndarray, damping_threshold: float = 5e-3,
-                 damping_max: float = 0.05) -> None:
+                 damping_max: float = 0.05, damping_length: float = 0.0, dt: float = 0.001) -> None:
         if damping_threshold < 0.0 or damping_max < 0.0:
             raise ConfigError("resolver.damping_threshold",
                               f"threshold {damping_threshold!r}, max {damping_max!r}", "numbers >= 0")
+        if not (damping_length >= 0.0 and math.isfinite(damping_length)):
+            raise ConfigError("resolver.damping_length", f"got {damping_length!r}", "a length >= 0 [m]")
         self.w_inv = 1.0 / np.asarray(weights, dtype=float)
         self.uniform = bool(np.all(self.w_inv == self.w_inv[0]))
         self.identity = self.uniform and self.w_inv[0] == 1.0
         self.damping_threshold = float(damping_threshold)
         self.damping_max = float(damping_max)
+        #: dt ℓ and dt of the discrete-time bound (both 0 when ℓ = 0).
+        self.rate_lin = float(dt * damping_length)
+        self.rate_ang = float(dt) if damping_length > 0.0 else 0.0
         self._factor = np.zeros((6, 6))
         self._scratch = np.zeros(kernels.N_SCRATCH)
+        self._avail = np.ones(self.w_inv.shape[0])
 
     def __call__(self, jac: np.ndarray, twist: np.ndarray, qdot0: np.ndarray) -> tuple[np.ndarray, float]:
         """Returns (q̇, λ); λ is NaN when even the damped system was singular
@@ -66,8 +76,8 @@ class TaskProjector:
         """
         out = np.empty(jac.shape[1])
         lam, _ = kernels.project(np.ascontiguousarray(jac, dtype=float), np.ascontiguousarray(twist, dtype=float),
-                                 np.ascontiguousarray(qdot0, dtype=float), self.w_inv, self.damping_threshold,
-                                 self.damping_max, out, self._factor, self._scratch)
+                                 np.ascontiguousarray(qdot0, dtype=float), self.w_inv, self._avail, self.damping_threshold,
+                                 self.damping_max, self.rate_lin, self.rate_ang, out, self._factor, self._scratch)
         if math.isnan(lam):
             return least_squares(jac, twist, qdot0, self.w_inv), lam
         return out, lam
@@ -89,17 +99,20 @@ class GradientProjectionResolver(Resolver):
         kind: Label reported in results ("gp" or "gp-sa").
         damping_threshold: Manipulability w₀ below which the inverse is damped (≥ 0).
         damping_max: Largest damping factor λ_max (≥ 0).
+        damping_length: ℓ [m] of the discrete-time damping bound (0 disables it).
     """
 
     def __init__(self, robot: Robot, preferred: PreferredVelocity,
                  pairs: Sequence[DistancePair] = (), joint_weights: Sequence[float] | None = None,
                  dt: float = 0.001, *, kind: str = "gp", damping_threshold: float = 5e-3,
-                 damping_max: float = 0.05) -> None:
+                 damping_max: float = 0.05, damping_length: float = 0.0) -> None:
         super().__init__(robot, preferred, pairs, joint_weights, dt)
         self.kind = kind
-        self.project = TaskProjector(self.weights, damping_threshold, damping_max)
+        self.project = TaskProjector(self.weights, damping_threshold, damping_max, damping_length, self.dt)
         self._prm[kernels.P_THRESH] = damping_threshold
         self._prm[kernels.P_LAMMAX] = damping_max
+        self._prm[kernels.P_RATE_LIN] = self.project.rate_lin
+        self._prm[kernels.P_RATE_ANG] = self.project.rate_ang
 
     def _resolve(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray) -> StepResult:
         _run_tick(False, q, twist, jac, self._kinds, self._params, self._ws, self._lay)

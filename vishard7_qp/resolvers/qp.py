@@ -112,12 +112,13 @@ class QPResolver(Resolver):
         self.solver_name = self.backend.name
         self.slack_weight = config.qp.slack_weight
         self.max_change = config.qp.max_qdot_change or None
-        self.projector = TaskProjector(self.weights, r.damping_threshold, r.damping_max)
+        self.projector = TaskProjector(self.weights, r.damping_threshold, r.damping_max, r.damping_length, self.dt)
         self._P = np.diag(self.weights)
         self._P.flags.writeable = False
         # the kernel's constants
         prm, V = self._prm, self._V
         prm[K.P_THRESH], prm[K.P_LAMMAX] = r.damping_threshold, r.damping_max
+        prm[K.P_RATE_LIN], prm[K.P_RATE_ANG] = self.projector.rate_lin, self.projector.rate_ang
         prm[K.P_DGAIN], prm[K.P_DSAFE] = self.damper.xi / (d.influence - d.safety), d.safety
         sd = self.singularity_damper
         if sd is not None:
