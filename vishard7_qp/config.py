@@ -38,7 +38,7 @@ geometry.arm_end              0.48           capsule end, from the hand (clipped
 qp.slack_weight               400.0          weight ρ of the task slack when relaxed (1/0.05²)
 qp.eps_abs                    1e-9           absolute solver tolerance
 qp.max_iter                   200            iteration cap of iterative backends
-qp.relaxed_solver             "daqp"         solver of the relaxed (soft-task) problem ("builtin": compiled dual active set)
+qp.relaxed_solver             "builtin"      solver of the relaxed (soft-task) problem ("builtin": compiled dual active set)
 qp.max_qdot_change            0.25           bound on the per-tick change of q̇ [rad/s per tick]
 simulation.dt                 0.001          control period [s]
 simulation.pose_gain          20.0           pose-error feedback [1/s]
@@ -224,10 +224,9 @@ class QPConfig:
     #: ProxSuite's iterations stalled, PROXQP_MAX_ITER_REACHED on thousands of Panda
     #: ticks); DAQP takes over when it fails. Any backend name solves it from Python;
     #: "same": the hard problem's backend.
-    #: Default "daqp" (session 4): the 10,000-run sweep showed the built-in solver's
-    #: relaxed q̇ alternating at the per-tick bound in ~24 % of runs (p99.9 of Δq̇ 0.20
-    #: against ~0.05 with DAQP); "builtin" stays selectable until that is found.
-    relaxed_solver: str = "daqp"
+    #: (The per-tick reversals once blamed on "builtin" were the formulation's: DAQP
+    #: gives the same q̇ on those runs; see resolver.damping_length.)
+    relaxed_solver: str = "builtin"
     #: Largest change of any joint's q̇ from one tick to the next within one motion
     #: [rad/s or m/s per tick] (250 rad/s² at 1 kHz), a bound of the QP dropped only when
     #: it conflicts with a damper or a limit; 0 turns it off.
