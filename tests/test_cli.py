@@ -49,11 +49,45 @@ def test_compare_writes_table(tmp_path, capsys):
 
 @pytest.mark.parametrize("argv, fragment", [
     (["run", "nowhere"], "unknown scenario 'nowhere'"),
-    (["run", "man_machine_yaw", "--solver", "nosuch"], "unknown or unavailable QP solver 'nosuch'"),
 ])
 def test_errors_exit_2_with_a_message(argv, fragment, capsys, tmp_path):
     assert main(argv + ["--out", str(tmp_path)]) == 2
     assert fragment in capsys.readouterr().err
+
+
+def test_solver_option_lists_the_backends(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["run", "man_machine_yaw", "--solver", "nosuch"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "argument --solver: invalid choice: 'nosuch'" in err
+    for name in v7.available_solvers():
+        assert f"'{name}'" in err
+    with pytest.raises(SystemExit):
+        main(["run", "--help"])
+    assert "nullspace" in capsys.readouterr().out
+
+
+def test_solver_with_gradient_projection_warns(tmp_path, capsys):
+    assert main(["run", "man_machine_yaw", "--resolver", "gp", "--solver", "osqp", "--out", str(tmp_path)]) == 0
+    err = capsys.readouterr().err
+    assert "warning: --solver osqp has no effect" in err and "'gp'" in err
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    assert out.startswith(f"vishard7-qp {v7.__version__}") and "pin " in out and "Python " in out
+
+
+def test_printed_table_has_units(tmp_path, capsys):
+    config = tmp_path / "c.toml"
+    config.write_text("[compare]\nsolvers = ['nullspace']\n")
+    assert main(["compare", "man_machine_yaw", "--config", str(config), "--out", str(tmp_path / "o")]) == 0
+    header = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("| scenario"))
+    assert "min d machine [m]" in header and "tick median [µs]" in header and "_" not in header
 
 
 def test_bad_config_file(tmp_path, capsys):

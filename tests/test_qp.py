@@ -92,7 +92,7 @@ def test_every_backend_keeps_the_constraints_in_the_translation(robot, solver):
     assert s["relaxed_ticks"] == 0
     assert s["max_task_residual"] <= 1e-6
     assert s["damper_violations"] == 0 and s["joint_limit_violations"] == 0
-    assert s["max_constraint_violation"] <= ACCEPT_TOL
+    assert s["min_constraint_margin"] >= -ACCEPT_TOL
 
 
 @pytest.fixture(scope="module")

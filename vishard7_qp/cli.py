@@ -9,6 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from . import scenarios as scenario_registry
+from .backends import available_solvers
 from .config import GEOMETRY_MODELS, RESOLVER_KINDS, Config, load_config
 from .errors import OptionError, Vishard7QPError
 
@@ -24,6 +25,9 @@ def _config(args: argparse.Namespace) -> Config:
         overrides["solver"] = args.solver
     if overrides:
         config = config.with_overrides(resolver=overrides)
+    if getattr(args, "solver", None) and config.resolver.kind != "qp":
+        print(f"vishard7-qp: warning: --solver {args.solver} has no effect with the resolver "
+              f"{config.resolver.kind!r} (gradient projection solves no QP; use --resolver qp)", file=sys.stderr)
     if getattr(args, "geometry", None):
         config = config.with_overrides(geometry={"model": args.geometry})
     return config
@@ -80,10 +84,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
     result.write_summary(out / "summary.json")
     result.write_csv(out / "log.csv")
     c = config.criteria
-    plots.plot_criteria(result, out / "criteria.png", c.dist_min, c.dist_max)
+    plots.plot_criteria(result, out / "criteria.png", c.dist_min, c.dist_max, robot)
     plots.plot_yaw_split([result], out / "yaw_split.png")
     plots.plot_top_view([result], robot, out / "top_view.png")
-    plots.plot_distances([result], scenario.pair, out / "distance.png", c.dist_min, config.damper.safety)
+    plots.plot_distances([result], scenario.pair, out / "distance.png", c.dist_min, config.damper.safety,
+                         c.dist_max)
     _print_summary(result.summary)
     print(f"  written to {out}/ (summary.json, log.csv, *.png)")
     return 0
@@ -105,12 +110,21 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _version() -> str:
+    from .simulation import library_versions
+
+    v = library_versions()
+    libs = ", ".join(f"{k} {v[k]}" for k in ("pin", "numpy", "qpsolvers", "proxsuite", "osqp", "daqp"))
+    return f"vishard7-qp {v['vishard7-qp']} ({libs}; Python {sys.version.split()[0]})"
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``vishard7-qp``."""
     parser = argparse.ArgumentParser(
         prog="vishard7-qp",
         description="Redundancy resolution of the VISHARD7 haptic interface: gradient projection "
                     "(Komoguchi et al., IROS 2008) and a weighted QP.")
+    parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("scenarios", help="list the scenarios")
     p.set_defaults(func=_cmd_scenarios)
@@ -118,7 +132,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="simulate one scenario with one resolver")
     p.add_argument("scenario", help="scenario name (see 'vishard7-qp scenarios')")
     p.add_argument("--resolver", choices=RESOLVER_KINDS, help="resolver kind (default: from config)")
-    p.add_argument("--solver", help="QP backend (default: from config)")
+    solvers = available_solvers()
+    p.add_argument("--solver", choices=solvers, metavar="SOLVER",
+                   help="QP backend of the qp resolver: " + ", ".join(solvers) +
+                        " (default: from config, 'nullspace': the exact structural solve)")
     p.add_argument("--config", help="TOML configuration file")
     p.add_argument("--geometry", choices=GEOMETRY_MODELS,
                    help="distances: 'clearance' (air between bodies) or 'paper' (axis/centreline, "

@@ -17,7 +17,7 @@ from .robot import Robot
 from .scenarios import Scenario
 from .simulation import SimulationResult, simulate
 
-__all__ = ["TABLE_COLUMNS", "variants", "run_all", "markdown_table", "write_outputs"]
+__all__ = ["TABLE_COLUMNS", "COLUMN_LABELS", "variants", "run_all", "markdown_table", "write_outputs"]
 
 #: Columns of the comparison table (summary keys).
 TABLE_COLUMNS = (
@@ -25,6 +25,20 @@ TABLE_COLUMNS = (
     "max_position_error", "max_orientation_error", "min_singularity_margin", "joint_limit_violations",
     "damper_violations", "relaxed_ticks", "tick_us_median", "tick_us_p99", "solve_us_median",
 )
+
+
+#: Printed headers of the table's columns, with units.
+COLUMN_LABELS = {
+    "scenario": "scenario", "resolver": "resolver", "solver": "solver",
+    "min_distance_machine": "min d machine [m]", "min_distance_human": "min d human [m]",
+    "max_task_residual": "max task residual [m/s, rad/s]", "max_position_error": "max position error [m]",
+    "max_orientation_error": "max orientation error [rad]", "min_singularity_margin": "min q6 margin [rad]",
+    "joint_limit_violations": "joint-limit ticks", "damper_violations": "damper-violation ticks",
+    "relaxed_ticks": "relaxed ticks", "tick_us_median": "tick median [µs]", "tick_us_p99": "tick p99 [µs]",
+    "solve_us_median": "solve median [µs]", "max_qdot_change": "max Δq̇ per tick [rad/s]",
+    "fallback_ticks": "fallback ticks", "damped_ticks": "damped ticks",
+    "min_constraint_margin": "min constraint margin [m/s, rad/s]",
+}
 
 
 def variants(config: Config) -> list[tuple[str, str | None]]:
@@ -59,8 +73,10 @@ def _fmt(value: Any) -> str:
 
 
 def markdown_table(summaries: Sequence[dict[str, Any]], columns: Sequence[str] = TABLE_COLUMNS) -> str:
-    """A Markdown table with one row per summary."""
-    lines = ["| " + " | ".join(columns) + " |", "|" + "|".join("---" for _ in columns) + "|"]
+    """A Markdown table with one row per summary; headers from :data:`COLUMN_LABELS`
+    (with units), a column without a label under its summary key."""
+    heads = [COLUMN_LABELS.get(c, c) for c in columns]
+    lines = ["| " + " | ".join(heads) + " |", "|" + "|".join("---" for _ in columns) + "|"]
     for s in summaries:
         lines.append("| " + " | ".join(_fmt(s.get(c)) for c in columns) + " |")
     return "\n".join(lines) + "\n"
@@ -99,13 +115,13 @@ def write_outputs(results: Sequence[SimulationResult], robot: Robot, config: Con
             pair = scenario_registry.get(name).pair
         except Exception:  # random scenarios are not registered
             pair = group[0].pair_names[0]
-        plots.plot_distances(group, pair, out / f"{name}_distance.png", c.dist_min, config.damper.safety)
+        plots.plot_distances(group, pair, out / f"{name}_distance.png", c.dist_min, config.damper.safety,
+                             c.dist_max)
         # one panel per scheme: the QP backends give the same motion (the table shows it),
         # so the panels show the first backend's run only
         qp_runs = [r for r in group if r.resolver == "qp"]
         panels = [r for r in group if r.resolver != "qp"] + qp_runs[:1]
         plots.plot_yaw_split(panels, out / f"{name}_yaw_split.png")
         plots.plot_top_view(panels, robot, out / f"{name}_top_view.png")
-        for r in group:
-            if r.resolver == "gp":
-                plots.plot_criteria(r, out / f"{name}_criteria_gp.png", c.dist_min, c.dist_max)
+        for r in panels:  # every scheme's criteria, weights and redundant joint velocity
+            plots.plot_criteria(r, out / f"{name}_criteria_{r.resolver}.png", c.dist_min, c.dist_max, robot)

@@ -20,7 +20,7 @@ import pinocchio as pin  # noqa: E402
 
 from .simulation import SimulationResult  # noqa: E402
 
-__all__ = ["plot_yaw_split", "plot_criteria", "plot_top_view", "plot_distances", "label"]
+__all__ = ["plot_yaw_split", "plot_criteria", "plot_top_view", "plot_distances", "label", "redundant_velocity"]
 
 
 def label(result: SimulationResult) -> str:
@@ -51,11 +51,12 @@ def plot_yaw_split(results: Sequence[SimulationResult], path: str | Path) -> Non
 
 
 def plot_criteria(result: SimulationResult, path: str | Path, dist_min: float = 0.05,
-                  dist_max: float = 0.15) -> None:
-    """Criteria contributions to q̇₀ [deg/s], C weights and distances over time."""
+                  dist_max: float = 0.15, robot=None) -> None:
+    """Criteria contributions to q̇₀ [deg/s], C weights, distances and the redundant
+    joint velocity over time (``robot``: the run's, for J; default VISHARD7)."""
     lg = result.log
     t = lg["t"]
-    fig, axes = plt.subplots(3, 1, figsize=(7, 7.5), sharex=True)
+    fig, axes = plt.subplots(4, 1, figsize=(7, 9.6), sharex=True)
     ax = axes[0]
     ax.plot(t, np.degrees(lg["sa_term"][:, 5]), label="k_SA C_SA ∇H_SA (q6)")
     for j in (1, 2, 3):
@@ -75,15 +76,36 @@ def plot_criteria(result: SimulationResult, path: str | Path, dist_min: float = 
     ax.axhline(dist_min, color="r", ls=":", label="d_m")
     ax.axhline(dist_max, color="g", ls=":", label="d_M")
     ax.set_ylabel("distance [m]")
-    ax.set_xlabel("t [s]")
     ax.set_ylim(bottom=min(0.0, float(np.nanmin(lg["distance"])) - 0.01))  # penetration shows below 0
     ax.legend(fontsize=7)
+    ax = axes[3]  # the paper's Figs. 17-18: the null-space share of q̇
+    redundant = redundant_velocity(result, robot)
+    for j in (1, 2, 3, 5):
+        ax.plot(t, np.degrees(redundant[:, j]), label=f"q{j + 1}")
+    ax.set_ylabel("redundant joint vel.\n(I − J⁺J) q̇ [deg/s]")
+    ax.set_xlabel("t [s]")
+    ax.legend(fontsize=7, ncol=4)
     for a in axes:
         a.grid(alpha=0.3)
     fig.suptitle(f"{result.scenario}: {label(result)}")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def redundant_velocity(result: SimulationResult, robot=None) -> np.ndarray:
+    """(I − J⁺J) q̇ per tick [rad/s or m/s] (T, nv): the part of q̇ that does not move
+    the handle, the paper's "redundant joint velocity" (Figs. 17-18); J of ``robot``
+    (default VISHARD7) at each logged q."""
+    if robot is None:
+        from .vishard7 import Vishard7
+
+        robot = Vishard7()
+    out = np.empty_like(result.log["qdot"])
+    for k, (q, qd) in enumerate(zip(result.log["q"], result.log["qdot"])):
+        jac = robot.jacobian_at(q)
+        out[k] = qd - np.linalg.pinv(jac) @ (jac @ qd)
+    return out
 
 
 def _arm_points(robot, q: np.ndarray) -> np.ndarray:
@@ -96,20 +118,21 @@ def _arm_points(robot, q: np.ndarray) -> np.ndarray:
 
 def plot_top_view(results: Sequence[SimulationResult], robot, path: str | Path, instants: int = 6) -> None:
     """Top view at several instants: column, links 2-4, operator arm and P_h."""
-    fig, axes = plt.subplots(1, len(results), figsize=(4.4 * len(results), 4.4), squeeze=False)
+    fig, axes = plt.subplots(1, len(results), figsize=(4.4 * len(results), 4.9), squeeze=False,
+                             layout="constrained")
     geom = robot.geometry
     for ax, res in zip(axes[0], results):
         q_log = res.log["q"]
         idx = np.linspace(0, len(q_log) - 1, instants).astype(int)
         colors = plt.cm.viridis(np.linspace(0, 1, instants))
-        ax.add_patch(plt.Rectangle((-0.04, -0.04), 0.08, 0.08, color="0.4"))
+        ax.add_patch(plt.Rectangle((-0.04, -0.04), 0.08, 0.08, color="0.4", label="column (q1 axis)"))
         for k, c in zip(idx, colors):
             pts = _arm_points(robot, q_log[k])
             ax.plot(pts[:3, 0], pts[:3, 1], "-", color=c, lw=1, alpha=0.5)
             ax.plot(pts[2:, 0], pts[2:, 1], "-", color=c, lw=3, label=f"t={res.log['t'][k]:.1f}s")
             hand = pts[3]
             ax.plot([hand[0], geom.shoulder[0]], [hand[1], geom.shoulder[1]], ":", color=c, lw=1)
-        ax.plot(*geom.shoulder, "ks", ms=8)
+        ax.plot(*geom.shoulder, "ks", ms=8, label="operator's shoulder")
         ax.set_aspect("equal")
         ax.set_xlim(-0.5, 0.8)
         ax.set_ylim(-0.65, 0.65)
@@ -118,20 +141,40 @@ def plot_top_view(results: Sequence[SimulationResult], robot, path: str | Path, 
         ax.set_xlabel("x [m] (towards operator)")
     axes[0][0].set_ylabel("y [m]")
     axes[0][0].legend(fontsize=7, loc="lower left")
-    fig.suptitle(f"{results[0].scenario}: top view (thick: link 4, dotted: operator arm)")
-    fig.tight_layout()
+    fig.suptitle(f"{results[0].scenario}: top view\nthick: link 4, dotted: operator arm", fontsize=10)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
-def plot_distances(results: Sequence[SimulationResult], pair: str, path: str | Path,
-                   dist_min: float = 0.05, safety: float = 0.05) -> None:
-    """The distance of ``pair`` over time for every result of one scenario."""
-    fig, ax = plt.subplots(figsize=(7, 3.6))
+def _same_curves(results: Sequence[SimulationResult], pair: str, tol: float = 1e-6) -> list[list[SimulationResult]]:
+    """Results grouped by identical distance curves (within ``tol`` m): the QP's
+    backends give one motion, drawn once with every backend named."""
+    groups: list[list[SimulationResult]] = []
     for res in results:
+        d = res.log["distance"][:, res.pair_names.index(pair)]
+        for g in groups:
+            ref = g[0].log["distance"][:, g[0].pair_names.index(pair)]
+            if g[0].resolver == res.resolver and ref.shape == d.shape and np.nanmax(np.abs(ref - d)) <= tol:
+                g.append(res)
+                break
+        else:
+            groups.append([res])
+    return groups
+
+
+def plot_distances(results: Sequence[SimulationResult], pair: str, path: str | Path,
+                   dist_min: float = 0.05, safety: float = 0.05, dist_max: float | None = None) -> None:
+    """The distance of ``pair`` over time for every result of one scenario (runs with
+    the same curve drawn once, with every backend in its label)."""
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    for group in _same_curves(results, pair):
+        res = group[0]
         i = res.pair_names.index(pair)
-        ax.plot(res.log["t"], res.log["distance"][:, i], label=label(res))
+        name = label(res) if len(group) == 1 else f"{res.resolver} ({', '.join(r.solver for r in group)})"
+        ax.plot(res.log["t"], res.log["distance"][:, i], label=name)
     ax.axhline(dist_min, color="r", ls=":", label="d_m")
+    if dist_max is not None:
+        ax.axhline(dist_max, color="g", ls=":", label="d_M")
     if safety != dist_min:
         ax.axhline(safety, color="m", ls=":", label="d_s")
     lowest = min(float(np.nanmin(r.log["distance"][:, r.pair_names.index(pair)])) for r in results)

@@ -145,9 +145,10 @@ def _summarize(result: SimulationResult, robot: Robot, config: Config) -> dict[s
     s["fallback_ticks"] = int(lg["fallback"].sum())
     s["damped_ticks"] = int(lg["damped"].sum())
     viol = lg["constraint_violation"]
-    s["max_constraint_violation"] = float(np.nanmax(viol)) if np.isfinite(viol).any() else None
-    solve = lg["solve_us"]
-    s["solve_us_median"] = float(np.nanmedian(solve)) if np.isfinite(solve).any() else None
+    # the smallest slack h − G q̇ of any damper row or bound over the run [m/s or rad/s]:
+    # ≥ 0 every constraint held (a row at its bound gives 0; −1e-9 is solver tolerance),
+    # < 0 one was broken by that much (a fallback or an infeasible start); None for gp
+    s["min_constraint_margin"] = -float(np.nanmax(viol)) if np.isfinite(viol).any() else None
     change = np.abs(np.diff(lg["qdot"], axis=0)).max(axis=1) if lg["qdot"].shape[0] > 1 else np.zeros(1)
     s["max_qdot_change"] = float(change.max())
     s["qdot_change_p999"] = float(np.percentile(change, 99.9))
