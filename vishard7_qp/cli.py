@@ -1,4 +1,4 @@
-"""Command line: ``vishard7-qp scenarios | run | compare`` (SPEC.md section 6)."""
+"""Command line: ``vishard7-qp scenarios | run | compare | view``."""
 
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ __all__ = ["main"]
 def _config(args: argparse.Namespace) -> Config:
     config = load_config(args.config) if args.config else Config()
     overrides = {}
-    if getattr(args, "resolver", None):
+    if getattr(args, "resolver", None) and args.command != "view":  # view takes a list of kinds
         overrides["kind"] = args.resolver
     if getattr(args, "solver", None):
         overrides["solver"] = args.solver
@@ -110,6 +110,32 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_view(args: argparse.Namespace) -> int:
+    from .viewer import Viewer
+
+    kinds = [k.strip() for k in args.resolver.split(",") if k.strip()]
+    for k in kinds:
+        if k not in RESOLVER_KINDS:
+            raise OptionError("--resolver", f"unknown resolver {k!r}; allowed: {', '.join(RESOLVER_KINDS)} "
+                                            "(comma-separated, e.g. gp,qp)")
+    if args.duration is not None and not args.duration > 0.0:
+        raise OptionError("--duration", f"got {args.duration!r}; allowed: a positive number of seconds")
+    if not 0 <= args.port <= 65535:
+        raise OptionError("--port", f"got {args.port!r}; allowed: 0..65535 (0: a free port)")
+    config = _config(args)
+    scenario = scenario_registry.get(args.scenario)
+    viewer = Viewer(scenario, kinds, config, host=args.host, port=args.port, interactive=args.interactive)
+    mode = "interactive: drag the handle's gizmo" if args.interactive else "playback"
+    print(f"vishard7-qp view: {viewer.url} ({scenario.name}, {', '.join(viewer.kinds)}, {mode})", flush=True)
+    try:
+        viewer.run(args.duration)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        viewer.close()
+    return 0
+
+
 def _version() -> str:
     from .simulation import library_versions
 
@@ -151,6 +177,21 @@ def build_parser() -> argparse.ArgumentParser:
                         "between bodies; default: [geometry] model of the config (clearance)")
     p.add_argument("--out", help="output directory (default: results/compare)")
     p.set_defaults(func=_cmd_compare)
+
+    p = sub.add_parser("view", help="a live browser view of the device (playback or interactive)")
+    p.add_argument("scenario", help="scenario name (see 'vishard7-qp scenarios')")
+    p.add_argument("--resolver", default="gp,qp",
+                   help="comma-separated resolver kinds shown side by side (default: gp,qp; "
+                        "--interactive drives the first)")
+    p.add_argument("--port", type=int, default=8080, help="TCP port (default 8080; 0: a free port)")
+    p.add_argument("--host", default="127.0.0.1", help="address to serve on (default 127.0.0.1)")
+    p.add_argument("--duration", type=float, help="exit after this many seconds (default: run until Ctrl-C)")
+    p.add_argument("--interactive", action="store_true",
+                   help="drag the handle with a gizmo; the resolver follows at the control rate")
+    p.add_argument("--config", help="TOML configuration file")
+    p.add_argument("--geometry", choices=GEOMETRY_MODELS,
+                   help="distances: 'clearance' (air between bodies, default) or 'paper' (the point model)")
+    p.set_defaults(func=_cmd_view)
     return parser
 
 

@@ -1,0 +1,130 @@
+"""The browser view: its scene through viser's API, the interactive mode, and (where
+Chromium is installed) a real headless browser rendering it."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import vishard7_qp as v7
+
+viser = pytest.importorskip("viser")
+from vishard7_qp.viewer import Viewer, _distance_color  # noqa: E402
+
+SCENARIO = "man_machine_yaw"
+
+
+@pytest.fixture(scope="module")
+def playback():
+    viewer = Viewer(v7.scenarios.get(SCENARIO), ("gp", "qp"), port=0)
+    yield viewer
+    viewer.close()
+
+
+def test_playback_scene_holds_both_devices_and_their_distances(playback):
+    assert playback.url.startswith("http://127.0.0.1:")
+    assert [d.prefix for d in playback.devices] == ["gp", "qp"]
+    shapes = len(playback.devices[0].visual.geometryObjects)
+    for dev in playback.devices:
+        assert sum(k.startswith("shape") for k in dev.handles) == shapes  # every visual box/cylinder
+        for pair in ("machine", "human"):
+            assert f"line_{pair}" in dev.handles and f"point_{pair}_link" in dev.handles
+        assert "C_CA" in dev.readout.content and "q6 margin" in dev.readout.content
+    # the second device stands DEVICE_SPACING along y from the first
+    a = playback.devices[0].handles["shoulder"].position
+    b = playback.devices[1].handles["shoulder"].position
+    assert b[1] - a[1] == pytest.approx(v7.viewer.DEVICE_SPACING)
+
+
+def test_scrubbing_moves_the_device(playback):
+    dev = playback.devices[1]
+    playback.show_time(0.0)
+    start = np.array(dev.handles["handle_frame"].wxyz)
+    playback.show_time(playback.duration_s)
+    end = np.array(dev.handles["handle_frame"].wxyz)
+    assert np.abs(start - end).max() > 0.1  # the scenario turns the handle about yaw
+    res = playback.results[1]
+    i = len(res.log["t"]) - 1
+    expected = res.log["distance"][i, res.pair_names.index("human")]
+    assert f"d human {expected:.3f} m" in dev.readout.content
+
+
+def test_distance_colours_run_from_red_at_d_s_to_green_at_d_inf():
+    assert _distance_color(0.05, 0.05, 0.15) == (220, 40, 40)
+    assert _distance_color(0.2, 0.05, 0.15) == (40, 180, 60)
+    mid = _distance_color(0.1, 0.05, 0.15)
+    assert 40 < mid[0] < 220 and 40 < mid[1] < 180
+
+
+def test_interactive_mode_follows_the_target():
+    viewer = Viewer(v7.scenarios.get(SCENARIO), ("qp",), port=0, interactive=True)
+    try:
+        p0 = viewer.target.translation.copy()
+        goal = p0 + np.array([0.0, 0.04, 0.0])
+        viewer.set_target(goal)  # what dragging the gizmo does
+        viewer.control_ticks(1500)
+        robot = v7.Vishard7()
+        robot.update(viewer.q)
+        assert np.linalg.norm(robot.position() - goal) < 1e-3
+        assert viewer.ticks >= 1500 and not viewer.last.fallback
+        with pytest.raises(v7.ConfigError, match="target position"):
+            viewer.set_target([0.0, np.nan, 0.0])
+    finally:
+        viewer.close()
+
+
+def _chromium() -> str | None:
+    return shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
+
+
+@pytest.mark.skipif(_chromium() is None, reason="Chromium is not installed (Debian: apt-get install chromium)")
+def test_headless_chromium_renders_the_scene(tmp_path):
+    from matplotlib.image import imread
+
+    shot = tmp_path / "view.png"
+    take_screenshot(shot, duration=40.0)
+    img = imread(shot)[..., :3]
+    assert img.shape[0] >= 600 and img.shape[1] >= 900
+    assert img.std() > 0.05  # not a blank page
+    # the orange of link 4 and the blue of links 2-3 (the URDF's materials) in the
+    # middle of the page, away from the GUI panel and notices: the devices were drawn
+    h, w = img.shape[:2]
+    img = img[h // 5:, w // 4: 3 * w // 4]
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    assert ((b > 0.55) & (r < 0.4) & (g < 0.55)).sum() > 50
+    assert ((r > 0.75) & (r - b > 0.35) & (g < r - 0.1) & (g > b)).sum() > 50  # orange, lit or not
+
+
+def take_screenshot(path: Path, duration: float = 40.0, port: int = 8097, wait_ms: int = 12000) -> None:
+    """Start ``vishard7-qp view`` and let headless Chromium save a screenshot of it."""
+    proc = subprocess.Popen([sys.executable, "-m", "vishard7_qp", "view", SCENARIO, "--port", str(port),
+                             "--duration", str(duration)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    try:
+        url = None
+        t_end = time.time() + 120
+        while url is None and time.time() < t_end:
+            line = proc.stdout.readline()
+            if line.startswith("vishard7-qp view: "):
+                url = line.split()[2]
+        assert url, "the view did not print its URL"
+        env = dict(os.environ, HOME=str(path.parent))
+        subprocess.run([_chromium(), "--headless=new", "--no-sandbox", "--enable-unsafe-swiftshader",
+                        "--use-angle=swiftshader", "--hide-scrollbars", "--window-size=1280,800",
+                        f"--virtual-time-budget={wait_ms}", f"--timeout={wait_ms}", f"--screenshot={path}", url],
+                       check=True, capture_output=True, timeout=180, env=env)
+        assert path.is_file()
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+
+
+if __name__ == "__main__":  # python tests/test_viewer.py OUT.png: the README's screenshot
+    take_screenshot(Path(sys.argv[1] if len(sys.argv) > 1 else "docs/view.png"))

@@ -1,0 +1,395 @@
+"""A live browser view of the device (``vishard7-qp view``), built on viser.
+
+Why viser (not meshcat): besides the three.js scene it serves GUI widgets (buttons,
+sliders, read-outs) and a transform gizmo from Python, which the playback controls and
+the interactive mode need; meshcat has neither.
+
+Two modes:
+
+- **Playback** (:class:`Viewer` with a scenario): every chosen resolver's run is
+  simulated first, then shown side by side (each device offset along y), with play,
+  pause, a time slider and a speed control.
+- **Interactive** (``interactive=True``): one resolver follows a target pose that the
+  user drags with the gizmo at the handle; the resolver runs at the control rate in a
+  background thread (twist = pose gain × pose error, as in
+  :func:`vishard7_qp.simulation.simulate`).
+
+What is drawn per device: the URDF's visual shapes, the operator's arm (the line from
+the hand to the shoulder, and the capsule the clearance model measures), the closest
+points of each distance pair and the line between them coloured by d (green at or
+above d_inf, red at d_s), the handle's frame, and read-outs of C_CA, C_SA, the wrist's
+singularity margin and the resolver's status (relaxed, fallback).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from .config import Config
+from .errors import ConfigError
+from .resolvers import make_resolver
+from .scenarios import Scenario
+from .simulation import SimulationResult, simulate
+from .vishard7 import Vishard7, urdf_path
+
+__all__ = ["Viewer", "DEVICE_SPACING"]
+
+#: Offset along y between two devices shown side by side [m].
+DEVICE_SPACING = 1.6
+
+_GREEN, _RED, _GREY = np.array((40, 180, 60)), np.array((220, 40, 40)), (150, 150, 150)
+
+
+def _wxyz(rotation: np.ndarray) -> np.ndarray:
+    q = pin.Quaternion(rotation)
+    return np.array((q.w, q.x, q.y, q.z))
+
+
+def _distance_color(d: float, safety: float, influence: float) -> tuple[int, int, int]:
+    """Green at or above d_inf, red at or below d_s, blended between."""
+    a = 0.0 if influence <= safety else min(1.0, max(0.0, (d - safety) / (influence - safety)))
+    return tuple(int(c) for c in (1.0 - a) * _RED + a * _GREEN)
+
+
+def _urdf_colors(path) -> dict[str, list[tuple[int, int, int]]]:
+    """RGB of each link's visuals in URDF order, from the file's named materials
+    (pinocchio keeps a default grey for materials defined at the top level)."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(path).getroot()
+    named = {}
+    for m in root.findall("material"):
+        c = m.find("color")
+        if c is not None:
+            named[m.get("name")] = tuple(int(255 * float(v)) for v in c.get("rgba").split()[:3])
+    out: dict[str, list[tuple[int, int, int]]] = {}
+    for link in root.findall("link"):
+        for vis in link.findall("visual"):
+            m = vis.find("material")
+            color = _GREY
+            if m is not None:
+                c = m.find("color")
+                color = tuple(int(255 * float(v)) for v in c.get("rgba").split()[:3]) if c is not None \
+                    else named.get(m.get("name"), _GREY)
+            out.setdefault(link.get("name"), []).append(color)
+    return out
+
+
+def _mesh(geometry) -> tuple[np.ndarray, np.ndarray] | None:
+    """Vertices and faces of a coal Box or Cylinder (axis z), None for other shapes."""
+    import trimesh
+
+    name = type(geometry).__name__
+    if name == "Box":
+        m = trimesh.creation.box(extents=2.0 * np.asarray(geometry.halfSide))
+    elif name == "Cylinder":
+        m = trimesh.creation.cylinder(radius=geometry.radius, height=2.0 * geometry.halfLength, sections=24)
+    elif name == "Sphere":
+        m = trimesh.creation.icosphere(radius=geometry.radius, subdivisions=2)
+    else:
+        return None
+    return np.asarray(m.vertices, dtype=np.float32), np.asarray(m.faces, dtype=np.uint32)
+
+
+@dataclass
+class _Readout:
+    c_ca: np.ndarray
+    c_sa: float
+    margin: float
+    status: str
+
+
+class _Device:
+    """One VISHARD7 in the scene under ``/{prefix}``, offset by ``offset`` [m]."""
+
+    def __init__(self, server, robot: Vishard7, config: Config, prefix: str, offset: np.ndarray,
+                 title: str) -> None:
+        self.server, self.robot, self.config = server, robot, config
+        self.prefix, self.offset = prefix, np.asarray(offset, dtype=float)
+        model = robot.model
+        self.visual = pin.buildGeomFromUrdf(model, str(urdf_path()), pin.GeometryType.VISUAL)
+        self.vdata = self.visual.createData()
+        self.data = model.createData()
+        g = config.geometry
+        self.pairs = robot.distance_pairs(model=g.model, arm_radius=g.arm_radius, arm_start=g.arm_start,
+                                          arm_end=g.arm_end)
+        self.handles = {}
+        scene = server.scene
+        colors = _urdf_colors(urdf_path())
+        for i, obj in enumerate(self.visual.geometryObjects):
+            mesh = _mesh(obj.geometry)
+            if mesh is None:
+                continue
+            link, _, k = obj.name.rpartition("_")
+            link_colors = colors.get(link, [])
+            color = link_colors[int(k)] if k.isdigit() and int(k) < len(link_colors) else _GREY
+            self.handles[f"shape{i}"] = scene.add_mesh_simple(f"/{prefix}/shapes/{obj.name}", mesh[0], mesh[1],
+                                                              color=color)
+        self.handles["handle_frame"] = scene.add_frame(f"/{prefix}/handle_frame", axes_length=0.08,
+                                                       axes_radius=0.004)
+        self.handles["shoulder"] = scene.add_icosphere(f"/{prefix}/shoulder", radius=0.05, color=(230, 190, 150),
+                                                       position=self._world((*robot.geometry.shoulder, 0.0)))
+        self.handles["title"] = scene.add_label(f"/{prefix}/title", title,
+                                                position=self._world((0.0, 0.0, 1.35)))
+        self.readout = server.gui.add_markdown(f"**{title}**")
+
+    def _world(self, p) -> np.ndarray:
+        return np.asarray(p, dtype=float) + self.offset
+
+    def show(self, q: np.ndarray, readout: _Readout) -> dict[str, float]:
+        """Place every shape at posture ``q`` and refresh the distance lines and the
+        read-out; returns the pairs' distances [m]."""
+        model, robot = self.robot.model, self.robot
+        pin.framesForwardKinematics(model, self.data, q)
+        pin.updateGeometryPlacements(model, self.data, self.visual, self.vdata)
+        k = 0
+        for i, obj in enumerate(self.visual.geometryObjects):
+            h = self.handles.get(f"shape{i}")
+            if h is None:
+                continue
+            M = self.vdata.oMg[i]
+            h.position = self._world(M.translation)
+            h.wxyz = _wxyz(M.rotation)
+            k += 1
+        pose = self.data.oMf[robot.frame_id]
+        self.handles["handle_frame"].position = self._world(pose.translation)
+        self.handles["handle_frame"].wxyz = _wxyz(pose.rotation)
+        robot.update(q)
+        z = float(self.data.oMf[model.getFrameId("link4")].translation[2]) if model.existFrame("link4") \
+            else float(pose.translation[2])
+        z += 0.03  # the distance layer: just above link 4's top face
+        distances = {}
+        d = self.config.damper
+        scene = self.server.scene
+        for pair in self.pairs:
+            p = pair.compute(robot)
+            distances[p.name] = p.distance
+            a = np.array((*p.point[:2], z)) if p.point.shape[0] == 2 else np.asarray(p.point)
+            b = np.array((*p.obstacle_point[:2], z)) if p.obstacle_point.shape[0] == 2 else np.asarray(p.obstacle_point)
+            color = _distance_color(p.distance, d.safety, d.influence)
+            self.handles[f"line_{p.name}"] = scene.add_line_segments(
+                f"/{self.prefix}/distance/{p.name}", np.array([[self._world(a), self._world(b)]]),
+                np.array([[color, color]], dtype=np.uint8), thickness=6.0, thickness_units="screen")
+            for end, pt in (("link", a), ("obstacle", b)):
+                self.handles[f"point_{p.name}_{end}"] = scene.add_icosphere(
+                    f"/{self.prefix}/distance/{p.name}_{end}", radius=0.02, color=color, position=self._world(pt))
+        # the operator's arm: hand to shoulder, and the capsule the clearance model measures
+        hand = np.array((*pose.translation[:2], z))
+        shoulder = np.array((*robot.geometry.shoulder, z))
+        self.handles["shoulder"].position = self._world(shoulder)
+        g = self.config.geometry
+        u = shoulder - hand
+        r = float(np.linalg.norm(u))
+        e = u / r if r > 1e-9 else np.array((1.0, 0.0, 0.0))
+        a, b = min(g.arm_start, r), min(g.arm_end, r)
+        scene.add_line_segments(f"/{self.prefix}/arm/line", np.array([[self._world(hand), self._world(shoulder)]]),
+                                np.array([[_GREY, _GREY]], dtype=np.uint8), thickness=0.01)
+        if g.model == "clearance" and b > a:
+            scene.add_line_segments(f"/{self.prefix}/arm/capsule",
+                                    np.array([[self._world(hand + a * e), self._world(hand + b * e)]]),
+                                    np.array([[(230, 190, 150)] * 2], dtype=np.uint8), thickness=2.0 * g.arm_radius)
+        dist = ", ".join(f"d {name} {v:.3f} m" for name, v in distances.items())
+        c_ca = ", ".join(f"{v:.2f}" for v in np.atleast_1d(readout.c_ca))
+        self.readout.content = (f"**{self.prefix}** — {readout.status}  \n{dist}  \n"
+                                f"C_CA {c_ca}, C_SA {readout.c_sa:.2f}, q6 margin {readout.margin:.3f} rad")
+        return distances
+
+
+def _status(log: dict, i: int) -> str:
+    if log["fallback"][i]:
+        return "FALLBACK"
+    if log["relaxed"][i]:
+        return "relaxed (task gives)"
+    if log["damped"][i]:
+        return "damped (DLS)"
+    return "ok"
+
+
+class Viewer:
+    """The browser view: playback of ``scenario`` with ``kinds``, or interactive.
+
+    Args:
+        scenario: What to simulate (playback), or where the handle starts (interactive).
+        kinds: Resolver kinds ("gp-sa", "gp", "qp"); playback shows each, the
+            interactive mode drives the first.
+        config: Library configuration (default: the library's).
+        host, port: Where the page is served (default 127.0.0.1:8080; 0 picks a free port).
+        interactive: Drag the handle instead of playing back the scenario.
+    """
+
+    def __init__(self, scenario: Scenario, kinds: Sequence[str] = ("gp", "qp"), config: Config | None = None,
+                 *, host: str = "127.0.0.1", port: int = 8080, interactive: bool = False) -> None:
+        import viser
+
+        if not kinds:
+            raise ConfigError("--resolver", "no resolver given", "one or more of gp-sa, gp, qp")
+        if not 0 <= port <= 65535:
+            raise ConfigError("--port", f"got {port!r}", "a TCP port 0..65535")
+        self.config = config or Config()
+        self.scenario = scenario
+        self.kinds = tuple(kinds) if not interactive else tuple(kinds[:1])
+        self.interactive = interactive
+        self.robot = Vishard7()
+        self.dt = self.config.simulation.dt
+        if port == 0:
+            import socket
+
+            with socket.socket() as s:
+                s.bind((host, 0))
+                port = s.getsockname()[1]
+        self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        self.url = f"http://{host}:{port}"
+        self.server.scene.add_grid("/grid", width=4.0, height=2.0 + DEVICE_SPACING * len(self.kinds),
+                                   position=(0.2, DEVICE_SPACING * (len(self.kinds) - 1) / 2, -0.02))
+        mid = DEVICE_SPACING * (len(self.kinds) - 1) / 2
+        self.server.initial_camera.position = (1.1, mid - 0.4 - 0.6 * len(self.kinds), 2.1)
+        self.server.initial_camera.look_at = (0.25, mid, 0.55)
+        self.devices = [
+            _Device(self.server, self.robot.fork() if hasattr(self.robot, "fork") else Vishard7(), self.config,
+                    kind, np.array((0.0, DEVICE_SPACING * i, 0.0)), kind)
+            for i, kind in enumerate(self.kinds)]
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self.time_s = 0.0
+        if interactive:
+            self._setup_interactive()
+        else:
+            self._setup_playback()
+
+    # ------------------------------------------------------------------ playback
+    def _setup_playback(self) -> None:
+        self.results: list[SimulationResult] = []
+        for kind in self.kinds:
+            resolver = make_resolver(self.robot, self.config, kind=kind)
+            self.results.append(simulate(self.robot, resolver, self.scenario, config=self.config))
+        self.duration_s = self.scenario.duration
+        gui = self.server.gui
+        self.playing = True
+        self.speed = 1.0
+        self.play_button = gui.add_button("Pause")
+        self.play_button.on_click(lambda _: self.set_playing(not self.playing))
+        self.time_slider = gui.add_slider("t [s]", 0.0, self.duration_s, self.dt, 0.0)
+        self.time_slider.on_update(lambda _: self._scrubbed())
+        self.speed_slider = gui.add_slider("speed", 0.1, 4.0, 0.1, 1.0)
+        self.speed_slider.on_update(lambda _: setattr(self, "speed", float(self.speed_slider.value)))
+        self._setting_slider = False
+        self.show_time(0.0)
+
+    def set_playing(self, playing: bool) -> None:
+        """Play or pause the playback."""
+        self.playing = bool(playing)
+        self.play_button.label = "Pause" if self.playing else "Play"
+
+    def _scrubbed(self) -> None:
+        if not self._setting_slider:
+            self.show_time(float(self.time_slider.value))
+
+    def show_time(self, t: float) -> None:
+        """Show every device at time ``t`` [s] of its run."""
+        with self._lock:
+            self.time_s = min(max(0.0, t), self.duration_s)
+            for dev, res in zip(self.devices, self.results):
+                lg = res.log
+                i = min(int(round(self.time_s / res.dt)), len(lg["t"]) - 1)
+                dev.show(lg["q"][i], _Readout(lg["c_ca"][i], float(lg["c_sa"][i]),
+                                              float(lg["singularity_margin"][i]), _status(lg, i)))
+
+    # --------------------------------------------------------------- interactive
+    def _setup_interactive(self) -> None:
+        robot = self.robot
+        self.resolver = make_resolver(robot, self.config, kind=self.kinds[0])
+        self.q = robot.posture_from_handle(self.scenario.start_handle, self.scenario.start_heading)
+        self.data = robot.model.createData()
+        pin.framesForwardKinematics(robot.model, self.data, self.q)
+        pose = self.data.oMf[robot.frame_id]
+        self.target = pin.SE3(pose.rotation.copy(), pose.translation.copy())
+        self.gizmo = self.server.scene.add_transform_controls(
+            "/target", scale=0.15, position=pose.translation, wxyz=_wxyz(pose.rotation))
+        self.gizmo.on_update(lambda _: self.set_target(self.gizmo.position, self.gizmo.wxyz))
+        self.ticks = 0
+        self.last = None
+        self._show_interactive()
+        self._control = threading.Thread(target=self._control_loop, daemon=True)
+        self._control.start()
+
+    def set_target(self, position: Sequence[float], wxyz: Sequence[float] | None = None) -> None:
+        """Move the handle's target (what dragging the gizmo does): position [m] and
+        orientation as a quaternion (w, x, y, z), default unchanged."""
+        p = np.asarray(position, dtype=float)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise ConfigError("target position", f"got {position!r}", "3 finite numbers [m]")
+        with self._lock:
+            rot = self.target.rotation
+            if wxyz is not None:
+                w, x, y, z = (float(v) for v in wxyz)
+                rot = pin.Quaternion(w, x, y, z).normalized().toRotationMatrix()
+            self.target = pin.SE3(rot, p)
+
+    def control_ticks(self, n: int) -> None:
+        """Run ``n`` control ticks towards the target (the background loop calls this)."""
+        robot, gain = self.robot, self.config.simulation.pose_gain
+        twist = np.empty(6)
+        with self._lock:
+            for _ in range(n):
+                pin.framesForwardKinematics(robot.model, self.data, self.q)
+                pose = self.data.oMf[robot.frame_id]
+                twist[:3] = gain * (self.target.translation - pose.translation)
+                twist[3:] = gain * pin.log3(self.target.rotation @ pose.rotation.T)
+                self.last = self.resolver.step(self.q, twist)
+                self.q = self.q + self.dt * self.last.qdot
+                self.ticks += 1
+
+    def _control_loop(self) -> None:
+        period = 0.01  # 10 ticks of 1 ms per wake-up: the control rate on average
+        n = max(1, int(round(period / self.dt)))
+        while not self._stop.is_set():
+            t0 = time.perf_counter()
+            self.control_ticks(n)
+            self._stop.wait(max(0.0, period - (time.perf_counter() - t0)))
+
+    def _show_interactive(self) -> None:
+        with self._lock:
+            out, q = self.last, self.q.copy()
+        if out is None:
+            readout = _Readout(np.zeros(len(self.devices[0].pairs)), 1.0, float(self.robot.singularity_margin(q)),
+                               "waiting for the target")
+        else:
+            status = "FALLBACK" if out.fallback else "relaxed (task gives)" if out.relaxed else \
+                "damped (DLS)" if out.damped else "ok"
+            readout = _Readout(out.preference.c_ca, float(out.preference.c_sa),
+                               float(self.robot.singularity_margin(q)), status)
+        self.devices[0].show(q, readout)
+
+    # --------------------------------------------------------------------- run
+    def run(self, duration: float | None = None, fps: float = 30.0) -> None:
+        """Serve until ``duration`` [s] has passed (forever if None) or :meth:`close`."""
+        t_end = None if duration is None else time.perf_counter() + duration
+        last = time.perf_counter()
+        while not self._stop.is_set() and (t_end is None or time.perf_counter() < t_end):
+            now = time.perf_counter()
+            if self.interactive:
+                self._show_interactive()
+            elif self.playing:
+                t = self.time_s + (now - last) * self.speed
+                if t > self.duration_s:
+                    t = 0.0  # loop
+                self.show_time(t)
+                self._setting_slider = True
+                self.time_slider.value = round(self.time_s, 3)
+                self._setting_slider = False
+            last = now
+            self._stop.wait(1.0 / fps)
+
+    def close(self) -> None:
+        """Stop the control loop and the server."""
+        self._stop.set()
+        if self.interactive:
+            self._control.join(timeout=1.0)
+        self.server.stop()
