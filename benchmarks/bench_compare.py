@@ -3,6 +3,12 @@ on a seeded random sweep, and over a grid of collision gains.
 
     python benchmarks/bench_compare.py                   # everything, defaults below
     python benchmarks/bench_compare.py --runs 50 --jobs 2 --parts sweep
+    python benchmarks/bench_compare.py --parts sweep --runs 100000 --dask tcp://scheduler:8786
+
+The sweep and the gain study run on any ``concurrent.futures`` executor: local worker
+processes by default (``--jobs``), or a Dask cluster with ``--dask ADDRESS`` (``local``
+starts a ``LocalCluster`` of ``--jobs`` processes; needs the ``cluster`` extra,
+``pip install ".[cluster]"``). The results depend on the seed only, not on the executor.
 
 Writes under ``benchmarks/results/`` (``--out``):
 
@@ -28,7 +34,7 @@ import math
 import os
 import sys
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import Executor, ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -165,32 +171,50 @@ def _run_case(args: tuple[Scenario, np.ndarray, Sequence[tuple[str, str | None]]
     return [screen if (kind, solver) == SCREEN_VARIANT else run(kind, solver) for kind, solver in variants]
 
 
+def _executor(jobs: int, executor: Executor | None) -> tuple[Executor | None, bool]:
+    """The executor to map on and whether this call owns it (then shuts it down)."""
+    if executor is not None:
+        return executor, False
+    return (ProcessPoolExecutor(max_workers=jobs), True) if jobs > 1 else (None, False)
+
+
+def _mapper(pool: Executor | None, owned: bool) -> Callable:
+    if pool is None:
+        return map
+    if owned:  # our process pool: one case per task (cases differ in cost by 10x)
+        return lambda fn, items: pool.map(fn, items, chunksize=1)
+    return pool.map
+
+
 def run_sweep(seed: int, runs: int, config: v7.Config,
               variants: Sequence[tuple[str, str | None]] = SWEEP_VARIANTS, jobs: int = 1,
-              progress: bool = True) -> list[list[dict[str, Any]]]:
+              progress: bool = True, executor: Executor | None = None) -> list[list[dict[str, Any]]]:
     """Summaries of every variant on ``runs`` relevant random cases: ``[case][variant]``.
 
-    Candidates are drawn from :func:`candidates` in order and screened in batches
-    (in parallel with ``jobs`` > 1); the first ``runs`` relevant ones by draw order
-    are kept, so the result depends on ``seed`` only, not on ``jobs``.
+    Candidates are drawn from :func:`candidates` in order and screened in batches on
+    ``executor`` (any ``concurrent.futures.Executor``, e.g. a Dask client's
+    ``get_executor()``; default: ``jobs`` local processes, or this process for 1); the
+    first ``runs`` relevant ones by draw order are kept, so the result depends on
+    ``seed`` only, not on ``jobs`` or the executor.
     """
     stream = candidates(seed)
     bar = common.Progress(runs, "sweep", progress)
     kept: list[list[dict[str, Any]]] = []
-    pool = ProcessPoolExecutor(max_workers=jobs) if jobs > 1 else None
+    pool, owned = _executor(jobs, executor)
+    map_ = _mapper(pool, owned)
+    width = jobs if executor is None else max(jobs, 16)
     try:
         while len(kept) < runs:
             batch = [(s, q0, tuple(variants), config.to_dict())
-                     for s, q0 in itertools.islice(stream, max(2 * (runs - len(kept)), jobs))]
-            results = pool.map(_run_case, batch, chunksize=1) if pool else map(_run_case, batch)
-            for r in results:
+                     for s, q0 in itertools.islice(stream, max(2 * (runs - len(kept)), width))]
+            for r in map_(_run_case, batch):
                 if r is not None:
                     kept.append(r)
                     bar.step(r[0]["scenario"])
                     if len(kept) == runs:
                         break
     finally:
-        if pool:
+        if owned:
             pool.shutdown(cancel_futures=True)
     return kept
 
@@ -286,17 +310,19 @@ def plot_sweep(runs: list[list[dict[str, Any]]], safety: float, path: Path) -> N
 # The gain study
 
 
-def _map(fn: Callable, items: Sequence, jobs: int, progress: common.Progress) -> list:
-    """``fn`` over ``items`` in order, in ``jobs`` processes, stepping ``progress``."""
-    pool = ProcessPoolExecutor(max_workers=jobs) if jobs > 1 else None
+def _map(fn: Callable, items: Sequence, jobs: int, progress: common.Progress,
+         executor: Executor | None = None) -> list:
+    """``fn`` over ``items`` in order on ``executor`` (default ``jobs`` processes),
+    stepping ``progress``."""
+    pool, owned = _executor(jobs, executor)
     try:
         out = []
-        for r in pool.map(fn, items, chunksize=1) if pool else map(fn, items):
+        for r in _mapper(pool, owned)(fn, items):
             out.append(r)
             progress.step()
         return out
     finally:
-        if pool:
+        if owned:
             pool.shutdown()
 
 
@@ -314,11 +340,37 @@ def _run_gain(args: tuple[str, str, float, dict]) -> dict[str, Any]:
 
 
 def run_gains(config: v7.Config, gains: Sequence[float] = GAINS, jobs: int = 1,
-              progress: bool = True) -> list[dict[str, Any]]:
-    """Minimum distance of gp and qp on each paper scenario for each k_CA."""
+              progress: bool = True, executor: Executor | None = None) -> list[dict[str, Any]]:
+    """Minimum distance of gp and qp on each paper scenario for each k_CA (on
+    ``executor`` as :func:`run_sweep`)."""
     items = [(name, kind, float(k), config.to_dict())
              for name in v7.scenarios.names() for kind in ("gp", "qp") for k in gains]
-    return _map(_run_gain, items, jobs, common.Progress(len(items), "gains", progress))
+    return _map(_run_gain, items, jobs, common.Progress(len(items), "gains", progress), executor)
+
+
+def dask_executor(address: str, jobs: int) -> tuple[Executor, Callable[[], None]]:
+    """A Dask cluster as a ``concurrent.futures`` executor, and a function that closes
+    it: ``address`` of a running scheduler, or "local" for a ``LocalCluster`` of
+    ``jobs`` single-threaded worker processes. This module's functions are sent by
+    value, so the workers need the package (``vishard7-qp``) but not ``benchmarks/``."""
+    try:
+        import cloudpickle
+        from distributed import Client, LocalCluster
+    except ImportError as exc:  # the optional extra
+        raise SystemExit(f"--dask needs dask.distributed: pip install '.[cluster]' ({exc})") from None
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    cloudpickle.register_pickle_by_value(common)
+    if address == "local":
+        cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None)
+        client = Client(cluster)
+
+        def close() -> None:
+            client.close()
+            cluster.close()
+    else:
+        client = Client(address)
+        close = client.close
+    return client.get_executor(), close
 
 
 def gains_markdown(rows: list[dict[str, Any]]) -> str:
@@ -402,6 +454,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--config", help="TOML config (default: the library's defaults)")
     parser.add_argument("--out", default=str(common.RESULTS), help="results folder")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--dask", metavar="ADDRESS",
+                        help="run the sweep and the gain study on a Dask cluster: a scheduler's address "
+                             "(tcp://host:8786) or 'local' (a LocalCluster of --jobs processes)")
     args = parser.parse_args(argv)
     if args.runs < 1:
         parser.error("--runs must be at least 1")
@@ -413,7 +468,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     env = common.environment()
     safety = config.damper.safety
     progress = not args.quiet
+    executor, close = dask_executor(args.dask, args.jobs) if args.dask else (None, lambda: None)
+    try:
+        return _run_parts(args, config, out, env, safety, progress, executor)
+    finally:
+        close()
 
+
+def _run_parts(args: argparse.Namespace, config: v7.Config, out: Path, env: dict, safety: float, progress: bool,
+               executor: Executor | None) -> int:
     if "paper" in args.parts:  # the paper's point model (its figures), then the true clearances
         robot = v7.Vishard7()
         for model, folder in (("paper", "paper"), ("clearance", "clearance")):
@@ -426,7 +489,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     if "sweep" in args.parts:
         chosen = tuple(v for v in SWEEP_VARIANTS if v[0] in args.sweep_resolvers or v == SCREEN_VARIANT)
-        runs = run_sweep(args.seed, args.runs, config, variants=chosen, jobs=args.jobs, progress=progress)
+        runs = run_sweep(args.seed, args.runs, config, variants=chosen, jobs=args.jobs, progress=progress,
+                         executor=executor)
         stats = sweep_statistics(runs, safety)
         common.write_json(out / "sweep.json", {"environment": env, "seed": args.seed, "runs": args.runs,
                                                "safety": safety, "statistics": stats, "summaries": runs})
@@ -445,7 +509,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(table)
 
     if "gains" in args.parts:  # about the paper's gains: its point model
-        rows = run_gains(config.with_overrides(geometry={"model": "paper"}), jobs=args.jobs, progress=progress)
+        rows = run_gains(config.with_overrides(geometry={"model": "paper"}), jobs=args.jobs, progress=progress,
+                         executor=executor)
         common.write_json(out / "gains.json", {"environment": env, "rows": rows})
         table = gains_markdown(rows)
         (out / "gains.md").write_text(

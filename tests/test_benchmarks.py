@@ -124,3 +124,25 @@ def test_percentiles(bench_tick):
     p = bench_tick.percentiles(us)
     assert p["median"] == 50.5 and p["max"] == 100.0 and p["ticks"] == 100
     assert 90.0 <= p["p90"] <= 91.0 and 99.0 <= p["p99"] <= 100.0
+
+
+def test_sweep_on_a_dask_cluster_gives_the_local_results(bench_compare):
+    pytest.importorskip("distributed", reason="the optional 'cluster' extra (dask.distributed) is not installed")
+    config = v7.Config()
+    variants = (("gp-sa", None), ("qp", None))
+    local = bench_compare.run_sweep(5, 3, config, variants=variants, progress=False)
+    executor, close = bench_compare.dask_executor("local", 2)
+    try:
+        dask = bench_compare.run_sweep(5, 3, config, variants=variants, progress=False, executor=executor)
+        gains = bench_compare.run_gains(config, gains=(20.0,), progress=False, executor=executor)
+    finally:
+        close()
+    timing = ("tick_us_median", "tick_us_p99", "solve_us_median")
+    for c1, c2 in zip(local, dask, strict=True):
+        for s1, s2 in zip(c1, c2, strict=True):
+            assert {k: v for k, v in s1.items() if k not in timing} == {k: v for k, v in s2.items() if k not in timing}
+    def table(runs):  # the sweep's table (its statistics hold the tick time as well)
+        return markdown_table(bench_compare.sweep_statistics(runs, 0.05), bench_compare.SWEEP_COLUMNS)
+
+    assert table(local) == table(dask)
+    assert gains == bench_compare.run_gains(config, gains=(20.0,), progress=False)
