@@ -7,6 +7,7 @@ import os
 import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -115,7 +116,7 @@ def take_screenshot(path: Path, duration: float = 40.0, port: int = 8097, wait_m
             if line.startswith("vishard7-qp view: "):
                 url = line.split()[2]
         assert url, "the view did not print its URL"
-        env = dict(os.environ, HOME=str(path.parent))
+        env = dict(os.environ, HOME=tempfile.mkdtemp(prefix="chromium-home-"))  # its profile, not beside the PNG
         subprocess.run([_chromium(), "--headless=new", "--no-sandbox", "--enable-unsafe-swiftshader",
                         "--use-angle=swiftshader", "--hide-scrollbars", "--window-size=1280,800",
                         f"--virtual-time-budget={wait_ms}", f"--timeout={wait_ms}", f"--screenshot={path}", url],
