@@ -103,3 +103,14 @@ def test_damping_length_is_validated():
         v7.Config.from_dict({"resolver": {"damping_length": -0.1}})
     with pytest.raises(v7.ConfigError, match="damping_length"):
         v7.Config.from_dict({"resolver": {"damping_length": math.inf}})
+
+
+def test_a_negligible_damping_is_not_applied(robot):
+    # q7 outside its range: the availability leaves q7 out, the remaining six joints are
+    # rank deficient (s² = 0), and a twist of 1e-16 asked λ = 6e-10: ρ = 1/λ² made the
+    # soft problem unsolvable and the tick fell back (10 of 400 sweep runs, first tick)
+    q = np.array([0.0, -2.10790075, 2.33287291, 0.71531297, 0.0, 1.57079633, 3.11367527])
+    twist = np.array([0.0, 0.0, 0.0, 9.7e-18, 3.5e-18, -3.7e-16])
+    out = v7.make_resolver(robot, kind="qp").step(q, twist)
+    assert not out.fallback and out.damping == 0.0
+    assert out.qdot[6] <= 0.0  # never further out
