@@ -106,23 +106,37 @@ def reference_qp(robot: v7.Vishard7, config: v7.Config, results: Sequence[Simula
                  every: int = 10, q0s: Sequence[np.ndarray | None] | None = None) -> float:
     """Largest |q̇ − q̇_ref|∞ of the logged q̇ of ``results`` (runs of a qp resolver with
     ``solver``): each run is replayed in order by a fresh resolver of the same kind, and
-    on every ``every``-th tick that is not relaxed its ``last_problem`` is solved by an
-    independent exact backend (quadprog; daqp for quadprog itself). The replay must
-    give the logged q̇ (the resolver is deterministic) and the reference the same."""
+    on every ``every``-th tick the problem it solved is solved by an independent exact
+    backend (quadprog, daqp where quadprog gives up; the other way round for quadprog): ``last_problem`` on a hard tick, its
+    soft form (:func:`~vishard7_qp.qp_problem.relax`, ρ = 1/λ² on a damped tick,
+    ``qp.slack_weight`` on a relaxed one). Skipped: ticks whose per-tick bound was dropped
+    (their problem is ``last_problem`` without it) and fallbacks. The replay must give
+    the logged q̇ (the resolver is deterministic) and the reference the same."""
     from vishard7_qp.backends import make_backend
+    from vishard7_qp.qp_problem import relax
 
     names = available_solvers()
     ref_name = "quadprog" if solver != "quadprog" and "quadprog" in names else "daqp"
     reference = make_backend(ref_name, config.qp)
+    # quadprog gives up on the soft problems of damped ticks near λ = 1e-4 (condition
+    # number ~1e8); daqp, the other exact active-set solver, then checks them
+    second = make_backend("daqp" if ref_name == "quadprog" else "quadprog", config.qp)
     worst = 0.0
     for result in results:
         resolver = make(robot, config, "qp", solver)
         lg = result.log
         for k in range(lg["t"].size):
             out = resolver.step(lg["q"][k], lg["twist"][k])
-            if k % every or lg["relaxed"][k] or out.relaxed:
+            if k % every or out.fallback or "dropped" in out.status:
                 continue
-            ref = reference.solve(resolver.last_problem)
+            problem = resolver.last_problem
+            if out.relaxed:
+                problem = relax(problem, config.qp.slack_weight)
+            elif out.damped:
+                problem = relax(problem, 1.0 / out.damping**2)
+            ref = reference.solve(problem)
+            if not ref.found:
+                ref = second.solve(problem)
             if not ref.found:
                 return math.inf
             worst = max(worst, float(np.abs(ref.x - lg["qdot"][k]).max()),

@@ -626,13 +626,13 @@ def damping(jac, twist, w_inv, avail, manip, ok, Lf, threshold, lam_max, rate_li
             for i in range(m):
                 lin += twist[i] * twist[i]
             need = rate_lin * math.sqrt(lin)
-        full = True
+        a_min = 1.0
         for k in range(avail.shape[0]):
-            if avail[k] < 1.0:
-                full = False
-        if full:
-            s2 = 1.0 / _inverse_trace(Lf, col) if ok else 0.0
-        else:
+            a_min = min(a_min, avail[k])
+        s2 = 1.0 / _inverse_trace(Lf, col) if ok else 0.0
+        # J diag(a²) W⁻¹ Jᵀ ⪰ a_min² JW⁻¹Jᵀ, so its s² ≥ a_min² s²: when that already
+        # exceeds the need, the reduced matrix cannot ask for damping (most ticks)
+        if a_min < 1.0 and need > a_min * a_min * s2:
             nv = jac.shape[1]
             gram = np.empty((m, m))
             for i in range(m):
