@@ -8,7 +8,8 @@ The motion chains random scenarios of the sweep's generator (each starts where t
 ended: the handle follows the next motion's reference from the current posture), so the
 resolver runs as in a control loop that never stops. Writes ``soak.json`` and
 ``soak.md`` under ``benchmarks/results/`` (``--out``): ticks, exceptions, non-finite
-q̇, relaxed/damped/fallback ticks, the largest per-tick change of q̇, tick time
+q̇, relaxed/damped/fallback ticks, the largest per-tick change of q̇ and its p99.9, the
+handle position error (all ticks and damped ticks), tick time
 percentiles and the resident set size (VmRSS) at every sample.
 """
 
@@ -49,6 +50,9 @@ def soak(ticks: int, seed: int, sample_every: int) -> dict:
     q = robot.posture_from_handle((0.30, 0.0), -math.pi / 2)
     counts = {"exceptions": 0, "non_finite": 0, "relaxed": 0, "damped": 0, "fallback": 0, "motions": 0}
     tick_us = np.empty(ticks)
+    error = np.full(ticks, np.nan)  # handle position error [m]
+    damped = np.zeros(ticks, bool)
+    change = np.zeros(ticks)
     max_change, last = 0.0, None
     samples = []
     twist = np.empty(6)
@@ -65,7 +69,9 @@ def soak(ticks: int, seed: int, sample_every: int) -> dict:
             ref = scenario.reference(j * dt, p0, r0)
             pin.framesForwardKinematics(model, data, q)
             pose = data.oMf[fid]
-            twist[:3] = ref.linear + gain * (ref.position - pose.translation)
+            e_p = ref.position - pose.translation
+            error[k] = float(np.linalg.norm(e_p))
+            twist[:3] = ref.linear + gain * e_p
             twist[3:] = ref.angular + gain * pin.log3(ref.rotation @ pose.rotation.T)
             t0 = clock()
             try:
@@ -81,16 +87,25 @@ def soak(ticks: int, seed: int, sample_every: int) -> dict:
                 continue
             counts["relaxed"] += out.relaxed
             counts["damped"] += out.damped
+            damped[k] = out.damped and not out.relaxed
             counts["fallback"] += out.fallback
             if last is not None:
-                max_change = max(max_change, float(np.abs(out.qdot - last).max()))
+                change[k] = float(np.abs(out.qdot - last).max())
+                max_change = max(max_change, change[k])
             last = out.qdot
             q = q + dt * out.qdot
             if k % sample_every == 0:
                 samples.append((k, rss_mib()))
             k += 1
     samples.append((ticks, rss_mib()))
+    def pct(x: np.ndarray) -> dict[str, float]:
+        x = x[np.isfinite(x)]
+        return {p: float(np.percentile(x, v)) if x.size else math.nan
+                for p, v in (("median", 50), ("p99", 99), ("max", 100))}
+
     return {"ticks": ticks, "seed": seed, **counts, "max_qdot_change": max_change,
+            "qdot_change_p999": float(np.percentile(change[1:], 99.9)),
+            "position_error_m": pct(error), "position_error_damped_m": pct(error[damped]),
             "tick_us": {p: float(np.percentile(tick_us, v)) for p, v in
                         (("median", 50), ("p99", 99), ("p99.9", 99.9), ("max", 100))},
             "rss_mib": samples}
@@ -114,10 +129,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     t = result["tick_us"]
     text = (f"# Soak: {result['ticks']} ticks of the QP (defaults), {result['motions']} chained random motions\n\n"
             + common.environment_markdown(env)
-            + f"\n| exceptions | non-finite q̇ | relaxed | damped | fallback | max per-tick change of q̇ | "
-            "tick median / p99 / p99.9 / max [µs] | RSS first / last / max [MiB] |\n|---|---|---|---|---|---|---|---|\n"
+            + f"\n| exceptions | non-finite q̇ | relaxed | damped | fallback | max / p99.9 per-tick change of q̇ | "
+            "handle error median / p99 / max [m] | on damped ticks [m] | "
+            "tick median / p99 / p99.9 / max [µs] | RSS first / last / max [MiB] |\n|---|---|---|---|---|---|---|---|---|---|\n"
             f"| {result['exceptions']} | {result['non_finite']} | {result['relaxed']} | {result['damped']} | "
-            f"{result['fallback']} | {result['max_qdot_change']:.3g} | "
+            f"{result['fallback']} | {result['max_qdot_change']:.3g} / {result['qdot_change_p999']:.3g} | "
+            + " / ".join(f"{result['position_error_m'][p]:.2g}" for p in ("median", "p99", "max")) + " | "
+            + " / ".join(f"{result['position_error_damped_m'][p]:.2g}" for p in ("median", "p99", "max")) + " | "
             f"{t['median']:.1f} / {t['p99']:.1f} / {t['p99.9']:.1f} / {t['max']:.0f} | "
             f"{rss[0]:.1f} / {rss[-1]:.1f} / {max(rss):.1f} |\n")
     (out / "soak.md").write_text(text)
