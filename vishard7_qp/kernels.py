@@ -578,6 +578,19 @@ def _chol_solve(Lf, b, x):
 
 
 @_kernel
+def _gram(jac, w, out):
+    """out = J diag(w) Jᵀ (m x m)."""
+    m, nv = jac.shape
+    for i in range(m):
+        for j in range(i + 1):
+            s = 0.0
+            for k in range(nv):
+                s += jac[i, k] * w[k] * jac[j, k]
+            out[i, j] = s
+            out[j, i] = s
+
+
+@_kernel
 def _inverse_trace(Lf, col):
     """tr (L Lᵀ)⁻¹ = |L⁻¹|²_F, column by column (``col``: m floats of work space)."""
     m = Lf.shape[0]
@@ -633,15 +646,8 @@ def damping(jac, twist, w_inv, avail, manip, ok, Lf, threshold, lam_max, rate_li
         # J diag(a²) W⁻¹ Jᵀ ⪰ a_min² JW⁻¹Jᵀ, so its s² ≥ a_min² s²: when that already
         # exceeds the need, the reduced matrix cannot ask for damping (most ticks)
         if a_min < 1.0 and need > a_min * a_min * s2:
-            nv = jac.shape[1]
             gram = np.empty((m, m))
-            for i in range(m):
-                for j in range(i + 1):
-                    s = 0.0
-                    for k in range(nv):
-                        s += jac[i, k] * (w_inv[k] * avail[k] * avail[k]) * jac[j, k]
-                    gram[i, j] = s
-                    gram[j, i] = s
+            _gram(jac, w_inv * avail * avail, gram)
             Le = np.empty((m, m))
             s2 = 1.0 / _inverse_trace(Le, col) if _cholesky(gram, Le) else 0.0
         if need > s2:
@@ -660,13 +666,7 @@ def project(jac, twist, qdot0, w_inv, avail, threshold, lam_max, rate_lin, rate_
     m² + 2m floats of work space."""
     m, nv = jac.shape
     gram = scratch[:m * m].reshape((m, m))
-    for i in range(m):
-        for j in range(i + 1):
-            s = 0.0
-            for k in range(nv):
-                s += jac[i, k] * w_inv[k] * jac[j, k]
-            gram[i, j] = s
-            gram[j, i] = s
+    _gram(jac, w_inv, gram)
     rhs = scratch[m * m:m * m + m]
     for i in range(m):
         s = twist[i]
@@ -874,7 +874,12 @@ def tick(qp, q, twist, jac, FE, offsets, prm, V, GH, c_ca, info, Lf, scratch):
             info[I_PULL] = 1.0
             for k in range(nv):
                 qp0[k] += V[V_WORK, k]
-    availability(qp, q, prm, V)
+    if qp:  # the limit bounds and the wrist margin's row: the availability reads them
+        limit_bounds(q, V[V_LOW], V[V_HIGH], V[V_VMAX], prm[P_LGAIN], V[V_LB], V[V_UB])
+        if prm[P_SDAMP] != 0.0:
+            singularity_row(q, int(prm[P_SING_JOINT]), prm[P_SINF], prm[P_SSAFE], prm[P_SXI], GH,
+                            FE.shape[0])
+    availability(qp, prm, V, GH, FE.shape[0])
     lam, manip = project(jac, twist, qp0, V[V_WINV], V[V_AVAIL], prm[P_THRESH], prm[P_LAMMAX], prm[P_RATE_LIN],
                          prm[P_RATE_ANG], V[V_GP], Lf, scratch)
     info[I_LAM] = lam
@@ -888,25 +893,22 @@ def tick(qp, q, twist, jac, FE, offsets, prm, V, GH, c_ca, info, Lf, scratch):
 
 
 @_kernel
-def availability(qp, q, prm, V):
+def availability(qp, prm, V, GH, row):
     """V[V_AVAIL]: the share a_k ∈ [0, 1] of its speed limit joint k may use both ways
-    under the QP's limit bounds and the wrist margin's row (all 1 for gradient
-    projection, which has neither), continuous in q (see :func:`damping`)."""
+    under the QP's limit bounds (V_LB, V_UB) and the wrist margin's row (GH[row], when
+    on), continuous in q (see :func:`damping`); all 1 for gradient projection, which
+    has neither."""
     a = V[V_AVAIL]
     nv = a.shape[0]
     if not qp:
         a[:] = 1.0
         return
     lb, ub = V[V_LB], V[V_UB]
-    limit_bounds(q, V[V_LOW], V[V_HIGH], V[V_VMAX], prm[P_LGAIN], lb, ub)
     for k in range(nv):
         a[k] = min(1.0, max(0.0, min(ub[k], -lb[k]) / V[V_VMAX, k]))
-    joint = int(prm[P_SING_JOINT])
-    if prm[P_SDAMP] != 0.0 and joint >= 0:
-        x = q[joint]
-        nearest = 0.0 if x <= math.pi / 2 else math.pi
-        h = prm[P_SXI] * (abs(x - nearest) - prm[P_SSAFE]) / (prm[P_SINF] - prm[P_SSAFE])
-        a[joint] = min(a[joint], max(0.0, h / V[V_VMAX, joint]))
+    if prm[P_SDAMP] != 0.0:  # the row allows the joint h towards the singularity
+        joint = int(prm[P_SING_JOINT])
+        a[joint] = min(a[joint], max(0.0, GH[row, nv] / V[V_VMAX, joint]))
 
 
 @_kernel
@@ -921,14 +923,11 @@ def remember(q, V, info):
 
 @_kernel
 def _qp_tick(q, twist, jac, FE, prm, V, GH, info, Lf, lam, scratch):
-    """The QP part of :func:`tick`: rows, bounds, per-tick bound, structural solve."""
+    """The QP part of :func:`tick`: damper rows, per-tick bound, structural solve (the
+    limit bounds and the wrist margin's row are already in V and GH)."""
     nv = V.shape[1]
-    K = FE.shape[0]
     damper_rows(FE, prm[P_DGAIN], prm[P_DSAFE], GH, 0)
-    if prm[P_SDAMP] != 0.0:
-        singularity_row(q, int(prm[P_SING_JOINT]), prm[P_SINF], prm[P_SSAFE], prm[P_SXI], GH, K)
     lb, ub = V[V_LB], V[V_UB]
-    limit_bounds(q, V[V_LOW], V[V_HIGH], V[V_VMAX], prm[P_LGAIN], lb, ub)
     # the per-tick bound: only within one motion (q moved at most two ticks of speed limit)
     info[I_RATEBOX] = 0.0
     c = prm[P_MAXCHANGE]
