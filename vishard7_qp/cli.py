@@ -19,7 +19,7 @@ __all__ = ["main"]
 def _config(args: argparse.Namespace) -> Config:
     config = load_config(args.config) if args.config else Config()
     overrides = {}
-    if getattr(args, "resolver", None) and args.command != "view":  # view takes a list of kinds
+    if getattr(args, "resolver", None):
         overrides["kind"] = args.resolver
     if getattr(args, "solver", None):
         overrides["solver"] = args.solver
@@ -113,7 +113,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 def _cmd_view(args: argparse.Namespace) -> int:
     from .viewer import Viewer
 
-    kinds = [k.strip() for k in args.resolver.split(",") if k.strip()]
+    kinds = [k.strip() for k in args.resolvers.split(",") if k.strip()]
     for k in kinds:
         if k not in RESOLVER_KINDS:
             raise OptionError("--resolver", f"unknown resolver {k!r}; allowed: {', '.join(RESOLVER_KINDS)} "
@@ -180,7 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("view", help="a live browser view of the device (playback or interactive)")
     p.add_argument("scenario", help="scenario name (see 'vishard7-qp scenarios')")
-    p.add_argument("--resolver", default="gp,qp",
+    p.add_argument("--resolver", dest="resolvers", default="gp,qp",
                    help="comma-separated resolver kinds shown side by side (default: gp,qp; "
                         "--interactive drives the first)")
     p.add_argument("--port", type=int, default=8080, help="TCP port (default 8080; 0: a free port)")

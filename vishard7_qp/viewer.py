@@ -23,7 +23,6 @@ singularity margin and the resolver's status (relaxed, fallback).
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 from collections.abc import Sequence
@@ -34,7 +33,7 @@ import pinocchio as pin
 
 from .config import Config
 from .errors import ConfigError
-from .resolvers import make_resolver
+from .resolvers import config_pairs, make_resolver
 from .scenarios import Scenario
 from .simulation import SimulationResult, simulate
 from .vishard7 import Vishard7, urdf_path
@@ -98,6 +97,21 @@ def _mesh(geometry) -> tuple[np.ndarray, np.ndarray] | None:
     return np.asarray(m.vertices, dtype=np.float32), np.asarray(m.faces, dtype=np.uint32)
 
 
+def _status(fallback: bool, relaxed: bool, damped: bool) -> str:
+    if fallback:
+        return "FALLBACK"
+    if relaxed:
+        return "relaxed (task gives)"
+    if damped:
+        return "damped (DLS)"
+    return "ok"
+
+
+def _lift(point: np.ndarray, z: float) -> np.ndarray:
+    """A closest point of the planar distance models at height ``z`` [m] (3-D as is)."""
+    return np.array((*point[:2], z)) if point.shape[0] == 2 else np.asarray(point, dtype=float)
+
+
 @dataclass
 class _Readout:
     c_ca: np.ndarray
@@ -116,10 +130,7 @@ class _Device:
         model = robot.model
         self.visual = pin.buildGeomFromUrdf(model, str(urdf_path()), pin.GeometryType.VISUAL)
         self.vdata = self.visual.createData()
-        self.data = model.createData()
-        g = config.geometry
-        self.pairs = robot.distance_pairs(model=g.model, arm_radius=g.arm_radius, arm_start=g.arm_start,
-                                          arm_end=g.arm_end)
+        self.pairs = config_pairs(robot, config)
         self.handles = {}
         scene = server.scene
         colors = _urdf_colors(urdf_path())
@@ -147,22 +158,19 @@ class _Device:
         """Place every shape at posture ``q`` and refresh the distance lines and the
         read-out; returns the pairs' distances [m]."""
         model, robot = self.robot.model, self.robot
-        pin.framesForwardKinematics(model, self.data, q)
-        pin.updateGeometryPlacements(model, self.data, self.visual, self.vdata)
-        k = 0
-        for i, obj in enumerate(self.visual.geometryObjects):
+        robot.update(q)  # the frames, for the shapes here and for the distance pairs below
+        data = robot.data
+        pin.updateGeometryPlacements(model, data, self.visual, self.vdata)
+        for i in range(len(self.visual.geometryObjects)):
             h = self.handles.get(f"shape{i}")
-            if h is None:
-                continue
-            M = self.vdata.oMg[i]
-            h.position = self._world(M.translation)
-            h.wxyz = _wxyz(M.rotation)
-            k += 1
-        pose = self.data.oMf[robot.frame_id]
+            if h is not None:
+                M = self.vdata.oMg[i]
+                h.position = self._world(M.translation)
+                h.wxyz = _wxyz(M.rotation)
+        pose = data.oMf[robot.frame_id]
         self.handles["handle_frame"].position = self._world(pose.translation)
         self.handles["handle_frame"].wxyz = _wxyz(pose.rotation)
-        robot.update(q)
-        z = float(self.data.oMf[model.getFrameId("link4")].translation[2]) if model.existFrame("link4") \
+        z = float(data.oMf[model.getFrameId("link4")].translation[2]) if model.existFrame("link4") \
             else float(pose.translation[2])
         z += 0.03  # the distance layer: just above link 4's top face
         distances = {}
@@ -171,8 +179,7 @@ class _Device:
         for pair in self.pairs:
             p = pair.compute(robot)
             distances[p.name] = p.distance
-            a = np.array((*p.point[:2], z)) if p.point.shape[0] == 2 else np.asarray(p.point)
-            b = np.array((*p.obstacle_point[:2], z)) if p.obstacle_point.shape[0] == 2 else np.asarray(p.obstacle_point)
+            a, b = _lift(p.point, z), _lift(p.obstacle_point, z)
             color = _distance_color(p.distance, d.safety, d.influence)
             self.handles[f"line_{p.name}"] = scene.add_line_segments(
                 f"/{self.prefix}/distance/{p.name}", np.array([[self._world(a), self._world(b)]]),
@@ -200,16 +207,6 @@ class _Device:
         self.readout.content = (f"**{self.prefix}** — {readout.status}  \n{dist}  \n"
                                 f"C_CA {c_ca}, C_SA {readout.c_sa:.2f}, q6 margin {readout.margin:.3f} rad")
         return distances
-
-
-def _status(log: dict, i: int) -> str:
-    if log["fallback"][i]:
-        return "FALLBACK"
-    if log["relaxed"][i]:
-        return "relaxed (task gives)"
-    if log["damped"][i]:
-        return "damped (DLS)"
-    return "ok"
 
 
 class Viewer:
@@ -252,8 +249,8 @@ class Viewer:
         self.server.initial_camera.position = (1.1, mid - 0.4 - 0.6 * len(self.kinds), 2.1)
         self.server.initial_camera.look_at = (0.25, mid, 0.55)
         self.devices = [
-            _Device(self.server, self.robot.fork() if hasattr(self.robot, "fork") else Vishard7(), self.config,
-                    kind, np.array((0.0, DEVICE_SPACING * i, 0.0)), kind)
+            _Device(self.server, self.robot.fork(), self.config, kind, np.array((0.0, DEVICE_SPACING * i, 0.0)),
+                    kind)
             for i, kind in enumerate(self.kinds)]
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -299,7 +296,8 @@ class Viewer:
                 lg = res.log
                 i = min(int(round(self.time_s / res.dt)), len(lg["t"]) - 1)
                 dev.show(lg["q"][i], _Readout(lg["c_ca"][i], float(lg["c_sa"][i]),
-                                              float(lg["singularity_margin"][i]), _status(lg, i)))
+                                              float(lg["singularity_margin"][i]),
+                                              _status(lg["fallback"][i], lg["relaxed"][i], lg["damped"][i])))
 
     # --------------------------------------------------------------- interactive
     def _setup_interactive(self) -> None:
@@ -361,10 +359,9 @@ class Viewer:
             readout = _Readout(np.zeros(len(self.devices[0].pairs)), 1.0, float(self.robot.singularity_margin(q)),
                                "waiting for the target")
         else:
-            status = "FALLBACK" if out.fallback else "relaxed (task gives)" if out.relaxed else \
-                "damped (DLS)" if out.damped else "ok"
             readout = _Readout(out.preference.c_ca, float(out.preference.c_sa),
-                               float(self.robot.singularity_margin(q)), status)
+                               float(self.robot.singularity_margin(q)),
+                               _status(out.fallback, out.relaxed, out.damped))
         self.devices[0].show(q, readout)
 
     # --------------------------------------------------------------------- run

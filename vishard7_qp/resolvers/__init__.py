@@ -14,7 +14,17 @@ from .gradient_projection import GradientProjectionResolver, TaskProjector
 from .qp import QPResolver
 
 __all__ = ["Resolver", "StepResult", "GradientProjectionResolver", "QPResolver", "TaskProjector",
-           "make_resolver", "make_preference"]
+           "make_resolver", "make_preference", "config_pairs"]
+
+
+def config_pairs(robot: Robot, config: Config) -> list[DistancePair]:
+    """The robot's own distance pairs with the config's ``[geometry]`` (new objects on
+    every call), or none for a robot that has no ``distance_pairs``."""
+    if not hasattr(robot, "distance_pairs"):
+        return []
+    g = config.geometry
+    return robot.distance_pairs(model=g.model, arm_radius=g.arm_radius, arm_start=g.arm_start,
+                                arm_end=g.arm_end)
 
 
 def make_preference(robot: Robot, config: Config, kind: str) -> PreferredVelocity:
@@ -37,8 +47,7 @@ def make_resolver(robot: Robot, config: Config | None = None, *, kind: str | Non
         config: The configuration (default: ``Config()``).
         kind: Override of ``resolver.kind``: "gp-sa", "gp" or "qp".
         solver: Override of ``resolver.solver`` (QP backend).
-        pairs: Distance pairs to watch; default: ``robot.distance_pairs(...)`` with the
-            config's ``[geometry]`` if the robot has it, else none.
+        pairs: Distance pairs to watch; default: :func:`config_pairs`.
 
     Raises:
         ConfigError: an unknown kind or solver, or weights that do not fit the robot.
@@ -53,9 +62,7 @@ def make_resolver(robot: Robot, config: Config | None = None, *, kind: str | Non
         config = config.with_overrides(resolver=overrides)
     kind = config.resolver.kind
     if pairs is None:
-        g = config.geometry
-        pairs = robot.distance_pairs(model=g.model, arm_radius=g.arm_radius, arm_start=g.arm_start,
-                                     arm_end=g.arm_end) if hasattr(robot, "distance_pairs") else ()
+        pairs = config_pairs(robot, config)
     preferred = make_preference(robot, config, kind)
     r = config.resolver
     resolver: Resolver
