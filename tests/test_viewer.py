@@ -64,6 +64,18 @@ def test_distance_colours_run_from_red_at_d_s_to_green_at_d_inf():
     assert 40 < mid[0] < 220 and 40 < mid[1] < 180
 
 
+def test_pause_at_fixes_the_scene():
+    viewer = Viewer(v7.scenarios.get(SCENARIO), ("qp",), port=0, pause_at=1.5)
+    try:
+        assert not viewer.playing and viewer.time_s == pytest.approx(1.5)
+        viewer.run(duration=0.3)
+        assert viewer.time_s == pytest.approx(1.5)  # paused: time does not move
+        with pytest.raises(v7.ConfigError, match="pause-at"):
+            Viewer(v7.scenarios.get(SCENARIO), ("qp",), port=0, pause_at=99.0)
+    finally:
+        viewer.close()
+
+
 def test_interactive_mode_follows_the_target():
     viewer = Viewer(v7.scenarios.get(SCENARIO), ("qp",), port=0, interactive=True)
     try:
@@ -103,11 +115,14 @@ def test_headless_chromium_renders_the_scene(tmp_path):
     assert ((r > 0.75) & (r - b > 0.35) & (g < r - 0.1) & (g > b)).sum() > 50  # orange, lit or not
 
 
-def take_screenshot(path: Path, duration: float = 40.0, port: int = 8097, wait_ms: int = 12000) -> None:
-    """Start ``vishard7-qp view`` and let headless Chromium save a screenshot of it."""
+def take_screenshot(path: Path, duration: float = 40.0, port: int = 8097, wait_ms: int = 12000,
+                    pause_at: float = 2.5) -> None:
+    """Start ``vishard7-qp view`` paused at ``pause_at`` [s] (a fixed scene: while it
+    plays, link 4 can pass under link 3 in the camera's view) and let headless Chromium
+    save a screenshot of it."""
     proc = subprocess.Popen([sys.executable, "-m", "vishard7_qp", "view", SCENARIO, "--port", str(port),
-                             "--duration", str(duration)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
+                             "--duration", str(duration), "--pause-at", str(pause_at)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         url = None
         t_end = time.time() + 120

@@ -124,7 +124,8 @@ def _cmd_view(args: argparse.Namespace) -> int:
         raise OptionError("--port", f"got {args.port!r}; allowed: 0..65535 (0: a free port)")
     config = _config(args)
     scenario = scenario_registry.get(args.scenario)
-    viewer = Viewer(scenario, kinds, config, host=args.host, port=args.port, interactive=args.interactive)
+    viewer = Viewer(scenario, kinds, config, host=args.host, port=args.port, interactive=args.interactive,
+                    pause_at=args.pause_at)
     mode = "interactive: drag the handle's gizmo" if args.interactive else "playback"
     print(f"vishard7-qp view: {viewer.url} ({scenario.name}, {', '.join(viewer.kinds)}, {mode})", flush=True)
     try:
@@ -186,6 +187,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--port", type=int, default=8080, help="TCP port (default 8080; 0: a free port)")
     p.add_argument("--host", default="127.0.0.1", help="address to serve on (default 127.0.0.1)")
     p.add_argument("--duration", type=float, help="exit after this many seconds (default: run until Ctrl-C)")
+    p.add_argument("--pause-at", type=float, metavar="S",
+                   help="playback: start paused at S seconds of the runs (a fixed scene, e.g. for screenshots)")
     p.add_argument("--interactive", action="store_true",
                    help="drag the handle with a gizmo; the resolver follows at the control rate")
     p.add_argument("--config", help="TOML configuration file")

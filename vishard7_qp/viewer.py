@@ -219,16 +219,22 @@ class Viewer:
         config: Library configuration (default: the library's).
         host, port: Where the page is served (default 127.0.0.1:8080; 0 picks a free port).
         interactive: Drag the handle instead of playing back the scenario.
+        pause_at: Playback only: start paused at this time of the runs [s] (default: play
+            from 0); a fixed scene, e.g. for a screenshot.
     """
 
     def __init__(self, scenario: Scenario, kinds: Sequence[str] = ("gp", "qp"), config: Config | None = None,
-                 *, host: str = "127.0.0.1", port: int = 8080, interactive: bool = False) -> None:
+                 *, host: str = "127.0.0.1", port: int = 8080, interactive: bool = False,
+                 pause_at: float | None = None) -> None:
         import viser
 
         if not kinds:
             raise ConfigError("--resolver", "no resolver given", "one or more of gp-sa, gp, qp")
         if not 0 <= port <= 65535:
             raise ConfigError("--port", f"got {port!r}", "a TCP port 0..65535")
+        if pause_at is not None and not 0.0 <= pause_at <= scenario.duration:
+            raise ConfigError("--pause-at", f"got {pause_at!r}",
+                              f"a time within the scenario, 0..{scenario.duration} s")
         self.config = config or Config()
         self.scenario = scenario
         self.kinds = tuple(kinds) if not interactive else tuple(kinds[:1])
@@ -258,10 +264,10 @@ class Viewer:
         if interactive:
             self._setup_interactive()
         else:
-            self._setup_playback()
+            self._setup_playback(pause_at)
 
     # ------------------------------------------------------------------ playback
-    def _setup_playback(self) -> None:
+    def _setup_playback(self, pause_at: float | None) -> None:
         self.results: list[SimulationResult] = []
         for kind in self.kinds:
             resolver = make_resolver(self.robot, self.config, kind=kind)
@@ -277,7 +283,10 @@ class Viewer:
         self.speed_slider = gui.add_slider("speed", 0.1, 4.0, 0.1, 1.0)
         self.speed_slider.on_update(lambda _: setattr(self, "speed", float(self.speed_slider.value)))
         self._setting_slider = False
-        self.show_time(0.0)
+        if pause_at is not None:
+            self.set_playing(False)
+        self.show_time(pause_at or 0.0)
+        self.time_slider.value = round(self.time_s, 3)
 
     def set_playing(self, playing: bool) -> None:
         """Play or pause the playback."""
