@@ -121,6 +121,22 @@ def test_every_backend_finds_the_same_optimum_with_active_rows(robot, translatio
 AGREE = 1e-8
 
 
+def assert_no_clearance_worse(problem, qdot):
+    """Each pair's clearance (its closest feature: the smallest bound h of its rows, the
+    obstacles being still) does not approach: G q̇ ≤ max(h, 0) on that row."""
+    groups: dict[str, list[int]] = {}
+    for i, name in enumerate(problem.names):
+        if np.isfinite(problem.h[i]):
+            groups.setdefault(name.split("[")[0], []).append(i)
+    for rows in groups.values():
+        # the closest feature has the smallest h; inside d_s - recovery/gain several share
+        # the capped h = -recovery_speed: one of them is the closest
+        low = min(problem.h[rows])
+        tied = [i for i in rows if problem.h[i] <= low + 1e-9]
+        worst = min(problem.G[i] @ qdot - max(problem.h[i], 0.0) for i in tied)
+        assert worst <= ACCEPT_TOL, [problem.names[i] for i in tied]
+
+
 def _near_limit_states(robot, translation_states, rng):
     """The translation's states with q pushed to within 0.05 of a random joint's
     limit and a perturbed twist: bounds and damper rows active together."""
@@ -147,12 +163,18 @@ def test_every_backend_gives_the_structural_solution(robot, qp_runs, translation
     for weights in ([], [1.0, 2.0, 1.0, 0.5, 1.0, 3.0, 1.0]):
         config = v7.Config().with_overrides(resolver={"joint_weights": weights})
         structural = qp_resolver(robot, config=config)
+        # the same ticks without the exact task first: which ones the damping rule marks
+        marker = qp_resolver(robot, config=config.with_overrides(qp={"exact_when_feasible": False}))
         states = [(lg["q"][k], lg["twist"][k]) for lg in (r.log for r in qp_runs.values())
                   for k in range(0, len(lg["t"]), 25)]
         for q, twist in states + _near_limit_states(robot, translation_states, rng):
             structural.reset()
+            marker.reset()
             out = structural.step(q, twist)
-            if not out.status.startswith("solved (nullspace"):
+            # compared where the task is well conditioned: near a rank loss (λ > 0) the
+            # exact solve is the kernel's own choice, which iterative backends' feasibility
+            # tolerances (qpsolvers' proxqp: 1e-4) are not made for
+            if not out.status.startswith("solved (nullspace") or marker.step(q, twist).damped:
                 continue
             res = backend.solve(structural.last_problem)
             if not res.found:
@@ -211,12 +233,15 @@ def test_property_constraints_or_relaxed(robot, data):
     if not out.relaxed and not out.damped:
         assert r.ok(ACCEPT_TOL)
         assert out.task_residual <= ACCEPT_TOL
-    elif not out.relaxed:  # DLS near a singularity: the task gives a little, no row or bound does
-        assert out.status.startswith("damped")
-        assert max(r.inequality, r.bounds) <= ACCEPT_TOL
-    else:
-        assert out.status.startswith(("relaxed", "fallback"))
-        if not out.fallback:
+    else:  # the task gives way (scaled); no bound does, and no row but where standing still breaks it
+        assert out.status.startswith(("damped", "relaxed", "fallback"))
+        assert out.relaxed or out.status.startswith("damped")
+        if out.fallback:
+            return
+        if "held" in out.status or "following" in out.status:  # inside d_s: no clearance worse
+            assert r.bounds <= ACCEPT_TOL
+            assert_no_clearance_worse(problem, out.qdot)
+        else:
             assert max(r.inequality, r.bounds) <= ACCEPT_TOL
 
 
@@ -233,7 +258,12 @@ def test_infeasible_twist_into_the_column_is_relaxed(robot, model, x, heading):
     assert out.status.startswith("relaxed")
     assert np.all(np.isfinite(out.qdot))
     assert out.task_residual > 1e-3  # the task had to give
-    assert max(resolver.last_problem.residuals(out.qdot)[1:]) <= ACCEPT_TOL  # dampers, bounds held
+    p = resolver.last_problem
+    if "recovering" in out.status:  # the soft task met every damper and bound as built
+        assert max(p.residuals(out.qdot)[1:]) <= ACCEPT_TOL
+    else:  # a command that clears, followed: no pair's clearance gets worse
+        assert out.status.startswith("relaxed (scaled task), following"), out.status
+        assert_no_clearance_worse(p, out.qdot)
 
 
 @pytest.mark.parametrize("solver", BACKENDS)

@@ -225,13 +225,20 @@ def test_safe_velocity_keeps_what_standing_still_keeps():
 def test_failed_solves_fall_back_to_a_velocity_that_keeps_the_dampers(robot, monkeypatch):
     from vishard7_qp.backends import BackendResult
 
-    resolver = v7.make_resolver(robot, kind="qp")
+    # the relaxed problem on a backend (the in-kernel scaled task is then not used)
+    config = v7.Config().with_overrides(qp={"relaxed_solver": "daqp"})
+    # handle's cylinder 0.065 m from the column, link 4 along +y: clear of the arm too
+    q = robot.posture_from_handle((0.12, 0.0), math.pi / 2)
+    twist = np.array([-0.3, 0.0, 0.0, 0.0, 0.0, 0.0])  # pushed at it
+    assert min(v7.make_resolver(robot, config, kind="qp").step(q, twist).distances) > SAFETY  # a clear start
+    assert not v7.make_resolver(robot, config, kind="qp").step(q, twist).fallback  # solvable unpatched
+    resolver = v7.make_resolver(robot, config, kind="qp")
     failed = BackendResult(None, False, "forced failure", 0.0)
     monkeypatch.setattr(resolver.backend, "solve", lambda problem: failed)
     monkeypatch.setattr(resolver.relaxed_backend, "solve", lambda problem: failed)
-    q = robot.posture_from_handle((0.12, 0.0), math.pi)  # handle's cylinder 0.065 m from the column
-    out = resolver.step(q, np.array([-0.3, 0.0, 0.0, 0.0, 0.0, 0.0]))  # pushed at it
+    out = resolver.step(q, twist)
     assert out.fallback
+    assert np.abs(out.qdot).max() > 1e-3  # a scaled velocity, not standing still
     p = resolver.last_problem
     assert np.all(p.G @ out.qdot <= np.maximum(p.h, 0.0) + 1e-12)
     assert np.all(out.qdot >= p.lb - 1e-12) and np.all(out.qdot <= p.ub + 1e-12)

@@ -17,6 +17,7 @@ from . import constraints, scenarios
 from .config import Config, available_solvers, load_config
 from .criteria import EscapeVelocity, Preference, PreferredVelocity, SingularityCriterion, collision_weight
 from .errors import (
+    ConcurrentUseError,
     ConfigError,
     ConfigFileError,
     InputError,
@@ -34,6 +35,7 @@ from .vishard7 import Vishard7
 __version__ = "0.1.0"
 
 __all__ = [
+    "ConcurrentUseError",
     "Config",
     "ConfigError",
     "ConfigFileError",

@@ -113,9 +113,13 @@ def arm_axis(hand_x: float, hand_y: float, shoulder: tuple[float, float],
              shapes: ClearanceShapes) -> tuple[float, float, float, float, float]:
     """(e_x, e_y, r, a, b): the unit vector from the hand to the shoulder, their
     distance r, and where the forearm capsule's axis starts and ends, a and b metres
-    from the hand along e (clipped at the shoulder)."""
+    from the hand along e: min(arm_start, r) and min(arm_end, r), rounded where r
+    crosses them (:func:`vishard7_qp.kernels.arm_ends`, the kernel's own ends)."""
+    from .kernels import arm_ends
+
     ex, ey, r = arm_direction(hand_x, hand_y, *shoulder)
-    return ex, ey, r, min(shapes.arm_start, r), min(shapes.arm_end, r)
+    a, _, b, _ = arm_ends(r, shapes.arm_start, shapes.arm_end)
+    return ex, ey, r, a, b
 
 
 class _Link4Pair(DistancePair):
@@ -223,8 +227,9 @@ class CoalClearance:
         coal = self._coal
         return float(coal.distance(shape_a, pose_a, shape_b, pose_b, coal.DistanceRequest(), coal.DistanceResult()))
 
-    def distances(self, q: np.ndarray) -> tuple[float, float]:
-        """(machine, human): coal's signed distances [m] at posture q."""
+    def distances(self, q: np.ndarray, shoulder: tuple[float, float] | None = None) -> tuple[float, float]:
+        """(machine, human): coal's signed distances [m] at posture q (``shoulder``: the
+        operator's shoulder P_op [m], default the robot's)."""
         self._pin.updateGeometryPlacements(self.model, self.data, self.geometry, self.geometry_data, q)
         self._pin.updateFramePlacements(self.model, self.data)
         objs, poses = self.geometry.geometryObjects, self.geometry_data.oMg
@@ -233,7 +238,8 @@ class CoalClearance:
                       for i in self._link4)
         box = poses[self._link4[0]]
         hand = self.data.oMf[self.model.getFrameId("handle")].translation[:2]
-        ex, ey, r, a, b = arm_axis(float(hand[0]), float(hand[1]), self._shoulder, self.shapes)
+        where = self._shoulder if shoulder is None else (float(shoulder[0]), float(shoulder[1]))
+        ex, ey, r, a, b = arm_axis(float(hand[0]), float(hand[1]), where, self.shapes)
         centre = hand + 0.5 * (a + b) * np.array((ex, ey))
         # coal's capsule lies along its local z: map z to (e, 0)
         # columns: ẑ, e × ẑ = (e_y, −e_x, 0), e (np.cross cost 40 µs a call here)

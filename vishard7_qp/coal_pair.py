@@ -66,6 +66,10 @@ class CoalDistancePair(DistancePair):
             raise ModelError(f"obstacle {obstacle_geometry!r} must be attached to the world (joint 0)")
         gm.addCollisionPair(pin.CollisionPair(i1, i2))
         self.pair_index = gm.findCollisionPair(pin.CollisionPair(i1, i2))
+        #: The obstacle geometry's name and index: ``Resolver.step(obstacles={name: ...})``
+        #: moves it for that resolver.
+        self.obstacle_geometry = obstacle_geometry
+        self.obstacle_id = int(i2)
         self.joint = gm.geometryObjects[i1].parentJoint
         robot.geometry_data = gm.createData()
 

@@ -28,6 +28,7 @@ damper.singularity            true           also damp min(q6, pi - q6)
 damper.singularity_influence  0.6            [rad]
 damper.singularity_safety     0.1            [rad]
 damper.singularity_xi         2.0            [rad/s]
+damper.recovery_speed         0.1            largest separation speed asked for inside d_s [m/s]
 limits.gain                   10.0           joint-limit damper: q̇ ≥ −gain (q − q_min − margin) [1/s]
 limits.margin                 0.0            distance kept from each limit [rad or m]
 limits.return_rate            0.5            speed back into range of a joint outside it [rad/s or m/s]
@@ -40,6 +41,7 @@ qp.eps_abs                    1e-9           absolute solver tolerance
 qp.max_iter                   200            iteration cap of iterative backends
 qp.relaxed_solver             "builtin"      solver of the relaxed (soft-task) problem ("builtin": compiled dual active set)
 qp.max_qdot_change            0.25           bound on the per-tick change of q̇ [rad/s per tick]
+qp.exact_when_feasible        true           damped ticks: the exact task first when the hard QP is feasible
 simulation.dt                 0.001          control period [s]
 simulation.pose_gain          20.0           pose-error feedback [1/s]
 compare.solvers               [] (= all)     QP backends that ``compare`` runs
@@ -187,6 +189,9 @@ class DamperConfig:
     singularity_influence: float = 0.6
     singularity_safety: float = 0.1
     singularity_xi: float = 2.0
+    #: Inside d_s a damper asks for separation at ξ (d_s − d)/(d_inf − d_s), never
+    #: faster than this [m/s]: the speed at which a clearance recovers.
+    recovery_speed: float = 0.1
 
     def __post_init__(self) -> None:
         if self.safety < 0.0:
@@ -205,6 +210,7 @@ class DamperConfig:
             raise ConfigError("damper.singularity_influence", f"got {self.singularity_influence!r}",
                               "a margin <= pi/2 [rad]")
         _positive("damper.singularity_xi", self.singularity_xi, " [rad/s]")
+        _positive("damper.recovery_speed", self.recovery_speed, " [m/s]")
 
 
 @dataclass(frozen=True)
@@ -231,6 +237,9 @@ class QPConfig:
     #: [rad/s or m/s per tick] (250 rad/s² at 1 kHz), a bound of the QP dropped only when
     #: it conflicts with a damper or a limit; 0 turns it off.
     max_qdot_change: float = 0.25
+    #: On a tick that the damping rule marks (λ > 0), solve the exact task first and keep
+    #: it when the hard QP is feasible; false: damp every such tick (the scaled task).
+    exact_when_feasible: bool = True
 
     def __post_init__(self) -> None:
         _positive("qp.slack_weight", self.slack_weight)

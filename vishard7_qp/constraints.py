@@ -69,11 +69,15 @@ class VelocityDamper:
     infeasible within one tick and q̇ jump by 2.3 rad/s in the random sweep). Only a
     feature that is unused this tick (d = +inf) gives an inactive row.
 
+    Inside d_s the row asks for separation at gain (d_s − d), but never faster than
+    ``recovery``: the resolver comes back at a bounded speed.
+
     Args:
         influence: d_inf [m]. safety: d_s [m], 0 ≤ d_s < d_inf. xi: ξ [m/s] > 0.
+        recovery: Largest speed of separation asked for inside d_s [m/s] > 0.
     """
 
-    def __init__(self, influence: float, safety: float, xi: float) -> None:
+    def __init__(self, influence: float, safety: float, xi: float, recovery: float = math.inf) -> None:
         if not 0.0 <= safety < influence:
             raise ConfigError("damper.safety", f"d_s={safety!r}, d_inf={influence!r}", "0 <= d_s < d_inf [m]")
         if not xi > 0.0:
@@ -81,6 +85,9 @@ class VelocityDamper:
         self.influence = float(influence)
         self.safety = float(safety)
         self.xi = float(xi)
+        if not recovery > 0.0:
+            raise ConfigError("damper.recovery_speed", f"got {recovery!r}", "a positive speed [m/s]")
+        self.recovery = float(recovery)
         self._gain = self.xi / (self.influence - self.safety)
         self._names: dict[tuple, tuple[str, ...]] = {}
 
@@ -100,7 +107,8 @@ class VelocityDamper:
         blocks = [as_witnesses(w) for w in witnesses]
         FE, _ = feature_array(blocks, nv)
         GH = np.empty((FE.shape[0], nv + 1))
-        kernels.damper_rows(FE, self._gain, self.safety, GH, 0)
+        drift = np.zeros((FE.shape[0], kernels.FEAT_COLS))  # static obstacles: no ḋ of their own
+        kernels.damper_rows(FE, drift, self._gain, self.safety, self.recovery, GH, 0)
         G, h = GH[:, :nv].copy(), GH[:, nv].copy()
         if names is None:
             names = [getattr(w, "name", f"pair{j}") for j, w in enumerate(witnesses)]

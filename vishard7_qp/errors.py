@@ -18,6 +18,7 @@ __all__ = [
     "UnknownNameError",
     "ModelError",
     "OptionError",
+    "ConcurrentUseError",
 ]
 
 
@@ -120,3 +121,12 @@ class OptionError(Vishard7QPError, ValueError):
     def __init__(self, option: str, problem: str) -> None:
         self.option = option
         super().__init__(f"option {option}: {problem}")
+
+
+class ConcurrentUseError(Vishard7QPError, RuntimeError):
+    """A resolver called from a second thread while a step of it is still running.
+
+    A resolver keeps per-tick state (the last q̇ for the per-tick bound, the obstacle
+    states, its kinematic data): one resolver serves one control loop. Make one resolver
+    per thread (they may share the robot).
+    """

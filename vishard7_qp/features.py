@@ -31,9 +31,11 @@ def link4_body_jacobian(L: np.ndarray, px: float, py: float, nv: int = 7) -> np.
     return jac
 
 
-def _moving_point_jacobian(L: np.ndarray, k: float, ex: float, ey: float, nv: int) -> np.ndarray:
-    """Jacobian of the obstacle point X = P_EE + u e: (I − k (I − e eᵀ)) J_P5, k = u/r."""
-    dxdh = np.array(((1.0 - k + k * ex * ex, k * ex * ey), (k * ex * ey, 1.0 - k + k * ey * ey)))
+def _moving_point_jacobian(L: np.ndarray, k: float, du: float, ex: float, ey: float, nv: int) -> np.ndarray:
+    """Jacobian of the obstacle point X = P_EE + u(r) e with respect to q (the shoulder
+    held still): (I − u' e eᵀ − k (I − e eᵀ)) J_P5, k = u/r, u' = du/dr."""
+    c = k - du
+    dxdh = np.array(((1.0 - k + c * ex * ex, c * ex * ey), (c * ex * ey, 1.0 - k + c * ey * ey)))
     return dxdh @ link4_body_jacobian(L, float(L[2]), float(L[3]), nv)
 
 
@@ -96,20 +98,22 @@ class FeatureSet:
             self.kinds = np.zeros(0, dtype=np.int64)
             self.params = np.zeros((0, 12))
         self._last: tuple[Proximity, ...] | None = None
+        #: Per pair: the velocity [m/s] of its moving obstacle (generic pairs), or None.
+        self.obstacle_velocity: list[np.ndarray | None] = [None] * len(self.pairs)
 
     @staticmethod
     def buffer_size(pairs: Sequence[DistancePair], nv: int) -> int:
         """Floats that the arrays of ``pairs`` take (FE, feat, aux, link 4)."""
         k = sum(int(p.witness_count) for p in pairs)
-        return k * (1 + 2 * nv) + k * 8 + len(pairs) * 4 + 10
+        return k * (1 + 2 * nv) + k * K.FEAT_COLS + len(pairs) * 4 + 10
 
     def views(self, buffer: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(FE, feat, aux, link4) as views of a buffer laid out like this set's."""
         k, nv, npairs = int(self.offsets[-1]), self.nv, len(self.pairs)
         a = k * (1 + 2 * nv)
-        b = a + 8 * k
+        b = a + K.FEAT_COLS * k
         c = b + 4 * npairs
-        return (buffer[:a].reshape(k, 1 + 2 * nv), buffer[a:b].reshape(k, 8), buffer[b:c].reshape(npairs, 4),
+        return (buffer[:a].reshape(k, 1 + 2 * nv), buffer[a:b].reshape(k, K.FEAT_COLS), buffer[b:c].reshape(npairs, 4),
                 buffer[c:c + 10])
 
     def evaluate(self, q: np.ndarray, robot: object) -> None:
@@ -126,6 +130,9 @@ class FeatureSet:
             self.FE[o:e, 0] = w.distance
             self.FE[o:e, 1:1 + nv] = w.link_row
             self.FE[o:e, 1 + nv:] = w.rate_row
+            v = self.obstacle_velocity[j]
+            # the obstacle's own rate ḋ_o = −nᵀ v_o (see kernels.damper_rows)
+            self.feat[o:e, K.F_DRIFT] = 0.0 if v is None else -float(prox.normal @ v[:prox.normal.shape[0]])
             proxs.append(prox)
         self._last = tuple(proxs)
 
@@ -146,13 +153,14 @@ class FeatureSet:
         else:
             dist, feat, aux, L = snap.dist, snap.feat, snap.aux, snap.link4
         i = int(aux[j, 3])
-        px, py, ox, oy, nx, ny, s, k = feat[i].tolist()
+        px, py, ox, oy, nx, ny, s, k, du, _ = feat[i].tolist()
         kind = int(self.kinds[j])
         jac_o = None
         if kind == K.PAIR_ARM:
-            jac_o = np.zeros((2, self.nv)) if k < 0.0 else _moving_point_jacobian(L, k, aux[j, 0], aux[j, 1], self.nv)
+            jac_o = np.zeros((2, self.nv)) if k < 0.0 else _moving_point_jacobian(L, k, du, aux[j, 0], aux[j, 1],
+                                                                                   self.nv)
         elif kind == K.PAIR_ARM_POINT:
-            jac_o = _moving_point_jacobian(L, k, aux[j, 0], aux[j, 1], self.nv)
+            jac_o = _moving_point_jacobian(L, k, du, aux[j, 0], aux[j, 1], self.nv)
         return Proximity(self.pairs[j].name, float(dist[i]), np.array((px, py)), np.array((ox, oy)),
                          np.array((nx, ny)), s, link4_body_jacobian(L, px, py, self.nv), jac_o)
 

@@ -18,8 +18,11 @@ Array layouts (float64, C order) shared with the Python side:
 
 * ``FE`` (K, 1 + 2 nv), one row per feature: distance [m], link row nᵀJ_p (nv), rate
   row nᵀ(J_p − J_o) (nv).
-* ``feat`` (K, 8): witness point on link 4 (x, y), on the obstacle (x, y), unit normal
-  (x, y), parameter s along link 4, obstacle-Jacobian factor k (−1: static).
+* ``feat`` (K, FEAT_COLS = 10): witness point on link 4 (x, y), on the obstacle (x, y),
+  unit normal (x, y), parameter s along link 4, obstacle-Jacobian factor k = u/r (−1:
+  static), du/dr of the arm point's distance u from the hand (``F_DU``), and the
+  obstacle's own rate ḋ_o = −nᵀ v_o [m/s] (``F_DRIFT``: the part of ḋ that q̇ does not
+  make, from the obstacle's velocity).
 * ``link4`` (10,): P4 (x, y), P5 (x, y), u = (cos θ, sin θ), ∂P4/∂(q2, q3) as
   (x2, x3, y2, y3).
 * ``V`` (NV_ROWS, nv): per-joint vectors, rows named by the ``V_*`` indices.
@@ -49,6 +52,13 @@ FEATURES = {PAIR_COLUMN: 10, PAIR_ARM: 8, PAIR_POINT: 1, PAIR_ARM_POINT: 1}
 _TINY = 1e-12
 _ARM_MIN = 1e-9
 
+#: Columns of ``feat``; F_K: obstacle factor k, F_DU: du/dr, F_DRIFT: ḋ_o [m/s].
+FEAT_COLS, F_K, F_DU, F_DRIFT = 10, 7, 8, 9
+#: Half width [m] over which the forearm capsule's ends, min(arm_start, r) and
+#: min(arm_end, r), are rounded (C¹) where the hand comes within arm_start of the
+#: shoulder: the hard clip gave the damper row a jump of its gradient (a seam).
+ARM_BLEND = 0.02
+
 # rows of V
 V_W, V_WINV, V_LOW, V_HIGH, V_VMAX, V_LASTQ, V_LASTQD = 0, 1, 2, 3, 4, 5, 6
 V_QDOT, V_QDOT0, V_QP0, V_SING, V_COLL, V_LB, V_UB, V_GP, V_N, V_WORK, V_AVAIL = 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17
@@ -57,17 +67,23 @@ NV_ROWS = 18
 # prm (constant parameters of a resolver)
 (P_SING_JOINT, P_K_SA, P_ESCAPE, P_RADIUS, P_K_CA, P_DMIN, P_DMAX, P_THRESH, P_LAMMAX, P_DGAIN, P_DSAFE,
  P_SDAMP, P_SINF, P_SSAFE, P_SXI, P_LGAIN, P_RETURN, P_MAXCHANGE, P_REACH, P_NULLSPACE, P_SOFT,
- P_SLACK, P_RATE_LIN, P_RATE_ANG) = range(24)
-N_PRM = 24
+ P_SLACK, P_RATE_LIN, P_RATE_ANG, P_RECOVER, P_EXACT, P_DT) = range(27)
+N_PRM = 27
 
 # info (outputs of a tick)
 (I_CSA, I_LAM, I_MANIP, I_CODE, I_EQ, I_INEQ, I_BND, I_T, I_TLO, I_THI, I_RATEBOX, I_ACTIVE,
- I_HAS_LAST, I_CHANGE, I_PULL, I_DROPPED) = range(16)
-N_INFO = 16
+ I_HAS_LAST, I_CHANGE, I_PULL, I_DROPPED, I_ALPHA_LIN, I_ALPHA_ANG, I_STILL) = range(19)
+N_INFO = 19
+
+# I_DROPPED values: which relaxation of the scaled task was needed (see :func:`_scaled`)
+LEVEL_AS_BUILT, LEVEL_NO_RATEBOX, LEVEL_FOLLOW, LEVEL_RECOVER, LEVEL_HOLD = 0, 1, 2, 3, 4
 
 # I_CODE values
 (CODE_GP, CODE_SOLVED, CODE_DAMPED, CODE_NEED_SOFT, CODE_NEED_GENERAL, CODE_SINGULAR, CODE_RELAXED,
  CODE_DAMPED_SOFT, CODE_BAD_INPUT) = range(9)
+
+#: A solution is accepted when the equality, damper and bound residuals are within this.
+ACCEPT_TOL = 1e-6
 
 #: Smallest DLS factor λ that is applied (see :func:`damping`).
 LAMBDA_MIN = 1e-4
@@ -208,6 +224,8 @@ def _put(feat, FE, i, d, px, py, ox, oy, nx, ny):
     feat[i, 4] = nx
     feat[i, 5] = ny
     feat[i, 7] = -1.0
+    feat[i, 8] = 0.0
+    feat[i, 9] = 0.0
 
 
 @_kernel
@@ -287,7 +305,34 @@ def _arm_direction(hx, hy, sx, sy):
 
 
 @_kernel
-def _arm_feature(feat, FE, i, px, py, xx, xy, u, extra, ra, fx, fy):
+def smooth_clip(limit, r, width):
+    """(c, dc/dr): c = min(limit, r) [m] rounded (C¹) over r ∈ [limit − width,
+    limit + width] by c = r − x²/(4 width), x = r − limit + width; c ≤ min(limit, r)."""
+    if width <= 0.0:
+        return (r, 1.0) if r < limit else (limit, 0.0)
+    x = r - (limit - width)
+    if x <= 0.0:
+        return r, 1.0
+    if x >= 2.0 * width:
+        return limit, 0.0
+    return r - x * x / (4.0 * width), 1.0 - x / (2.0 * width)
+
+
+@_kernel
+def arm_ends(r, start, end):
+    """(a, da/dr, b, db/dr): where the forearm capsule's axis starts and ends [m from
+    the hand] for a hand-shoulder distance r: min(start, r) and min(end, r), rounded
+    over ±min(ARM_BLEND, half the end's distance) so that the damper rows stay
+    continuous in q where r crosses them."""
+    a, da = smooth_clip(start, r, min(ARM_BLEND, 0.5 * start))
+    b, db = smooth_clip(end, r, min(ARM_BLEND, 0.5 * end))
+    if b < a:
+        b, db = a, da
+    return a, da, b, db
+
+
+@_kernel
+def _arm_feature(feat, FE, i, px, py, xx, xy, u, du, extra, ra, fx, fy):
     dx, dy = px - xx, py - xy
     dist = math.sqrt(dx * dx + dy * dy)
     if dist > _TINY:
@@ -295,20 +340,48 @@ def _arm_feature(feat, FE, i, px, py, xx, xy, u, extra, ra, fx, fy):
     else:
         nx, ny = fx, fy
     _put(feat, FE, i, dist - ra - extra, px - extra * nx, py - extra * ny, xx + ra * nx, xy + ra * ny, nx, ny)
-    feat[i, 7] = u
+    feat[i, F_K] = u
+    feat[i, F_DU] = du
+
+
+@_kernel
+def _arm_rates(L, FE, feat, i, ex, ey, r, vx, vy):
+    """The rate row and the obstacle's own rate of feature i on the arm: the obstacle
+    point X = P_EE + u(r) e (e the unit vector to the shoulder P_op, r = |P_op − P_EE|)
+    moves as dX = (I − u' eeᵀ − k (I − eeᵀ)) dP_EE + (u' eeᵀ + k (I − eeᵀ)) dP_op,
+    k = u/r, u' = du/dr: ḋ = nᵀ(J_p − dX/dP_EE J_EE) q̇ − nᵀ dX/dP_op v_op. feat[i, F_K]
+    holds u on entry, k on exit (−1 where X is the shoulder itself, r ≈ 0)."""
+    nv = (FE.shape[1] - 1) // 2
+    nx, ny = feat[i, 4], feat[i, 5]
+    u, du = feat[i, F_K], feat[i, F_DU]
+    if r < _ARM_MIN:  # hand on the shoulder: X is P_op
+        FE[i, 1 + nv:] = FE[i, 1:1 + nv]
+        feat[i, F_K] = -1.0
+        feat[i, F_DRIFT] = -(nx * vx + ny * vy)
+        return
+    kk = u / r
+    en = ex * nx + ey * ny
+    mx = (1.0 - kk) * nx + (kk - du) * en * ex
+    my = (1.0 - kk) * ny + (kk - du) * en * ey
+    _obstacle_rate(L, mx, my, nv, FE, i)
+    # nᵀ dX/dP_op = n − m (dX/dP_EE + dX/dP_op = I)
+    feat[i, F_K] = kk
+    feat[i, F_DRIFT] = -((nx - mx) * vx + (ny - my) * vy)
 
 
 @_kernel
 def _arm_pair(L, p, FE, feat, aux, o):
     """Link 4's box and cylinder against the forearm capsule: 8 features from row ``o``
-    (4 link corners, the capsule's 2 axis ends, the handle's cylinder, penetration)."""
+    (4 link corners, the capsule's 2 axis ends, the handle's cylinder, penetration).
+    p[5:7] the shoulder P_op, p[7] the radius, p[8:10] arm_start and arm_end, p[10:12]
+    the shoulder's velocity [m/s]."""
     length, w, rc = p[2], p[3], p[4]
-    shx, shy, ra, a0, b0 = p[5], p[6], p[7], p[8], p[9]
+    shx, shy, ra, a0, b0, vx, vy = p[5], p[6], p[7], p[8], p[9], p[10], p[11]
     verts = _corners(L, length, w)
     x4, y4 = L[0], L[1]
     x5, y5 = x4 + length * L[4], y4 + length * L[5]
     ex, ey, r = _arm_direction(x5, y5, shx, shy)
-    a, b = min(a0, r), min(b0, r)
+    a, da, b, db = arm_ends(r, a0, b0)
     sx, sy, tx, ty = x5 + a * ex, y5 + a * ey, x5 + b * ex, y5 + b * ey
     fx = 0.5 * (verts[0][0] + verts[2][0] - sx - tx)
     fy = 0.5 * (verts[0][1] + verts[2][1] - sy - ty)
@@ -317,49 +390,41 @@ def _arm_pair(L, p, FE, feat, aux, o):
         fx, fy = fx / f, fy / f
     else:
         fx, fy = -ey, ex
-    # feat[i, 7] holds the witness's distance u from the hand along the arm until the
-    # obstacle factor k = u / r replaces it below
+    # feat[i, F_K] holds the witness's distance u from the hand along the arm until
+    # _arm_rates replaces it by the obstacle factor k = u / r
     k = 0
     for x, y in verts:
         t, xx, xy = _segment_point(sx, sy, tx, ty, x, y)
-        _arm_feature(feat, FE, o + k, x, y, xx, xy, a + t * (b - a), 0.0, ra, fx, fy)
+        _arm_feature(feat, FE, o + k, x, y, xx, xy, a + t * (b - a), da + t * (db - da), 0.0, ra, fx, fy)
         k += 1
     x, y = _link_closest(L, length, w, sx, sy)
-    _arm_feature(feat, FE, o + 4, x, y, sx, sy, a, 0.0, ra, fx, fy)
+    _arm_feature(feat, FE, o + 4, x, y, sx, sy, a, da, 0.0, ra, fx, fy)
     x, y = _link_closest(L, length, w, tx, ty)
-    _arm_feature(feat, FE, o + 5, x, y, tx, ty, b, 0.0, ra, fx, fy)
+    _arm_feature(feat, FE, o + 5, x, y, tx, ty, b, db, 0.0, ra, fx, fy)
     t, xx, xy = _segment_point(sx, sy, tx, ty, x5, y5)
-    _arm_feature(feat, FE, o + 6, x5, y5, xx, xy, a + t * (b - a), rc, ra, fx, fy)
+    _arm_feature(feat, FE, o + 6, x5, y5, xx, xy, a + t * (b - a), da + t * (db - da), rc, ra, fx, fy)
     hit, depth, nx, ny = False, 0.0, 0.0, 0.0
     if not _segments_apart(x4, y4, x5, y5, sx, sy, tx, ty, w):
         axes = ((L[4], L[5]), (-L[5], L[4]), (-ey, ex))
         hit, depth, nx, ny = _penetration(verts, ((sx, sy), (tx, ty)), axes)
     if not hit:
         _put(feat, FE, o + 7, math.inf, x5, y5, x5, y5, 0.0, 0.0)
-        feat[o + 7, 7] = b
+        feat[o + 7, F_K] = b
+        feat[o + 7, F_DU] = db
     else:
         x, y = _deepest(verts, nx, ny)
         t, xx, xy = _segment_point(sx, sy, tx, ty, x, y)
         for k in range(7):
             FE[o + k, 0] = math.inf
         _put(feat, FE, o + 7, -depth - ra, x, y, x + depth * nx, y + depth * ny, nx, ny)
-        feat[o + 7, 7] = a + t * (b - a)
+        feat[o + 7, F_K] = a + t * (b - a)
+        feat[o + 7, F_DU] = da + t * (db - da)
     nv = (FE.shape[1] - 1) // 2
     for k in range(8):
         i = o + k
-        nx, ny = feat[i, 4], feat[i, 5]
-        _body_row(L, feat[i, 0], feat[i, 1], nx, ny, FE[i, 1:1 + nv])
+        _body_row(L, feat[i, 0], feat[i, 1], feat[i, 4], feat[i, 5], FE[i, 1:1 + nv])
         feat[i, 6] = ((feat[i, 0] - x4) * L[4] + (feat[i, 1] - y4) * L[5]) / length
-        # nᵀ dX/dP_EE = mᵀ, m = (1 − k) n + k (e·n) e, k = u / r; m = 0 at the shoulder
-        u = feat[i, 7]
-        if u >= r - _ARM_MIN:
-            FE[i, 1 + nv:] = FE[i, 1:1 + nv]
-            feat[i, 7] = -1.0
-        else:
-            kk = u / r
-            en = kk * (ex * nx + ey * ny)
-            _obstacle_rate(L, (1.0 - kk) * nx + en * ex, (1.0 - kk) * ny + en * ey, nv, FE, i)
-            feat[i, 7] = kk
+        _arm_rates(L, FE, feat, i, ex, ey, r, vx, vy)
     aux[0], aux[1], aux[2] = ex, ey, r
 
 
@@ -386,16 +451,21 @@ def _point_feature(L, ox, oy, FE, feat, i):
 
 @_kernel
 def _arm_point_pair(L, p, FE, feat, aux, i):
-    """Link 4's axis against the paper's arm point P_h = P_EE + reach e (eqs. 7-8)."""
+    """Link 4's axis against the paper's arm point P_h = P_EE + reach e (eqs. 7-8);
+    p[5:7] the shoulder, p[7] the reach, p[8:10] the shoulder's velocity [m/s]."""
     ex, ey, r = _arm_direction(L[2], L[3], p[5], p[6])
     reach = p[7]
     _point_feature(L, L[2] + reach * ex, L[3] + reach * ey, FE, feat, i)
-    k = reach / r if r > _ARM_MIN else 0.0
-    nx, ny = feat[i, 4], feat[i, 5]
-    en = k * (ex * nx + ey * ny)
-    nv = (FE.shape[1] - 1) // 2
-    _obstacle_rate(L, (1.0 - k) * nx + en * ex, (1.0 - k) * ny + en * ey, nv, FE, i)
-    feat[i, 7] = k
+    feat[i, F_K] = reach
+    feat[i, F_DU] = 0.0
+    if r > _ARM_MIN:
+        _arm_rates(L, FE, feat, i, ex, ey, r, p[8], p[9])
+    else:  # hand on the shoulder: the arm's direction is fixed (+x), P_h moves with both
+        nx, ny = feat[i, 4], feat[i, 5]
+        nv = (FE.shape[1] - 1) // 2
+        _obstacle_rate(L, nx, ny, nv, FE, i)
+        feat[i, F_K] = 0.0
+        feat[i, F_DRIFT] = 0.0
     aux[0], aux[1], aux[2] = ex, ey, r
 
 
@@ -487,9 +557,12 @@ def preferred_velocity(q, FE, offsets, prm, V, c_ca):
 # --- rows of the QP (SPEC.md section 4) ------------------------------------------
 
 @_kernel
-def damper_rows(FE, gain, safety, GH, start):
-    """−ḋ ≤ gain (d − d_s) per feature into GH[start:start + K]: G = −rate row, h =
-    gain (d − d_s); an unused feature (d = +inf) gives G = 0, h = +inf."""
+def damper_rows(FE, feat, gain, safety, recover, GH, start):
+    """The velocity dampers (Faverjon and Tournassoud) per feature into
+    GH[start:start + K]: ḋ = nᵀ(J_p − J_o) q̇ + ḋ_o ≥ −min(gain (d − d_s), ...) as
+    G = −rate row, h = max(gain (d − d_s), −recover) + ḋ_o, with ḋ_o = feat[:, F_DRIFT]
+    the obstacle's own rate [m/s] (−nᵀ v_o) and ``recover`` [m/s] the largest speed of
+    separation asked for inside d_s; an unused feature (d = +inf) gives G = 0, h = +inf."""
     nv = GH.shape[1] - 1
     for i in range(FE.shape[0]):
         r = start + i
@@ -497,7 +570,7 @@ def damper_rows(FE, gain, safety, GH, start):
         if d < math.inf:
             for k in range(nv):
                 GH[r, k] = -FE[i, 1 + nv + k]
-            GH[r, nv] = gain * (d - safety)
+            GH[r, nv] = max(gain * (d - safety), -recover) + feat[i, F_DRIFT]
         else:
             GH[r, :nv] = 0.0
             GH[r, nv] = math.inf
@@ -847,7 +920,7 @@ def nullspace_solve(qgp, n, GH, lb, ub, out):
 # --- the whole tick --------------------------------------------------------------
 
 @_kernel
-def tick(qp, q, twist, jac, FE, offsets, prm, V, GH, c_ca, info, Lf, scratch):
+def tick(qp, q, twist, jac, FE, feat, offsets, prm, V, GH, c_ca, info, Lf, scratch):
     """One tick after the kinematics and the features: q̇₀, the task projection and,
     for the QP (``qp`` True), its rows, bounds and the structural solve.
 
@@ -861,6 +934,7 @@ def tick(qp, q, twist, jac, FE, offsets, prm, V, GH, c_ca, info, Lf, scratch):
     nv = V.shape[1]
     c_sa = preferred_velocity(q, FE, offsets, prm, V, c_ca)
     info[I_CSA] = c_sa
+    info[I_ALPHA_LIN] = info[I_ALPHA_ANG] = info[I_STILL] = 1.0
     qp0 = V[V_QP0]
     qp0[:] = V[V_QDOT0]
     info[I_PULL] = 0.0
@@ -889,7 +963,7 @@ def tick(qp, q, twist, jac, FE, offsets, prm, V, GH, c_ca, info, Lf, scratch):
         info[I_CODE] = CODE_SINGULAR if math.isnan(lam) else CODE_GP
         info[I_EQ] = task_residual(jac, twist, V[V_QDOT])
         return
-    _qp_tick(q, twist, jac, FE, prm, V, GH, info, Lf, lam, scratch)
+    _qp_tick(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, lam, scratch)
 
 
 @_kernel
@@ -922,11 +996,11 @@ def remember(q, V, info):
 
 
 @_kernel
-def _qp_tick(q, twist, jac, FE, prm, V, GH, info, Lf, lam, scratch):
+def _qp_tick(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, lam, scratch):
     """The QP part of :func:`tick`: damper rows, per-tick bound, structural solve (the
     limit bounds and the wrist margin's row are already in V and GH)."""
     nv = V.shape[1]
-    damper_rows(FE, prm[P_DGAIN], prm[P_DSAFE], GH, 0)
+    damper_rows(FE, feat, prm[P_DGAIN], prm[P_DSAFE], prm[P_RECOVER], GH, 0)
     lb, ub = V[V_LB], V[V_UB]
     # the per-tick bound: only within one motion (q moved at most two ticks of speed limit)
     info[I_RATEBOX] = 0.0
@@ -947,34 +1021,331 @@ def _qp_tick(q, twist, jac, FE, prm, V, GH, info, Lf, lam, scratch):
                     lb[k] = max(lb[k], V[V_LASTQD, k] - c)
                     ub[k] = min(ub[k], V[V_LASTQD, k] + c)
     info[I_DROPPED] = 0.0
+    # may the handle stand still? every built row (not the per-tick bound) holds at q̇ = 0
+    still = 1.0
+    for r in range(GH.shape[0]):
+        if GH[r, nv] < 0.0:
+            still = 0.0
+    info[I_STILL] = still
+    info[I_ALPHA_LIN] = info[I_ALPHA_ANG] = 1.0
     if math.isnan(lam):
         info[I_CODE] = CODE_SINGULAR
         return
-    if lam != 0.0:  # DLS: the soft problem with ρ = 1/λ², whose free optimum is V_GP
-        eq, ineq, bnd = residuals(jac, twist, GH, lb, ub, V[V_QDOT])
-        info[I_EQ], info[I_INEQ], info[I_BND] = eq, ineq, bnd
-        if ineq <= 0.0 and bnd <= 0.0:
-            info[I_CODE] = CODE_DAMPED
-        else:
-            info[I_CODE] = CODE_NEED_SOFT
-            _soft(q, twist, jac, prm, V, GH, info, min(1.0 / (lam * lam), 1e12), CODE_DAMPED_SOFT)
-        return
-    if prm[P_NULLSPACE] == 0.0 or nv != jac.shape[0] + 1:
+    structural = prm[P_NULLSPACE] != 0.0 and nv == jac.shape[0] + 1 and info[I_MANIP] > 0.0
+    if not structural:
+        if lam != 0.0:  # DLS: the soft problem with ρ = 1/λ², whose free optimum is V_GP
+            eq, ineq, bnd = residuals(jac, twist, GH, lb, ub, V[V_QDOT])
+            info[I_EQ], info[I_INEQ], info[I_BND] = eq, ineq, bnd
+            if ineq <= 0.0 and bnd <= 0.0:
+                info[I_CODE] = CODE_DAMPED
+            else:
+                info[I_CODE] = CODE_NEED_SOFT
+                _soft(q, twist, jac, prm, V, GH, info, min(1.0 / (lam * lam), 1e12), CODE_DAMPED_SOFT)
+            return
         info[I_CODE] = CODE_NEED_GENERAL
         return
     _null_vector(jac, V[V_WINV], Lf, V[V_N], scratch)
-    feasible, t, t_lo, t_hi, active = nullspace_solve(V[V_GP], V[V_N], GH, lb, ub, V[V_QDOT])
-    info[I_T], info[I_TLO], info[I_THI], info[I_ACTIVE] = t, t_lo, t_hi, active
-    eq, ineq, bnd = residuals(jac, twist, GH, lb, ub, V[V_QDOT])
-    info[I_EQ], info[I_INEQ], info[I_BND] = eq, ineq, bnd
-    tol = 1e-6
-    if eq <= tol and ineq <= tol and bnd <= tol:
-        info[I_CODE] = CODE_SOLVED  # feasible within tolerance: KKT holds on the line
-    elif feasible:
-        info[I_CODE] = CODE_NEED_GENERAL
-    else:  # the hard task is infeasible: relax it
+    if lam == 0.0 or prm[P_EXACT] != 0.0:
+        qgp = V[V_GP]
+        if lam != 0.0:  # V_GP is the damped q̇: the exact task-only optimum into V_WORK
+            qgp = V[V_WORK]
+            _task_point(jac, twist, V[V_QP0], V[V_WINV], Lf, 1.0, 1.0, qgp)
+        feasible, t, t_lo, t_hi, active = nullspace_solve(qgp, V[V_N], GH, lb, ub, V[V_QDOT])
+        info[I_T], info[I_TLO], info[I_THI], info[I_ACTIVE] = t, t_lo, t_hi, active
+        eq, ineq, bnd = residuals(jac, twist, GH, lb, ub, V[V_QDOT])
+        info[I_EQ], info[I_INEQ], info[I_BND] = eq, ineq, bnd
+        if eq <= ACCEPT_TOL and ineq <= ACCEPT_TOL and bnd <= ACCEPT_TOL:
+            info[I_CODE] = CODE_SOLVED  # feasible within tolerance: KKT holds on the line
+            return
+    # the task cannot be met exactly (or the numerics forbid it: λ > 0): scale it
+    if prm[P_SOFT] == 0.0:  # another relaxed solver was configured: the caller's soft task
         info[I_CODE] = CODE_NEED_SOFT
-        _soft(q, twist, jac, prm, V, GH, info, prm[P_SLACK], CODE_RELAXED)
+        return
+    if lam != 0.0:
+        _scaled(q, twist, jac, FE, offsets, prm, V, GH, info, Lf, min(1.0 / (lam * lam), 1e12), CODE_DAMPED_SOFT)
+    else:
+        _scaled(q, twist, jac, FE, offsets, prm, V, GH, info, Lf, prm[P_SLACK], CODE_RELAXED)
+
+
+@_kernel
+def _task_point(jac, twist, qdot0, w_inv, Lf, s_lin, s_ang, out):
+    """out = q̇₀ + W⁻¹JᵀM(S ω − J q̇₀), M = (JW⁻¹Jᵀ)⁻¹ (Lf its factor), S ω the twist
+    with its linear part scaled by ``s_lin`` and its angular part by ``s_ang``: the
+    task-only optimum for the scaled twist."""
+    m, nv = jac.shape
+    rhs = np.empty(m)
+    y = np.empty(m)
+    for i in range(m):
+        s = (s_lin if i < 3 else s_ang) * twist[i]
+        for k in range(nv):
+            s -= jac[i, k] * qdot0[k]
+        rhs[i] = s
+    _chol_solve(Lf, rhs, y)
+    for k in range(nv):
+        s = 0.0
+        for i in range(m):
+            s += jac[i, k] * y[i]
+        out[k] = qdot0[k] + w_inv[k] * s
+
+
+@_kernel
+def _scaled(q, twist, jac, FE, offsets, prm, V, GH, info, Lf, rho, code):
+    """The scaled task in the tick (:func:`scaled_task_solve`), relaxed step by step
+    until it is feasible (I_DROPPED says how far):
+
+    * LEVEL_AS_BUILT: the rows and bounds as built; LEVEL_NO_RATEBOX: without the
+      per-tick bound (dampers and limits first, then smoothness);
+    * where standing still breaks a row (a clearance inside d_s, the wrist inside its
+      margin), LEVEL_FOLLOW: a command whose exact q̇ increases every such clearance
+      is followed: those rows ask for no more separation than it gives;
+      LEVEL_RECOVER: else the soft task recovers them (the handle may give way
+      sideways, at most at ``damper.recovery_speed``: safety before faithfulness);
+      LEVEL_HOLD: else they are held at "no worse", which q̇ = 0 always meets.
+
+    A pair's clearance is its closest feature's: in FOLLOW and HOLD another feature
+    inside d_s (a vertex of an overlapping body) may approach, within the tick, no
+    closer than the pair's clearance.
+
+    info[I_CODE] = ``code`` when solved, else CODE_NEED_SOFT for the caller."""
+    lb, ub = V[V_LB], V[V_UB]
+    nv = V.shape[1]
+    rows = GH.shape[0]
+    floor = np.full(rows, -math.inf)
+    closest = np.ones(rows, dtype=np.bool_)  # rows that are a pair's clearance (or the wrist)
+    allow = np.full(rows, -math.inf)  # the other features' floor: (d_i − d_pair)/dt
+    dt = prm[P_DT]
+    for j in range(offsets.shape[0] - 1):
+        best, kb = math.inf, -1
+        for i in range(offsets[j], offsets[j + 1]):
+            if FE[i, 0] < best:
+                best, kb = FE[i, 0], i
+        for i in range(offsets[j], offsets[j + 1]):
+            if i != kb and FE[i, 0] < math.inf:
+                closest[i] = False
+                allow[i] = (FE[i, 0] - best) / dt if dt > 0.0 else math.inf
+    info[I_CODE] = CODE_NEED_SOFT
+    for level in range(5):
+        if level == LEVEL_NO_RATEBOX:
+            if info[I_RATEBOX] == 0.0:
+                continue
+            limit_bounds(q, V[V_LOW], V[V_HIGH], V[V_VMAX], prm[P_LGAIN], lb, ub)
+        elif level >= LEVEL_FOLLOW:
+            if info[I_STILL] != 0.0:
+                return
+            if info[I_RATEBOX] != 0.0 and info[I_DROPPED] == LEVEL_AS_BUILT:
+                limit_bounds(q, V[V_LOW], V[V_HIGH], V[V_VMAX], prm[P_LGAIN], lb, ub)
+        if level == LEVEL_FOLLOW:
+            qgp = V[V_WORK]
+            _task_point(jac, twist, V[V_QP0], V[V_WINV], Lf, 1.0, 1.0, qgp)
+            follows = True
+            for r in range(rows):
+                h = GH[r, nv]
+                if h < 0.0:
+                    if not closest[r]:
+                        floor[r] = allow[r]
+                        continue
+                    g = 0.0
+                    for k in range(nv):
+                        g += GH[r, k] * qgp[k]
+                    if not g < 0.0:  # the command does not increase this clearance
+                        follows = False
+                    floor[r] = g
+            if not follows:
+                continue
+        elif level == LEVEL_RECOVER:
+            info[I_DROPPED] = level
+            if prm[P_SOFT] != 0.0:
+                ok, eq, ineq, bnd = soft_solve(jac, twist, V, GH, lb, ub, rho, V[V_WORK])
+                # the handle gives way at most at the recovery speed beyond the command
+                ok = ok and _handle_speed(jac, V[V_WORK]) <= _handle_speed(jac, V[V_WORK] * 0.0, twist) \
+                    + prm[P_RECOVER]
+                if ok:
+                    V[V_QDOT] = V[V_WORK]
+                    info[I_EQ], info[I_INEQ], info[I_BND] = eq, ineq, bnd
+                    info[I_ALPHA_LIN] = info[I_ALPHA_ANG] = math.nan
+                    info[I_CODE] = code
+                    return
+            continue
+        elif level == LEVEL_HOLD:
+            for r in range(rows):
+                floor[r] = 0.0 if closest[r] else max(0.0, allow[r])
+        info[I_DROPPED] = level
+        ok, s_lin, s_ang = scaled_task_solve(jac, twist, V, GH, floor, lb, ub, Lf, rho, V[V_WORK])
+        if ok:
+            V[V_QDOT] = V[V_WORK]
+            eq, ineq, bnd = residuals(jac, twist, GH, lb, ub, V[V_QDOT])
+            if level >= LEVEL_FOLLOW:  # measured against the rows it was solved with
+                ineq = _floored_violation(GH, floor, V[V_QDOT])
+            info[I_EQ], info[I_INEQ], info[I_BND] = eq, ineq, bnd
+            info[I_ALPHA_LIN], info[I_ALPHA_ANG] = s_lin, s_ang
+            info[I_CODE] = code
+            return
+
+
+@_kernel
+def _handle_speed(jac, x, twist=None):
+    """|(J x) linear| [m/s], or of ``twist``'s linear part when given."""
+    m, nv = jac.shape
+    top = 3 if m >= 3 else m
+    total = 0.0
+    for i in range(top):
+        if twist is None:
+            s = 0.0
+            for k in range(nv):
+                s += jac[i, k] * x[k]
+        else:
+            s = twist[i]
+        total += s * s
+    return math.sqrt(total)
+
+
+@_kernel
+def _floored_violation(GH, floor, x):
+    """max(G x − max(h, floor)) over the active rows."""
+    nv = GH.shape[1] - 1
+    worst = -math.inf
+    for r in range(GH.shape[0]):
+        h = GH[r, nv]
+        if h < math.inf:
+            s = -max(h, floor[r])
+            for k in range(nv):
+                s += GH[r, k] * x[k]
+            worst = max(worst, s)
+    return worst
+
+
+@_kernel
+def scaled_task_solve(jac, twist, V, GH, floor, lb, ub, Lf, rho, out):
+    """The task scaled, never turned: J q̇ = (s_v v, s_w w) with s_v, s_w ∈ [0, 1], the
+    command's linear part v and angular part w each shortened by its own factor
+    (a position task has s_v only), under the damper rows G q̇ ≤ h (``hold``: h
+    replaced by max(h, 0)) and lb ≤ q̇ ≤ ub:
+
+        min ½|q̇ − q̇₀|²_W + ½ρ((1 − s_v)²|v|² + (1 − s_w)²|w|²).
+
+    With a one-dimensional null space (n, J n = 0) every such q̇ is
+    q̇ = c₀ + s_v a + s_w b + t n, c₀ = q̇₀ − W⁻¹JᵀMJq̇₀, a = W⁻¹JᵀM(v, 0),
+    b = W⁻¹JᵀM(0, w), M = (JW⁻¹Jᵀ)⁻¹: a QP in (s_v, s_w, t) solved by
+    :func:`dual_active_set`. The residual it leaves, (1 − s_v) v and (1 − s_w) w, lies
+    along the command: the handle moves less, never elsewhere. ρ|v|² is ½|Jq̇ − ω|²'s
+    weight of the soft task it replaces (ρ = 1/λ² on damped ticks, so that it shortens
+    the motion as damped least squares does, without turning it).
+
+    V[V_N] must hold n and Lf the factor of JW⁻¹Jᵀ. Returns (solved, s_v, s_w); ``out``
+    gets q̇."""
+    m, nv = jac.shape
+    parts = 2 if m == 6 else 1
+    nx = parts + 1
+    qd0, w, w_inv, n = V[V_QP0], V[V_W], V[V_WINV], V[V_N]
+    B = np.zeros((nx, nv))  # columns of q̇ per variable: a, b, n
+    c0 = np.empty(nv)
+    _task_point(jac, twist, qd0, w_inv, Lf, 0.0, 0.0, c0)
+    norms = np.zeros(2)
+    for p in range(parts):
+        lo, hi = (0, 3) if (m == 6 or m == 3) and p == 0 else (3, 6)
+        if m != 6 and m != 3:
+            lo, hi = 0, m
+        rhs = np.zeros(m)
+        for i in range(lo, hi):
+            rhs[i] = twist[i]
+            norms[p] += twist[i] * twist[i]
+        y = np.empty(m)
+        _chol_solve(Lf, rhs, y)
+        for k in range(nv):
+            s = 0.0
+            for i in range(m):
+                s += jac[i, k] * y[i]
+            B[p, k] = w_inv[k] * s
+    for k in range(nv):
+        B[parts, k] = n[k]
+    H = np.empty((nx, nx))
+    f = np.empty(nx)
+    for i in range(nx):
+        for j in range(i + 1):
+            s = 0.0
+            for k in range(nv):
+                s += B[i, k] * w[k] * B[j, k]
+            H[i, j] = s
+            H[j, i] = s
+        s = 0.0
+        for k in range(nv):
+            s += B[i, k] * w[k] * (c0[k] - qd0[k])
+        f[i] = s
+    for p in range(parts):
+        if norms[p] > 1e-24:
+            H[p, p] += rho * norms[p]
+            f[p] -= rho * norms[p]
+        else:  # no command in this part: its factor is moot, pin it at 1
+            for k in range(nv):
+                B[p, k] = 0.0
+            for j in range(nx):
+                H[p, j] = H[j, p] = 0.0
+            H[p, p] = 1.0
+            f[p] = -1.0
+    rows = GH.shape[0]
+    C = np.empty((rows + 2 * nv + 2 * parts, nx))
+    b = np.empty(rows + 2 * nv + 2 * parts)
+    nc = 0
+    for r in range(rows):
+        h = GH[r, nv]
+        if h < math.inf:  # G (c0 + B x) ≤ h as −(G B) x ≥ −(h − G c0)
+            h = max(h, floor[r])
+            g0 = 0.0
+            for k in range(nv):
+                g0 += GH[r, k] * c0[k]
+            for i in range(nx):
+                s = 0.0
+                for k in range(nv):
+                    s += GH[r, k] * B[i, k]
+                C[nc, i] = -s
+            b[nc] = g0 - h
+            nc += 1
+    for k in range(nv):
+        for i in range(nx):
+            C[nc, i] = B[i, k]
+            C[nc + 1, i] = -B[i, k]
+        b[nc] = lb[k] - c0[k]
+        b[nc + 1] = c0[k] - ub[k]
+        nc += 2
+    for p in range(parts):
+        for i in range(nx):
+            C[nc, i] = 0.0
+            C[nc + 1, i] = 0.0
+        C[nc, p] = 1.0
+        b[nc] = 0.0
+        C[nc + 1, p] = -1.0
+        b[nc + 1] = -1.0
+        nc += 2
+    x = np.empty(nx)
+    u = np.zeros(nx + 1)
+    active = np.zeros(nx + 1, dtype=np.int64)
+    work = np.empty(nx)
+    status, _ = dual_active_set(H, f, C, b, nc, x, u, active, work)
+    for k in range(nv):
+        s = c0[k]
+        for i in range(nx):
+            s += B[i, k] * x[i]
+        out[k] = s
+    ok = status == 0
+    for k in range(nv):
+        ok = ok and math.isfinite(out[k])
+    s_lin = min(1.0, max(0.0, x[0]))
+    s_ang = min(1.0, max(0.0, x[1])) if parts == 2 else 1.0
+    if not ok:
+        return False, s_lin, s_ang
+    # accept only what meets the rows and bounds it was solved under
+    nvr = GH.shape[1] - 1
+    worst = -math.inf
+    for r in range(rows):
+        h = GH[r, nvr]
+        if h < math.inf:
+            s = -max(h, floor[r])
+            for k in range(nv):
+                s += GH[r, k] * out[k]
+            worst = max(worst, s)
+    for k in range(nv):
+        worst = max(worst, lb[k] - out[k], out[k] - ub[k])
+    return worst <= ACCEPT_TOL, s_lin, s_ang
 
 
 @_kernel
@@ -1229,7 +1600,7 @@ def soft_solve(jac, twist, V, GH, lb, ub, rho, out):
     work = np.empty(nv)
     status, _ = dual_active_set(H, f, C, b, nc, out, u, active, work)
     eq, ineq, bnd = residuals(jac, twist, GH, lb, ub, out)
-    ok = status == 0 and ineq <= 1e-6 and bnd <= 1e-6
+    ok = status == 0 and ineq <= ACCEPT_TOL and bnd <= ACCEPT_TOL
     for k in range(nv):
         ok = ok and math.isfinite(out[k])
     return ok, eq, ineq, bnd
@@ -1247,7 +1618,7 @@ def layout(counts: list[int], nv: int, m: int) -> np.ndarray:
     damper rows: offsets of each array in one float64 buffer; the record a step result
     copies is ``ws[:lay[L_GH]]`` (features, V, C_CA, info)."""
     k, npairs = sum(counts), len(counts)
-    sizes = [k * (1 + 2 * nv), 8 * k, 4 * npairs, 10, NV_ROWS * nv, npairs, N_INFO, m * (nv + 1), 36,
+    sizes = [k * (1 + 2 * nv), FEAT_COLS * k, 4 * npairs, 10, NV_ROWS * nv, npairs, N_INFO, m * (nv + 1), 36,
              max(N_SCRATCH, 6 * nv + 12), N_PRM]
     offsets = np.concatenate(([0], np.cumsum(sizes)))
     pair_offsets = np.concatenate(([0], np.cumsum(counts))).astype(np.int64)
@@ -1260,7 +1631,7 @@ def views(ws, lay):
     offsets."""
     k, npairs, nv, m = lay[L_K], lay[L_NPAIRS], lay[L_NV], lay[L_M]
     FE = ws[lay[L_FE]:lay[L_FEAT]].reshape((k, 1 + 2 * nv))
-    feat = ws[lay[L_FEAT]:lay[L_AUX]].reshape((k, 8))
+    feat = ws[lay[L_FEAT]:lay[L_AUX]].reshape((k, FEAT_COLS))
     aux = ws[lay[L_AUX]:lay[L_LINK4]].reshape((npairs, 4))
     L = ws[lay[L_LINK4]:lay[L_V]]
     V = ws[lay[L_V]:lay[L_CCA]].reshape((NV_ROWS, nv))
@@ -1285,7 +1656,7 @@ def run_tick(qp, q, twist, jac, kinds, params, ws, lay):
         return
     if kinds.shape[0] > 0:
         pair_features(q, kinds, params, offsets, FE, feat, aux, L)
-    tick(qp, q, twist, jac, FE, offsets, prm, V, GH, c_ca, info, Lf, scratch)
+    tick(qp, q, twist, jac, FE, feat, offsets, prm, V, GH, c_ca, info, Lf, scratch)
     code = info[I_CODE]
     if code == CODE_GP or code == CODE_SOLVED or code == CODE_DAMPED or code == CODE_RELAXED \
             or code == CODE_DAMPED_SOFT:
@@ -1308,7 +1679,7 @@ def warm_up() -> float:
     params[1, 5:10] = (0.7, 0.0, 0.04, 0.2, 0.48)
     params[3, 5:8] = (0.7, 0.0, 0.33)
     FE = np.zeros((20, 1 + 2 * nv))
-    feat = np.zeros((20, 8))
+    feat = np.zeros((20, FEAT_COLS))
     aux = np.zeros((4, 4))
     L = np.zeros(10)
     q = np.array((0.0, -0.5, 1.5, 0.5, 0.0, 1.5, 0.0))
@@ -1319,6 +1690,7 @@ def warm_up() -> float:
     prm[P_DGAIN], prm[P_DSAFE], prm[P_SDAMP], prm[P_SINF], prm[P_SSAFE], prm[P_SXI] = 1, 0.05, 1, 0.5, 0.1, 1
     prm[P_LGAIN], prm[P_RETURN], prm[P_MAXCHANGE], prm[P_REACH], prm[P_NULLSPACE] = 10, 0.5, 0.25, 1e-2, 1
     prm[P_SOFT], prm[P_SLACK], prm[P_RATE_LIN], prm[P_RATE_ANG] = 1.0, 400.0, 3.5e-4, 1e-3
+    prm[P_RECOVER], prm[P_EXACT], prm[P_DT] = 0.1, 1.0, 1e-3
     V = np.zeros((NV_ROWS, nv))
     V[V_W] = V[V_WINV] = 1.0
     V[V_LOW], V[V_HIGH], V[V_VMAX] = -3.0, 3.0, 3.0
@@ -1328,8 +1700,8 @@ def warm_up() -> float:
     Lf = np.zeros((6, 6))
     c_ca = np.zeros(4)
     scratch = np.zeros(N_SCRATCH)
-    tick(True, q, np.zeros(6), jac, FE, offsets, prm, V, GH, c_ca, info, Lf, scratch)
-    tick(False, q, np.zeros(6), jac, FE, offsets, prm, V, GH, c_ca, info, Lf, scratch)
+    tick(True, q, np.zeros(6), jac, FE, feat, offsets, prm, V, GH, c_ca, info, Lf, scratch)
+    tick(False, q, np.zeros(6), jac, FE, feat, offsets, prm, V, GH, c_ca, info, Lf, scratch)
     inputs_ok(q, np.zeros(6), 1e6)
     max_abs_diff(q, q)
     remember(q, V, info)

@@ -14,15 +14,15 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import InputError, ModelError, UnknownNameError
+# the largest magnitude accepted for an entry of q or of a twist: one constant, kept in
+# the kernel module because numba freezes globals at compile time
+from .kernels import MAX_INPUT
 
-__all__ = ["Robot", "check_vector"]
+__all__ = ["Robot", "check_vector", "MAX_INPUT"]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
-#: Largest magnitude accepted for an entry of q or of a twist: beyond it the
-#: kinematics (sin, cos of 1e308) and the criteria lose every digit or overflow.
-MAX_INPUT = 1e6
 
 
 def check_vector(name: str, value: object, size: int, limit: float = MAX_INPUT) -> np.ndarray:

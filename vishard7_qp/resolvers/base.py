@@ -4,8 +4,9 @@ and the typed result of a tick."""
 from __future__ import annotations
 
 import math
+import threading
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -14,7 +15,7 @@ import pinocchio as pin
 from .. import kernels as K
 from ..config import Config
 from ..criteria import Preference, PreferredVelocity
-from ..errors import ConfigError
+from ..errors import ConcurrentUseError, ConfigError, InputError
 from ..features import FeatureSet, Snapshot
 from ..proximity import DistancePair, Proximity
 from ..robot import MAX_INPUT, Robot, check_vector
@@ -75,6 +76,24 @@ class StepResult(NamedTuple):
     def proximities(self) -> tuple[Proximity, ...]:
         """Each pair's closest approach, in pair order."""
         return _features(self.lazy).proximities
+
+    @property
+    def task_scale(self) -> tuple[float, float]:
+        """(s_v, s_w) ∈ [0, 1]²: the shares of the commanded linear and angular velocity
+        that the handle was given, J q̇ = (s_v v, s_w w) (1, 1: exact; NaN: the soft task,
+        which may turn the motion, recovered a clearance; see docs/formulation.md §6)."""
+        info = self._info_row()
+        return float(info[K.I_ALPHA_LIN]), float(info[K.I_ALPHA_ANG])
+
+    @property
+    def standstill_allowed(self) -> bool:
+        """True when q̇ = 0 met every damper row and limit bound of the tick (the ticks
+        on which the handle must never move where it was not pushed)."""
+        return bool(self._info_row()[K.I_STILL] != 0.0)
+
+    def _info_row(self) -> np.ndarray:
+        record, lay = self.lazy[0], self.lazy[2]  # type: ignore[index]
+        return record[lay[K.L_INFO]:lay[K.L_GH]]
 
     @property
     def qdot0(self) -> np.ndarray:
@@ -167,6 +186,9 @@ class Resolver(ABC):
         self._twist = np.zeros(6)
         self._q = np.zeros(nv)
         self._jac = np.zeros((6, nv))
+        #: name -> (position, velocity) of each moving obstacle given to :meth:`step`
+        self._obstacle_state: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        self._busy = threading.Lock()
         self._allocate()
         #: Seconds the first (compiling or cache-loading) call of the kernels took in
         #: this process (0.0 when they were already warm).
@@ -206,6 +228,11 @@ class Resolver(ABC):
         self._qdot_at = int(lay[K.L_V]) + K.V_QDOT * nv  # where q̇ sits in the record
         self._nv = nv
         self._kinds, self._params = self._features.kinds, self._features.params
+        self._obstacle_slots = self._obstacle_registry()
+        self._coal_moves: dict[int, np.ndarray] = {}
+        for name, state in getattr(self, "_obstacle_state", {}).items():
+            if name in self._obstacle_slots:
+                self._apply_obstacle(name, *state)
         if old_V is not None:
             self._V[:] = old_V
             self._prm[:] = old_prm
@@ -219,6 +246,66 @@ class Resolver(ABC):
     def _allocate_rows(self) -> None:
         """Remake what depends on the number of rows (the QP's); nothing here."""
 
+    def _obstacle_registry(self) -> dict[str, list[tuple[str, int, int]]]:
+        """Which obstacles :meth:`step`'s ``obstacles`` may move: name -> [(how, pair
+        index, slot)]. VISHARD7's arm pairs (compiled) answer to ``"shoulder"`` (slot:
+        the first column of the shoulder's velocity in the pair's kernel parameters);
+        a coal pair to its obstacle geometry's name (slot: the geometry's index)."""
+        slots: dict[str, list[tuple[str, int, int]]] = {}
+        fs = self._features
+        for j, pair in enumerate(self._pairs):
+            if fs.compiled and int(fs.kinds[j]) in (K.PAIR_ARM, K.PAIR_ARM_POINT):
+                slots.setdefault("shoulder", []).append(
+                    ("shoulder", j, 10 if int(fs.kinds[j]) == K.PAIR_ARM else 8))
+            geometry = getattr(pair, "obstacle_geometry", None)
+            if geometry is not None:
+                slots.setdefault(geometry, []).append(("coal", j, int(pair.obstacle_id)))
+        return slots
+
+    @property
+    def obstacle_names(self) -> tuple[str, ...]:
+        """Names that :meth:`step`'s ``obstacles`` accepts for these pairs."""
+        return tuple(self._obstacle_slots)
+
+    @property
+    def obstacles(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """The obstacle states last given to :meth:`step` (copies): name -> (position
+        [m], velocity [m/s])."""
+        return {k: (p.copy(), v.copy()) for k, (p, v) in self._obstacle_state.items()}
+
+    def _set_obstacles(self, obstacles: Mapping[str, object]) -> None:
+        """Check and keep the states of moving obstacles (see :meth:`step`)."""
+        if not isinstance(obstacles, Mapping):
+            raise InputError("obstacles", f"expected a mapping name -> (position, velocity), got "
+                                          f"{type(obstacles).__name__}")
+        for name, value in obstacles.items():
+            if name not in self._obstacle_slots:
+                known = ", ".join(repr(n) for n in self._obstacle_slots) or "none for these pairs"
+                raise InputError(f"obstacles[{name!r}]", f"unknown obstacle; known: {known}")
+            try:
+                position, velocity = value  # type: ignore[misc]
+            except (TypeError, ValueError):
+                raise InputError(f"obstacles[{name!r}]", "expected (position, velocity)") from None
+            how = self._obstacle_slots[name][0][0]
+            sizes = (2, 3) if how == "shoulder" else (3,)
+            size = int(np.size(position))
+            if size not in sizes:
+                raise InputError(f"obstacles[{name!r}] position",
+                                 f"has {size} entries; allowed: {' or '.join(map(str, sizes))} [m]")
+            pos = check_vector(f"obstacles[{name!r}] position", position, size)
+            vel = check_vector(f"obstacles[{name!r}] velocity", velocity, size)
+            self._apply_obstacle(name, pos.copy(), vel.copy())
+            self._obstacle_state[name] = (pos.copy(), vel.copy())
+
+    def _apply_obstacle(self, name: str, pos: np.ndarray, vel: np.ndarray) -> None:
+        for how, j, slot in self._obstacle_slots[name]:
+            if how == "shoulder":  # the kernel's pair parameters: P_op (x, y), then its velocity
+                self._params[j, 5:7] = pos[:2]
+                self._params[j, slot:slot + 2] = vel[:2]
+            else:
+                self._coal_moves[slot] = pos
+                self._features.obstacle_velocity[j] = vel
+
     @property
     def pair_names(self) -> tuple[str, ...]:
         """Names of the watched distance pairs, in order."""
@@ -229,14 +316,34 @@ class Resolver(ABC):
         motion starts."""
         self._info[K.I_HAS_LAST] = 0.0
 
-    def step(self, q: np.ndarray, twist: np.ndarray) -> StepResult:
+    def step(self, q: np.ndarray, twist: np.ndarray,
+             obstacles: Mapping[str, tuple[Sequence[float], Sequence[float]]] | None = None) -> StepResult:
         """One tick: joint velocities for posture ``q`` (nq,) and the commanded
         end-effector twist ``twist`` (6,) = (linear [m/s], angular [rad/s]) in the base
         frame (LOCAL_WORLD_ALIGNED).
 
+        ``obstacles`` moves obstacles: name -> (position [m], velocity [m/s]) in the base
+        frame. For VISHARD7 ``"shoulder"`` is the operator's shoulder P_op, (x, y) or
+        (x, y, z) (z is not used: the model is planar); for a coal pair, the name of its
+        world-attached obstacle geometry, (x, y, z). The resolver keeps the last state
+        given (its own copy: the robot is not touched) until another call gives a new
+        one; the dampers count the obstacle's velocity at each witness point,
+        ḋ = nᵀ(J_p q̇ − v_o). ``obstacle_names`` lists the names these pairs accept.
+
         Raises:
-            InputError: ``q`` or ``twist`` has the wrong shape or non-finite entries.
+            InputError: ``q``, ``twist`` or an obstacle state has the wrong shape or
+                non-finite entries, or an obstacle name is unknown.
+            ConcurrentUseError: another thread is inside ``step`` of this resolver.
         """
+        if not self._busy.acquire(False):
+            raise ConcurrentUseError("this resolver is already running a step in another thread; "
+                                     "use one resolver per thread (they may share the robot)")
+        try:
+            return self._step(q, twist, obstacles)
+        finally:
+            self._busy.release()
+
+    def _step(self, q: np.ndarray, twist: np.ndarray, obstacles: Mapping | None) -> StepResult:
         kin = self._kin
         # into the kernels' own buffers: a caller's read-only or strided array would make
         # numba compile another version in the middle of the loop
@@ -249,12 +356,18 @@ class Resolver(ABC):
         else:
             self._twist[:] = check_vector("twist", twist, 6)
         q, twist = self._q, self._twist
+        if obstacles is not None:
+            self._set_obstacles(obstacles)
         fs = self._features
         if fs.compiled:  # the compiled tick checks q and twist, and needs no frame placements
             jac = self._jac = _frame_jacobian(kin.model, kin.data, q, kin.frame_id, _LWA)  # = kin.jacobian_at(q)
         else:
             self._check(q, twist)
             kin.update(q)
+            if self._coal_moves:  # this resolver's obstacle placements (the robot's stay)
+                oMg = kin.geometry_data.oMg
+                for gid, pos in self._coal_moves.items():
+                    oMg[gid].translation = pos
             jac = self._jac = kin.jacobian()
             fs.evaluate(q, kin)
         return self._resolve(q, twist, jac)
@@ -264,7 +377,8 @@ class Resolver(ABC):
         ±MAX_INPUT (the compiled tick's :func:`~vishard7_qp.kernels.inputs_ok`)."""
         if not K.inputs_ok(q, twist, MAX_INPUT):
             check_vector("q", q, q.shape[0])  # raises, naming the entries
-            check_vector("twist", twist, 6)
+            check_vector("twist", twist, twist.shape[0])
+            raise InputError("q, twist", f"an entry is non-finite or beyond ±{MAX_INPUT:g}")
 
     def _result(self, qdot: np.ndarray | None, task_residual: float, damped: bool = False, damping: float = 0.0,
                 relaxed: bool = False, fallback: bool = False, status: str = "ok", solve_time_s: float = math.nan,

@@ -53,7 +53,7 @@ from .gradient_projection import TaskProjector, least_squares
 __all__ = ["QPResolver", "ACCEPT_TOL"]
 
 #: A solution is accepted when equality, damper and bound residuals are within this.
-ACCEPT_TOL = 1e-6
+ACCEPT_TOL = K.ACCEPT_TOL
 
 # the hot path's names, bound once
 _clock = time.perf_counter
@@ -61,8 +61,13 @@ _run_tick = K.run_tick
 _CODE, _SOLVED, _EQ, _INEQ, _BND, _ACTIVE, _CHANGE = (K.I_CODE, K.CODE_SOLVED, K.I_EQ, K.I_INEQ, K.I_BND,
                                                       K.I_ACTIVE, K.I_CHANGE)
 _RELAXED, _DAMPED_SOFT, _DROPPED, _LAM = K.CODE_RELAXED, K.CODE_DAMPED_SOFT, K.I_DROPPED, K.I_LAM
-_RELAXED_STATUS = ("relaxed (infeasible)", "relaxed (infeasible), per-tick bound dropped")
-_DAMPED_STATUS = ("damped (active set)", "damped (active set), per-tick bound dropped")
+#: status texts of relaxed and damped ticks by I_DROPPED (kernels.LEVEL_*)
+_RELAXED_STATUS = ("relaxed (scaled task)", "relaxed (scaled task), per-tick bound dropped",
+                   "relaxed (scaled task), following a command that clears", "relaxed (soft task), recovering",
+                   "relaxed (scaled task), violated rows held")
+_DAMPED_STATUS = ("damped (scaled task)", "damped (scaled task), per-tick bound dropped",
+                  "damped (scaled task), following a command that clears", "damped (soft task), recovering",
+                  "damped (scaled task), violated rows held")
 
 
 class QPResolver(Resolver):
@@ -84,7 +89,7 @@ class QPResolver(Resolver):
         config = config or Config()
         r = config.resolver
         d = config.damper
-        self.damper = VelocityDamper(d.influence, d.safety, d.xi)
+        self.damper = VelocityDamper(d.influence, d.safety, d.xi, d.recovery_speed)
         joint = getattr(robot, "singularity_joint", None)
         self.singularity_damper = (
             SingularityDamper(joint, robot.nv, d.singularity_influence, d.singularity_safety, d.singularity_xi)
@@ -129,6 +134,9 @@ class QPResolver(Resolver):
         prm[K.P_NULLSPACE] = 1.0 if self.structural else 0.0
         prm[K.P_SOFT] = 1.0 if self.builtin_soft else 0.0
         prm[K.P_SLACK] = self.slack_weight
+        prm[K.P_RECOVER] = d.recovery_speed
+        prm[K.P_EXACT] = 1.0 if config.qp.exact_when_feasible else 0.0
+        prm[K.P_DT] = self.dt
         V[K.V_LOW], V[K.V_HIGH] = self.limits.low, self.limits.high
         self._allocate_rows()
 

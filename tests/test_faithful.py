@@ -1,0 +1,349 @@
+"""The handle goes where the operator pushes it, and nowhere else: faithful relaxation,
+exact when feasible, no seams, moving obstacles, never stuck, one resolver per thread.
+
+The oracles here do not call the resolver's own maths: the handle's velocity is J q̇
+from pinocchio, clearances come from coal, feasibility from an LP (SciPy's HiGHS).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import vishard7_qp as v7
+from vishard7_qp import kernels as K
+from vishard7_qp.clearance import CoalClearance
+
+SAFETY = v7.Config().damper.safety
+QP = v7.Config().with_overrides(resolver={"kind": "qp"})
+#: Largest uncommanded handle speed allowed [m/s], [rad/s] (the issue's bounds).
+LIN_TOL, ANG_TOL = 5e-3, 0.02
+
+
+def handle_twist(robot: v7.Robot, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+    """J q̇ of the handle from pinocchio (base-aligned)."""
+    data = robot.model.createData()
+    jac = pin.computeFrameJacobian(robot.model, data, q, robot.frame_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+    return jac @ qdot
+
+
+def off_segment(achieved: np.ndarray, commanded: np.ndarray) -> float:
+    """Distance of ``achieved`` from the segment [0, commanded]: the motion that was not
+    asked for (sideways, against, or beyond the command)."""
+    norm = float(np.linalg.norm(commanded))
+    if norm < 1e-12:
+        return float(np.linalg.norm(achieved))
+    u = commanded / norm
+    along = float(achieved @ u)
+    perp = float(np.linalg.norm(achieved - along * u))
+    return math.hypot(perp, max(0.0, along - norm) + max(0.0, -along))
+
+
+def uncommanded(robot, q, qdot, twist) -> tuple[float, float]:
+    got = handle_twist(robot, q, qdot)
+    return off_segment(got[:3], twist[:3]), off_segment(got[3:], twist[3:])
+
+
+def test_off_segment_oracle():
+    c = np.array([1.0, 0.0, 0.0])
+    assert off_segment(0.5 * c, c) == 0.0
+    assert off_segment(np.array([0.5, 0.3, 0.0]), c) == pytest.approx(0.3)
+    assert off_segment(-0.2 * c, c) == pytest.approx(0.2)
+    assert off_segment(1.5 * c, c) == pytest.approx(0.5)
+
+
+# --- faithful relaxation -----------------------------------------------------------
+
+def test_near_pure_rotation_at_the_wrist_margin_does_not_slide_the_handle(robot):
+    """q6 held at its 0.1 rad wrist margin, q7 at its -3.1 limit, an almost pure
+    rotation commanded: the handle rotates (less) and does not translate."""
+    resolver = v7.make_resolver(robot, QP)
+    q = robot.posture_from_handle((0.35, 0.05), -0.6, q6=0.1005, q7=-3.099)
+    twist = np.array([0.0, 0.0, 0.0, 0.0, 0.68, -2.0])
+    worst_lin = worst_ang = 0.0
+    inexact = 0
+    for _ in range(400):
+        out = resolver.step(q, twist)
+        lin, ang = uncommanded(robot, q, out.qdot, twist)
+        if out.standstill_allowed:
+            worst_lin, worst_ang = max(worst_lin, lin), max(worst_ang, ang)
+        inexact += out.task_residual > 1e-6
+        q = q + 0.001 * out.qdot
+    assert inexact > 50  # the task had to give way on many ticks
+    assert worst_lin <= LIN_TOL and worst_ang <= ANG_TOL, (worst_lin, worst_ang)
+
+
+def test_relaxed_ticks_scale_the_command_on_random_states(robot):
+    """Random postures near the column and the arm, random twists up to 1 m/s and
+    2 rad/s: wherever standing still is allowed, the handle's linear and angular
+    velocity each lie on the segment from 0 to the commanded one."""
+    rng = np.random.default_rng(5)
+    resolver = v7.make_resolver(robot, QP)
+    scaled = 0
+    for _ in range(400):
+        heading = rng.uniform(-math.pi, math.pi)
+        p = rng.uniform((0.05, -0.35), (0.45, 0.35))
+        try:
+            q = robot.posture_from_handle(tuple(p), heading, q6=rng.uniform(0.12, 3.0), q7=rng.uniform(-3.0, 3.0))
+        except v7.InputError:
+            continue
+        twist = np.concatenate((rng.uniform(-1.0, 1.0, 3) * [1, 1, 0.2], rng.uniform(-2.0, 2.0, 3)))
+        resolver.reset()
+        out = resolver.step(q, twist)
+        if not out.standstill_allowed or out.fallback:
+            continue
+        lin, ang = uncommanded(robot, q, out.qdot, twist)
+        assert lin <= 1e-6 and ang <= 1e-6, (out.status, lin, ang)
+        if out.relaxed or out.damped:
+            scaled += 1
+            s_v, s_w = out.task_scale
+            assert 0.0 <= s_v <= 1.0 and 0.0 <= s_w <= 1.0
+            got = handle_twist(robot, q, out.qdot)
+            np.testing.assert_allclose(got, np.concatenate((s_v * twist[:3], s_w * twist[3:])), atol=1e-6)
+    assert scaled > 20
+
+
+def test_inexact_ticks_have_an_infeasible_hard_problem(robot):
+    """A relaxed tick's hard problem (its own rows and bounds, ``last_problem``) is
+    infeasible by an LP; so is a damped one unless the numerics forbid the exact task
+    (``qp.exact_when_feasible`` false)."""
+    from scipy.optimize import linprog
+
+    rng = np.random.default_rng(8)
+    resolver = v7.make_resolver(robot, QP)
+    checked = 0
+    for _ in range(300):
+        p = rng.uniform((0.05, -0.3), (0.45, 0.3))
+        try:
+            q = robot.posture_from_handle(tuple(p), rng.uniform(-math.pi, math.pi), q6=rng.uniform(0.12, 3.0))
+        except v7.InputError:
+            continue
+        twist = np.concatenate((rng.uniform(-1.5, 1.5, 3) * [1, 1, 0.2], rng.uniform(-3.0, 3.0, 3)))
+        resolver.reset()
+        out = resolver.step(q, twist)
+        if out.task_residual <= 1e-6:
+            continue
+        prob = resolver.last_problem
+        fin = np.isfinite(prob.h)
+        lp = linprog(np.zeros(7), A_ub=prob.G[fin], b_ub=prob.h[fin], A_eq=prob.A, b_eq=prob.b,
+                     bounds=list(zip(prob.lb, prob.ub)), method="highs")
+        assert lp.status == 2, (out.status, lp.message)  # 2: infeasible
+        checked += 1
+    assert checked > 20
+
+
+# --- no seams ----------------------------------------------------------------------
+
+def test_arm_capsule_ends_are_continuously_differentiable():
+    for start in (0.2, 0.05):
+        for r in np.linspace(0.0, 0.6, 601):
+            a, da, b, db = K.arm_ends(r, start, 0.48)
+            assert a <= min(start, r) + 1e-15 and b <= min(0.48, r) + 1e-15 and a <= b
+            eps = 1e-7
+            a2, _, b2, _ = K.arm_ends(r + eps, start, 0.48)
+            assert (a2 - a) / eps == pytest.approx(da, abs=1e-5)
+            assert (b2 - b) / eps == pytest.approx(db, abs=1e-5)
+        # the derivative has no jump where r crosses the start
+        _, below, _, _ = K.arm_ends(start - 1e-9, start, 0.48)
+        _, above, _, _ = K.arm_ends(start + 1e-9, start, 0.48)
+        assert abs(below - above) < 1e-6
+
+
+def _rows_at(robot, resolver, q, shoulder):
+    resolver.reset()
+    resolver.step(q, np.zeros(6), obstacles={"shoulder": (shoulder, (0.0, 0.0))})
+    return resolver.last_problem
+
+
+def test_damper_rows_continuous_where_the_hand_crosses_arm_start(robot):
+    """Moving the shoulder through r = arm_start (0.20 m) changes the rows by O(step)."""
+    resolver = v7.make_resolver(robot, QP)
+    q = robot.posture_from_handle((0.30, 0.0), -1.2)
+    hand = robot.closed_form_handle_position(q)[:2]
+    e = np.array((1.0, 0.25)) / np.hypot(1.0, 0.25)
+    worst = 0.0
+    previous = None
+    for r in np.linspace(0.17, 0.23, 121):  # steps of 0.5 mm
+        prob = _rows_at(robot, resolver, q, tuple(hand + r * e))
+        human = [i for i, n in enumerate(prob.names) if n.startswith("damper:human")]
+        rows = np.column_stack((prob.G[human], prob.h[human]))
+        rows = np.where(np.isfinite(rows), rows, 0.0)
+        if previous is not None:
+            worst = max(worst, float(np.abs(rows - previous).max()))
+        previous = rows
+    assert worst < 0.02, worst  # a seam jumped by 0.12-0.17
+
+
+def test_per_tick_bound_holds_while_the_hand_crosses_arm_start(robot):
+    """The handle moves away from a shoulder 0.15 m away, through r = 0.20 m: q̇ changes
+    by at most qp.max_qdot_change per tick and the bound is never dropped."""
+    resolver = v7.make_resolver(robot, QP)
+    q = robot.posture_from_handle((0.30, 0.0), -1.9)
+    hand = robot.closed_form_handle_position(q)[:2]
+    shoulder = (float(hand[0]) + 0.15, float(hand[1]) + 0.02)
+    twist = np.array([-0.1, 0.02, 0.0, 0.0, 0.0, 0.4])
+    last = None
+    crossed = False
+    for _ in range(1000):
+        out = resolver.step(q, twist, obstacles={"shoulder": (shoulder, (0.0, 0.0))})
+        assert "per-tick bound dropped" not in out.status
+        if last is not None:
+            assert np.abs(out.qdot - last).max() <= 0.25 + 1e-9
+        last = out.qdot.copy()
+        q = q + 0.001 * out.qdot
+        r = float(np.hypot(*(robot.closed_form_handle_position(q)[:2] - shoulder)))
+        crossed |= r > 0.2
+    assert crossed
+
+
+# --- moving obstacles ----------------------------------------------------------------
+
+def test_obstacles_are_checked_and_kept_per_resolver(robot):
+    a, b = v7.make_resolver(robot, QP), v7.make_resolver(robot, QP)
+    q = robot.posture_from_handle((0.30, 0.0), -math.pi / 2)
+    assert a.obstacle_names == ("shoulder",)
+    with pytest.raises(v7.InputError, match="unknown obstacle"):
+        a.step(q, np.zeros(6), obstacles={"elbow": ((0.6, 0.0), (0.0, 0.0))})
+    with pytest.raises(v7.InputError, match="velocity"):
+        a.step(q, np.zeros(6), obstacles={"shoulder": ((0.6, 0.0), (math.nan, 0.0))})
+    with pytest.raises(v7.InputError, match="position"):
+        a.step(q, np.zeros(6), obstacles={"shoulder": ((0.6, 0.0, 0.0, 1.0), (0.0, 0.0))})
+    with pytest.raises(v7.InputError, match="position"):
+        a.step(q, np.zeros(6), obstacles={"shoulder": (0.6, 0.0)})
+    near = a.step(q, np.zeros(6), obstacles={"shoulder": ((0.52, 0.20, 1.0), (0.0, 0.0, 0.0))})
+    again = a.step(q, np.zeros(6))  # kept until another call gives another
+    other = b.step(q, np.zeros(6))
+    assert near.distances[1] < other.distances[1] - 0.05
+    assert again.distances == near.distances
+    assert robot.geometry.shoulder == (0.70, 0.00)
+    np.testing.assert_allclose(a.obstacles["shoulder"][0], (0.52, 0.20, 1.0))
+
+
+def test_obstacle_velocity_enters_the_damper(robot):
+    """The shoulder moving towards the capsule's witness lowers the damper's bound by
+    nᵀ dX/dP_op v: compared with a finite difference of coal's distance."""
+    resolver = v7.make_resolver(robot, QP)
+    coal = CoalClearance(robot)
+    q = robot.posture_from_handle((0.30, 0.0), -1.0)
+    shoulder, v = np.array((0.66, 0.12)), np.array((-1.0, 1.25))
+    still = _rows_at(robot, resolver, q, tuple(shoulder))
+    resolver.reset()
+    resolver.step(q, np.zeros(6), obstacles={"shoulder": (tuple(shoulder), tuple(v))})
+    moving = resolver.last_problem
+    rows = [i for i, n in enumerate(still.names) if n.startswith("damper:human") and np.isfinite(still.h[i])]
+    closest = rows[int(np.argmin([still.h[i] for i in rows]))]
+    eps = 1e-6
+    rate = (coal.distances(q, shoulder + eps * v)[1] - coal.distances(q, shoulder - eps * v)[1]) / (2 * eps)
+    assert moving.h[closest] - still.h[closest] == pytest.approx(rate, abs=1e-4)
+    assert abs(rate) > 0.01
+
+
+def test_shoulder_stepping_towards_the_device_keeps_the_clearance(robot):
+    """The operator steps 10 cm towards link 4 at 0.3 m/s while yawing the handle: coal's
+    clearance stays at d_s - 1 mm or more."""
+    resolver = v7.make_resolver(robot, QP)
+    coal = CoalClearance(robot)
+    q = robot.posture_from_handle((0.30, 0.0), -math.pi / 2)
+    start, step = np.array((0.70, 0.0)), np.array((-0.08, 0.06))
+    speed, duration = 0.3, 0.1 / 0.3
+    worst = math.inf
+    for k in range(2500):
+        t = k * 0.001
+        f = min(t / duration, 1.0)
+        shoulder = start + f * step
+        velocity = (step / 0.1) * speed if t < duration else np.zeros(2)
+        twist = np.array([0.0, 0.0, 0.0, 0.0, 0.0, -0.7 if t < 2.0 else 0.0])
+        out = resolver.step(q, twist, obstacles={"shoulder": (tuple(shoulder), tuple(velocity))})
+        assert not out.fallback
+        q = q + 0.001 * out.qdot
+        worst = min(worst, coal.distances(q, tuple(shoulder))[1])
+    assert worst >= SAFETY - 1e-3, worst
+
+
+def _panda_coal_min(robot, q, sphere_at) -> float:
+    model, gm = robot.model, robot.geometry_model
+    data, gd = model.createData(), gm.createData()
+    pin.updateGeometryPlacements(model, data, gm, gd, q)
+    gid = gm.getGeometryId("sphere")
+    gd.oMg[gid].translation = np.asarray(sphere_at, dtype=float)
+    pin.computeDistances(gm, gd)
+    return min(r.min_distance for r in gd.distanceResults)
+
+
+def test_panda_sphere_moving_towards_the_forearm(robot):
+    """A 5 cm sphere moving at 0.2 m/s towards the Panda's forearm (its velocity given
+    through ``obstacles``), the hand held still: coal's clearance ≥ d_s − 1 mm."""
+    from vishard7_qp.panda import panda_obstacle_demo
+
+    panda, pairs, q0, _ = panda_obstacle_demo(capsules=True)
+    resolver = v7.make_resolver(panda, QP, pairs=pairs)
+    assert "sphere" in resolver.obstacle_names
+    pin.framesForwardKinematics(panda.model, panda.data, q0)
+    elbow = panda.data.oMi[panda.model.getJointId("panda_joint4")].translation.copy()
+    direction = np.array((0.0, -1.0, 0.0))
+    start = elbow - 0.30 * direction  # 30 cm from the elbow, coming at it
+    q = q0.copy()
+    worst = math.inf
+    for k in range(1500):
+        centre = start + 0.2 * k * 0.001 * direction
+        out = resolver.step(q, np.zeros(6), obstacles={"sphere": (centre, 0.2 * direction)})
+        assert not out.fallback
+        q = q + 0.001 * out.qdot
+        worst = min(worst, _panda_coal_min(panda, q, centre))
+    assert worst >= SAFETY - 1e-3, worst
+
+
+# --- never stuck ---------------------------------------------------------------------
+
+@pytest.mark.parametrize("gap", [0.0, 0.001, 0.010])
+def test_handle_at_the_shoulder_follows_a_pull_away(robot, gap):
+    """The shoulder at (or 1 mm, 10 mm from) the handle, the operator pulls the handle
+    away at 0.1 m/s: it moves away at half that speed or more within 0.2 s, and never
+    faster than commanded."""
+    resolver = v7.make_resolver(robot, QP)
+    q = robot.posture_from_handle((0.30, 0.0), -math.pi / 2)
+    hand = robot.closed_form_handle_position(q)[:2]
+    away = np.array((-1.0, 0.0))
+    shoulder = tuple(hand - gap * away)
+    twist = np.array([0.1 * away[0], 0.1 * away[1], 0.0, 0.0, 0.0, 0.0])
+    speeds = []
+    for _ in range(400):
+        out = resolver.step(q, twist, obstacles={"shoulder": (shoulder, (0.0, 0.0))})
+        assert not out.fallback, out.status
+        v = handle_twist(robot, q, out.qdot)[:2]
+        assert float(np.linalg.norm(v)) <= 0.1 + 1e-6
+        speeds.append(float(v @ away))
+        q = q + 0.001 * out.qdot
+    assert max(speeds[:200]) >= 0.05
+    assert np.mean(speeds[200:]) >= 0.05
+
+
+# --- one resolver, one thread ------------------------------------------------------------
+
+def test_a_resolver_refuses_a_second_thread(robot):
+    resolver = v7.make_resolver(robot, QP)
+    q = robot.posture_from_handle((0.30, 0.0), -math.pi / 2)
+    inside, release = threading.Event(), threading.Event()
+    original = resolver._resolve
+
+    def slow(*args):
+        inside.set()
+        assert release.wait(10.0)
+        return original(*args)
+
+    resolver._resolve = slow  # type: ignore[method-assign]
+    errors = []
+    worker = threading.Thread(target=lambda: errors.append(resolver.step(q, np.zeros(6))))
+    worker.start()
+    assert inside.wait(10.0)
+    with pytest.raises(v7.ConcurrentUseError):
+        resolver.step(q, np.zeros(6))
+    release.set()
+    worker.join(10.0)
+    assert not worker.is_alive() and len(errors) == 1
+    resolver._resolve = original  # type: ignore[method-assign]
+    assert np.all(np.isfinite(resolver.step(q, np.zeros(6)).qdot))  # usable again
