@@ -50,7 +50,7 @@ import common  # noqa: E402
 import vishard7_qp as v7  # noqa: E402
 from vishard7_qp.comparison import markdown_table, run_all, write_outputs  # noqa: E402
 from vishard7_qp.errors import InputError  # noqa: E402
-from vishard7_qp.scenarios import Scenario, random_scenario  # noqa: E402
+from vishard7_qp.scenarios import Scenario, random_scenario, random_shoulder_motion  # noqa: E402
 from vishard7_qp.simulation import DAMPER_TOLERANCE  # noqa: E402
 
 #: Resolvers of the sweep: (kind, solver).
@@ -73,6 +73,9 @@ START_CLEARANCE = 0.055
 #: or π).
 START_KINDS: tuple[tuple[str, float], ...] = (
     ("free", 0.4), ("near_limit", 0.2), ("outside_limit", 0.2), ("near_singularity", 0.2))
+#: Share of the random cases in which the operator's shoulder moves too (a step of 3-12 cm
+#: at 0.1-0.4 m/s, :func:`~vishard7_qp.scenarios.random_shoulder_motion`).
+SHOULDER_SHARE = 0.3
 
 
 # ---------------------------------------------------------------------------
@@ -121,7 +124,11 @@ def candidates(seed: int, robot: v7.Vishard7 | None = None) -> Iterator[tuple[Sc
         robot.update(q0)
         if min(p.compute(robot).distance for p in pairs) < START_CLEARANCE:
             continue
-        yield dataclasses.replace(scenario, name=f"{scenario.name}_{kind}"), q0
+        name = f"{scenario.name}_{kind}"
+        if rng.random() < SHOULDER_SHARE:
+            scenario = random_shoulder_motion(rng, scenario)
+            name += "_shoulder"
+        yield dataclasses.replace(scenario, name=name), q0
 
 
 #: Bins of the per-tick change of q̇ [rad/s or m/s] kept per run, so that the sweep's
@@ -135,7 +142,8 @@ def _coal_min_clearance(checker: Any, log: dict[str, np.ndarray], influence: flo
     10th tick (elsewhere the closed form and coal agree to 1e-6 m)."""
     near = log["distance"].min(axis=1) < influence + 0.1
     near[::10] = True
-    return float(min(min(checker.distances(q)) for q in log["q"][near]))
+    shoulders = log["shoulder"]
+    return float(min(min(checker.distances(q, tuple(sh))) for q, sh in zip(log["q"][near], shoulders[near])))
 
 
 def _run_case(args: tuple[Scenario, np.ndarray, Sequence[tuple[str, str | None]], dict]) -> list[dict] | None:
@@ -273,6 +281,13 @@ def sweep_statistics(runs: list[list[dict[str, Any]]], safety: float) -> list[di
             "max_qdot_change": float(max(s["max_qdot_change"] for s in column)),
             "qdot_change_p999": _histogram_percentile(hist, 99.9),
             "tick_us_median": float(np.median([s["tick_us_median"] for s in column])),
+            "runs_moving_shoulder": int(sum(s.get("moving_shoulder", False) for s in column)),
+            # the handle's motion that was not commanded, where standing still was allowed
+            "max_uncommanded_linear": float(max(s["max_uncommanded_linear"] for s in column)),
+            "max_uncommanded_angular": float(max(s["max_uncommanded_angular"] for s in column)),
+            "ticks": int(sum(s["ticks"] for s in column)),
+            "inexact_ticks": int(sum(s["inexact_ticks"] for s in column)),
+            "inexact_feasible_ticks": int(sum(s["inexact_feasible_ticks"] for s in column)),
         })
     return stats
 
@@ -281,7 +296,8 @@ SWEEP_COLUMNS = (
     "resolver", "solver", "runs", "exceptions", "runs_below_safety", "runs_below_safety_coal", "runs_in_collision_coal",
     "min_clearance_coal", "min_distance_p5", "median_max_position_error", "max_position_error",
     "min_singularity_margin", "runs_through_singularity", "runs_past_joint_limits", "runs_relaxed",
-    "fallback_ticks", "non_finite_ticks", "max_qdot_change", "qdot_change_p999",
+    "fallback_ticks", "non_finite_ticks", "max_qdot_change", "qdot_change_p999", "runs_moving_shoulder",
+    "max_uncommanded_linear", "max_uncommanded_angular", "inexact_ticks", "inexact_feasible_ticks",
 )
 
 
@@ -344,7 +360,7 @@ def run_gains(config: v7.Config, gains: Sequence[float] = GAINS, jobs: int = 1,
     """Minimum distance of gp and qp on each paper scenario for each k_CA (on
     ``executor`` as :func:`run_sweep`)."""
     items = [(name, kind, float(k), config.to_dict())
-             for name in v7.scenarios.names() for kind in ("gp", "qp") for k in gains]
+             for name in [s.name for s in v7.scenarios.paper_scenarios()] for kind in ("gp", "qp") for k in gains]
     return _map(_run_gain, items, jobs, common.Progress(len(items), "gains", progress), executor)
 
 

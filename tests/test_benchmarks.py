@@ -46,8 +46,12 @@ def test_candidates_reproducible_and_valid(bench_compare, robot):
     assert any(not np.array_equal(qa, qo) for (_, qa), (_, qo) in zip(a, other))
     pairs = robot.distance_pairs()
     kinds = [k for k, _ in bench_compare.START_KINDS]
+    moving = 0
     for scenario, q0 in [c for _, c in zip(range(40), bench_compare.candidates(3))]:
-        kind = next(k for k in kinds if scenario.name.endswith(k))
+        name = scenario.name.removesuffix("_shoulder")
+        assert scenario.moves_shoulder == (name != scenario.name)
+        moving += scenario.moves_shoulder
+        kind = next(k for k in kinds if name.endswith(k))
         outside = np.maximum(robot.q_min - q0, q0 - robot.q_max)
         if kind == "outside_limit":  # one joint outside, by at most 0.1 rad (0.04 m for q1)
             assert (outside > 0).sum() == 1 and outside.max() <= 0.1
@@ -57,6 +61,7 @@ def test_candidates_reproducible_and_valid(bench_compare, robot):
             assert 0.02 <= min(q0[5], np.pi - q0[5]) <= 0.3
         robot.update(q0)
         assert min(p.compute(robot).distance for p in pairs) >= bench_compare.START_CLEARANCE
+    assert 4 <= moving <= 24  # a share of the cases (SHOULDER_SHARE = 0.3) moves the shoulder
 
 
 def test_sweep_reproducible_and_screened(bench_compare):

@@ -72,8 +72,8 @@ N_PRM = 27
 
 # info (outputs of a tick)
 (I_CSA, I_LAM, I_MANIP, I_CODE, I_EQ, I_INEQ, I_BND, I_T, I_TLO, I_THI, I_RATEBOX, I_ACTIVE,
- I_HAS_LAST, I_CHANGE, I_PULL, I_DROPPED, I_ALPHA_LIN, I_ALPHA_ANG, I_STILL) = range(19)
-N_INFO = 19
+ I_HAS_LAST, I_CHANGE, I_PULL, I_DROPPED, I_ALPHA_LIN, I_ALPHA_ANG, I_STILL, I_HARD) = range(20)
+N_INFO = 20
 
 # I_DROPPED values: which relaxation of the scaled task was needed (see :func:`_scaled`)
 LEVEL_AS_BUILT, LEVEL_NO_RATEBOX, LEVEL_FOLLOW, LEVEL_RECOVER, LEVEL_HOLD = 0, 1, 2, 3, 4
@@ -935,6 +935,7 @@ def tick(qp, q, twist, jac, FE, feat, offsets, prm, V, GH, c_ca, info, Lf, scrat
     c_sa = preferred_velocity(q, FE, offsets, prm, V, c_ca)
     info[I_CSA] = c_sa
     info[I_ALPHA_LIN] = info[I_ALPHA_ANG] = info[I_STILL] = 1.0
+    info[I_HARD] = math.nan
     qp0 = V[V_QP0]
     qp0[:] = V[V_QDOT0]
     info[I_PULL] = 0.0
@@ -1028,6 +1029,7 @@ def _qp_tick(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, lam, scratc
             still = 0.0
     info[I_STILL] = still
     info[I_ALPHA_LIN] = info[I_ALPHA_ANG] = 1.0
+    info[I_HARD] = math.nan  # whether the hard QP is feasible (NaN: not tried)
     if math.isnan(lam):
         info[I_CODE] = CODE_SINGULAR
         return
@@ -1052,6 +1054,7 @@ def _qp_tick(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, lam, scratc
             _task_point(jac, twist, V[V_QP0], V[V_WINV], Lf, 1.0, 1.0, qgp)
         feasible, t, t_lo, t_hi, active = nullspace_solve(qgp, V[V_N], GH, lb, ub, V[V_QDOT])
         info[I_T], info[I_TLO], info[I_THI], info[I_ACTIVE] = t, t_lo, t_hi, active
+        info[I_HARD] = 1.0 if feasible else 0.0
         eq, ineq, bnd = residuals(jac, twist, GH, lb, ub, V[V_QDOT])
         info[I_EQ], info[I_INEQ], info[I_BND] = eq, ineq, bnd
         if eq <= ACCEPT_TOL and ineq <= ACCEPT_TOL and bnd <= ACCEPT_TOL:

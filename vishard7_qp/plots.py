@@ -126,13 +126,19 @@ def plot_top_view(results: Sequence[SimulationResult], robot, path: str | Path, 
         idx = np.linspace(0, len(q_log) - 1, instants).astype(int)
         colors = plt.cm.viridis(np.linspace(0, 1, instants))
         ax.add_patch(plt.Rectangle((-0.04, -0.04), 0.08, 0.08, color="0.4", label="column (q1 axis)"))
+        shoulders = res.log.get("shoulder")
+        if shoulders is None or not np.isfinite(shoulders).all():
+            shoulders = np.tile(np.asarray(geom.shoulder, dtype=float), (len(q_log), 1))
         for k, c in zip(idx, colors):
             pts = _arm_points(robot, q_log[k])
             ax.plot(pts[:3, 0], pts[:3, 1], "-", color=c, lw=1, alpha=0.5)
             ax.plot(pts[2:, 0], pts[2:, 1], "-", color=c, lw=3, label=f"t={res.log['t'][k]:.1f}s")
-            hand = pts[3]
-            ax.plot([hand[0], geom.shoulder[0]], [hand[1], geom.shoulder[1]], ":", color=c, lw=1)
-        ax.plot(*geom.shoulder, "ks", ms=8, label="operator's shoulder")
+            hand, sh = pts[3], shoulders[k]
+            ax.plot([hand[0], sh[0]], [hand[1], sh[1]], ":", color=c, lw=1)
+        if np.ptp(shoulders, axis=0).max() > 0.0:  # the operator moved: the shoulder's path
+            ax.plot(shoulders[:, 0], shoulders[:, 1], "k-", lw=1)
+            ax.plot(*shoulders[-1], "ks", ms=8, mfc="none", label="shoulder (end)")
+        ax.plot(*shoulders[0], "ks", ms=8, label="operator's shoulder")
         ax.set_aspect("equal")
         ax.set_xlim(-0.5, 0.8)
         ax.set_ylim(-0.65, 0.65)

@@ -14,7 +14,8 @@ import numpy as np
 
 from .errors import UnknownNameError
 
-__all__ = ["Profile", "Scenario", "Reference", "get", "names", "all_scenarios", "random_scenario"]
+__all__ = ["Profile", "Scenario", "Reference", "get", "names", "all_scenarios", "paper_scenarios", "random_scenario",
+           "random_shoulder_motion"]
 
 
 @dataclass(frozen=True)
@@ -82,6 +83,9 @@ class Scenario:
             by ``translation_profile.at(t)[0] * translation_direction`` [m].
         pair: The distance pair the scenario is about ("human" or "machine").
         figure: The paper's figures it reproduces.
+        shoulder_direction, shoulder_profile: The operator's shoulder moves by
+            ``shoulder_profile.at(t)[0] * shoulder_direction`` [m] from where it starts
+            (VISHARD7's P_op); :meth:`obstacles` gives its state for ``Resolver.step``.
     """
 
     name: str
@@ -94,6 +98,21 @@ class Scenario:
     translation_profile: Profile = field(default_factory=lambda: Profile(0.0))
     pair: str = "machine"
     figure: str = ""
+    shoulder_direction: tuple[float, float] = (0.0, 0.0)
+    shoulder_profile: Profile = field(default_factory=lambda: Profile(0.0))
+
+    @property
+    def moves_shoulder(self) -> bool:
+        """True when the operator's shoulder moves in this scenario."""
+        return self.shoulder_profile.amount != 0.0 and any(self.shoulder_direction)
+
+    def obstacles(self, t: float, shoulder: tuple[float, float]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """{"shoulder": (position [m], velocity [m/s])} at time t [s], the shoulder starting
+        at ``shoulder`` (the form ``Resolver.step(obstacles=...)`` takes)."""
+        dist, rate = self.shoulder_profile.at(t)
+        ux, uy = self.shoulder_direction
+        return {"shoulder": (np.array((shoulder[0] + ux * dist, shoulder[1] + uy * dist)),
+                             np.array((ux * rate, uy * rate)))}
 
     def reference(self, t: float, start_position: np.ndarray, start_rotation: np.ndarray) -> Reference:
         """The reference pose and twist at time t [s] relative to the start pose."""
@@ -127,18 +146,31 @@ _SCENARIOS: dict[str, Scenario] = {
             translation_direction=(0.0, 1.0), translation_profile=Profile(0.8, 8.0, "ramp"),
             pair="machine", figure="Figs. 15-19",
         ),
+        Scenario(
+            "man_machine_step",
+            "the operator steps 10 cm towards the device and link 4 at 0.3 m/s (t = 2 s) while yawing -115 deg",
+            (0.30, 0.00), math.radians(-90.0), 4.0,
+            yaw=Profile(math.radians(-115.0), 3.0), pair="human",
+            shoulder_direction=(-0.5, 0.866), shoulder_profile=Profile(0.10, 0.10 / 0.3, "ramp", start=2.0),
+        ),
     )
 }
 
 
 def names() -> tuple[str, ...]:
-    """Names of the paper's scenarios."""
+    """Names of the scenarios: the paper's three, then ``man_machine_step`` (a moving
+    operator)."""
     return tuple(_SCENARIOS)
 
 
 def all_scenarios() -> tuple[Scenario, ...]:
-    """The paper's three scenarios."""
+    """Every scenario of :func:`names`, in order."""
     return tuple(_SCENARIOS.values())
+
+
+def paper_scenarios() -> tuple[Scenario, ...]:
+    """The paper's three scenarios (section VI): those that reproduce one of its figures."""
+    return tuple(s for s in _SCENARIOS.values() if s.figure)
 
 
 def get(name: str) -> Scenario:
@@ -180,3 +212,16 @@ def random_scenario(rng: np.random.Generator, index: int = 0) -> Scenario:
         translation_profile=Profile(step, move),
         pair=str(kind),
     )
+
+
+def random_shoulder_motion(rng: np.random.Generator, scenario: Scenario) -> Scenario:
+    """``scenario`` with the operator's shoulder moving too: a step of 3-12 cm in a
+    random direction at 0.1-0.4 m/s (ramp), starting within the first 2 s."""
+    import dataclasses
+
+    angle = float(rng.uniform(-math.pi, math.pi))
+    amount = float(rng.uniform(0.03, 0.12))
+    speed = float(rng.uniform(0.1, 0.4))
+    return dataclasses.replace(scenario, shoulder_direction=(math.cos(angle), math.sin(angle)),
+                               shoulder_profile=Profile(amount, amount / speed, "ramp",
+                                                        start=float(rng.uniform(0.0, 2.0))))

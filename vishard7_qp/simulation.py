@@ -25,7 +25,9 @@ from .resolvers.base import Resolver
 from .robot import Robot
 from .scenarios import Scenario
 
-__all__ = ["SimulationResult", "simulate", "library_versions", "DAMPER_TOLERANCE", "SUMMARY_KEYS"]
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+__all__ = ["SimulationResult", "simulate", "library_versions", "off_segment", "DAMPER_TOLERANCE", "SUMMARY_KEYS"]
 
 #: A damped distance more than this below d_s counts as a damper violation [m].
 DAMPER_TOLERANCE = 1e-4
@@ -37,6 +39,17 @@ SUMMARY_KEYS = (
     "joint_limit_violations", "damper_violations", "relaxed_ticks", "tick_us_median", "tick_us_p99",
     "max_qdot_change", "config", "versions",
 )
+
+
+def off_segment(achieved: np.ndarray, commanded: np.ndarray) -> float:
+    """Distance of ``achieved`` from the segment [0, ``commanded``]: the part of a handle
+    velocity that was not asked for (sideways, against the command, or beyond it)."""
+    norm = math.sqrt(float(commanded @ commanded))
+    if norm < 1e-12:
+        return math.sqrt(float(achieved @ achieved))
+    along = float(achieved @ commanded) / norm
+    perp2 = max(0.0, float(achieved @ achieved) - along * along)
+    return math.sqrt(perp2 + (max(0.0, along - norm) + max(0.0, -along)) ** 2)
 
 
 @functools.cache
@@ -69,7 +82,11 @@ class SimulationResult:
             [rad] (T,), ``singularity_margin`` [rad] (T,), ``sa_term`` / ``ca_term``
             (T, n) (the criteria's contributions to q̇₀), ``damped`` / ``relaxed`` /
             ``fallback`` (T,) booleans, ``tick_us`` [µs] (T,), ``constraint_violation``
-            (T,) (QP only, NaN otherwise), ``solve_us`` [µs] (T,) (QP backend time).
+            (T,) (QP only, NaN otherwise), ``solve_us`` [µs] (T,) (QP backend time),
+            ``uncommanded_linear`` [m/s] / ``uncommanded_angular`` [rad/s] (T,): the
+            handle velocity J q̇ off the segment from 0 to the command,
+            ``standstill_allowed`` (T,) booleans, ``hard_feasible`` (T,) (1, 0, NaN: not
+            tried), ``shoulder`` [m] (T, 2) (VISHARD7: the operator's shoulder).
         summary: The SPEC.md summary dict.
     """
 
@@ -153,6 +170,16 @@ def _summarize(result: SimulationResult, robot: Robot, config: Config) -> dict[s
     s["max_qdot_change"] = float(change.max())
     s["qdot_change_p999"] = float(np.percentile(change, 99.9))
     s["non_finite_ticks"] = int((~np.isfinite(lg["qdot"])).any(axis=1).sum())
+    # faithfulness: the handle's motion that was not commanded, where standing still was
+    # allowed (SPEC: on those ticks the handle moves less, never elsewhere)
+    still = lg["standstill_allowed"]
+    s["max_uncommanded_linear"] = float(lg["uncommanded_linear"][still].max()) if still.any() else 0.0
+    s["max_uncommanded_angular"] = float(lg["uncommanded_angular"][still].max()) if still.any() else 0.0
+    inexact = lg["residual"] > 1e-6
+    s["inexact_ticks"] = int(inexact.sum())
+    # inexact although the structural solve found the hard QP feasible (numerics)
+    s["inexact_feasible_ticks"] = int((inexact & (lg["hard_feasible"] == 1.0)).sum())
+    s["moving_shoulder"] = bool(np.ptp(lg["shoulder"], axis=0).max() > 0.0) if lg["shoulder"].size else False
     joint = getattr(robot, "singularity_joint", None)
     if joint is not None:  # ticks where the wrist passes q_j = 0 or π
         x = lg["q"][:, joint]
@@ -209,7 +236,14 @@ def simulate(robot: Robot, resolver: Resolver, scenario: Scenario, *, config: Co
         "damped": np.zeros(ticks, bool), "relaxed": np.zeros(ticks, bool),
         "fallback": np.zeros(ticks, bool), "tick_us": np.empty(ticks),
         "constraint_violation": np.empty(ticks), "solve_us": np.empty(ticks),
+        "uncommanded_linear": np.empty(ticks), "uncommanded_angular": np.empty(ticks),
+        "standstill_allowed": np.zeros(ticks, bool), "hard_feasible": np.full(ticks, np.nan),
+        "shoulder": np.full((ticks, 2), np.nan),
     }
+    geometry = getattr(robot, "geometry", None)
+    shoulder0 = getattr(geometry, "shoulder", None)
+    moving = shoulder0 is not None and scenario.moves_shoulder and "shoulder" in getattr(
+        resolver, "obstacle_names", ())
     twist = np.empty(6)
     resolver.reset()
     clock = time.perf_counter
@@ -221,9 +255,18 @@ def simulate(robot: Robot, resolver: Resolver, scenario: Scenario, *, config: Co
         e_r = pin.log3(ref.rotation @ pose.rotation.T)  # world-frame rotation error [rad]
         twist[:3] = ref.linear + gain * e_p
         twist[3:] = ref.angular + gain * e_r
+        obstacles = scenario.obstacles(k * dt, shoulder0) if moving else None
         t0 = clock()
-        out = resolver.step(q, twist)
+        out = resolver.step(q, twist, obstacles)
         lg["tick_us"][k] = (clock() - t0) * 1e6
+        if shoulder0 is not None:
+            lg["shoulder"][k] = obstacles["shoulder"][0] if moving else shoulder0
+        handle = pin.computeFrameJacobian(model, data, q, fid, _LWA) @ out.qdot
+        lg["uncommanded_linear"][k] = off_segment(handle[:3], twist[:3])
+        lg["uncommanded_angular"][k] = off_segment(handle[3:], twist[3:])
+        lg["standstill_allowed"][k] = out.standstill_allowed
+        feasible = out.hard_feasible
+        lg["hard_feasible"][k] = np.nan if feasible is None else float(feasible)
         lg["q"][k] = q
         lg["qdot"][k] = out.qdot
         lg["twist"][k] = twist

@@ -91,6 +91,15 @@ class StepResult(NamedTuple):
         on which the handle must never move where it was not pushed)."""
         return bool(self._info_row()[K.I_STILL] != 0.0)
 
+    @property
+    def hard_feasible(self) -> bool | None:
+        """Whether the tick's hard QP (the task exact, with its rows and bounds) was
+        feasible by the structural solve; None where it was not tried (gradient
+        projection, a general backend, ``qp.exact_when_feasible`` false on a damped
+        tick)."""
+        x = float(self._info_row()[K.I_HARD])
+        return None if math.isnan(x) else x != 0.0
+
     def _info_row(self) -> np.ndarray:
         record, lay = self.lazy[0], self.lazy[2]  # type: ignore[index]
         return record[lay[K.L_INFO]:lay[K.L_GH]]
