@@ -98,13 +98,15 @@ def _start_posture(q: np.ndarray, kind: str, rng: np.random.Generator, robot: v7
     return q
 
 
-def candidates(seed: int, robot: v7.Vishard7 | None = None) -> Iterator[tuple[Scenario, np.ndarray]]:
+def candidates(seed: int, robot: v7.Vishard7 | None = None,
+               shoulder_share: float = SHOULDER_SHARE) -> Iterator[tuple[Scenario, np.ndarray]]:
     """Random scenarios with start postures, an endless stream reproducible for ``seed``.
 
     Each draw takes a random motion (:func:`~vishard7_qp.scenarios.random_scenario`)
     and a start of a random kind (:data:`START_KINDS`, named in the scenario's name). A
     draw whose start is out of reach, or closer than ``START_CLEARANCE`` to the column
-    or the arm (clearance model), is skipped.
+    or the arm (clearance model), is skipped. In a share ``shoulder_share`` of the cases
+    the operator's shoulder moves too (name ending ``_shoulder``).
     """
     robot = robot or v7.Vishard7()
     rng = np.random.default_rng(seed)
@@ -125,8 +127,11 @@ def candidates(seed: int, robot: v7.Vishard7 | None = None) -> Iterator[tuple[Sc
         if min(p.compute(robot).distance for p in pairs) < START_CLEARANCE:
             continue
         name = f"{scenario.name}_{kind}"
-        if rng.random() < SHOULDER_SHARE:
-            scenario = random_shoulder_motion(rng, scenario)
+        # the shoulder's draws come from a generator of their own, so that the cases
+        # themselves are those of the same seed without moving shoulders
+        own = np.random.default_rng((seed, index))
+        if own.random() < shoulder_share:
+            scenario = random_shoulder_motion(own, scenario)
             name += "_shoulder"
         yield dataclasses.replace(scenario, name=name), q0
 

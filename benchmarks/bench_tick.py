@@ -108,12 +108,13 @@ def reference_qp(robot: v7.Vishard7, config: v7.Config, results: Sequence[Simula
     ``solver``): each run is replayed in order by a fresh resolver of the same kind, and
     on every ``every``-th tick the problem it solved is solved by an independent exact
     backend (quadprog, daqp where quadprog gives up; the other way round for quadprog): ``last_problem`` on a hard tick, its
-    soft form (:func:`~vishard7_qp.qp_problem.relax`, ρ = 1/λ² on a damped tick,
-    ``qp.slack_weight`` on a relaxed one). Skipped: ticks whose per-tick bound was dropped
+    scaled form (:func:`~vishard7_qp.qp_problem.scale_task`) or soft form
+    (:func:`~vishard7_qp.qp_problem.relax`), ρ = 1/λ² on a damped tick,
+    ``qp.slack_weight`` on a relaxed one. Skipped: ticks whose per-tick bound was dropped
     (their problem is ``last_problem`` without it) and fallbacks. The replay must give
     the logged q̇ (the resolver is deterministic) and the reference the same."""
     from vishard7_qp.backends import make_backend
-    from vishard7_qp.qp_problem import relax
+    from vishard7_qp.qp_problem import relax, scale_task
 
     names = available_solvers()
     ref_name = "quadprog" if solver != "quadprog" and "quadprog" in names else "daqp"
@@ -125,21 +126,28 @@ def reference_qp(robot: v7.Vishard7, config: v7.Config, results: Sequence[Simula
     for result in results:
         resolver = make(robot, config, "qp", solver)
         lg = result.log
+        moving = bool(np.isfinite(lg["shoulder"]).all() and np.ptp(lg["shoulder"], axis=0).max() > 0.0)
         for k in range(lg["t"].size):
-            out = resolver.step(lg["q"][k], lg["twist"][k])
-            if k % every or out.fallback or "dropped" in out.status:
+            obstacles = {"shoulder": (lg["shoulder"][k], lg["shoulder_velocity"][k])} if moving else None
+            out = resolver.step(lg["q"][k], lg["twist"][k], obstacles)
+            # skipped: rows changed for this tick (bound dropped; inside d_s: following a
+            # command, held) and fallbacks
+            if k % every or out.fallback or any(w in out.status for w in ("dropped", "following", "held")):
                 continue
             problem = resolver.last_problem
-            if out.relaxed:
-                problem = relax(problem, config.qp.slack_weight)
-            elif out.damped:
-                problem = relax(problem, 1.0 / out.damping**2)
+            rho = 1.0 / out.damping**2 if out.damped else config.qp.slack_weight
+            scaled = (out.relaxed or out.damped) and "scaled task" in out.status
+            if scaled:  # the scaled task, posed whole in (q̇, s)
+                problem = scale_task(problem, rho)
+            elif out.relaxed or out.damped:  # the soft task
+                problem = relax(problem, rho)
             ref = reference.solve(problem)
             if not ref.found:
                 ref = second.solve(problem)
             if not ref.found:
                 return math.inf
-            worst = max(worst, float(np.abs(ref.x - lg["qdot"][k]).max()),
+            x = ref.x[:robot.nv]
+            worst = max(worst, float(np.abs(x - lg["qdot"][k]).max()),
                         float(np.abs(out.qdot - lg["qdot"][k]).max()))
     return worst
 
@@ -244,7 +252,7 @@ def hard_sweep(robot: v7.Vishard7, config: v7.Config, runs: int, seed: int) -> l
 
     cases = []
     screen = config.damper.influence
-    for scenario, q0 in bench_compare.candidates(seed, robot):
+    for scenario, q0 in bench_compare.candidates(seed, robot, shoulder_share=0.0):  # the cases of earlier figures
         res = v7.simulate(robot, make(robot, config, "gp-sa", None), scenario, config=config, q0=q0)
         if res.log["distance"].min() < screen:
             cases.append((scenario, q0))

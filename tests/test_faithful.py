@@ -347,3 +347,34 @@ def test_a_resolver_refuses_a_second_thread(robot):
     assert not worker.is_alive() and len(errors) == 1
     resolver._resolve = original  # type: ignore[method-assign]
     assert np.all(np.isfinite(resolver.step(q, np.zeros(6)).qdot))  # usable again
+
+
+def test_scaled_task_equals_quadprog_on_the_whole_problem(robot):
+    """The compiled tick's scaled solve (three variables on the task's line) against
+    quadprog on the scaled task posed whole in (q̇, s_v, s_w) (``scale_task``)."""
+    from vishard7_qp.backends import make_backend
+    from vishard7_qp.qp_problem import scale_task
+
+    quadprog = make_backend("quadprog", v7.Config().qp)
+    rng = np.random.default_rng(12)
+    resolver = v7.make_resolver(robot, QP)
+    compared = worst = 0.0
+    for _ in range(400):
+        p = rng.uniform((0.05, -0.35), (0.45, 0.35))
+        try:
+            q = robot.posture_from_handle(tuple(p), rng.uniform(-math.pi, math.pi), q6=rng.uniform(0.12, 3.0))
+        except v7.InputError:
+            continue
+        twist = np.concatenate((rng.uniform(-1.5, 1.5, 3) * [1, 1, 0.2], rng.uniform(-3.0, 3.0, 3)))
+        resolver.reset()
+        out = resolver.step(q, twist)
+        if not (out.relaxed or out.damped) or not out.status.endswith("(scaled task)"):
+            continue
+        rho = 1.0 / out.damping**2 if out.damped else resolver.slack_weight
+        ref = quadprog.solve(scale_task(resolver.last_problem, rho))
+        assert ref.found, ref.status
+        worst = max(worst, float(np.abs(ref.x[:7] - out.qdot).max()))
+        np.testing.assert_allclose(ref.x[7:], out.task_scale, atol=1e-8)
+        compared += 1
+    assert compared > 20
+    assert worst <= 1e-8, worst  # the other backends' agreement bound (test_qp.AGREE)

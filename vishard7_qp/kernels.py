@@ -1386,6 +1386,26 @@ def inputs_ok(q, twist, limit):
 
 
 @_kernel
+def put_shoulder(pos, vel, params, rows, slots, keep_pos, keep_vel, limit):
+    """The operator's shoulder (position [m], velocity [m/s], 2 or 3 entries, z unused)
+    into the pair parameters ``params[rows[i], 5:7]`` and ``params[rows[i],
+    slots[i]:slots[i] + 2]``, and into the kept state; False (nothing written) unless
+    every entry is finite and within ±limit."""
+    for k in range(pos.shape[0]):
+        if not (abs(pos[k]) <= limit and abs(vel[k]) <= limit):
+            return False
+    for i in range(rows.shape[0]):
+        params[rows[i], 5] = pos[0]
+        params[rows[i], 6] = pos[1]
+        params[rows[i], slots[i]] = vel[0]
+        params[rows[i], slots[i] + 1] = vel[1]
+    if keep_pos.shape[0] == pos.shape[0]:
+        keep_pos[:] = pos
+        keep_vel[:] = vel
+    return True
+
+
+@_kernel
 def max_abs_diff(a, b):
     """max |a − b| (the per-tick change of q̇)."""
     m = 0.0
@@ -1707,6 +1727,8 @@ def warm_up() -> float:
     tick(False, q, np.zeros(6), jac, FE, feat, offsets, prm, V, GH, c_ca, info, Lf, scratch)
     inputs_ok(q, np.zeros(6), 1e6)
     max_abs_diff(q, q)
+    one = np.zeros(1, dtype=np.int64)
+    put_shoulder(np.zeros(2), np.zeros(2), params, one, one + 10, np.zeros(2), np.zeros(2), 1e6)
     remember(q, V, info)
     for qp in (True, False):
         lay = layout([10, 8], nv, 19)

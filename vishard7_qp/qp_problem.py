@@ -17,6 +17,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .constraints import Bounds, Constraint
+from .errors import InputError
 
 __all__ = ["QPProblem", "Residuals", "build_qp", "relax"]
 
@@ -92,13 +93,50 @@ def build_qp(weights: np.ndarray, qdot0: np.ndarray, jac: np.ndarray, twist: np.
                      bounds.lb, bounds.ub, inequalities.names)
 
 
+def _check_weight(slack_weight: float) -> None:
+    if not (slack_weight > 0.0 and math.isfinite(slack_weight)):
+        raise InputError("slack_weight", f"must be a positive finite number, got {slack_weight!r}")
+
+
 def relax(problem: QPProblem, slack_weight: float) -> QPProblem:
     """The soft-task version: adds ½ ρ |A x − b|² to the cost and drops A x = b."""
     if problem.A is None:
         return problem
-    if not (slack_weight > 0.0 and math.isfinite(slack_weight)):
-        raise ValueError(f"slack_weight must be a positive number, got {slack_weight!r}")
+    _check_weight(slack_weight)
     A, b = problem.A, problem.b
     P = problem.P + slack_weight * (A.T @ A)
     q = problem.q - slack_weight * (A.T @ b)
     return problem._replace(P=P, q=q, A=None, b=None, relaxed=True)
+
+
+def scale_task(problem: QPProblem, slack_weight: float) -> QPProblem:
+    """The scaled-task version (docs/formulation.md §6), in the variables (q̇, s) with
+    s = (s_v, s_w) (or s_v alone for a task of other than 6 rows): A q̇ − S s = 0,
+    S = [(v, 0), (0, w)], 0 ≤ s ≤ 1, cost ½ q̇ᵀPq̇ + qᵀq̇ + ½ρ Σ (1 − s_i)² |part_i|² —
+    the same rows G q̇ ≤ h. A part with no command gets s_i pinned by ½ s_i² − s_i (it
+    moves nothing). The problem the compiled tick solves by its structure, posed
+    whole for an independent solver (x[:nv] is q̇)."""
+    if problem.A is None:
+        raise InputError("problem", "has no task equality to scale (already relaxed)")
+    _check_weight(slack_weight)
+    A, b = problem.A, problem.b
+    m, n = A.shape
+    parts = [(0, 3), (3, 6)] if m == 6 else [(0, m)]
+    p = len(parts)
+    S = np.zeros((m, p))
+    P = np.zeros((n + p, n + p))
+    q = np.zeros(n + p)
+    P[:n, :n] = problem.P
+    q[:n] = problem.q
+    for i, (lo, hi) in enumerate(parts):
+        S[lo:hi, i] = b[lo:hi]
+        norm2 = float(b[lo:hi] @ b[lo:hi])
+        if norm2 > 1e-24:
+            P[n + i, n + i] = slack_weight * norm2
+            q[n + i] = -slack_weight * norm2
+        else:
+            P[n + i, n + i], q[n + i] = 1.0, -1.0
+    G = np.hstack((problem.G, np.zeros((problem.G.shape[0], p))))
+    return QPProblem(P, q, np.hstack((A, -S)), np.zeros(m), G, problem.h.copy(),
+                     np.concatenate((problem.lb, np.zeros(p))), np.concatenate((problem.ub, np.ones(p))),
+                     problem.names, relaxed=True)

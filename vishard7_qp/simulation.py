@@ -86,7 +86,8 @@ class SimulationResult:
             ``uncommanded_linear`` [m/s] / ``uncommanded_angular`` [rad/s] (T,): the
             handle velocity J q̇ off the segment from 0 to the command,
             ``standstill_allowed`` (T,) booleans, ``hard_feasible`` (T,) (1, 0, NaN: not
-            tried), ``shoulder`` [m] (T, 2) (VISHARD7: the operator's shoulder).
+            tried), ``shoulder`` [m] and ``shoulder_velocity`` [m/s] (T, 2) (VISHARD7: the
+            operator's shoulder).
         summary: The SPEC.md summary dict.
     """
 
@@ -238,7 +239,7 @@ def simulate(robot: Robot, resolver: Resolver, scenario: Scenario, *, config: Co
         "constraint_violation": np.empty(ticks), "solve_us": np.empty(ticks),
         "uncommanded_linear": np.empty(ticks), "uncommanded_angular": np.empty(ticks),
         "standstill_allowed": np.zeros(ticks, bool), "hard_feasible": np.full(ticks, np.nan),
-        "shoulder": np.full((ticks, 2), np.nan),
+        "shoulder": np.full((ticks, 2), np.nan), "shoulder_velocity": np.zeros((ticks, 2)),
     }
     geometry = getattr(robot, "geometry", None)
     shoulder0 = getattr(geometry, "shoulder", None)
@@ -261,6 +262,8 @@ def simulate(robot: Robot, resolver: Resolver, scenario: Scenario, *, config: Co
         lg["tick_us"][k] = (clock() - t0) * 1e6
         if shoulder0 is not None:
             lg["shoulder"][k] = obstacles["shoulder"][0] if moving else shoulder0
+            if moving:
+                lg["shoulder_velocity"][k] = obstacles["shoulder"][1]
         handle = pin.computeFrameJacobian(model, data, q, fid, _LWA) @ out.qdot
         lg["uncommanded_linear"][k] = off_segment(handle[:3], twist[:3])
         lg["uncommanded_angular"][k] = off_segment(handle[3:], twist[3:])

@@ -33,6 +33,7 @@ import pinocchio as pin
 
 from .config import Config
 from .errors import ConfigError
+from .kernels import arm_ends
 from .resolvers import config_pairs, make_resolver
 from .scenarios import Scenario
 from .simulation import SimulationResult, simulate
@@ -154,10 +155,16 @@ class _Device:
     def _world(self, p) -> np.ndarray:
         return np.asarray(p, dtype=float) + self.offset
 
-    def show(self, q: np.ndarray, readout: _Readout) -> dict[str, float]:
-        """Place every shape at posture ``q`` and refresh the distance lines and the
-        read-out; returns the pairs' distances [m]."""
+    def show(self, q: np.ndarray, readout: _Readout, shoulder: np.ndarray | None = None) -> dict[str, float]:
+        """Place every shape at posture ``q`` (the operator's shoulder at ``shoulder`` [m],
+        default the robot's) and refresh the distance lines and the read-out; returns
+        the pairs' distances [m]."""
         model, robot = self.robot.model, self.robot
+        where = robot.geometry.shoulder if shoulder is None or not np.all(np.isfinite(shoulder)) \
+            else (float(shoulder[0]), float(shoulder[1]))
+        for pair in self.pairs:  # the view's own pairs: the shoulder where the run had it
+            if hasattr(pair, "shoulder"):
+                pair.shoulder = where
         robot.update(q)  # the frames, for the shapes here and for the distance pairs below
         data = robot.data
         pin.updateGeometryPlacements(model, data, self.visual, self.vdata)
@@ -189,13 +196,13 @@ class _Device:
                     f"/{self.prefix}/distance/{p.name}_{end}", radius=0.02, color=color, position=self._world(pt))
         # the operator's arm: hand to shoulder, and the capsule the clearance model measures
         hand = np.array((*pose.translation[:2], z))
-        shoulder = np.array((*robot.geometry.shoulder, z))
+        shoulder = np.array((*where, z))
         self.handles["shoulder"].position = self._world(shoulder)
         g = self.config.geometry
         u = shoulder - hand
         r = float(np.linalg.norm(u))
         e = u / r if r > 1e-9 else np.array((1.0, 0.0, 0.0))
-        a, b = min(g.arm_start, r), min(g.arm_end, r)
+        a, _, b, _ = arm_ends(r, g.arm_start, g.arm_end)
         scene.add_line_segments(f"/{self.prefix}/arm/line", np.array([[self._world(hand), self._world(shoulder)]]),
                                 np.array([[_GREY, _GREY]], dtype=np.uint8), thickness=0.01)
         if g.model == "clearance" and b > a:
@@ -306,7 +313,8 @@ class Viewer:
                 i = min(int(round(self.time_s / res.dt)), len(lg["t"]) - 1)
                 dev.show(lg["q"][i], _Readout(lg["c_ca"][i], float(lg["c_sa"][i]),
                                               float(lg["singularity_margin"][i]),
-                                              _status(lg["fallback"][i], lg["relaxed"][i], lg["damped"][i])))
+                                              _status(lg["fallback"][i], lg["relaxed"][i], lg["damped"][i])),
+                         lg["shoulder"][i] if "shoulder" in lg else None)
 
     # --------------------------------------------------------------- interactive
     def _setup_interactive(self) -> None:

@@ -238,7 +238,13 @@ class Resolver(ABC):
         self._nv = nv
         self._kinds, self._params = self._features.kinds, self._features.params
         self._obstacle_slots = self._obstacle_registry()
+        #: lengths of (position, velocity) each name accepts
+        self._obstacle_sizes = {name: ((2, 3) if slots[0][0] == "shoulder" else (3,))
+                                for name, slots in self._obstacle_slots.items()}
         self._coal_moves: dict[int, np.ndarray] = {}
+        shoulder = self._obstacle_slots.get("shoulder", [])
+        self._shoulder_rows = np.array([j for _, j, _ in shoulder], dtype=np.int64)
+        self._shoulder_slots = np.array([slot for _, _, slot in shoulder], dtype=np.int64)
         for name, state in getattr(self, "_obstacle_state", {}).items():
             if name in self._obstacle_slots:
                 self._apply_obstacle(name, *state)
@@ -283,28 +289,59 @@ class Resolver(ABC):
         return {k: (p.copy(), v.copy()) for k, (p, v) in self._obstacle_state.items()}
 
     def _set_obstacles(self, obstacles: Mapping[str, object]) -> None:
-        """Check and keep the states of moving obstacles (see :meth:`step`)."""
-        if not isinstance(obstacles, Mapping):
+        """Check and keep the states of moving obstacles (see :meth:`step`). Float64
+        arrays of the right length take a fast path (one compiled finiteness check, no
+        allocation); anything else is converted and checked entry by entry."""
+        if type(obstacles) is not dict and not isinstance(obstacles, Mapping):
             raise InputError("obstacles", f"expected a mapping name -> (position, velocity), got "
                                           f"{type(obstacles).__name__}")
         for name, value in obstacles.items():
-            if name not in self._obstacle_slots:
+            slots = self._obstacle_slots.get(name)
+            if name == "shoulder" and slots is not None and type(value) is tuple and len(value) == 2:
+                pos, vel = value  # the hot path: one compiled call checks and writes
+                kept = self._obstacle_state.get(name)
+                if (type(pos) is np.ndarray and type(vel) is np.ndarray and pos.dtype == np.float64
+                        and vel.dtype == np.float64 and pos.ndim == 1 and pos.shape == vel.shape
+                        and 2 <= pos.shape[0] <= 3 and pos.flags.c_contiguous and vel.flags.c_contiguous
+                        and kept is not None and kept[0].shape == pos.shape
+                        and K.put_shoulder(pos, vel, self._params, self._shoulder_rows, self._shoulder_slots,
+                                           kept[0], kept[1], MAX_INPUT)):
+                    continue
+            if slots is None:
                 known = ", ".join(repr(n) for n in self._obstacle_slots) or "none for these pairs"
                 raise InputError(f"obstacles[{name!r}]", f"unknown obstacle; known: {known}")
-            try:
-                position, velocity = value  # type: ignore[misc]
-            except (TypeError, ValueError):
-                raise InputError(f"obstacles[{name!r}]", "expected (position, velocity)") from None
-            how = self._obstacle_slots[name][0][0]
-            sizes = (2, 3) if how == "shoulder" else (3,)
-            size = int(np.size(position))
-            if size not in sizes:
-                raise InputError(f"obstacles[{name!r}] position",
-                                 f"has {size} entries; allowed: {' or '.join(map(str, sizes))} [m]")
-            pos = check_vector(f"obstacles[{name!r}] position", position, size)
-            vel = check_vector(f"obstacles[{name!r}] velocity", velocity, size)
-            self._apply_obstacle(name, pos.copy(), vel.copy())
-            self._obstacle_state[name] = (pos.copy(), vel.copy())
+            pos = vel = None
+            if type(value) is tuple and len(value) == 2:
+                pos, vel = value
+                if not (type(pos) is np.ndarray and type(vel) is np.ndarray and pos.dtype == np.float64
+                        and vel.dtype == np.float64 and pos.ndim == 1 and pos.shape == vel.shape
+                        and pos.shape[0] in self._obstacle_sizes[name] and pos.flags.c_contiguous
+                        and vel.flags.c_contiguous and K.inputs_ok(pos, vel, MAX_INPUT)):
+                    pos = None
+            if pos is None:
+                pos, vel = self._checked_obstacle(name, value)
+            self._apply_obstacle(name, pos, vel)
+            state = self._obstacle_state.get(name)
+            if state is not None and state[0].shape == pos.shape:
+                state[0][:] = pos
+                state[1][:] = vel
+            else:
+                self._obstacle_state[name] = (pos.copy(), vel.copy())
+
+    def _checked_obstacle(self, name: str, value: object) -> tuple[np.ndarray, np.ndarray]:
+        """(position, velocity) of ``value`` as float arrays, or InputError naming it."""
+        try:
+            position, velocity = value  # type: ignore[misc]
+        except (TypeError, ValueError):
+            raise InputError(f"obstacles[{name!r}]", "expected (position, velocity)") from None
+        sizes = self._obstacle_sizes[name]
+        size = int(np.size(position))
+        if size not in sizes:
+            raise InputError(f"obstacles[{name!r}] position",
+                             f"has {size} entries; allowed: {' or '.join(map(str, sizes))} [m]")
+        pos = check_vector(f"obstacles[{name!r}] position", position, size)
+        vel = check_vector(f"obstacles[{name!r}] velocity", velocity, size)
+        return pos.copy(), vel.copy()
 
     def _apply_obstacle(self, name: str, pos: np.ndarray, vel: np.ndarray) -> None:
         for how, j, slot in self._obstacle_slots[name]:
@@ -312,8 +349,8 @@ class Resolver(ABC):
                 self._params[j, 5:7] = pos[:2]
                 self._params[j, slot:slot + 2] = vel[:2]
             else:
-                self._coal_moves[slot] = pos
-                self._features.obstacle_velocity[j] = vel
+                self._coal_moves[slot] = pos.copy()
+                self._features.obstacle_velocity[j] = vel.copy()
 
     @property
     def pair_names(self) -> tuple[str, ...]:
