@@ -94,3 +94,30 @@ def test_reference_profiles():
     ramp = v7.scenarios.Profile(0.8, 8.0, "ramp")
     assert ramp.at(0.0) == (0.0, 0.1)
     assert ramp.at(4.0)[0] == pytest.approx(0.4)
+
+
+def test_man_machine_step_moves_the_shoulder_10_cm_at_0_3_m_s(robot):
+    sc = v7.scenarios.get("man_machine_step")
+    assert sc.moves_shoulder and sc not in v7.scenarios.paper_scenarios()
+    start = robot.geometry.shoulder
+    ts = np.arange(0.0, sc.duration, 0.001)
+    states = [sc.obstacles(t, start)["shoulder"] for t in ts]
+    pos = np.array([p for p, _ in states])
+    vel = np.array([v for _, v in states])
+    assert np.linalg.norm(pos[-1] - start) == pytest.approx(0.10, abs=1e-9)
+    assert np.linalg.norm(vel, axis=1).max() == pytest.approx(0.3, abs=1e-9)
+    # the velocity is the derivative of the position (ramp: exact between the kinks)
+    np.testing.assert_allclose(np.diff(pos, axis=0) / 0.001, vel[:-1], atol=0.3 * 1.01)
+    moved = np.linalg.norm(np.diff(pos, axis=0), axis=1) > 0
+    assert 0.32 <= moved.sum() * 0.001 <= 0.35  # 0.1 m at 0.3 m/s
+
+
+def test_random_shoulder_motion_is_a_bounded_step():
+    rng = np.random.default_rng(4)
+    base = v7.scenarios.get("man_machine_yaw")
+    for _ in range(50):
+        sc = v7.scenarios.random_shoulder_motion(rng, base)
+        end, _ = sc.obstacles(sc.duration + 10.0, (0.7, 0.0))["shoulder"]
+        assert 0.03 <= np.linalg.norm(end - (0.7, 0.0)) <= 0.12
+        top = max(np.linalg.norm(sc.obstacles(t, (0.7, 0.0))["shoulder"][1]) for t in np.arange(0, 4, 0.01))
+        assert 0.1 <= top <= 0.4 + 1e-12

@@ -13,6 +13,9 @@ test checks through a class is what the control loop runs.
 * The structural solve of the QP: for a 6-D task on 7 joints the feasible set is the
   line q̇ = q̇_gp + t·n (n spanning the null space of J) and the optimum of
   ½|q̇ − q̇₀|²_W on it is q̇_gp + clamp(0, t_lo, t_hi)·n, exactly.
+* The scaled task, where the hard task is infeasible or damped: J q̇ = (s_v v, s_w w),
+  s ∈ [0, 1], a QP in (s_v, s_w, t) (:func:`scaled_task_solve`): the handle moves less,
+  never elsewhere (docs/formulation.md §6).
 
 Array layouts (float64, C order) shared with the Python side:
 
@@ -801,18 +804,18 @@ def _null_vector(jac, w_inv, Lf, n, scratch):
         n[r] = (1.0 if r == col else 0.0) - w_inv[r] * s
     jn = scratch[m * nv:m * nv + m]
     y = scratch[m * nv + m:m * nv + 2 * m]
-    for _ in range(1):  # n −= W⁻¹Jᵀ(JW⁻¹Jᵀ)⁻¹ J n: the part that still moves the handle
-        for i in range(m):
-            s = 0.0
-            for k in range(nv):
-                s += jac[i, k] * n[k]
-            jn[i] = s
-        _chol_solve(Lf, jn, y)
+    # n −= W⁻¹Jᵀ(JW⁻¹Jᵀ)⁻¹ J n: the part that still moves the handle, once more
+    for i in range(m):
+        s = 0.0
         for k in range(nv):
-            s = 0.0
-            for i in range(m):
-                s += jac[i, k] * y[i]
-            n[k] -= w_inv[k] * s
+            s += jac[i, k] * n[k]
+        jn[i] = s
+    _chol_solve(Lf, jn, y)
+    for k in range(nv):
+        s = 0.0
+        for i in range(m):
+            s += jac[i, k] * y[i]
+        n[k] -= w_inv[k] * s
     norm = 0.0
     for k in range(nv):
         norm += n[k] * n[k]
@@ -926,10 +929,13 @@ def tick(qp, q, twist, jac, FE, feat, offsets, prm, V, GH, c_ca, info, Lf, scrat
 
     Writes V (rows V_QDOT0 .. V_N), GH, c_ca, Lf and info; info[I_CODE] says what is
     left to the caller: CODE_GP (gradient projection done), CODE_SOLVED (the QP's
-    optimum in V[V_QDOT]), CODE_DAMPED (DLS q̇ meets every row: done), CODE_NEED_SOFT
-    (infeasible hard task, or DLS with active rows: solve the soft problem),
-    CODE_NEED_GENERAL (no 1-D structure, or the general backend was asked for: solve
-    the hard problem), CODE_SINGULAR (even the damped system was singular).
+    optimum in V[V_QDOT]), CODE_RELAXED and CODE_DAMPED_SOFT (the scaled or soft task
+    solved in the tick, q̇ in V[V_QDOT]; info[I_DROPPED] the LEVEL_* it needed),
+    CODE_DAMPED (no 1-D structure: the DLS q̇ meets every row, done), CODE_NEED_SOFT
+    (no solve in the tick succeeded, or another relaxed solver is configured: solve the
+    soft problem), CODE_NEED_GENERAL (no 1-D structure, or the general backend was asked
+    for: solve the hard problem), CODE_SINGULAR (even the damped system was singular),
+    CODE_BAD_INPUT (from :func:`run_tick`: q or the twist is non-finite or too large).
     """
     nv = V.shape[1]
     c_sa = preferred_velocity(q, FE, offsets, prm, V, c_ca)
@@ -1329,7 +1335,10 @@ def scaled_task_solve(jac, twist, V, GH, floor, lb, ub, Lf, rho, out):
         for i in range(nx):
             s += B[i, k] * x[i]
         out[k] = s
-    ok = status == 0
+    # status 1 or 2 (infeasibility "proved" or the iteration cap, both seen on ill-scaled
+    # damped ticks with the iterate already feasible): the point is kept if it meets every
+    # row and bound below; 3 (H not positive definite) never is
+    ok = status == 0 or status == 2
     for k in range(nv):
         ok = ok and math.isfinite(out[k])
     s_lin = min(1.0, max(0.0, x[0]))

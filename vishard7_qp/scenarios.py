@@ -151,7 +151,8 @@ _SCENARIOS: dict[str, Scenario] = {
             "the operator steps 10 cm towards the device and link 4 at 0.3 m/s (t = 2 s) while yawing -115 deg",
             (0.30, 0.00), math.radians(-90.0), 4.0,
             yaw=Profile(math.radians(-115.0), 3.0), pair="human",
-            shoulder_direction=(-0.5, 0.866), shoulder_profile=Profile(0.10, 0.10 / 0.3, "ramp", start=2.0),
+            shoulder_direction=(-0.5, math.sqrt(3.0) / 2.0),
+            shoulder_profile=Profile(0.10, 0.10 / 0.3, "ramp", start=2.0),
         ),
     )
 }

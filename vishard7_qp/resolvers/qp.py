@@ -4,7 +4,7 @@ Cost ½ (q̇ − q̇₀)ᵀ W (q̇ − q̇₀) with the same q̇₀ (and C weigh
 pull back into range of a joint outside its limits; the handle twist J q̇ = ω as a hard
 equality; velocity dampers on every feature of every distance pair and on the
 singularity margin of q6; joint position limits as dampers and speed limits as bounds
-(SPEC.md section 4).
+(docs/formulation.md §5).
 
 The structural solve (``resolver.solver = "nullspace"``, the default): for a 6-D task
 on 7 joints the feasible set of the hard QP is the line q̇ = q̇_gp + t n, with q̇_gp the
@@ -16,17 +16,21 @@ the equality, rows and bounds hold to ``ACCEPT_TOL`` (KKT then holds: the one ac
 constraint's multiplier has the sign of t). t_lo > t_hi means the hard task is
 infeasible. Any other solver name calls that backend on every tick's hard QP.
 
-Degradation, never an exception or a NaN inside the loop:
+Degradation, never an exception or a NaN inside the loop (docs/formulation.md §6):
 
-1. Near a rank loss (manipulability below ``resolver.damping_threshold``) the task is
-   damped, exactly as gradient projection damps its pseudoinverse: the soft-task
-   problem with ρ = 1/λ², whose optimum without active rows *is* the DLS solution
-   (``damped``). A hard task there asks for joint speeds of 1/σ_min.
-2. A hard task that is infeasible (or a backend failure) is relaxed: its equality
-   becomes the cost ½ ρ |J q̇ − ω|² (ρ = ``qp.slack_weight``), solved by
-   ``qp.relaxed_solver`` (``relaxed``; DAQP through its own API by default), first with
-   the per-tick bound on the change of q̇, then without it.
-3. If that fails too, the returned q̇ is the damped gradient-projection q̇ scaled down
+1. Exact first: a tick whose hard QP is feasible is solved exactly, also where the
+   damping rule marks it (λ > 0; ``qp.exact_when_feasible``).
+2. The scaled task: otherwise the command's linear and angular parts are shortened,
+   never turned, J q̇ = (s_v v, s_w w) with s ∈ [0, 1], the shortfall weighted by
+   ρ = ``qp.slack_weight`` (``relaxed``) or 1/λ² (``damped``), solved in the compiled
+   tick (:func:`vishard7_qp.kernels.scaled_task_solve`), first with the per-tick bound
+   on the change of q̇, then without it.
+3. Where standing still breaks a row (inside d_s, the wrist inside its margin): a
+   command that increases every violated clearance is followed; else the soft task
+   recovers them at most at ``damper.recovery_speed``; else each pair's clearance is held.
+4. A task without a one-dimensional null space keeps the soft task ½ρ|J q̇ − ω|²
+   (``qp.relaxed_solver``: the compiled dual active set, or a backend).
+5. If every solve fails, the returned q̇ is the damped gradient-projection q̇ scaled down
    until it meets every damper row and bound that standing still meets (``fallback``):
    it never approaches an obstacle or a limit faster than the dampers allow.
 """
@@ -45,7 +49,7 @@ from ..config import Config
 from ..constraints import JointLimits, SingularityDamper, VelocityDamper
 from ..criteria import PreferredVelocity
 from ..proximity import DistancePair
-from ..qp_problem import QPProblem, relax
+from ..qp_problem import QPProblem, relax, scale_task
 from ..robot import Robot
 from .base import Resolver, StepResult
 from .gradient_projection import TaskProjector, least_squares
@@ -238,6 +242,22 @@ class QPResolver(Resolver):
             if r.inequality <= 0.0 and r.bounds <= 0.0:  # no active row: the least-squares q̇ itself
                 return self._result(qdot, float(np.abs(jac @ qdot - twist).max()), True, 0.0, False,
                                   False, "damped", solve_time, max(r.inequality, r.bounds))
+        if self.structural and self.builtin_soft and code == K.CODE_NEED_SOFT:
+            # the compiled scaled solve gave up (its active set can stall on ill-scaled
+            # damped ticks): the same scaled task posed whole, on DAQP — still faithful
+            scaled = [problem] + ([self._problem(rate_box=False)] if info[K.I_RATEBOX] != 0.0 else [])
+            for i, attempt in enumerate(scaled):
+                whole = scale_task(attempt, rho)
+                res = self.relaxed_backend.solve(whole)
+                solve_time += res.solve_time_s
+                if res.found and whole.residuals(res.x).ok(ACCEPT_TOL):
+                    x = res.x[:self._nv]
+                    r = attempt.residuals(x)
+                    kind = "damped" if damped else "relaxed"
+                    status = f"{kind} (scaled task, {self.relaxed_backend.name})" + (
+                        ", per-tick bound dropped" if i else "")
+                    return self._result(x, r.equality, damped, lam if damped and math.isfinite(lam) else 0.0,
+                                        not damped, False, status, solve_time, max(r.inequality, r.bounds))
         attempts = [soft]
         if info[K.I_RATEBOX] != 0.0:  # with the per-tick bound, then without it: dampers and limits first
             attempts.append(relax(self._problem(rate_box=False), rho))
