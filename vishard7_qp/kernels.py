@@ -1071,9 +1071,9 @@ def _qp_tick(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, lam, scratc
         info[I_CODE] = CODE_NEED_SOFT
         return
     if lam != 0.0:
-        _scaled(q, twist, jac, FE, offsets, prm, V, GH, info, Lf, min(1.0 / (lam * lam), 1e12), CODE_DAMPED_SOFT)
+        _scaled(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, min(1.0 / (lam * lam), 1e12), CODE_DAMPED_SOFT)
     else:
-        _scaled(q, twist, jac, FE, offsets, prm, V, GH, info, Lf, prm[P_SLACK], CODE_RELAXED)
+        _scaled(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, prm[P_SLACK], CODE_RELAXED)
 
 
 @_kernel
@@ -1098,7 +1098,7 @@ def _task_point(jac, twist, qdot0, w_inv, Lf, s_lin, s_ang, out):
 
 
 @_kernel
-def _scaled(q, twist, jac, FE, offsets, prm, V, GH, info, Lf, rho, code):
+def _scaled(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, rho, code):
     """The scaled task in the tick (:func:`scaled_task_solve`), relaxed step by step
     until it is feasible (I_DROPPED says how far):
 
@@ -1165,9 +1165,14 @@ def _scaled(q, twist, jac, FE, offsets, prm, V, GH, info, Lf, rho, code):
             info[I_DROPPED] = level
             if prm[P_SOFT] != 0.0:
                 ok, eq, ineq, bnd = soft_solve(jac, twist, V, GH, lb, ub, rho, V[V_WORK])
-                # the handle gives way at most at the recovery speed beyond the command
+                # the handle gives way at most at the recovery speed beyond the command, plus
+                # the speed of an obstacle that approaches (which it may have to outrun)
+                approach = 0.0
+                for i in range(FE.shape[0]):
+                    if FE[i, 0] < math.inf:
+                        approach = max(approach, -feat[i, F_DRIFT])
                 ok = ok and _handle_speed(jac, V[V_WORK]) <= _handle_speed(jac, V[V_WORK] * 0.0, twist) \
-                    + prm[P_RECOVER]
+                    + prm[P_RECOVER] + approach
                 if ok:
                     V[V_QDOT] = V[V_WORK]
                     info[I_EQ], info[I_INEQ], info[I_BND] = eq, ineq, bnd
