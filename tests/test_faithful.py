@@ -56,6 +56,20 @@ def test_off_segment_oracle():
     assert off_segment(1.5 * c, c) == pytest.approx(0.5)
 
 
+def random_ticks(robot, seed: int, draws: int, half_width: float):
+    """(q, twist) of ``draws`` random draws that VISHARD7 can reach: the handle in
+    x ∈ [0.05, 0.45] m, |y| ≤ ``half_width``, any heading, q6 ∈ [0.12, 3.0] rad; twists
+    up to 1.5 m/s (0.3 m/s vertically) and 3 rad/s per axis."""
+    rng = np.random.default_rng(seed)
+    for _ in range(draws):
+        p = rng.uniform((0.05, -half_width), (0.45, half_width))
+        try:
+            q = robot.posture_from_handle(tuple(p), rng.uniform(-math.pi, math.pi), q6=rng.uniform(0.12, 3.0))
+        except v7.InputError:
+            continue
+        yield q, np.concatenate((rng.uniform(-1.5, 1.5, 3) * [1, 1, 0.2], rng.uniform(-3.0, 3.0, 3)))
+
+
 # --- faithful relaxation -----------------------------------------------------------
 
 def test_near_pure_rotation_at_the_wrist_margin_does_not_slide_the_handle(robot):
@@ -113,16 +127,9 @@ def test_inexact_ticks_have_an_infeasible_hard_problem(robot):
     (``qp.exact_when_feasible`` false)."""
     from scipy.optimize import linprog
 
-    rng = np.random.default_rng(8)
     resolver = v7.make_resolver(robot, QP)
     checked = 0
-    for _ in range(300):
-        p = rng.uniform((0.05, -0.3), (0.45, 0.3))
-        try:
-            q = robot.posture_from_handle(tuple(p), rng.uniform(-math.pi, math.pi), q6=rng.uniform(0.12, 3.0))
-        except v7.InputError:
-            continue
-        twist = np.concatenate((rng.uniform(-1.5, 1.5, 3) * [1, 1, 0.2], rng.uniform(-3.0, 3.0, 3)))
+    for q, twist in random_ticks(robot, 8, 300, 0.3):
         resolver.reset()
         out = resolver.step(q, twist)
         if out.task_residual <= 1e-6:
@@ -356,16 +363,9 @@ def test_scaled_task_equals_quadprog_on_the_whole_problem(robot):
     from vishard7_qp.qp_problem import scale_task
 
     quadprog = make_backend("quadprog", v7.Config().qp)
-    rng = np.random.default_rng(12)
     resolver = v7.make_resolver(robot, QP)
     compared = worst = 0.0
-    for _ in range(400):
-        p = rng.uniform((0.05, -0.35), (0.45, 0.35))
-        try:
-            q = robot.posture_from_handle(tuple(p), rng.uniform(-math.pi, math.pi), q6=rng.uniform(0.12, 3.0))
-        except v7.InputError:
-            continue
-        twist = np.concatenate((rng.uniform(-1.5, 1.5, 3) * [1, 1, 0.2], rng.uniform(-3.0, 3.0, 3)))
+    for q, twist in random_ticks(robot, 12, 400, 0.35):
         resolver.reset()
         out = resolver.step(q, twist)
         if not (out.relaxed or out.damped) or not out.status.endswith("(scaled task)"):

@@ -1057,7 +1057,7 @@ def _qp_tick(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, lam, scratc
         qgp = V[V_GP]
         if lam != 0.0:  # V_GP is the damped q̇: the exact task-only optimum into V_WORK
             qgp = V[V_WORK]
-            _task_point(jac, twist, V[V_QP0], V[V_WINV], Lf, 1.0, 1.0, qgp)
+            task_point(jac, twist, V[V_QP0], V[V_WINV], Lf, 1.0, 1.0, qgp)
         feasible, t, t_lo, t_hi, active = nullspace_solve(qgp, V[V_N], GH, lb, ub, V[V_QDOT])
         info[I_T], info[I_TLO], info[I_THI], info[I_ACTIVE] = t, t_lo, t_hi, active
         info[I_HARD] = 1.0 if feasible else 0.0
@@ -1077,7 +1077,7 @@ def _qp_tick(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, lam, scratc
 
 
 @_kernel
-def _task_point(jac, twist, qdot0, w_inv, Lf, s_lin, s_ang, out):
+def task_point(jac, twist, qdot0, w_inv, Lf, s_lin, s_ang, out):
     """out = q̇₀ + W⁻¹JᵀM(S ω − J q̇₀), M = (JW⁻¹Jᵀ)⁻¹ (Lf its factor), S ω the twist
     with its linear part scaled by ``s_lin`` and its angular part by ``s_ang``: the
     task-only optimum for the scaled twist."""
@@ -1120,18 +1120,6 @@ def _scaled(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, rho, code):
     nv = V.shape[1]
     rows = GH.shape[0]
     floor = np.full(rows, -math.inf)
-    closest = np.ones(rows, dtype=np.bool_)  # rows that are a pair's clearance (or the wrist)
-    allow = np.full(rows, -math.inf)  # the other features' floor: (d_i − d_pair)/dt
-    dt = prm[P_DT]
-    for j in range(offsets.shape[0] - 1):
-        best, kb = math.inf, -1
-        for i in range(offsets[j], offsets[j + 1]):
-            if FE[i, 0] < best:
-                best, kb = FE[i, 0], i
-        for i in range(offsets[j], offsets[j + 1]):
-            if i != kb and FE[i, 0] < math.inf:
-                closest[i] = False
-                allow[i] = (FE[i, 0] - best) / dt if dt > 0.0 else math.inf
     info[I_CODE] = CODE_NEED_SOFT
     for level in range(5):
         if level == LEVEL_NO_RATEBOX:
@@ -1143,9 +1131,10 @@ def _scaled(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, rho, code):
                 return
             if info[I_RATEBOX] != 0.0 and info[I_DROPPED] == LEVEL_AS_BUILT:
                 limit_bounds(q, V[V_LOW], V[V_HIGH], V[V_VMAX], prm[P_LGAIN], lb, ub)
-        if level == LEVEL_FOLLOW:
+        if level == LEVEL_FOLLOW:  # (reached only where standing still breaks a row)
+            closest, allow = _pair_clearance_rows(FE, offsets, rows, prm[P_DT])
             qgp = V[V_WORK]
-            _task_point(jac, twist, V[V_QP0], V[V_WINV], Lf, 1.0, 1.0, qgp)
+            task_point(jac, twist, V[V_QP0], V[V_WINV], Lf, 1.0, 1.0, qgp)
             follows = True
             for r in range(rows):
                 h = GH[r, nv]
@@ -1171,8 +1160,10 @@ def _scaled(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, rho, code):
                 for i in range(FE.shape[0]):
                     if FE[i, 0] < math.inf:
                         approach = max(approach, -feat[i, F_DRIFT])
-                ok = ok and _handle_speed(jac, V[V_WORK]) <= _handle_speed(jac, V[V_WORK] * 0.0, twist) \
-                    + prm[P_RECOVER] + approach
+                commanded = 0.0
+                for i in range(min(3, jac.shape[0])):
+                    commanded += twist[i] * twist[i]
+                ok = ok and _handle_speed(jac, V[V_WORK]) <= math.sqrt(commanded) + prm[P_RECOVER] + approach
                 if ok:
                     V[V_QDOT] = V[V_WORK]
                     info[I_EQ], info[I_INEQ], info[I_BND] = eq, ineq, bnd
@@ -1197,20 +1188,35 @@ def _scaled(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, rho, code):
 
 
 @_kernel
-def _handle_speed(jac, x, twist=None):
-    """|(J x) linear| [m/s], or of ``twist``'s linear part when given."""
+def _handle_speed(jac, x):
+    """|(J x) linear| [m/s]: the handle's speed for joint velocities x."""
     m, nv = jac.shape
-    top = 3 if m >= 3 else m
     total = 0.0
-    for i in range(top):
-        if twist is None:
-            s = 0.0
-            for k in range(nv):
-                s += jac[i, k] * x[k]
-        else:
-            s = twist[i]
+    for i in range(min(3, m)):
+        s = 0.0
+        for k in range(nv):
+            s += jac[i, k] * x[k]
         total += s * s
     return math.sqrt(total)
+
+
+@_kernel
+def _pair_clearance_rows(FE, offsets, rows, dt):
+    """(closest, allow) per damper row: whether the row is its pair's clearance (its
+    closest feature; rows past the features, the wrist's, are their own), and for the
+    other features the approach they may make in one tick, (d_i − d_pair)/dt [m/s]."""
+    closest = np.ones(rows, dtype=np.bool_)
+    allow = np.full(rows, -math.inf)
+    for j in range(offsets.shape[0] - 1):
+        best, kb = math.inf, -1
+        for i in range(offsets[j], offsets[j + 1]):
+            if FE[i, 0] < best:
+                best, kb = FE[i, 0], i
+        for i in range(offsets[j], offsets[j + 1]):
+            if i != kb and FE[i, 0] < math.inf:
+                closest[i] = False
+                allow[i] = (FE[i, 0] - best) / dt if dt > 0.0 else math.inf
+    return closest, allow
 
 
 @_kernel
@@ -1253,12 +1259,10 @@ def scaled_task_solve(jac, twist, V, GH, floor, lb, ub, Lf, rho, out):
     qd0, w, w_inv, n = V[V_QP0], V[V_W], V[V_WINV], V[V_N]
     B = np.zeros((nx, nv))  # columns of q̇ per variable: a, b, n
     c0 = np.empty(nv)
-    _task_point(jac, twist, qd0, w_inv, Lf, 0.0, 0.0, c0)
+    task_point(jac, twist, qd0, w_inv, Lf, 0.0, 0.0, c0)
     norms = np.zeros(2)
     for p in range(parts):
-        lo, hi = (0, 3) if (m == 6 or m == 3) and p == 0 else (3, 6)
-        if m != 6 and m != 3:
-            lo, hi = 0, m
+        lo, hi = (3 * p, 3 * p + 3) if m == 6 else (0, m)
         rhs = np.zeros(m)
         for i in range(lo, hi):
             rhs[i] = twist[i]
@@ -1274,13 +1278,8 @@ def scaled_task_solve(jac, twist, V, GH, floor, lb, ub, Lf, rho, out):
         B[parts, k] = n[k]
     H = np.empty((nx, nx))
     f = np.empty(nx)
+    _gram(B, w, H)  # BᵀWB: the cost's Hessian in (s_v, s_w, t)
     for i in range(nx):
-        for j in range(i + 1):
-            s = 0.0
-            for k in range(nv):
-                s += B[i, k] * w[k] * B[j, k]
-            H[i, j] = s
-            H[j, i] = s
         s = 0.0
         for k in range(nv):
             s += B[i, k] * w[k] * (c0[k] - qd0[k])
@@ -1351,15 +1350,7 @@ def scaled_task_solve(jac, twist, V, GH, floor, lb, ub, Lf, rho, out):
     if not ok:
         return False, s_lin, s_ang
     # accept only what meets the rows and bounds it was solved under
-    nvr = GH.shape[1] - 1
-    worst = -math.inf
-    for r in range(rows):
-        h = GH[r, nvr]
-        if h < math.inf:
-            s = -max(h, floor[r])
-            for k in range(nv):
-                s += GH[r, k] * out[k]
-            worst = max(worst, s)
+    worst = _floored_violation(GH, floor, out)
     for k in range(nv):
         worst = max(worst, lb[k] - out[k], out[k] - ub[k])
     return worst <= ACCEPT_TOL, s_lin, s_ang

@@ -258,14 +258,13 @@ class QPResolver(Resolver):
                         ", per-tick bound dropped" if i else "")
                     return self._result(x, r.equality, damped, lam if damped and math.isfinite(lam) else 0.0,
                                         not damped, False, status, solve_time, max(r.inequality, r.bounds))
-            if info[K.I_STILL] != 0.0:
+            if info[K.I_STILL] != 0.0 and info[K.I_MANIP] > 0.0:  # (the tick's factor of JW⁻¹Jᵀ exists)
                 # no solve succeeded where standing still is allowed: the exact command's q̇
                 # scaled down until it meets every row and bound — the handle moves along
                 # the command, less (a fallback: no optimum was found)
                 full = self._problem(rate_box=False)
-                W_inv = V[K.V_WINV]
-                exact = V[K.V_QP0] + W_inv * (jac.T @ np.linalg.solve((jac * W_inv) @ jac.T,
-                                                                     twist - jac @ V[K.V_QP0]))
+                exact = np.empty(self._nv)  # the task-only optimum, from the tick's factor of JW⁻¹Jᵀ
+                K.task_point(jac, twist, V[K.V_QP0], V[K.V_WINV], self._Lf, 1.0, 1.0, exact)
                 x = self.safe_velocity(full, exact)
                 r = full.residuals(x)
                 return self._result(x, r.equality, damped, lam if damped and math.isfinite(lam) else 0.0, True, True,
