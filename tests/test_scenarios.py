@@ -119,5 +119,7 @@ def test_random_shoulder_motion_is_a_bounded_step():
         sc = v7.scenarios.random_shoulder_motion(rng, base)
         end, _ = sc.obstacles(sc.duration + 10.0, (0.7, 0.0))["shoulder"]
         assert 0.03 <= np.linalg.norm(end - (0.7, 0.0)) <= 0.12
-        top = max(np.linalg.norm(sc.obstacles(t, (0.7, 0.0))["shoulder"][1]) for t in np.arange(0, 4, 0.01))
-        assert 0.1 <= top <= 0.4 + 1e-12
+        speeds = [float(np.linalg.norm(sc.obstacles(t, (0.7, 0.0))["shoulder"][1])) for t in np.arange(0, 6, 0.001)]
+        assert 0.1 - 1e-4 <= max(speeds) <= 0.4 + 1e-12  # the peak speed drawn
+        # minimum-jerk: the velocity starts and ends at rest, no step of it in one tick
+        assert max(abs(a - b) for a, b in zip(speeds, speeds[1:])) < 0.01

@@ -217,12 +217,18 @@ def random_scenario(rng: np.random.Generator, index: int = 0) -> Scenario:
 
 def random_shoulder_motion(rng: np.random.Generator, scenario: Scenario) -> Scenario:
     """``scenario`` with the operator's shoulder moving too: a step of 3-12 cm in a
-    random direction at 0.1-0.4 m/s (ramp), starting within the first 2 s."""
+    random direction with a peak speed of 0.1-0.4 m/s, starting within the first 2 s.
+
+    The step is minimum-jerk (quintic; human reaching, Flash and Hogan 1985): its
+    velocity starts and ends at 0. A constant-speed step (``"ramp"``, as in
+    ``man_machine_step``) starts and stops its velocity at once, and a damper's term
+    for the obstacle's own rate — so q̇ — jumps with it, as it must."""
     import dataclasses
 
     angle = float(rng.uniform(-math.pi, math.pi))
     amount = float(rng.uniform(0.03, 0.12))
     speed = float(rng.uniform(0.1, 0.4))
+    # the quintic's peak rate is 15/8 of its mean
     return dataclasses.replace(scenario, shoulder_direction=(math.cos(angle), math.sin(angle)),
-                               shoulder_profile=Profile(amount, amount / speed, "ramp",
+                               shoulder_profile=Profile(amount, 1.875 * amount / speed, "quintic",
                                                         start=float(rng.uniform(0.0, 2.0))))
