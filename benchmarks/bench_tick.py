@@ -47,6 +47,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import common  # noqa: E402
 
 import vishard7_qp as v7  # noqa: E402
+from vishard7_qp import kernels as K  # noqa: E402
 from vishard7_qp.config import available_solvers  # noqa: E402
 from vishard7_qp.simulation import SimulationResult  # noqa: E402
 
@@ -107,21 +108,22 @@ def reference_qp(robot: v7.Vishard7, config: v7.Config, results: Sequence[Simula
     """Largest |q̇ − q̇_ref|∞ of the logged q̇ of ``results`` (runs of a qp resolver with
     ``solver``): each run is replayed in order by a fresh resolver of the same kind, and
     on every ``every``-th tick the problem it solved is solved by an independent exact
-    backend (quadprog, daqp where quadprog gives up; the other way round for quadprog): ``last_problem`` on a hard tick, its
+    backend (DAQP, quadprog where DAQP gives up; the other way round for DAQP): ``last_problem`` on a hard tick, its
     scaled form (:func:`~vishard7_qp.qp_problem.scale_task`) or soft form
     (:func:`~vishard7_qp.qp_problem.relax`), ρ = 1/λ² on a damped tick,
     ``qp.slack_weight`` on a relaxed one. Skipped: ticks whose per-tick bound was dropped
     (their problem is ``last_problem`` without it) and fallbacks. The replay must give
     the logged q̇ (the resolver is deterministic) and the reference the same."""
     from vishard7_qp.backends import make_backend
-    from vishard7_qp.qp_problem import relax, scale_task
+    from vishard7_qp.qp_problem import give_way, relax, scale_task
 
     names = available_solvers()
-    ref_name = "quadprog" if solver != "quadprog" and "quadprog" in names else "daqp"
+    # DAQP first: quadprog loses up to 0.05 rad/s on the scaled task at its weight 1e6
+    # and gives up on the soft problems of damped ticks near λ = 1e-4 (condition number
+    # ~1e8); quadprog, the other exact active-set solver, checks what DAQP cannot
+    ref_name = "daqp" if solver != "daqp" or "quadprog" not in names else "quadprog"
     reference = make_backend(ref_name, config.qp)
-    # quadprog gives up on the soft problems of damped ticks near λ = 1e-4 (condition
-    # number ~1e8); daqp, the other exact active-set solver, then checks them
-    second = make_backend("daqp" if ref_name == "quadprog" else "quadprog", config.qp)
+    second = make_backend("quadprog" if ref_name == "daqp" else "daqp", config.qp)
     worst = 0.0
     for result in results:
         resolver = make(robot, config, "qp", solver)
@@ -135,9 +137,12 @@ def reference_qp(robot: v7.Vishard7, config: v7.Config, results: Sequence[Simula
             if k % every or out.fallback or any(w in out.status for w in ("dropped", "following", "held")):
                 continue
             problem = resolver.last_problem
-            rho = 1.0 / out.damping**2 if out.damped else config.qp.slack_weight
             scaled = (out.relaxed or out.damped) and "scaled task" in out.status
-            if scaled:  # the scaled task, posed whole in (q̇, s)
+            # the scaled task's weight of the tick; the soft task's 1/λ² or slack weight
+            rho = out.task_weight if scaled else (1.0 / out.damping**2 if out.damped else config.qp.slack_weight)
+            if scaled and "giving way" in out.status:  # with the give-way term
+                problem = give_way(problem, rho, K.GIVEWAY_RHO)
+            elif scaled:  # the scaled task, posed whole in (q̇, s)
                 problem = scale_task(problem, rho)
             elif out.relaxed or out.damped:  # the soft task
                 problem = relax(problem, rho)

@@ -356,13 +356,16 @@ def test_a_resolver_refuses_a_second_thread(robot):
     assert np.all(np.isfinite(resolver.step(q, np.zeros(6)).qdot))  # usable again
 
 
-def test_scaled_task_equals_quadprog_on_the_whole_problem(robot):
+def test_scaled_task_equals_daqp_on_the_whole_problem(robot):
     """The compiled tick's scaled solve (three variables on the task's line) against
-    quadprog on the scaled task posed whole in (q̇, s_v, s_w) (``scale_task``)."""
+    DAQP on the scaled task posed whole in (q̇, s_v, s_w) (``scale_task``). (quadprog
+    loses up to 0.05 rad/s on it at ρ = qp.shortfall_weight = 1e6, with a worse
+    objective than the compiled solve's; DAQP, Clarabel, PIQP and ProxSuite agree with
+    it to 2e-6 or better.)"""
     from vishard7_qp.backends import make_backend
     from vishard7_qp.qp_problem import scale_task
 
-    quadprog = make_backend("quadprog", v7.Config().qp)
+    quadprog = make_backend("daqp", v7.Config().qp)
     resolver = v7.make_resolver(robot, QP)
     compared = worst = 0.0
     for q, twist in random_ticks(robot, 12, 400, 0.35):
@@ -370,7 +373,7 @@ def test_scaled_task_equals_quadprog_on_the_whole_problem(robot):
         out = resolver.step(q, twist)
         if not (out.relaxed or out.damped) or not out.status.endswith("(scaled task)"):
             continue
-        rho = 1.0 / out.damping**2 if out.damped else resolver.slack_weight
+        rho = out.task_weight
         ref = quadprog.solve(scale_task(resolver.last_problem, rho))
         assert ref.found, ref.status
         worst = max(worst, float(np.abs(ref.x[:7] - out.qdot).max()))
@@ -378,3 +381,34 @@ def test_scaled_task_equals_quadprog_on_the_whole_problem(robot):
         compared += 1
     assert compared > 20
     assert worst <= 1e-8, worst  # the other backends' agreement bound (test_qp.AGREE)
+
+
+def test_give_way_solve_equals_daqp_on_the_whole_problem(robot):
+    """The compiled give-way solve (kernels.giveway_solve: the scaled task plus a
+    deviation weighted by GIVEWAY_RHO, LEVEL_SMOOTH and LEVEL_RECOVER) against quadprog
+    DAQP on the same problem posed whole in (q̇, s) (``give_way``), on random ticks'
+    own rows and bounds."""
+    from vishard7_qp import kernels as K
+    from vishard7_qp.backends import make_backend
+    from vishard7_qp.qp_problem import give_way
+
+    daqp = make_backend("daqp", v7.Config().qp)  # (quadprog loses accuracy at ρ_way = 1e6)
+    resolver = v7.make_resolver(robot, QP)
+    compared, worst = 0, 0.0
+    for q, twist in random_ticks(robot, 21, 200, 0.35):
+        resolver.reset()
+        resolver.step(q, twist)
+        problem = resolver.last_problem
+        for rho in (v7.Config().qp.shortfall_weight, 400.0, 3.0):
+            x = np.empty(7)
+            ok, _eq, _ineq, _bnd, s_lin, s_ang = K.giveway_solve(
+                problem.A, problem.b, resolver._V, resolver._GH, problem.lb, problem.ub, rho, K.GIVEWAY_RHO, math.inf, x)
+            ref = daqp.solve(give_way(problem, rho, K.GIVEWAY_RHO))
+            assert ok == ref.found, (ok, ref.status)
+            if not ok:
+                continue
+            worst = max(worst, float(np.abs(ref.x[:7] - x).max()))
+            assert abs(ref.x[7] - s_lin) < 1e-6 and abs(ref.x[8] - s_ang) < 1e-6
+            compared += 1
+    assert compared > 100
+    assert worst <= 1e-7, worst

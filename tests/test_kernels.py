@@ -11,7 +11,7 @@ import pytest
 import vishard7_qp as v7
 from vishard7_qp import kernels as K
 from vishard7_qp.backends import DaqpBackend, NullspaceBackend, make_backend
-from vishard7_qp.qp_problem import QPProblem, relax
+from vishard7_qp.qp_problem import QPProblem, give_way, relax
 
 
 def _solve(H, f, G, h, lb, ub):
@@ -102,8 +102,10 @@ def test_dual_active_set_reports_an_infeasible_row_and_a_bad_hessian():
 @pytest.mark.parametrize("model, x, heading", [("paper", 0.03, 0.0), ("clearance", 0.09, math.pi)])
 def test_builtin_relaxed_solve_equals_daqp(robot, model, x, heading):
     """An infeasible hard task (the handle pushed into the column, standing still
-    breaks its damper): the compiled tick recovers the clearance with the soft task;
-    DAQP, called on the same soft problem, finds the same q̇."""
+    breaks its damper): the compiled tick recovers the clearance with the give-way
+    solve; DAQP, called on the same problem posed whole (with its cap: the largest
+    separation speed a violated row asks for), finds the same q̇. A resolver whose
+    relaxed solver is DAQP recovers it by the soft task."""
     q = robot.posture_from_handle((x, 0.0), heading)
     twist = np.array([-0.2, 0.0, 0.0, 0.0, 0.0, 0.0])
     config = v7.Config().with_overrides(geometry={"model": model})
@@ -112,15 +114,18 @@ def test_builtin_relaxed_solve_equals_daqp(robot, model, x, heading):
     a, b = builtin.step(q, twist), daqp.step(q, twist)
     assert a.relaxed and b.relaxed and not a.fallback and not b.fallback
     assert b.status.startswith("relaxed")
-    if a.status != "relaxed (soft task), recovering":
+    if a.status != "relaxed (scaled task, giving way), recovering":
         # the point model: pushing along link 4's axis does not lower its distance, so the
-        # command is followed (scaled), not the soft task
+        # command is followed (scaled), not given way to
         assert a.status == "relaxed (scaled task), following a command that clears"
         return
-    np.testing.assert_allclose(a.qdot, b.qdot, atol=1e-8)
-    soft = relax(builtin.last_problem, builtin.slack_weight)
-    ref = DaqpBackend().solve(soft)
-    np.testing.assert_allclose(a.qdot, ref.x, atol=1e-8)
+    problem = builtin.last_problem
+    cap = float(-problem.h[problem.h < 0.0].min())
+    ref = DaqpBackend().solve(give_way(problem, a.task_weight, K.GIVEWAY_RHO, cap))
+    assert ref.found
+    np.testing.assert_allclose(a.qdot, ref.x[:7], atol=1e-7)
+    soft = relax(daqp.last_problem, daqp.slack_weight)
+    np.testing.assert_allclose(b.qdot, DaqpBackend().solve(soft).x, atol=1e-8)
 
 
 def test_nullspace_backend_solves_a_structured_problem_and_hands_on_the_rest(robot, rng):

@@ -257,9 +257,9 @@ def test_infeasible_twist_into_the_column_is_relaxed(robot, model, x, heading):
     assert out.relaxed and not out.fallback
     assert out.status.startswith("relaxed")
     assert np.all(np.isfinite(out.qdot))
-    assert out.task_residual > 1e-3  # the task had to give
     p = resolver.last_problem
-    if "recovering" in out.status:  # the soft task met every damper and bound as built
+    if "recovering" in out.status:  # the give-way met every damper and bound as built
+        assert out.task_residual > 1e-3  # the task had to give
         assert max(p.residuals(out.qdot)[1:]) <= ACCEPT_TOL
     else:  # a command that clears, followed: no pair's clearance gets worse
         assert out.status.startswith("relaxed (scaled task), following"), out.status

@@ -292,7 +292,7 @@ class NullspaceBackend(Backend):
         x_task, null, x = np.empty(n), np.empty(n), np.empty(n)
         scratch = np.empty(kernels.N_SCRATCH)
         # the given QP as it stands: no damping (threshold, λ_max, discrete-time bound 0)
-        lam, _ = kernels.project(jac, b, -problem.q * w_inv, w_inv, np.ones(n), 0.0, 0.0, 0.0, 0.0,
+        lam, _, _ = kernels.project(jac, b, -problem.q * w_inv, w_inv, np.ones(n), 0.0, 0.0, 0.0, 0.0,
                                  x_task, self._factor, scratch)
         GH = np.ascontiguousarray(np.column_stack((problem.G, problem.h)), dtype=float)
         lb = np.ascontiguousarray(problem.lb, dtype=float)

@@ -36,7 +36,8 @@ geometry.model                "clearance"    "clearance": air between bodies; "p
 geometry.arm_radius           0.04           operator's forearm capsule radius [m]
 geometry.arm_start            0.20           capsule start, from the hand along the arm [m]
 geometry.arm_end              0.48           capsule end, from the hand (clipped at the shoulder) [m]
-qp.slack_weight               400.0          weight ρ of the task slack when relaxed (1/0.05²)
+qp.slack_weight               400.0          weight ρ of the soft task's slack (tasks without a 1-D null space; 1/0.05²)
+qp.shortfall_weight           1e6            weight ρ of the scaled task's shortfall (large: shortened only as far as the rows demand)
 qp.eps_abs                    1e-9           absolute solver tolerance
 qp.max_iter                   200            iteration cap of iterative backends
 qp.relaxed_solver             "builtin"      solver of the relaxed (soft-task) problem ("builtin": compiled dual active set)
@@ -222,6 +223,13 @@ class QPConfig:
     #: swung between speed limits tick after tick where the joints left free by the
     #: active bounds are nearly singular (sweep case random_0000_near_limit, seed 7).
     slack_weight: float = 400.0
+    #: ρ of the scaled task (docs/formulation.md §6), ½ρ((1 − s_v)²|v|² + (1 − s_w)²|w|²)
+    #: against ½|q̇ − q̇₀|²_W: large, so that the command is shortened only as far as the
+    #: rows and bounds demand (as Saturation in the Null Space does) and the scaled q̇
+    #: meets the exact one where the hard task stops being feasible; at 400 it jumped
+    #: from s = 1 to s = 0.13 there (0.25 rad/s per tick for 10 ticks, sweep seed 5).
+    #: On a damped tick the discrete-time bound may ask for less (``task_weight``).
+    shortfall_weight: float = 1e6
     eps_abs: float = 1e-9
     max_iter: int = 200
     #: Solver of the relaxed (soft-task) problem, whose cost has the condition number of
@@ -243,6 +251,7 @@ class QPConfig:
 
     def __post_init__(self) -> None:
         _positive("qp.slack_weight", self.slack_weight)
+        _positive("qp.shortfall_weight", self.shortfall_weight)
         _positive("qp.eps_abs", self.eps_abs)
         if self.max_iter < 1:
             raise ConfigError("qp.max_iter", f"got {self.max_iter!r}", "an integer >= 1")

@@ -70,16 +70,25 @@ NV_ROWS = 18
 # prm (constant parameters of a resolver)
 (P_SING_JOINT, P_K_SA, P_ESCAPE, P_RADIUS, P_K_CA, P_DMIN, P_DMAX, P_THRESH, P_LAMMAX, P_DGAIN, P_DSAFE,
  P_SDAMP, P_SINF, P_SSAFE, P_SXI, P_LGAIN, P_RETURN, P_MAXCHANGE, P_REACH, P_NULLSPACE, P_SOFT,
- P_SLACK, P_RATE_LIN, P_RATE_ANG, P_RECOVER, P_EXACT, P_DT) = range(27)
+ P_SHORTFALL, P_RATE_LIN, P_RATE_ANG, P_RECOVER, P_EXACT, P_DT) = range(27)
 N_PRM = 27
 
 # info (outputs of a tick)
 (I_CSA, I_LAM, I_MANIP, I_CODE, I_EQ, I_INEQ, I_BND, I_T, I_TLO, I_THI, I_RATEBOX, I_ACTIVE,
- I_HAS_LAST, I_CHANGE, I_PULL, I_DROPPED, I_ALPHA_LIN, I_ALPHA_ANG, I_STILL, I_HARD) = range(20)
-N_INFO = 20
+ I_HAS_LAST, I_CHANGE, I_PULL, I_DROPPED, I_ALPHA_LIN, I_ALPHA_ANG, I_STILL, I_HARD, I_RHO) = range(21)
+N_INFO = 21
 
 # I_DROPPED values: which relaxation of the scaled task was needed (see :func:`_scaled`)
-LEVEL_AS_BUILT, LEVEL_NO_RATEBOX, LEVEL_FOLLOW, LEVEL_RECOVER, LEVEL_HOLD = 0, 1, 2, 3, 4
+LEVEL_AS_BUILT, LEVEL_SMOOTH, LEVEL_NO_RATEBOX, LEVEL_FOLLOW, LEVEL_RECOVER, LEVEL_HOLD = 0, 1, 2, 3, 4, 5
+
+#: LEVEL_SMOOTH: the largest handle motion off the command [m/s, rad/s] (off the
+#: segment from 0 to the commanded linear / angular velocity) that the give-way solve
+#: (:func:`giveway_solve`) may leave to keep the per-tick bound, where the scaled task
+#: cannot keep it.
+SMOOTH_TOL_LIN, SMOOTH_TOL_ANG = 1e-3, 4e-3
+#: Weight ρ_way of the handle's deviation from the shortened command in
+#: :func:`giveway_solve` (LEVEL_SMOOTH, LEVEL_RECOVER): ≫ any ρ of the scaled task.
+GIVEWAY_RHO = 1e6
 
 # I_CODE values
 (CODE_GP, CODE_SOLVED, CODE_DAMPED, CODE_NEED_SOFT, CODE_NEED_GENERAL, CODE_SINGULAR, CODE_RELAXED,
@@ -88,8 +97,16 @@ LEVEL_AS_BUILT, LEVEL_NO_RATEBOX, LEVEL_FOLLOW, LEVEL_RECOVER, LEVEL_HOLD = 0, 1
 #: A solution is accepted when the equality, damper and bound residuals are within this.
 ACCEPT_TOL = 1e-6
 
+#: How far [in the rows' own units, after scaling] the compiled solves may step over a
+#: row while solving (their results are still checked against ACCEPT_TOL).
+FEAS_MARGIN = 1e-9
+
 #: Smallest DLS factor λ that is applied (see :func:`damping`).
 LAMBDA_MIN = 1e-4
+
+#: Smallest weight ρ of the scaled task on a damped tick (see :func:`damping`): at a
+#: singular posture (σ = 0) its bound 4σ²/need² is 0.
+RHO_MIN = 1.0
 
 #: Largest |entry| of q or of a twist (as :data:`vishard7_qp.robot.MAX_INPUT`).
 MAX_INPUT = 1e6
@@ -699,10 +716,23 @@ def damping(jac, twist, w_inv, avail, manip, ok, Lf, threshold, lam_max, rate_li
 
     ``ok``: whether Lf is the Cholesky factor of JW⁻¹Jᵀ (False: singular, λ = λ_max
     or λ_r from s² = 0). ``col``: m floats of work space.
+
+    Returns (λ, ρ): ρ the largest weight of the scaled task (:func:`scaled_task_solve`)
+    that the discrete-time bound allows for a task that is shortened but never turned
+    (λ_w, a bound on q̇ for damped least squares, does not limit it: the speed limits
+    bound the scaled task's q̇): its q̇ along the singular direction is s e/σ with
+    s ≈ ρN²/(ρN² + e²/σ²) (N the command's norm), which steps over the singular
+    posture unless ρN²(dt κ e − σ²) ≤ e²; the worst e gives ρ ≤ 1/(need − s²) while
+    s² ≥ need/2 (then the same as 1/λ_r²) and ρ ≤ 4 s²/need² below it (→ 0 at the
+    singular posture: the handle slows down along the whole command instead of
+    reversing q̇ every tick). ρ = +inf when λ = 0.
     """
     lam = 0.0
+    rho = math.inf
     if not ok or manip < threshold:
         lam = lam_max * (1.0 - manip / threshold) if threshold > 0.0 else 0.0
+        if lam > 0.0:
+            rho = 1.0 / (lam * lam)
     if rate_lin > 0.0 or rate_ang > 0.0:
         m = twist.shape[0]
         lin, ang = 0.0, 0.0
@@ -728,9 +758,15 @@ def damping(jac, twist, w_inv, avail, manip, ok, Lf, threshold, lam_max, rate_li
             s2 = 1.0 / _inverse_trace(Le, col) if _cholesky(gram, Le) else 0.0
         if need > s2:
             lam = max(lam, math.sqrt(need - s2))
+            # the scaled task's weight: its q̇ along a singular direction is s e/σ, and
+            # the worst twist component e along it needs ρ ≤ 1/(need − σ²) while
+            # σ² ≥ need/2, ρ ≤ 4σ²/need² below (docs/formulation.md §6, item 2)
+            rho = min(rho, 1.0 / (need - s2) if 2.0 * s2 >= need else max(4.0 * s2 / (need * need), RHO_MIN))
     # below λ = 1e-4 (ρ = 1/λ² > 1e8) damping changes q̇ by less than the solvers'
     # tolerances but makes the soft problem's Hessian W + ρJᵀJ too ill-conditioned
-    return lam if lam >= LAMBDA_MIN else 0.0
+    if lam < LAMBDA_MIN:
+        return 0.0, math.inf
+    return lam, rho
 
 
 @_kernel
@@ -757,14 +793,14 @@ def project(jac, twist, qdot0, w_inv, avail, threshold, lam_max, rate_lin, rate_
     else:
         manip = 0.0
     y = scratch[m * m + m:m * m + 2 * m]
-    lam = damping(jac, twist, w_inv, avail, manip, ok, Lf, threshold, lam_max, rate_lin, rate_ang, y)
+    lam, rho = damping(jac, twist, w_inv, avail, manip, ok, Lf, threshold, lam_max, rate_lin, rate_ang, y)
     if lam > 0.0 or not ok:
         damped = gram.copy()
         for i in range(m):
             damped[i, i] += lam * lam
         Ld = np.empty((m, m))
         if not _cholesky(damped, Ld):
-            return math.nan, manip
+            return math.nan, manip, rho
         _chol_solve(Ld, rhs, y)
     else:
         _chol_solve(Lf, rhs, y)
@@ -773,7 +809,7 @@ def project(jac, twist, qdot0, w_inv, avail, threshold, lam_max, rate_lin, rate_
         for i in range(m):
             s += jac[i, k] * y[i]
         out[k] = qdot0[k] + w_inv[k] * s
-    return lam, manip
+    return lam, manip, rho
 
 
 @_kernel
@@ -961,10 +997,11 @@ def tick(qp, q, twist, jac, FE, feat, offsets, prm, V, GH, c_ca, info, Lf, scrat
             singularity_row(q, int(prm[P_SING_JOINT]), prm[P_SINF], prm[P_SSAFE], prm[P_SXI], GH,
                             FE.shape[0])
     availability(qp, prm, V, GH, FE.shape[0])
-    lam, manip = project(jac, twist, qp0, V[V_WINV], V[V_AVAIL], prm[P_THRESH], prm[P_LAMMAX], prm[P_RATE_LIN],
+    lam, manip, rho = project(jac, twist, qp0, V[V_WINV], V[V_AVAIL], prm[P_THRESH], prm[P_LAMMAX], prm[P_RATE_LIN],
                          prm[P_RATE_ANG], V[V_GP], Lf, scratch)
     info[I_LAM] = lam
     info[I_MANIP] = manip
+    info[I_RHO] = rho
     V[V_QDOT] = V[V_GP]
     if not qp:
         info[I_CODE] = CODE_SINGULAR if math.isnan(lam) else CODE_GP
@@ -1053,6 +1090,9 @@ def _qp_tick(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, lam, scratc
         info[I_CODE] = CODE_NEED_GENERAL
         return
     _null_vector(jac, V[V_WINV], Lf, V[V_N], scratch)
+    # the scaled task's weight: qp.shortfall_weight, or on a damped tick the damping's
+    rho = min(info[I_RHO], prm[P_SHORTFALL])
+    info[I_RHO] = rho
     if lam == 0.0 or prm[P_EXACT] != 0.0:
         qgp = V[V_GP]
         if lam != 0.0:  # V_GP is the damped q̇: the exact task-only optimum into V_WORK
@@ -1070,10 +1110,7 @@ def _qp_tick(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, lam, scratc
     if prm[P_SOFT] == 0.0:  # another relaxed solver was configured: the caller's soft task
         info[I_CODE] = CODE_NEED_SOFT
         return
-    if lam != 0.0:
-        _scaled(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, min(1.0 / (lam * lam), 1e12), CODE_DAMPED_SOFT)
-    else:
-        _scaled(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, prm[P_SLACK], CODE_RELAXED)
+    _scaled(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, rho, CODE_DAMPED_SOFT if lam != 0.0 else CODE_RELAXED)
 
 
 @_kernel
@@ -1102,14 +1139,24 @@ def _scaled(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, rho, code):
     """The scaled task in the tick (:func:`scaled_task_solve`), relaxed step by step
     until it is feasible (I_DROPPED says how far):
 
-    * LEVEL_AS_BUILT: the rows and bounds as built; LEVEL_NO_RATEBOX: without the
-      per-tick bound (dampers and limits first, then smoothness);
+    * LEVEL_AS_BUILT: the rows and bounds as built; LEVEL_SMOOTH (standing still
+      allowed): the scaled task with a give-way term (:func:`giveway_solve`) under the
+      per-tick bound, kept only if the handle's motion off the command stays within
+      SMOOTH_TOL_LIN / SMOOTH_TOL_ANG — a bound or row that the scaled task's 3-D
+      family meets only with a jump (a joint outside its range whose velocity the task
+      nearly fixes) costs micrometres of handle motion instead; LEVEL_NO_RATEBOX: the
+      scaled task without the per-tick bound (dampers and limits first, then
+      smoothness);
     * where standing still breaks a row (a clearance inside d_s, the wrist inside its
       margin), LEVEL_FOLLOW: a command whose exact q̇ increases every such clearance
       is followed: those rows ask for no more separation than it gives;
-      LEVEL_RECOVER: else the soft task recovers them (the handle may give way
-      sideways, at most at ``damper.recovery_speed``: safety before faithfulness);
-      LEVEL_HOLD: else they are held at "no worse", which q̇ = 0 always meets.
+      LEVEL_RECOVER: else the give-way solve recovers them (the handle deviates only
+      as far as the rows demand, each linear component at most at the largest
+      separation speed a violated row asks for (≤ ``damper.recovery_speed`` + the
+      approach speed of the obstacle) from the shortened command: safety before
+      faithfulness) — FOLLOW and RECOVER with the
+      per-tick bound, then both without it; LEVEL_HOLD: else they are held at "no
+      worse", which q̇ = 0 always meets.
 
     A pair's clearance is its closest feature's: in FOLLOW and HOLD another feature
     inside d_s (a vertex of an overlapping body) may approach, within the tick, no
@@ -1121,70 +1168,129 @@ def _scaled(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, rho, code):
     rows = GH.shape[0]
     floor = np.full(rows, -math.inf)
     info[I_CODE] = CODE_NEED_SOFT
-    for level in range(5):
+    for level in range(LEVEL_FOLLOW):
+        if level == LEVEL_SMOOTH:  # (where standing still is allowed: else FOLLOW .. HOLD)
+            if info[I_RATEBOX] == 0.0 or prm[P_SOFT] == 0.0 or info[I_STILL] == 0.0:
+                continue
+            ok, eq, ineq, bnd, s_lin, s_ang = giveway_solve(jac, twist, V, GH, lb, ub, rho, GIVEWAY_RHO, math.inf,
+                                                            V[V_WORK])
+            if ok and _off_command(jac, twist, V[V_WORK], 0) <= SMOOTH_TOL_LIN and \
+                    _off_command(jac, twist, V[V_WORK], 3) <= SMOOTH_TOL_ANG:
+                V[V_QDOT] = V[V_WORK]
+                info[I_DROPPED] = level
+                info[I_EQ], info[I_INEQ], info[I_BND] = eq, ineq, bnd
+                info[I_ALPHA_LIN], info[I_ALPHA_ANG] = s_lin, s_ang
+                info[I_CODE] = code
+                return
+            continue
         if level == LEVEL_NO_RATEBOX:
             if info[I_RATEBOX] == 0.0:
                 continue
             limit_bounds(q, V[V_LOW], V[V_HIGH], V[V_VMAX], prm[P_LGAIN], lb, ub)
-        elif level >= LEVEL_FOLLOW:
-            if info[I_STILL] != 0.0:
-                return
-            if info[I_RATEBOX] != 0.0 and info[I_DROPPED] == LEVEL_AS_BUILT:
-                limit_bounds(q, V[V_LOW], V[V_HIGH], V[V_VMAX], prm[P_LGAIN], lb, ub)
-        if level == LEVEL_FOLLOW:  # (reached only where standing still breaks a row)
-            closest, allow = _pair_clearance_rows(FE, offsets, rows, prm[P_DT])
-            qgp = V[V_WORK]
-            task_point(jac, twist, V[V_QP0], V[V_WINV], Lf, 1.0, 1.0, qgp)
-            follows = True
-            for r in range(rows):
-                h = GH[r, nv]
-                if h < 0.0:
-                    if not closest[r]:
-                        floor[r] = allow[r]
-                        continue
-                    g = 0.0
-                    for k in range(nv):
-                        g += GH[r, k] * qgp[k]
-                    if not g < 0.0:  # the command does not increase this clearance
-                        follows = False
-                    floor[r] = g
-            if not follows:
-                continue
-        elif level == LEVEL_RECOVER:
-            info[I_DROPPED] = level
-            if prm[P_SOFT] != 0.0:
-                ok, eq, ineq, bnd = soft_solve(jac, twist, V, GH, lb, ub, rho, V[V_WORK])
-                # the handle gives way at most at the recovery speed beyond the command, plus
-                # the speed of an obstacle that approaches (which it may have to outrun)
-                approach = 0.0
-                for i in range(FE.shape[0]):
-                    if FE[i, 0] < math.inf:
-                        approach = max(approach, -feat[i, F_DRIFT])
-                commanded = 0.0
-                for i in range(min(3, jac.shape[0])):
-                    commanded += twist[i] * twist[i]
-                ok = ok and _handle_speed(jac, V[V_WORK]) <= math.sqrt(commanded) + prm[P_RECOVER] + approach
-                if ok:
-                    V[V_QDOT] = V[V_WORK]
-                    info[I_EQ], info[I_INEQ], info[I_BND] = eq, ineq, bnd
-                    info[I_ALPHA_LIN] = info[I_ALPHA_ANG] = math.nan
-                    info[I_CODE] = code
-                    return
-            continue
-        elif level == LEVEL_HOLD:
-            for r in range(rows):
-                floor[r] = 0.0 if closest[r] else max(0.0, allow[r])
         info[I_DROPPED] = level
-        ok, s_lin, s_ang = scaled_task_solve(jac, twist, V, GH, floor, lb, ub, Lf, rho, V[V_WORK])
-        if ok:
-            V[V_QDOT] = V[V_WORK]
-            eq, ineq, bnd = residuals(jac, twist, GH, lb, ub, V[V_QDOT])
-            if level >= LEVEL_FOLLOW:  # measured against the rows it was solved with
-                ineq = _floored_violation(GH, floor, V[V_QDOT])
-            info[I_EQ], info[I_INEQ], info[I_BND] = eq, ineq, bnd
-            info[I_ALPHA_LIN], info[I_ALPHA_ANG] = s_lin, s_ang
-            info[I_CODE] = code
+        if _scaled_attempt(jac, twist, V, GH, floor, lb, ub, Lf, rho, info, code, False):
             return
+    if info[I_STILL] != 0.0:
+        return
+    # standing still breaks a row: FOLLOW, then RECOVER, with the per-tick bound, then
+    # without it; then HOLD
+    closest, allow = _pair_clearance_rows(FE, offsets, rows, prm[P_DT])
+    qgp = V[V_WORK]
+    task_point(jac, twist, V[V_QP0], V[V_WINV], Lf, 1.0, 1.0, qgp)
+    follows = True
+    for r in range(rows):
+        h = GH[r, nv]
+        if h < 0.0:
+            if not closest[r]:
+                floor[r] = allow[r]
+                continue
+            g = 0.0
+            for k in range(nv):
+                g += GH[r, k] * qgp[k]
+            if not g < 0.0:  # the command does not increase this clearance
+                follows = False
+            floor[r] = g
+    # the handle gives way, per linear component of its deviation from the (shortened)
+    # command, at most at the largest separation speed a violated row asks for (≤ the
+    # recovery speed plus the approach speed of an obstacle, which it may have to
+    # outrun): → 0 as the rows' demand ends, so that the give-way fades out
+    cap = 0.0
+    for r in range(rows):
+        if GH[r, nv] < 0.0:
+            cap = max(cap, -GH[r, nv])
+    for boxed in range(1 if info[I_RATEBOX] == 0.0 else 0, 2):  # with the per-tick bound first
+        limit_bounds(q, V[V_LOW], V[V_HIGH], V[V_VMAX], prm[P_LGAIN], lb, ub)
+        if boxed == 0:
+            _rate_box(V, prm[P_MAXCHANGE], lb, ub)
+        if follows:
+            info[I_DROPPED] = LEVEL_FOLLOW
+            if _scaled_attempt(jac, twist, V, GH, floor, lb, ub, Lf, rho, info, code, True):
+                return
+        info[I_DROPPED] = LEVEL_RECOVER
+        if prm[P_SOFT] != 0.0:
+            ok, eq, ineq, bnd, s_lin, s_ang = giveway_solve(jac, twist, V, GH, lb, ub, rho, GIVEWAY_RHO, cap,
+                                                            V[V_WORK])
+            if ok:
+                V[V_QDOT] = V[V_WORK]
+                info[I_EQ], info[I_INEQ], info[I_BND] = eq, ineq, bnd
+                info[I_ALPHA_LIN] = info[I_ALPHA_ANG] = math.nan
+                info[I_CODE] = code
+                return
+    limit_bounds(q, V[V_LOW], V[V_HIGH], V[V_VMAX], prm[P_LGAIN], lb, ub)
+    for r in range(rows):
+        floor[r] = 0.0 if closest[r] else max(0.0, allow[r])
+    info[I_DROPPED] = LEVEL_HOLD
+    _scaled_attempt(jac, twist, V, GH, floor, lb, ub, Lf, rho, info, code, True)
+
+
+@_kernel
+def _scaled_attempt(jac, twist, V, GH, floor, lb, ub, Lf, rho, info, code, floored):
+    """One scaled solve of :func:`_scaled`; on success q̇ into V[V_QDOT], its residuals
+    (against the floored rows it was solved with when ``floored``) and scales into
+    info, info[I_CODE] = ``code``, and True."""
+    ok, s_lin, s_ang = scaled_task_solve(jac, twist, V, GH, floor, lb, ub, Lf, rho, V[V_WORK])
+    if not ok:
+        return False
+    V[V_QDOT] = V[V_WORK]
+    eq, ineq, bnd = residuals(jac, twist, GH, lb, ub, V[V_QDOT])
+    if floored:
+        ineq = _floored_violation(GH, floor, V[V_QDOT])
+    info[I_EQ], info[I_INEQ], info[I_BND] = eq, ineq, bnd
+    info[I_ALPHA_LIN], info[I_ALPHA_ANG] = s_lin, s_ang
+    info[I_CODE] = code
+    return True
+
+
+@_kernel
+def _rate_box(V, c, lb, ub):
+    """The per-tick bound: lb, ub narrowed to within c of the last tick's q̇."""
+    for k in range(lb.shape[0]):
+        lb[k] = max(lb[k], V[V_LASTQD, k] - c)
+        ub[k] = min(ub[k], V[V_LASTQD, k] + c)
+
+
+@_kernel
+def _off_command(jac, twist, x, lo):
+    """The distance [m/s or rad/s] of the handle's velocity part (J x)[lo:lo+3] from
+    the segment from 0 to twist[lo:lo+3] (0 for a part the task does not have)."""
+    m, nv = jac.shape
+    if lo + 3 > m:
+        return 0.0
+    y = np.empty(3)
+    yy, yc, cc = 0.0, 0.0, 0.0
+    for i in range(3):
+        s = 0.0
+        for k in range(nv):
+            s += jac[lo + i, k] * x[k]
+        y[i] = s
+        c = twist[lo + i]
+        yc += s * c
+        cc += c * c
+    a = min(1.0, max(0.0, yc / cc)) if cc > 0.0 else 0.0
+    for i in range(3):
+        e = y[i] - a * twist[lo + i]
+        yy += e * e
+    return math.sqrt(yy)
 
 
 @_kernel
@@ -1329,11 +1435,44 @@ def scaled_task_solve(jac, twist, V, GH, floor, lb, ub, Lf, rho, out):
         C[nc + 1, p] = -1.0
         b[nc + 1] = -1.0
         nc += 2
+    # Jacobi scaling (x = y/d, d_i = sqrt(H_ii)) and unit constraint rows: near a singular
+    # posture a and b are ~1/σ long and H spans many decades, which made the active set
+    # report infeasibility on problems that have q̇ = 0 as a solution
+    d = np.empty(nx)
+    for i in range(nx):
+        d[i] = math.sqrt(H[i, i]) if H[i, i] > 0.0 else 1.0
+    for i in range(nx):
+        f[i] /= d[i]
+        for j in range(nx):
+            H[i, j] /= d[i] * d[j]
+    for r in range(nc):
+        norm = 0.0
+        for i in range(nx):
+            C[r, i] /= d[i]
+            norm += C[r, i] * C[r, i]
+        if norm > 0.0:
+            norm = math.sqrt(norm)
+            for i in range(nx):
+                C[r, i] /= norm
+            b[r] /= norm
     x = np.empty(nx)
     u = np.zeros(nx + 1)
     active = np.zeros(nx + 1, dtype=np.int64)
     work = np.empty(nx)
+    H0 = H.copy()
     status, _ = dual_active_set(H, f, C, b, nc, x, u, active, work)
+    if status == 1:
+        # once more with a feasibility margin far inside ACCEPT_TOL: two bounds that
+        # leave a single point (q̇ = 0 with two joints held) are otherwise
+        # "inconsistent" by rounding
+        for r in range(nc):
+            b[r] -= FEAS_MARGIN
+        H[:, :] = H0
+        u[:] = 0.0
+        active[:] = 0
+        status, _ = dual_active_set(H, f, C, b, nc, x, u, active, work)
+    for i in range(nx):
+        x[i] /= d[i]
     for k in range(nv):
         s = c0[k]
         for i in range(nx):
@@ -1369,7 +1508,7 @@ def _soft(q, twist, jac, prm, V, GH, info, rho, code):
             if info[I_RATEBOX] == 0.0:
                 return
             limit_bounds(q, V[V_LOW], V[V_HIGH], V[V_VMAX], prm[P_LGAIN], lb, ub)
-            info[I_DROPPED] = 1.0
+            info[I_DROPPED] = LEVEL_NO_RATEBOX
         ok, eq, ineq, bnd = soft_solve(jac, twist, V, GH, lb, ub, rho, V[V_WORK])
         if ok:
             V[V_QDOT] = V[V_WORK]
@@ -1634,6 +1773,104 @@ def soft_solve(jac, twist, V, GH, lb, ub, rho, out):
     return ok, eq, ineq, bnd
 
 
+@_kernel
+def giveway_solve(jac, twist, V, GH, lb, ub, rho, rho_way, cap, out):
+    """The scaled task with a give-way term: the handle's velocity is the shortened
+    command plus a deviation δ that the rows may need,
+
+        J q̇ = S ω + δ,   S = diag(s_v I₃, s_w I₃), s ∈ [0, 1]²,
+        min ½|q̇ − q̇₀|²_W + ½ρ((1 − s_v)²|v|² + (1 − s_w)²|w|²) + ½ρ_way|δ|²
+
+    under G q̇ ≤ h, lb ≤ q̇ ≤ ub and |δ_i| ≤ ``cap`` [m/s] for each linear component
+    (+inf: none; the handle then moves at most |v| + √3 cap), a QP in (q̇, s) (δ
+    eliminated) by
+    :func:`dual_active_set`. With ρ_way ≫ ρ the handle gives way only as far as a row
+    or bound demands, so δ → 0 continuously where the demand ends (as the clearance
+    reaches d_s): the soft task ½ρ|Jq̇ − ω|² would instead let q̇₀ leak into the
+    handle. Returns (solved, |Jq̇ − ω|∞, max(Gq̇ − h), max(lb − q̇, q̇ − ub), s_v,
+    s_w); ``out`` gets q̇."""
+    m, nv = jac.shape
+    parts = 2 if m == 6 else 1
+    nx = nv + parts
+    norms = np.zeros(2)
+    for i in range(m):
+        norms[0 if (m != 6 or i < 3) else 1] += twist[i] * twist[i]
+    H = np.zeros((nx, nx))
+    f = np.zeros(nx)
+    for i in range(nv):
+        for j in range(i + 1):
+            acc = 0.0
+            for k in range(m):
+                acc += jac[k, i] * jac[k, j]
+            H[i, j] = rho_way * acc
+            H[j, i] = rho_way * acc
+        H[i, i] += V[V_W, i]
+        f[i] = -V[V_W, i] * V[V_QP0, i]
+        for p in range(parts):  # −ρ_way (J_pᵀ ω_p) s_p
+            lo, hi = (3 * p, 3 * p + 3) if m == 6 else (0, m)
+            acc = 0.0
+            for k in range(lo, hi):
+                acc += jac[k, i] * twist[k]
+            H[i, nv + p] = -rho_way * acc
+            H[nv + p, i] = -rho_way * acc
+    for p in range(parts):
+        if norms[p] > 1e-24:
+            H[nv + p, nv + p] = (rho_way + rho) * norms[p]
+            f[nv + p] = -rho * norms[p]
+        else:  # no command in this part: its factor is moot, pinned at 1
+            for i in range(nv):
+                H[i, nv + p] = H[nv + p, i] = 0.0
+            H[nv + p, nv + p] = 1.0
+            f[nv + p] = -1.0
+    rows = GH.shape[0]
+    C = np.zeros((rows + 2 * nv + 2 * parts + 6, nx))
+    b = np.empty(rows + 2 * nv + 2 * parts + 6)
+    nc = 0
+    for r in range(rows):
+        if GH[r, nv] < math.inf:  # G q̇ ≤ h as −G q̇ ≥ −h
+            for k in range(nv):
+                C[nc, k] = -GH[r, k]
+            b[nc] = -GH[r, nv]
+            nc += 1
+    if cap < math.inf:  # −cap ≤ J_i q̇ − s_v v_i ≤ cap
+        for i in range(min(3, m)):
+            for k in range(nv):
+                C[nc, k] = jac[i, k]
+                C[nc + 1, k] = -jac[i, k]
+            if norms[0] > 1e-24:
+                C[nc, nv] = -twist[i]
+                C[nc + 1, nv] = twist[i]
+            b[nc] = -cap
+            b[nc + 1] = -cap
+            nc += 2
+    for k in range(nv):
+        C[nc, k] = 1.0
+        b[nc] = lb[k]
+        C[nc + 1, k] = -1.0
+        b[nc + 1] = -ub[k]
+        nc += 2
+    for p in range(parts):
+        C[nc, nv + p] = 1.0
+        b[nc] = 0.0
+        C[nc + 1, nv + p] = -1.0
+        b[nc + 1] = -1.0
+        nc += 2
+    x = np.empty(nx)
+    u = np.zeros(nx + 1)
+    active = np.zeros(nx + 1, dtype=np.int64)
+    work = np.empty(nx)
+    status, _ = dual_active_set(H, f, C, b, nc, x, u, active, work)
+    for k in range(nv):
+        out[k] = x[k]
+    eq, ineq, bnd = residuals(jac, twist, GH, lb, ub, out)
+    ok = status == 0 and ineq <= ACCEPT_TOL and bnd <= ACCEPT_TOL
+    for k in range(nv):
+        ok = ok and math.isfinite(out[k])
+    s_lin = min(1.0, max(0.0, x[nv]))
+    s_ang = min(1.0, max(0.0, x[nv + 1])) if parts == 2 else 1.0
+    return ok, eq, ineq, bnd, s_lin, s_ang
+
+
 # layout of a resolver's workspace (``lay``, int64)
 (L_K, L_NPAIRS, L_NV, L_M, L_FE, L_FEAT, L_AUX, L_LINK4, L_V, L_CCA, L_INFO, L_GH, L_LF, L_SCRATCH, L_PRM,
  L_END, L_OFFSETS) = range(17)
@@ -1717,7 +1954,7 @@ def warm_up() -> float:
     prm[P_DMIN], prm[P_DMAX], prm[P_THRESH], prm[P_LAMMAX] = 0.05, 0.15, 5e-3, 0.05
     prm[P_DGAIN], prm[P_DSAFE], prm[P_SDAMP], prm[P_SINF], prm[P_SSAFE], prm[P_SXI] = 1, 0.05, 1, 0.5, 0.1, 1
     prm[P_LGAIN], prm[P_RETURN], prm[P_MAXCHANGE], prm[P_REACH], prm[P_NULLSPACE] = 10, 0.5, 0.25, 1e-2, 1
-    prm[P_SOFT], prm[P_SLACK], prm[P_RATE_LIN], prm[P_RATE_ANG] = 1.0, 400.0, 3.5e-4, 1e-3
+    prm[P_SOFT], prm[P_SHORTFALL], prm[P_RATE_LIN], prm[P_RATE_ANG] = 1.0, 400.0, 3.5e-4, 1e-3
     prm[P_RECOVER], prm[P_EXACT], prm[P_DT] = 0.1, 1.0, 1e-3
     V = np.zeros((NV_ROWS, nv))
     V[V_W] = V[V_WINV] = 1.0

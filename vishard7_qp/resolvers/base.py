@@ -86,6 +86,15 @@ class StepResult(NamedTuple):
         return float(info[K.I_ALPHA_LIN]), float(info[K.I_ALPHA_ANG])
 
     @property
+    def task_weight(self) -> float:
+        """ρ of the tick's scaled task (docs/formulation.md §6): the weight of the
+        shortfall ½ρ((1 − s_v)²|v|² + (1 − s_w)²|w|²) against ½|q̇ − q̇₀|²_W —
+        ``qp.shortfall_weight``, or less on a damped tick where the discrete-time bound
+        asks for it (smaller near a singular posture); +inf where the tick had none
+        (gradient projection, a general backend)."""
+        return float(self._info_row()[K.I_RHO])
+
+    @property
     def standstill_allowed(self) -> bool:
         """True when q̇ = 0 met every damper row and limit bound of the tick (the ticks
         on which the handle must never move where it was not pushed)."""

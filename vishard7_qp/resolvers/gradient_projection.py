@@ -75,7 +75,7 @@ class TaskProjector:
         gives the manipulability w = Π L_ii that decides the damping.
         """
         out = np.empty(jac.shape[1])
-        lam, _ = kernels.project(np.ascontiguousarray(jac, dtype=float), np.ascontiguousarray(twist, dtype=float),
+        lam, _, _ = kernels.project(np.ascontiguousarray(jac, dtype=float), np.ascontiguousarray(twist, dtype=float),
                                  np.ascontiguousarray(qdot0, dtype=float), self.w_inv, self._avail, self.damping_threshold,
                                  self.damping_max, self.rate_lin, self.rate_ang, out, self._factor, self._scratch)
         if math.isnan(lam):

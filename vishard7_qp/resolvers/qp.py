@@ -22,12 +22,16 @@ Degradation, never an exception or a NaN inside the loop (docs/formulation.md §
    damping rule marks it (λ > 0; ``qp.exact_when_feasible``).
 2. The scaled task: otherwise the command's linear and angular parts are shortened,
    never turned, J q̇ = (s_v v, s_w w) with s ∈ [0, 1], the shortfall weighted by
-   ρ = ``qp.slack_weight`` (``relaxed``) or 1/λ² (``damped``), solved in the compiled
-   tick (:func:`vishard7_qp.kernels.scaled_task_solve`), first with the per-tick bound
-   on the change of q̇, then without it.
+   ρ = ``qp.slack_weight`` (``relaxed``) or the discrete-time bound's weight (≤ 1/λ²,
+   ``damped``; ``StepResult.task_weight``), solved in the compiled tick
+   (:func:`vishard7_qp.kernels.scaled_task_solve`), first with the per-tick bound on the
+   change of q̇; then the same with a give-way term under that bound, kept if the handle
+   stays within 1 mm/s and 4 mrad/s of the command
+   (:func:`vishard7_qp.kernels.giveway_solve`); then without the bound.
 3. Where standing still breaks a row (inside d_s, the wrist inside its margin): a
-   command that increases every violated clearance is followed; else the soft task
-   recovers them at most at ``damper.recovery_speed``; else each pair's clearance is held.
+   command that increases every violated clearance is followed; else the give-way
+   solve recovers them (the handle deviates only as the rows demand, at most at
+   ``damper.recovery_speed`` beyond the command); else each pair's clearance is held.
 4. A task without a one-dimensional null space keeps the soft task ½ρ|J q̇ − ω|²
    (``qp.relaxed_solver``: the compiled dual active set, or a backend).
 5. If every solve fails, the returned q̇ is the damped gradient-projection q̇ scaled down
@@ -66,11 +70,13 @@ _CODE, _SOLVED, _EQ, _INEQ, _BND, _ACTIVE, _CHANGE = (K.I_CODE, K.CODE_SOLVED, K
                                                       K.I_ACTIVE, K.I_CHANGE)
 _RELAXED, _DAMPED_SOFT, _DROPPED, _LAM = K.CODE_RELAXED, K.CODE_DAMPED_SOFT, K.I_DROPPED, K.I_LAM
 #: status texts of relaxed and damped ticks by I_DROPPED (kernels.LEVEL_*)
-_RELAXED_STATUS = ("relaxed (scaled task)", "relaxed (scaled task), per-tick bound dropped",
-                   "relaxed (scaled task), following a command that clears", "relaxed (soft task), recovering",
+_RELAXED_STATUS = ("relaxed (scaled task)", "relaxed (scaled task, giving way within the tolerance)",
+                   "relaxed (scaled task), per-tick bound dropped",
+                   "relaxed (scaled task), following a command that clears", "relaxed (scaled task, giving way), recovering",
                    "relaxed (scaled task), violated rows held")
-_DAMPED_STATUS = ("damped (scaled task)", "damped (scaled task), per-tick bound dropped",
-                  "damped (scaled task), following a command that clears", "damped (soft task), recovering",
+_DAMPED_STATUS = ("damped (scaled task)", "damped (scaled task, giving way within the tolerance)",
+                  "damped (scaled task), per-tick bound dropped",
+                  "damped (scaled task), following a command that clears", "damped (scaled task, giving way), recovering",
                   "damped (scaled task), violated rows held")
 
 
@@ -137,7 +143,7 @@ class QPResolver(Resolver):
         prm[K.P_REACH] = 2.0 * self.dt * float(np.max(robot.v_max)) + 1e-12
         prm[K.P_NULLSPACE] = 1.0 if self.structural else 0.0
         prm[K.P_SOFT] = 1.0 if self.builtin_soft else 0.0
-        prm[K.P_SLACK] = self.slack_weight
+        prm[K.P_SHORTFALL] = config.qp.shortfall_weight
         prm[K.P_RECOVER] = d.recovery_speed
         prm[K.P_EXACT] = 1.0 if config.qp.exact_when_feasible else 0.0
         prm[K.P_DT] = self.dt
@@ -246,8 +252,9 @@ class QPResolver(Resolver):
             # the compiled scaled solve gave up (its active set can stall on ill-scaled
             # damped ticks): the same scaled task posed whole, on DAQP — still faithful
             scaled = [problem] + ([self._problem(rate_box=False)] if info[K.I_RATEBOX] != 0.0 else [])
+            weight = float(info[K.I_RHO])  # the scaled task's ρ of this tick (set by the kernel)
             for i, attempt in enumerate(scaled):
-                whole = scale_task(attempt, rho)
+                whole = scale_task(attempt, weight)
                 res = self.relaxed_backend.solve(whole)
                 solve_time += res.solve_time_s
                 if res.found and whole.residuals(res.x).ok(ACCEPT_TOL):
