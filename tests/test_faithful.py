@@ -412,3 +412,57 @@ def test_give_way_solve_equals_daqp_on_the_whole_problem(robot):
             compared += 1
     assert compared > 100
     assert worst <= 1e-7, worst
+
+
+def _damping(sigmas, twist, rate_lin, rate_ang):
+    """kernels.damping on J = [diag(σ), 0] (6 x 7), W = I, every joint free."""
+    jac = np.zeros((6, 7))
+    jac[:, :6] = np.diag(sigmas)
+    lf = np.linalg.cholesky(jac @ jac.T)
+    manip = float(np.prod(np.diag(lf)))
+    return K.damping(jac, np.asarray(twist, float), np.ones(7), np.ones(7), manip, True, lf, 0.0, 0.05,
+                     rate_lin, rate_ang, np.empty(6))
+
+
+def test_scaled_task_weight_of_the_discrete_time_bound_by_hand():
+    """ρ of a damped tick (docs/formulation.md §6, item 2), hand-computed: s² =
+    1/Σσ⁻², need = rate_lin|v| + rate_ang|w|; ρ = 1/(need − s²) for s² ≥ need/2,
+    4s²/need² below, continuous at need/2; +inf (and λ = 0) when s² ≥ need."""
+    twist = [0.6, 0.8, 0.0, 0.0, 0.0, 2.0]  # |v| = 1, |w| = 2
+    rate_lin, rate_ang = 4e-4, 1e-3  # need = 4e-4 + 2e-3 = 2.4e-3
+    need = 2.4e-3
+    for s2 in (0.9 * need, 0.6 * need, need / 2, 0.3 * need, 0.01 * need):
+        sigma_min = math.sqrt(1.0 / (1.0 / s2 - 5.0))  # five singular values of 1
+        lam, rho = _damping([1, 1, 1, 1, 1, sigma_min], twist, rate_lin, rate_ang)
+        assert lam == pytest.approx(math.sqrt(need - s2), rel=1e-9)
+        expected = 1.0 / (need - s2) if s2 >= need / 2 else 4.0 * s2 / need**2
+        assert rho == pytest.approx(max(expected, K.RHO_MIN), rel=1e-9), s2 / need
+    lam, rho = _damping([1, 1, 1, 1, 1, 1], twist, rate_lin, rate_ang)
+    assert lam == 0.0 and rho == math.inf
+    # 1/λ² (what the scaled task used before) lets q̇ overshoot: at s² = need/10 it is 2.8x too large
+    lam, rho = _damping([1, 1, 1, 1, 1, math.sqrt(1.0 / (10.0 / need - 5.0))], twist, rate_lin, rate_ang)
+    assert 1.0 / lam**2 > 2.5 * rho
+
+
+def test_joint_outside_its_range_with_the_task_fixing_its_velocity_keeps_the_per_tick_bound(robot):
+    """q5 0.043 rad below its limit with q6 = π/2, q7 = 0 (the null space barely moves q5,
+    |n5| ~ 1e-5) and the handle held: the return pull and the 'never further out' bound
+    left the scaled task one point far from the last q̇ (0.6 rad/s at once, status 'per-tick
+    bound dropped'); now it keeps the bound, and the handle stays put."""
+    resolver = v7.make_resolver(robot, QP)
+    q = np.array([0.0, -0.5214, 2.0067, 2.5721, -1.5433, math.pi / 2, 0.0])
+    twist = np.zeros(6)
+    last = None
+    worst_change = worst_lin = 0.0
+    for k in range(300):
+        out = resolver.step(q, twist)
+        assert "dropped" not in out.status and not out.fallback, (k, out.status)
+        if last is not None:
+            worst_change = max(worst_change, float(np.abs(out.qdot - last).max()))
+        lin, _ = uncommanded(robot, q, out.qdot, twist)
+        worst_lin = max(worst_lin, lin)
+        last = out.qdot.copy()
+        q = q + 0.001 * out.qdot
+    assert worst_change <= v7.Config().qp.max_qdot_change + 1e-12
+    assert worst_lin <= 5e-3
+    assert q[4] >= -1.5433 - 1e-9  # never further out
