@@ -29,7 +29,9 @@ def test_equals_gradient_projection_when_no_inequality_is_active(robot, solver):
     gp = v7.make_resolver(robot, kind="gp")
     qp = qp_resolver(robot, solver)  # the backend itself must find it
     compared = 0
-    while compared < 30:
+    for _ in range(600):  # a bounded draw: fails below instead of hanging
+        if compared == 30:
+            break
         q = random_posture(robot, rng)
         twist = 0.1 * rng.normal(size=6)
         ref = gp.step(q, twist)
@@ -43,6 +45,7 @@ def test_equals_gradient_projection_when_no_inequality_is_active(robot, solver):
         np.testing.assert_allclose(out.qdot, ref.qdot, atol=1e-6)
         np.testing.assert_allclose(out.qdot0, ref.qdot0, atol=0)
         compared += 1
+    assert compared == 30, f"only {compared} of 600 random postures had no binding constraint"
 
 
 @pytest.fixture(scope="module")

@@ -115,11 +115,22 @@ def test_headless_chromium_renders_the_scene(tmp_path):
     assert ((r > 0.75) & (r - b > 0.35) & (g < r - 0.1) & (g > b)).sum() > 50  # orange, lit or not
 
 
-def take_screenshot(path: Path, duration: float = 40.0, port: int = 8097, wait_ms: int = 12000,
+def _free_port() -> int:
+    """A TCP port nobody listens on now (the OS picks it)."""
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def take_screenshot(path: Path, duration: float = 40.0, port: int | None = None, wait_ms: int = 12000,
                     pause_at: float = 2.5) -> None:
     """Start ``vishard7-qp view`` paused at ``pause_at`` [s] (a fixed scene: while it
     plays, link 4 can pass under link 3 in the camera's view) and let headless Chromium
-    save a screenshot of it."""
+    save a screenshot of it. ``port``: default a free one (a fixed port failed on a busy
+    machine)."""
+    port = _free_port() if port is None else port
     proc = subprocess.Popen([sys.executable, "-m", "vishard7_qp", "view", SCENARIO, "--port", str(port),
                              "--duration", str(duration), "--pause-at", str(pause_at)],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
