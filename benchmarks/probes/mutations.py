@@ -1,0 +1,99 @@
+"""Break the maths on purpose and see which tests notice (issue "one truth in the code").
+
+Each mutation is a text replacement in one source file of a scratch copy of HEAD (a git
+worktree in a temporary folder); the named test files run against it (``pytest -x -q``,
+the package imported from the copy). A mutation that no test catches "survives".
+
+    python benchmarks/probes/mutations.py                 # every mutation (~1-2 min each:
+    python benchmarks/probes/mutations.py limit_gain ...  # numba recompiles the kernels)
+
+Writes benchmarks/results/mutations.md (the table of the last run).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+K = "vishard7_qp/kernels.py"
+
+#: name: (file, original text, mutated text, test files)
+MUTATIONS = {
+    "limit_gain_doubled": (K, "lb[k] = max(-vmax[k], min(gain * (low[k] - q[k]), 0.0))",
+                           "lb[k] = max(-vmax[k], min(2.0 * gain * (low[k] - q[k]), 0.0))",
+                           ["tests/test_formulas.py", "tests/test_qp.py"]),
+    "return_pull_off": (K, "out[k] = min(gain * max(below, 0.0), rate) - min(gain * max(above, 0.0), rate)",
+                        "out[k] = 0.0", ["tests/test_formulas.py", "tests/test_qp.py", "tests/test_safety.py"]),
+    "return_rate_ignored": (K, "out[k] = min(gain * max(below, 0.0), rate) - min(gain * max(above, 0.0), rate)",
+                            "out[k] = gain * max(below, 0.0) - gain * max(above, 0.0)",
+                            ["tests/test_formulas.py", "tests/test_qp.py"]),
+    "damper_safety_plus_1cm": (K, "GH[r, nv] = max(gain * (d - safety), -recover) + feat[i, F_DRIFT]",
+                               "GH[r, nv] = max(gain * (d - safety - 0.01), -recover) + feat[i, F_DRIFT]",
+                               ["tests/test_formulas.py", "tests/test_qp.py"]),
+    "damper_drift_ignored": (K, "GH[r, nv] = max(gain * (d - safety), -recover) + feat[i, F_DRIFT]",
+                             "GH[r, nv] = max(gain * (d - safety), -recover)",
+                             ["tests/test_formulas.py", "tests/test_faithful.py"]),
+    "recovery_cap_off": (K, "GH[r, nv] = max(gain * (d - safety), -recover) + feat[i, F_DRIFT]",
+                         "GH[r, nv] = gain * (d - safety) + feat[i, F_DRIFT]",
+                         ["tests/test_formulas.py", "tests/test_faithful.py"]),
+    "c_sa_from_smallest": (K, "            top = max(top, c_ca[j])", "            top = c_ca[j] if j == 0 else min(top, c_ca[j])",
+                           ["tests/test_formulas.py", "tests/test_gradient_projection.py", "tests/test_criteria.py"]),
+    "per_tick_bound_off": (K, "                info[I_RATEBOX] = 1.0\n", "                info[I_RATEBOX] = 0.0\n                continue\n",
+                           ["tests/test_faithful.py", "tests/test_damping.py", "tests/test_qp.py"]),
+    "damped_rho_is_inverse_lambda2": (K, "rho = min(rho, 1.0 / (need - s2) if 2.0 * s2 >= need else max(4.0 * s2 / (need * need), RHO_MIN))",
+                                      "rho = min(rho, 1.0 / (need - s2))",
+                                      ["tests/test_faithful.py", "tests/test_damping.py"]),
+    "giveway_cap_off": (K, "            cap = max(cap, -GH[r, nv])", "            cap = math.inf",
+                        ["tests/test_faithful.py", "tests/test_kernels.py"]),
+    "smooth_level_off": (K, "            if info[I_RATEBOX] == 0.0 or prm[P_SOFT] == 0.0 or info[I_STILL] == 0.0:",
+                         "            if True:", ["tests/test_faithful.py"]),
+    "fallback_unscaled": ("vishard7_qp/resolvers/qp.py", "        return alpha * candidate", "        return candidate",
+                          ["tests/test_safety.py", "tests/test_qp.py"]),
+    "singularity_xi_halved": (K, "    GH[r, nv] = xi * (margin - safety) / (influence - safety)",
+                              "    GH[r, nv] = 0.5 * xi * (margin - safety) / (influence - safety)",
+                              ["tests/test_qp.py", "tests/test_safety.py", "tests/test_constraints.py"]),
+}
+
+
+def _run(tree: Path, tests: list[str]) -> tuple[bool, str]:
+    proc = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests],
+                          cwd=tree, capture_output=True, text=True, env={"PYTHONPATH": str(tree), "PATH": "/usr/bin:/bin"})
+    last = [line for line in proc.stdout.splitlines() if line.strip()][-1:] or ["(no output)"]
+    return proc.returncode == 0, last[0]
+
+
+def main(names: list[str]) -> None:
+    chosen = names or list(MUTATIONS)
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="mutants-") as tmp:
+        tree = Path(tmp) / "tree"
+        subprocess.run(["git", "worktree", "add", "--detach", str(tree), "HEAD"], cwd=ROOT, check=True,
+                       capture_output=True)
+        try:
+            for name in chosen:
+                path, old, new, tests = MUTATIONS[name]
+                src = (tree / path).read_text()
+                if src.count(old) != 1:
+                    rows.append((name, "text not found once", ""))
+                    continue
+                (tree / path).write_text(src.replace(old, new))
+                t0 = time.perf_counter()
+                passed, last = _run(tree, [t for t in tests if (tree / t).exists()])
+                (tree / path).write_text(src)
+                rows.append((name, "SURVIVES" if passed else "caught", f"{last} ({time.perf_counter() - t0:.0f} s)"))
+                print(f"{name}: {rows[-1][1]}: {last}", flush=True)
+        finally:
+            subprocess.run(["git", "worktree", "remove", "--force", str(tree)], cwd=ROOT, capture_output=True)
+    out = ROOT / "benchmarks" / "results" / "mutations.md"
+    lines = ["| mutation | result | tests (last line) |", "|---|---|---|"]
+    lines += [f"| {n} | {r} | {t} |" for n, r, t in rows]
+    out.write_text("\n".join(lines) + "\n")
+    print(out)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
