@@ -42,7 +42,7 @@ MUTATIONS = {
                          ["tests/test_formulas.py", "tests/test_faithful.py"]),
     "c_sa_from_smallest": (K, "            top = max(top, c_ca[j])", "            top = c_ca[j] if j == 0 else min(top, c_ca[j])",
                            ["tests/test_formulas.py", "tests/test_gradient_projection.py", "tests/test_criteria.py"]),
-    "per_tick_bound_off": (K, "                info[I_RATEBOX] = 1.0\n", "                info[I_RATEBOX] = 0.0\n                continue\n",
+    "per_tick_bound_off": (K, "            if fits:", "            if False:",
                            ["tests/test_faithful.py", "tests/test_damping.py", "tests/test_qp.py"]),
     "damped_rho_is_inverse_lambda2": (K, "rho = min(rho, 1.0 / (need - s2) if 2.0 * s2 >= need else max(4.0 * s2 / (need * need), RHO_MIN))",
                                       "rho = min(rho, 1.0 / (need - s2))",
@@ -63,6 +63,8 @@ def _run(tree: Path, tests: list[str]) -> tuple[bool, str]:
     proc = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests],
                           cwd=tree, capture_output=True, text=True, env={"PYTHONPATH": str(tree), "PATH": "/usr/bin:/bin"})
     last = [line for line in proc.stdout.splitlines() if line.strip()][-1:] or ["(no output)"]
+    if proc.returncode != 0 and not any(w in last[0] for w in ("failed", "error")):
+        raise RuntimeError(f"the mutant did not run: {(proc.stdout + proc.stderr)[-400:]}")
     return proc.returncode == 0, last[0]
 
 
@@ -82,9 +84,13 @@ def main(names: list[str]) -> None:
                     continue
                 (tree / path).write_text(src.replace(old, new))
                 t0 = time.perf_counter()
-                passed, last = _run(tree, [t for t in tests if (tree / t).exists()])
+                try:
+                    passed, last = _run(tree, [t for t in tests if (tree / t).exists()])
+                    verdict = "SURVIVES" if passed else "caught"
+                except RuntimeError as exc:  # a mutant that does not compile is no evidence
+                    verdict, last = "mutant broken", str(exc).splitlines()[-1][:80]
                 (tree / path).write_text(src)
-                rows.append((name, "SURVIVES" if passed else "caught", f"{last} ({time.perf_counter() - t0:.0f} s)"))
+                rows.append((name, verdict, f"{last} ({time.perf_counter() - t0:.0f} s)"))
                 print(f"{name}: {rows[-1][1]}: {last}", flush=True)
         finally:
             subprocess.run(["git", "worktree", "remove", "--force", str(tree)], cwd=ROOT, capture_output=True)
