@@ -38,6 +38,7 @@ geometry.arm_start            0.20           capsule start, from the hand along 
 geometry.arm_end              0.48           capsule end, from the hand (clipped at the shoulder) [m]
 qp.slack_weight               400.0          weight ρ of the soft task's slack (tasks without a 1-D null space; 1/0.05²)
 qp.shortfall_weight           1e6            weight ρ of the scaled task's shortfall (large: shortened only as far as the rows demand)
+qp.change_weight              0.0            weight μ of ½μ|q̇ − q̇_last|²_W on scaled ticks within a motion (least change)
 qp.eps_abs                    1e-9           absolute solver tolerance
 qp.max_iter                   200            iteration cap of iterative backends
 qp.relaxed_solver             "builtin"      solver of the relaxed (soft-task) problem ("builtin": compiled dual active set)
@@ -230,6 +231,11 @@ class QPConfig:
     #: from s = 1 to s = 0.13 there (0.25 rad/s per tick for 10 ticks, sweep seed 5).
     #: On a damped tick the discrete-time bound may ask for less (``task_weight``).
     shortfall_weight: float = 1e6
+    #: μ of the least-change term ½μ|q̇ − q̇_last|²_W that a scaled tick adds within one
+    #: motion (docs/formulation.md §6): where the task cannot be met, the shortfall's
+    #: optimum may sit at one vertex of the rows and bounds one tick and a far one the
+    #: next; the term makes the nearer one win. 0: off.
+    change_weight: float = 0.0
     eps_abs: float = 1e-9
     max_iter: int = 200
     #: Solver of the relaxed (soft-task) problem, whose cost has the condition number of
@@ -252,6 +258,8 @@ class QPConfig:
     def __post_init__(self) -> None:
         _positive("qp.slack_weight", self.slack_weight)
         _positive("qp.shortfall_weight", self.shortfall_weight)
+        if not (self.change_weight >= 0.0 and math.isfinite(self.change_weight)):
+            raise ConfigError("qp.change_weight", f"got {self.change_weight!r}", "a finite weight >= 0")
         _positive("qp.eps_abs", self.eps_abs)
         if self.max_iter < 1:
             raise ConfigError("qp.max_iter", f"got {self.max_iter!r}", "an integer >= 1")

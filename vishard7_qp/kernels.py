@@ -70,8 +70,8 @@ NV_ROWS = 18
 # prm (constant parameters of a resolver)
 (P_SING_JOINT, P_K_SA, P_ESCAPE, P_RADIUS, P_K_CA, P_DMIN, P_DMAX, P_THRESH, P_LAMMAX, P_DGAIN, P_DSAFE,
  P_SDAMP, P_SINF, P_SSAFE, P_SXI, P_LGAIN, P_RETURN, P_MAXCHANGE, P_REACH, P_NULLSPACE, P_SOFT,
- P_SHORTFALL, P_RATE_LIN, P_RATE_ANG, P_RECOVER, P_EXACT, P_DT) = range(27)
-N_PRM = 27
+ P_SHORTFALL, P_RATE_LIN, P_RATE_ANG, P_RECOVER, P_EXACT, P_DT, P_CHANGE) = range(28)
+N_PRM = 28
 
 # info (outputs of a tick)
 (I_CSA, I_LAM, I_MANIP, I_CODE, I_EQ, I_INEQ, I_BND, I_T, I_TLO, I_THI, I_RATEBOX, I_ACTIVE,
@@ -1061,9 +1061,7 @@ def _qp_tick(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, lam, scratc
                     fits = False
             if fits:
                 info[I_RATEBOX] = 1.0
-                for k in range(nv):
-                    lb[k] = max(lb[k], V[V_LASTQD, k] - c)
-                    ub[k] = min(ub[k], V[V_LASTQD, k] + c)
+                _rate_box(V, c, lb, ub)
     info[I_DROPPED] = 0.0
     # may the handle stand still? every built row (not the per-tick bound) holds at q̇ = 0
     still = 1.0
@@ -1110,7 +1108,7 @@ def _qp_tick(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, lam, scratc
     if prm[P_SOFT] == 0.0:  # another relaxed solver was configured: the caller's soft task
         info[I_CODE] = CODE_NEED_SOFT
         return
-    _scaled(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, rho, CODE_DAMPED_SOFT if lam != 0.0 else CODE_RELAXED)
+    _scaled(q, twist, jac, FE, offsets, prm, V, GH, info, Lf, rho, CODE_DAMPED_SOFT if lam != 0.0 else CODE_RELAXED)
 
 
 @_kernel
@@ -1135,7 +1133,26 @@ def task_point(jac, twist, qdot0, w_inv, Lf, s_lin, s_ang, out):
 
 
 @_kernel
-def _scaled(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, rho, code):
+def _scaled(q, twist, jac, FE, offsets, prm, V, GH, info, Lf, rho, code):
+    """The scaled task (:func:`_scaled_levels`) with, within one motion, the least-change
+    term ½μ|q̇ − q̇_last|²_W (μ = ``qp.change_weight``): the cost ½|q̇ − q̇₀|²_W +
+    ½μ|q̇ − q̇_last|²_W + ½ρ(shortfall) is ½(1 + μ)|q̇ − q̂|²_W + ½ρ(shortfall) + const with
+    q̂ = (q̇₀ + μ q̇_last)/(1 + μ), so q̇₀ is replaced by q̂ and ρ by ρ/(1 + μ) for the
+    solve and restored after it."""
+    mu = prm[P_CHANGE]
+    if mu <= 0.0 or info[I_RATEBOX] == 0.0:
+        _scaled_levels(q, twist, jac, FE, offsets, prm, V, GH, info, Lf, rho, code)
+        return
+    nv = V.shape[1]
+    keep = V[V_QP0].copy()
+    for k in range(nv):
+        V[V_QP0, k] = (keep[k] + mu * V[V_LASTQD, k]) / (1.0 + mu)
+    _scaled_levels(q, twist, jac, FE, offsets, prm, V, GH, info, Lf, rho / (1.0 + mu), code)
+    V[V_QP0] = keep
+
+
+@_kernel
+def _scaled_levels(q, twist, jac, FE, offsets, prm, V, GH, info, Lf, rho, code):
     """The scaled task in the tick (:func:`scaled_task_solve`), relaxed step by step
     until it is feasible (I_DROPPED says how far):
 
@@ -1291,19 +1308,6 @@ def _off_command(jac, twist, x, lo):
         e = y[i] - a * twist[lo + i]
         yy += e * e
     return math.sqrt(yy)
-
-
-@_kernel
-def _handle_speed(jac, x):
-    """|(J x) linear| [m/s]: the handle's speed for joint velocities x."""
-    m, nv = jac.shape
-    total = 0.0
-    for i in range(min(3, m)):
-        s = 0.0
-        for k in range(nv):
-            s += jac[i, k] * x[k]
-        total += s * s
-    return math.sqrt(total)
 
 
 @_kernel
@@ -1725,6 +1729,34 @@ def _drop(J, R, u, active, inactive, l, q, n):
 
 
 @_kernel
+def _put_rows(GH, C, b, nc):
+    """The active rows G q̇ ≤ h of GH (finite h) as −G q̇ ≥ −h into C[nc:], b[nc:]
+    (the first nv columns of C, which must be zero beyond them); returns the next
+    free row."""
+    nv = GH.shape[1] - 1
+    for r in range(GH.shape[0]):
+        if GH[r, nv] < math.inf:
+            for k in range(nv):
+                C[nc, k] = -GH[r, k]
+            b[nc] = -GH[r, nv]
+            nc += 1
+    return nc
+
+
+@_kernel
+def _put_bounds(lb, ub, C, b, nc):
+    """lb ≤ q̇ ≤ ub as q̇_k ≥ lb_k, −q̇_k ≥ −ub_k into C[nc:], b[nc:] (rows of C zero
+    on entry); returns the next free row."""
+    for k in range(lb.shape[0]):
+        C[nc, k] = 1.0
+        b[nc] = lb[k]
+        C[nc + 1, k] = -1.0
+        b[nc + 1] = -ub[k]
+        nc += 2
+    return nc
+
+
+@_kernel
 def soft_solve(jac, twist, V, GH, lb, ub, rho, out):
     """The relaxed (soft-task) QP: min ½|q̇ − q̇₀|²_W + ½ρ|Jq̇ − ω|² s.t. Gq̇ ≤ h (active
     rows), lb ≤ q̇ ≤ ub, q̇₀ = V[V_QP0], W = V[V_W], by :func:`dual_active_set`.
@@ -1745,23 +1777,10 @@ def soft_solve(jac, twist, V, GH, lb, ub, rho, out):
             s += jac[k, i] * twist[k]
         f[i] = -V[V_W, i] * V[V_QP0, i] - rho * s
     rows = GH.shape[0]
-    C = np.empty((rows + 2 * nv, nv))
+    C = np.zeros((rows + 2 * nv, nv))
     b = np.empty(rows + 2 * nv)
-    nc = 0
-    for r in range(rows):
-        if GH[r, nv] < math.inf:  # G q̇ ≤ h as −G q̇ ≥ −h
-            for k in range(nv):
-                C[nc, k] = -GH[r, k]
-            b[nc] = -GH[r, nv]
-            nc += 1
-    for k in range(nv):
-        C[nc, :] = 0.0
-        C[nc, k] = 1.0
-        b[nc] = lb[k]
-        C[nc + 1, :] = 0.0
-        C[nc + 1, k] = -1.0
-        b[nc + 1] = -ub[k]
-        nc += 2
+    nc = _put_rows(GH, C, b, 0)
+    nc = _put_bounds(lb, ub, C, b, nc)
     u = np.zeros(nv + 1)
     active = np.zeros(nv + 1, dtype=np.int64)
     work = np.empty(nv)
@@ -1825,13 +1844,7 @@ def giveway_solve(jac, twist, V, GH, lb, ub, rho, rho_way, cap, out):
     rows = GH.shape[0]
     C = np.zeros((rows + 2 * nv + 2 * parts + 6, nx))
     b = np.empty(rows + 2 * nv + 2 * parts + 6)
-    nc = 0
-    for r in range(rows):
-        if GH[r, nv] < math.inf:  # G q̇ ≤ h as −G q̇ ≥ −h
-            for k in range(nv):
-                C[nc, k] = -GH[r, k]
-            b[nc] = -GH[r, nv]
-            nc += 1
+    nc = _put_rows(GH, C, b, 0)
     if cap < math.inf:  # −cap ≤ J_i q̇ − s_v v_i ≤ cap
         for i in range(min(3, m)):
             for k in range(nv):
@@ -1843,12 +1856,7 @@ def giveway_solve(jac, twist, V, GH, lb, ub, rho, rho_way, cap, out):
             b[nc] = -cap
             b[nc + 1] = -cap
             nc += 2
-    for k in range(nv):
-        C[nc, k] = 1.0
-        b[nc] = lb[k]
-        C[nc + 1, k] = -1.0
-        b[nc + 1] = -ub[k]
-        nc += 2
+    nc = _put_bounds(lb, ub, C, b, nc)
     for p in range(parts):
         C[nc, nv + p] = 1.0
         b[nc] = 0.0

@@ -147,6 +147,7 @@ class QPResolver(Resolver):
         prm[K.P_RECOVER] = d.recovery_speed
         prm[K.P_EXACT] = 1.0 if config.qp.exact_when_feasible else 0.0
         prm[K.P_DT] = self.dt
+        prm[K.P_CHANGE] = config.qp.change_weight
         V[K.V_LOW], V[K.V_HIGH] = self.limits.low, self.limits.high
         self._allocate_rows()
 
