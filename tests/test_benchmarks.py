@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import math
 import sys
 from pathlib import Path
 
@@ -151,3 +152,42 @@ def test_sweep_on_a_dask_cluster_gives_the_local_results(bench_compare):
 
     assert table(local) == table(dask)
     assert gains == bench_compare.run_gains(config, gains=(20.0,), progress=False)
+
+
+def test_give_way_stays_within_the_rows_demand_on_sweep_recoveries(bench_compare, robot):
+    """On the recovering ticks ("giving way, recovering") of two sweep cases of seed 5
+    whose give-way outlived the demand before it was capped, the handle's linear
+    velocity J q̇ stays within √3·cap of the segment [0, v]: cap, the largest
+    separation speed a violated clearance row asks for (from ``last_problem``, its
+    damper rows only), bounds each component of the deviation (docs/formulation.md §6,
+    item 4). Measured without the cap: up to 2.4 times that distance."""
+    names = {"random_0057_near_limit_shoulder", "random_0156_near_limit_shoulder"}
+    config = v7.Config()
+    seen, worst = 0, 0.0
+    for scenario, q0 in bench_compare.candidates(5, robot):
+        if scenario.name not in names:
+            assert int(scenario.name.split("_")[1]) < 400, "sweep cases of seed 5 not found"
+            continue
+        names.discard(scenario.name)
+        resolver = v7.make_resolver(robot, config, kind="qp")
+        step = resolver.step
+
+        def checked(q, twist, obstacles=None):
+            nonlocal seen, worst
+            out = step(q, twist, obstacles)
+            if "recovering" in out.status:
+                p = resolver.last_problem
+                h = np.array([x for x, n in zip(p.h, p.names) if n.startswith("damper")])
+                cap = max(0.0, float(-h.min()))
+                v, got = twist[:3], (p.A @ out.qdot)[:3]
+                a = min(1.0, max(0.0, float(got @ v) / float(v @ v))) if v @ v > 0 else 0.0
+                worst = max(worst, float(np.linalg.norm(got - a * v)) / (math.sqrt(3.0) * cap + 1e-12))
+                seen += 1
+            return out
+
+        resolver.step = checked  # type: ignore[method-assign]
+        v7.simulate(robot, resolver, scenario, config=config, q0=q0)
+        if not names:
+            break
+    assert seen > 100, seen
+    assert worst <= 1.0, worst

@@ -359,7 +359,7 @@ def test_a_resolver_refuses_a_second_thread(robot):
 def test_scaled_task_equals_daqp_on_the_whole_problem(robot):
     """The compiled tick's scaled solve (three variables on the task's line) against
     DAQP on the scaled task posed whole in (q̇, s_v, s_w) (``scale_task``). (quadprog
-    loses up to 0.05 rad/s on it at ρ = qp.shortfall_weight = 1e6, with a worse
+    loses up to 0.05 rad/s on it at ρ = 1e6 (the shortfall weight before 1e4), with a worse
     objective than the compiled solve's; DAQP, Clarabel, PIQP and ProxSuite agree with
     it to 2e-6 or better.)"""
     from vishard7_qp.backends import make_backend
@@ -381,6 +381,37 @@ def test_scaled_task_equals_daqp_on_the_whole_problem(robot):
         compared += 1
     assert compared > 20
     assert worst <= 1e-8, worst  # the other backends' agreement bound (test_qp.AGREE)
+
+
+def test_least_change_scaled_tick_equals_daqp_with_the_term(robot):
+    """A scaled tick within a motion (the per-tick bound applied) adds ½μ|q̇ − q̇_last|²_W
+    (μ = qp.change_weight): the compiled solve against DAQP on the scaled task posed
+    whole with that term (``scale_task(..., change_weight, last)``), on random second
+    ticks; and the term changes the answer (the same problem without it is farther)."""
+    from vishard7_qp.backends import make_backend
+    from vishard7_qp.qp_problem import scale_task
+
+    mu = v7.Config().qp.change_weight
+    assert mu > 0.0
+    daqp = make_backend("daqp", v7.Config().qp)
+    resolver = v7.make_resolver(robot, QP)
+    compared, worst, moved = 0, 0.0, 0.0
+    for q, twist in random_ticks(robot, 14, 600, 0.35):
+        resolver.reset()
+        first = resolver.step(q, twist)
+        out = resolver.step(q + 0.001 * first.qdot, twist)
+        if not out.status.endswith("(scaled task)") or resolver._info[K.I_RATEBOX] != 1.0:
+            continue
+        ref = daqp.solve(scale_task(resolver.last_problem, out.task_weight, mu, first.qdot))
+        assert ref.found, ref.status
+        worst = max(worst, float(np.abs(ref.x[:7] - out.qdot).max()))
+        plain = daqp.solve(scale_task(resolver.last_problem, out.task_weight))
+        if plain.found:
+            moved = max(moved, float(np.abs(plain.x[:7] - out.qdot).max()))
+        compared += 1
+    assert compared > 20, compared
+    assert worst <= 1e-7, worst
+    assert moved > 1e-3, moved
 
 
 def test_give_way_solve_equals_daqp_on_the_whole_problem(robot):

@@ -37,8 +37,8 @@ geometry.arm_radius           0.04           operator's forearm capsule radius [
 geometry.arm_start            0.20           capsule start, from the hand along the arm [m]
 geometry.arm_end              0.48           capsule end, from the hand (clipped at the shoulder) [m]
 qp.slack_weight               400.0          weight ρ of the soft task's slack (tasks without a 1-D null space; 1/0.05²)
-qp.shortfall_weight           1e6            weight ρ of the scaled task's shortfall (large: shortened only as far as the rows demand)
-qp.change_weight              0.0            weight μ of ½μ|q̇ − q̇_last|²_W on scaled ticks within a motion (least change)
+qp.shortfall_weight           1e4            weight ρ of the scaled task's shortfall (1 cm/s of handle speed for 1 rad/s)
+qp.change_weight              3.0            weight μ of ½μ|q̇ − q̇_last|²_W on scaled ticks within a motion (least change)
 qp.eps_abs                    1e-9           absolute solver tolerance
 qp.max_iter                   200            iteration cap of iterative backends
 qp.relaxed_solver             "builtin"      solver of the relaxed (soft-task) problem ("builtin": compiled dual active set)
@@ -225,17 +225,19 @@ class QPConfig:
     #: active bounds are nearly singular (sweep case random_0000_near_limit, seed 7).
     slack_weight: float = 400.0
     #: ρ of the scaled task (docs/formulation.md §6), ½ρ((1 − s_v)²|v|² + (1 − s_w)²|w|²)
-    #: against ½|q̇ − q̇₀|²_W: large, so that the command is shortened only as far as the
-    #: rows and bounds demand (as Saturation in the Null Space does) and the scaled q̇
-    #: meets the exact one where the hard task stops being feasible; at 400 it jumped
-    #: from s = 1 to s = 0.13 there (0.25 rad/s per tick for 10 ticks, sweep seed 5).
+    #: against ½|q̇ − q̇₀|²_W: 1 cm/s of handle speed is worth 1 rad/s of joint speed, so
+    #: that the command is shortened about as far as the rows and bounds demand and the
+    #: scaled q̇ stays near the exact one where the hard task stops being feasible (at 400
+    #: it jumped from s = 1 to s = 0.13 there, sweep seed 5); at 1e6 (1 mm/s for 1 rad/s)
+    #: the optimum of a stretched arm against a damper swung between far vertices of the
+    #: rows and bounds at the per-tick bound, 1,300 ticks per run (sweep seed 31).
     #: On a damped tick the discrete-time bound may ask for less (``task_weight``).
-    shortfall_weight: float = 1e6
+    shortfall_weight: float = 1e4
     #: μ of the least-change term ½μ|q̇ − q̇_last|²_W that a scaled tick adds within one
     #: motion (docs/formulation.md §6): where the task cannot be met, the shortfall's
     #: optimum may sit at one vertex of the rows and bounds one tick and a far one the
     #: next; the term makes the nearer one win. 0: off.
-    change_weight: float = 0.0
+    change_weight: float = 3.0
     eps_abs: float = 1e-9
     max_iter: int = 200
     #: Solver of the relaxed (soft-task) problem, whose cost has the condition number of

@@ -1230,9 +1230,11 @@ def _scaled_levels(q, twist, jac, FE, offsets, prm, V, GH, info, Lf, rho, code):
     # the handle gives way, per linear component of its deviation from the (shortened)
     # command, at most at the largest separation speed a violated row asks for (≤ the
     # recovery speed plus the approach speed of an obstacle, which it may have to
-    # outrun): → 0 as the rows' demand ends, so that the give-way fades out
+    # outrun): → 0 as the rows' demand ends, so that the give-way fades out. Only the
+    # clearance rows [m/s] count: the wrist's row [rad/s] is met by rotation and
+    # self-motion, never by moving the handle aside
     cap = 0.0
-    for r in range(rows):
+    for r in range(offsets[offsets.shape[0] - 1]):
         if GH[r, nv] < 0.0:
             cap = max(cap, -GH[r, nv])
     for boxed in range(1 if info[I_RATEBOX] == 0.0 else 0, 2):  # with the per-tick bound first

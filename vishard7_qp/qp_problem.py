@@ -109,16 +109,24 @@ def relax(problem: QPProblem, slack_weight: float) -> QPProblem:
     return problem._replace(P=P, q=q, A=None, b=None, relaxed=True)
 
 
-def scale_task(problem: QPProblem, slack_weight: float) -> QPProblem:
+def scale_task(problem: QPProblem, slack_weight: float, change_weight: float = 0.0,
+               last: np.ndarray | None = None) -> QPProblem:
     """The scaled-task version (docs/formulation.md §6), in the variables (q̇, s) with
     s = (s_v, s_w) (or s_v alone for a task of other than 6 rows): A q̇ − S s = 0,
     S = [(v, 0), (0, w)], 0 ≤ s ≤ 1, cost ½ q̇ᵀPq̇ + qᵀq̇ + ½ρ Σ (1 − s_i)² |part_i|² —
     the same rows G q̇ ≤ h. A part with no command gets s_i pinned by ½ s_i² − s_i (it
-    moves nothing). The problem the compiled tick solves by its structure, posed
-    whole for an independent solver (x[:nv] is q̇)."""
+    moves nothing). With ``last`` (the previous tick's q̇ of the same motion) the
+    least-change term ½μ|q̇ − last|²_P, μ = ``change_weight``, is added. The problem the
+    compiled tick solves by its structure, posed whole for an independent solver
+    (x[:nv] is q̇)."""
     if problem.A is None:
         raise InputError("problem", "has no task equality to scale (already relaxed)")
     _check_weight(slack_weight)
+    if not (change_weight >= 0.0 and math.isfinite(change_weight)):
+        raise InputError("change_weight", f"must be a finite number >= 0, got {change_weight!r}")
+    if last is not None and change_weight > 0.0:
+        problem = problem._replace(P=(1.0 + change_weight) * problem.P,
+                                   q=problem.q - change_weight * (problem.P @ np.asarray(last, float)))
     A, b = problem.A, problem.b
     m, n = A.shape
     parts = [(0, 3), (3, 6)] if m == 6 else [(0, m)]
