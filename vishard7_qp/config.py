@@ -5,7 +5,7 @@ A :class:`Config` is built from defaults (``Config()``), from a mapping
 checked when the object is made: an unknown key, a wrong type or an impossible value
 raises :class:`~vishard7_qp.errors.ConfigError` naming the key and what is allowed.
 
-Defaults (SPEC.md sections 3-6; the gains are this project's tuned values, see README):
+Defaults (docs/formulation.md §3-6; the gains are this project's tuned values, see README):
 
 ============================  =============  ==========================================
 key                           default        meaning
@@ -275,7 +275,7 @@ class QPConfig:
 
 @dataclass(frozen=True)
 class LimitsConfig:
-    """[limits]: joint position limits as dampers of the QP (SPEC.md section 4).
+    """[limits]: joint position limits as dampers of the QP (docs/formulation.md §5).
 
     Within its range a joint may approach a limit no faster than ``gain`` times its
     distance to it (less ``margin``), q̇ ≥ −gain (q − q_min − margin), and never faster
@@ -302,7 +302,7 @@ GEOMETRY_MODELS: tuple[str, ...] = ("clearance", "paper")
 
 @dataclass(frozen=True)
 class GeometryConfig:
-    """[geometry]: how the distances d are measured (SPEC.md section 2).
+    """[geometry]: how the distances d are measured (docs/formulation.md §2).
 
     ``model = "clearance"`` (default): air between the collision shapes — link 4's box
     and cylinder against the column's box and against the operator's forearm, a

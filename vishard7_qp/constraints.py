@@ -59,7 +59,7 @@ class Bounds(NamedTuple):
 
 
 class VelocityDamper:
-    """ḋ ≥ −ξ (d − d_s) / (d_inf − d_s) (Faverjon & Tournassoud; SPEC.md section 4), with
+    """ḋ ≥ −ξ (d − d_s) / (d_inf − d_s) (Faverjon & Tournassoud; docs/formulation.md §5), with
     ḋ = nᵀ (J_cp − J_o) q̇, for every feature of every pair.
 
     As a row: −nᵀ (J_cp − J_o) q̇ ≤ ξ (d − d_s) / (d_inf − d_s). The allowed approach
@@ -161,7 +161,7 @@ class SingularityDamper:
 
 
 class JointLimits:
-    """Joint speed limits, and joint position limits as dampers (SPEC.md section 4).
+    """Joint speed limits, and joint position limits as dampers (docs/formulation.md §5).
 
     With d_lo = q − (q_min + margin) and d_hi = (q_max − margin) − q, the distances to
     the kept range, the bounds of q̇ are

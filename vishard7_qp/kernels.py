@@ -574,7 +574,7 @@ def preferred_velocity(q, FE, offsets, prm, V, c_ca):
     return c_sa
 
 
-# --- rows of the QP (SPEC.md section 4) ------------------------------------------
+# --- rows of the QP (docs/formulation.md §5) ------------------------------------------
 
 @_kernel
 def damper_rows(FE, feat, gain, safety, recover, GH, start):

@@ -3,7 +3,7 @@
 A :class:`DistancePair` turns the robot's current kinematics into a typed
 :class:`Proximity`. The same proximities feed the escape-velocity criterion of the
 gradient-projection resolvers (paper eqs. 16-18) and the velocity dampers of the QP
-(SPEC.md section 4), so both schemes see exactly the same geometry.
+(docs/formulation.md §5), so both schemes see exactly the same geometry.
 
 The VISHARD7 pairs are planar (x, y) as in the paper (section III): link 4 is the
 segment from P4 to P5 = P_EE (paper eq. 3), the obstacle a point.

@@ -1,4 +1,4 @@
-"""The weighted QP of one tick (SPEC.md section 4), built apart from solving it.
+"""The weighted QP of one tick (docs/formulation.md §5), built apart from solving it.
 
     minimise    ½ (q̇ − q̇₀)ᵀ W (q̇ − q̇₀)
     subject to  J q̇ = ω                  (hard task)

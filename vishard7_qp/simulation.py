@@ -1,9 +1,9 @@
-"""Kinematic simulation at the control rate (SPEC.md section 5).
+"""Kinematic simulation at the control rate (README.md, "The paper's three scenarios").
 
 Each tick: the commanded twist is the reference twist plus a proportional correction
 of the pose error, ω = ω_ref + K (pose_ref ⊖ pose); the resolver maps it to q̇; the
 posture integrates q ← q + dt q̇. The log keeps one row per tick; the summary has the
-keys of SPEC.md section 6.
+keys of docs/summary.md.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ __all__ = ["SimulationResult", "simulate", "library_versions", "off_segment", "D
 #: A damped distance more than this below d_s counts as a damper violation [m].
 DAMPER_TOLERANCE = 1e-4
 
-#: The summary keys of SPEC.md section 6 (more follow them: ``fallback_ticks``, ...).
+#: The summary keys that scripts rely on (docs/summary.md; more follow them: ``fallback_ticks``, ...).
 SUMMARY_KEYS = (
     "scenario", "resolver", "solver", "dt", "ticks", "min_distance_machine", "min_distance_human",
     "max_task_residual", "max_position_error", "max_orientation_error", "min_singularity_margin",
@@ -88,7 +88,7 @@ class SimulationResult:
             ``standstill_allowed`` (T,) booleans, ``hard_feasible`` (T,) (1, 0, NaN: not
             tried), ``shoulder`` [m] and ``shoulder_velocity`` [m/s] (T, 2) (VISHARD7: the
             operator's shoulder).
-        summary: The SPEC.md summary dict.
+        summary: The summary dict (its keys: docs/summary.md).
     """
 
     scenario: str
@@ -172,7 +172,7 @@ def _summarize(result: SimulationResult, robot: Robot, config: Config) -> dict[s
     s["qdot_change_p999"] = float(np.percentile(change, 99.9))
     s["non_finite_ticks"] = int((~np.isfinite(lg["qdot"])).any(axis=1).sum())
     # faithfulness: the handle's motion that was not commanded, where standing still was
-    # allowed (SPEC: on those ticks the handle moves less, never elsewhere)
+    # allowed (docs/formulation.md §6: on those ticks the handle moves less, never elsewhere)
     still = lg["standstill_allowed"]
     s["max_uncommanded_linear"] = float(lg["uncommanded_linear"][still].max()) if still.any() else 0.0
     s["max_uncommanded_angular"] = float(lg["uncommanded_angular"][still].max()) if still.any() else 0.0

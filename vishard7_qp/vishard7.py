@@ -1,4 +1,4 @@
-"""The VISHARD7 haptic interface (SPEC.md section 1): model, closed forms, pairs.
+"""The VISHARD7 haptic interface (docs/formulation.md §1): model, closed forms, pairs.
 
 ``Vishard7()`` loads the packaged URDF with pinocchio. Joint order: q1 (prismatic z),
 q2..q4 (planar 3R about z), q5 (x), q6 (z), q7 (x). The handle frame sits where the
@@ -39,7 +39,7 @@ def urdf_path() -> Path:
 
 @dataclass(frozen=True)
 class Vishard7Geometry:
-    """Lengths [m] and the operator's shoulder of SPEC.md sections 1-2.
+    """Lengths [m] and the operator's shoulder of docs/formulation.md §1-2.
 
     Attributes:
         l2, l3: Planar arm links (assumed 0.35 m each).
@@ -186,7 +186,7 @@ class Vishard7(Robot):
         #: Collision footprints of the clearance model, read from the URDF.
         self.clearance_shapes = shapes_from_geometry(geometry_model, model.getJointId("q4"), self.geometry.l4h)
 
-    # --- the paper's collision pairs (SPEC.md section 2) -------------------------
+    # --- the paper's collision pairs (docs/formulation.md §2) -------------------------
     def distance_pairs(self, names: tuple[str, ...] = PAIR_NAMES, *, model: str = "clearance",
                        closed_form: bool = True, arm_radius: float | None = None,
                        arm_start: float | None = None, arm_end: float | None = None) -> list[DistancePair]:
@@ -228,7 +228,7 @@ class Vishard7(Robot):
                 raise UnknownNameError("distance pair", name, pairs)
         return [pairs[n] for n in names]
 
-    # --- closed forms of SPEC.md section 1 (for tests and scenario set-up) --------
+    # --- closed forms of docs/formulation.md §1 (for tests and scenario set-up) --------
     def heading(self, q: np.ndarray) -> float:
         """Heading θ = q2 + q3 + q4 of link 4 [rad]."""
         return float(q[1] + q[2] + q[3])
@@ -254,7 +254,7 @@ class Vishard7(Robot):
     def posture_from_handle(self, p_ee: tuple[float, float], theta: float, *, q1: float = 0.0,
                             q5: float = 0.0, q6: float = math.pi / 2, q7: float = 0.0) -> np.ndarray:
         """Joint positions that put the handle at planar ``p_ee`` [m] with link-4 heading
-        ``theta`` [rad], elbow q3 > 0 (SPEC.md section 5).
+        ``theta`` [rad], elbow q3 > 0 (README.md, "The paper's three scenarios").
 
         Raises:
             InputError: the point is out of reach of the 3R arm or outside joint limits.

@@ -28,7 +28,7 @@ def config_pairs(robot: Robot, config: Config) -> list[DistancePair]:
 
 
 def make_preference(robot: Robot, config: Config, kind: str) -> PreferredVelocity:
-    """The criteria of SPEC.md section 3 for ``kind``: singularity only for "gp-sa",
+    """The criteria of docs/formulation.md §3 for ``kind``: singularity only for "gp-sa",
     singularity and escape velocity with the C weights otherwise."""
     joint = getattr(robot, "singularity_joint", None)
     singularity = SingularityCriterion(joint, robot.nv) if joint is not None else None

@@ -2,7 +2,7 @@
 
 With J⁺_W = W⁻¹ Jᵀ (J W⁻¹ Jᵀ)⁻¹ this is computed as
 q̇ = q̇₀ + W⁻¹ Jᵀ y with (J W⁻¹ Jᵀ) y = ω − J q̇₀: one 6 x 6 solve, no SVD. It is the
-least-W-norm correction of q̇₀ that satisfies J q̇ = ω, i.e. the QP of SPEC.md section 4
+least-W-norm correction of q̇₀ that satisfies J q̇ = ω, i.e. the QP of docs/formulation.md §5
 with no inequality.
 
 Near a rank loss the 6 x 6 matrix is damped (damped least squares, Nakamura &
