@@ -148,12 +148,6 @@ class SingularityDamper:
         self.joint, self.nv = joint, nv
         self.influence, self.safety, self.xi = float(influence), float(safety), float(xi)
 
-    @staticmethod
-    def margin(x: float) -> tuple[float, float]:
-        """(m, ∂m/∂q_j): the distance of q_j = x to the nearest of 0 and π, and its sign."""
-        nearest = 0.0 if x <= math.pi / 2 else math.pi
-        return abs(x - nearest), 1.0 if x >= nearest else -1.0
-
     def rows(self, q: np.ndarray) -> Constraint:
         GH = np.empty((1, self.nv + 1))
         kernels.singularity_row(np.asarray(q, dtype=float), self.joint, self.influence, self.safety, self.xi, GH, 0)

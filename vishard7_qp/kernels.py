@@ -49,8 +49,6 @@ __all__ = [
 _kernel = njit(cache=True, error_model="numpy", nogil=True)
 
 PAIR_COLUMN, PAIR_ARM, PAIR_POINT, PAIR_ARM_POINT = 0, 1, 2, 3
-#: Features per pair kind.
-FEATURES = {PAIR_COLUMN: 10, PAIR_ARM: 8, PAIR_POINT: 1, PAIR_ARM_POINT: 1}
 
 _TINY = 1e-12
 _ARM_MIN = 1e-9
@@ -74,9 +72,9 @@ NV_ROWS = 18
 N_PRM = 28
 
 # info (outputs of a tick)
-(I_CSA, I_LAM, I_MANIP, I_CODE, I_EQ, I_INEQ, I_BND, I_T, I_TLO, I_THI, I_RATEBOX, I_ACTIVE,
- I_HAS_LAST, I_CHANGE, I_PULL, I_DROPPED, I_ALPHA_LIN, I_ALPHA_ANG, I_STILL, I_HARD, I_RHO) = range(21)
-N_INFO = 21
+(I_CSA, I_LAM, I_MANIP, I_CODE, I_EQ, I_INEQ, I_BND, I_RATEBOX, I_ACTIVE,
+ I_HAS_LAST, I_CHANGE, I_DROPPED, I_ALPHA_LIN, I_ALPHA_ANG, I_STILL, I_HARD, I_RHO) = range(17)
+N_INFO = 17
 
 # I_DROPPED values: which relaxation of the scaled task was needed (see :func:`_scaled`)
 LEVEL_AS_BUILT, LEVEL_SMOOTH, LEVEL_NO_RATEBOX, LEVEL_FOLLOW, LEVEL_RECOVER, LEVEL_HOLD = 0, 1, 2, 3, 4, 5
@@ -980,7 +978,6 @@ def tick(qp, q, twist, jac, FE, feat, offsets, prm, V, GH, c_ca, info, Lf, scrat
     info[I_HARD] = math.nan
     qp0 = V[V_QP0]
     qp0[:] = V[V_QDOT0]
-    info[I_PULL] = 0.0
     if qp:
         joint = int(prm[P_SING_JOINT])
         if prm[P_SDAMP] != 0.0 and joint >= 0 and not (0.0 <= q[joint] <= math.pi):
@@ -988,7 +985,6 @@ def tick(qp, q, twist, jac, FE, feat, offsets, prm, V, GH, c_ca, info, Lf, scrat
             for k in range(nv):
                 qp0[k] -= V[V_SING, k]
         if return_velocity(q, V[V_LOW], V[V_HIGH], prm[P_LGAIN], prm[P_RETURN], V[V_WORK]):
-            info[I_PULL] = 1.0
             for k in range(nv):
                 qp0[k] += V[V_WORK, k]
     if qp:  # the limit bounds and the wrist margin's row: the availability reads them
@@ -1096,8 +1092,8 @@ def _qp_tick(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, lam, scratc
         if lam != 0.0:  # V_GP is the damped q̇: the exact task-only optimum into V_WORK
             qgp = V[V_WORK]
             task_point(jac, twist, V[V_QP0], V[V_WINV], Lf, 1.0, 1.0, qgp)
-        feasible, t, t_lo, t_hi, active = nullspace_solve(qgp, V[V_N], GH, lb, ub, V[V_QDOT])
-        info[I_T], info[I_TLO], info[I_THI], info[I_ACTIVE] = t, t_lo, t_hi, active
+        feasible, _t, _t_lo, _t_hi, active = nullspace_solve(qgp, V[V_N], GH, lb, ub, V[V_QDOT])
+        info[I_ACTIVE] = active
         info[I_HARD] = 1.0 if feasible else 0.0
         eq, ineq, bnd = residuals(jac, twist, GH, lb, ub, V[V_QDOT])
         info[I_EQ], info[I_INEQ], info[I_BND] = eq, ineq, bnd

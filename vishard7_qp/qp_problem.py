@@ -16,10 +16,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .constraints import Bounds, Constraint
 from .errors import InputError
 
-__all__ = ["QPProblem", "Residuals", "build_qp", "give_way", "relax", "scale_task"]
+__all__ = ["QPProblem", "Residuals", "give_way", "relax", "scale_task"]
 
 
 class Residuals(NamedTuple):
@@ -78,19 +77,6 @@ class QPProblem(NamedTuple):
         """(G, h) restricted to the active rows (finite h)."""
         mask = np.isfinite(self.h)
         return self.G[mask], self.h[mask]
-
-
-def build_qp(weights: np.ndarray, qdot0: np.ndarray, jac: np.ndarray, twist: np.ndarray,
-             inequalities: Constraint, bounds: Bounds, P: np.ndarray | None = None) -> QPProblem:
-    """The hard-task QP: P = W, q = −W q̇₀, A = J, b = ω.
-
-    ``P`` may pass a ready ``np.diag(weights)`` (constant across ticks) to save its
-    construction; it is not copied, so it must not be modified afterwards.
-    """
-    if P is None:
-        P = np.diag(weights)
-    return QPProblem(P, -weights * qdot0, jac, twist, inequalities.G, inequalities.h,
-                     bounds.lb, bounds.ub, inequalities.names)
 
 
 def _check_weight(slack_weight: float) -> None:

@@ -119,27 +119,6 @@ class Link4Segment(Segment):
         self.u = (c234, s234)
         self._key = key
 
-    def body_rows(self, n: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """nᵀ J_p for link-4 material points p, (k, 7): the velocity along the unit
-        vectors n (k, 2) of the points p (k, 2) [m] of the rigid link 4,
-        v_p = v_P4 + θ̇ × (p − P4), θ = q2 + q3 + q4 (eq. 17 for points off the axis)."""
-        ax, ay = self.a
-        nx, ny = n[:, 0], n[:, 1]
-        spin = ny * (p[:, 0] - ax) - nx * (p[:, 1] - ay)  # nᵀ ∂p/∂θ, ∂p/∂θ = ẑ × (p − P4)
-        ja = self._ja
-        rows = np.zeros((n.shape[0], self.nv))
-        rows[:, 1] = nx * ja[0] + ny * ja[2] + spin
-        rows[:, 2] = nx * ja[1] + ny * ja[3] + spin
-        rows[:, 3] = spin
-        return rows
-
-    def body_jacobian(self, p: np.ndarray) -> np.ndarray:
-        """2 x 7 planar Jacobian of the link-4 material point p [m] (on or off the axis)."""
-        rx, ry = float(p[0]) - self.a[0], float(p[1]) - self.a[1]
-        a = self._ja
-        return np.array(((0.0, a[0] - ry, a[1] - ry, -ry, 0.0, 0.0, 0.0),
-                         (0.0, a[2] + rx, a[3] + rx, rx, 0.0, 0.0, 0.0)))
-
     def point_jacobian(self, s: float) -> np.ndarray:
         """J42(s) (paper eq. 17), 2 x 7."""
         gx, gy = s * self._jab[0], s * self._jab[1]

@@ -126,7 +126,6 @@ class QPResolver(Resolver):
         self.general_backend = self.relaxed_backend if self.structural else self.backend
         self.solver_name = self.backend.name
         self.slack_weight = config.qp.slack_weight
-        self.max_change = config.qp.max_qdot_change or None
         self.projector = TaskProjector(self.weights, r.damping_threshold, r.damping_max, r.damping_length, self.dt)
         self._P = np.diag(self.weights)
         self._P.flags.writeable = False
