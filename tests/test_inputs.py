@@ -97,3 +97,19 @@ def test_unreachable_start_posture(robot):
 def test_errors_share_one_root():
     for cls in (v7.ConfigError, v7.InputError, v7.UnknownNameError, v7.UnknownSolverError, v7.ModelError):
         assert issubclass(cls, v7.Vishard7QPError) and issubclass(cls, ValueError)
+
+
+def test_bad_parameters_of_helpers_are_library_errors(robot):
+    """A profile of no duration, a sphere of no radius: InputError (a Vishard7QPError)
+    naming the argument, not a bare ValueError."""
+    from vishard7_qp.scenarios import Profile
+
+    with pytest.raises(v7.InputError, match="duration: must be > 0 s"):
+        Profile(amount=0.1, duration=0.0)
+    from vishard7_qp.coal_pair import add_sphere_obstacle
+    from vishard7_qp.panda import load_panda
+
+    panda = load_panda()
+
+    with pytest.raises(v7.InputError, match="radius: must be > 0 m"):
+        add_sphere_obstacle(panda, "ball", (0.5, 0.0, 0.4), 0.0)

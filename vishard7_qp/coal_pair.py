@@ -14,7 +14,7 @@ from collections.abc import Sequence
 import numpy as np
 import pinocchio as pin
 
-from .errors import ModelError, UnknownNameError
+from .errors import InputError, ModelError, UnknownNameError
 from .proximity import DistancePair, Proximity
 from .robot import Robot
 
@@ -33,7 +33,7 @@ def add_sphere_obstacle(robot: Robot, name: str, center: Sequence[float], radius
     if robot.geometry_model is None:
         raise ModelError("the robot has no geometry model; build it with one to add obstacles")
     if not radius > 0.0:
-        raise ValueError(f"sphere radius must be > 0 m, got {radius!r}")
+        raise InputError("radius", f"must be > 0 m, got {radius!r}")
     placement = pin.SE3(np.eye(3), np.asarray(center, dtype=float))
     obj = pin.GeometryObject(name, 0, placement, coal.Sphere(float(radius)))
     robot.geometry_model.addGeometryObject(obj)

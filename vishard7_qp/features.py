@@ -16,6 +16,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from . import kernels as K
+from .errors import InputError
 from .proximity import DistancePair, Proximity, Witnesses
 
 __all__ = ["FeatureSet", "Snapshot", "link4_body_jacobian"]
@@ -85,7 +86,7 @@ class FeatureSet:
         self.size = self.buffer_size(self.pairs, nv)
         self.buffer = np.zeros(self.size) if buffer is None else buffer
         if self.buffer.shape != (self.size,):
-            raise ValueError(f"feature buffer must have shape ({self.size},), got {self.buffer.shape}")
+            raise InputError("buffer", f"must have shape ({self.size},), got {self.buffer.shape}")
         self.FE, self.feat, self.aux, self.link4 = self.views(self.buffer)
         self.FE[:, 0] = np.inf
         specs = [getattr(p, "kernel_spec", lambda: None)() for p in self.pairs]

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import UnknownNameError
+from .errors import InputError, UnknownNameError
 
 __all__ = ["Profile", "Scenario", "Reference", "get", "names", "all_scenarios", "paper_scenarios", "random_scenario",
            "random_shoulder_motion"]
@@ -33,7 +33,7 @@ class Profile:
         if self.shape not in ("quintic", "ramp"):
             raise UnknownNameError("profile shape", self.shape, ("quintic", "ramp"))
         if not self.duration > 0.0:
-            raise ValueError(f"profile duration must be > 0 s, got {self.duration!r}")
+            raise InputError("duration", f"must be > 0 s, got {self.duration!r}")
 
     def at(self, t: float) -> tuple[float, float]:
         """(value, rate) at time t [s]."""
