@@ -301,7 +301,7 @@ class NullspaceBackend(Backend):
             kernels._null_vector(jac, w_inv, self._factor, null, scratch)
             feasible, *_ = kernels.nullspace_solve(x_task, null, GH, lb, ub, x)
             eq, ineq, bnd = kernels.residuals(jac, b, GH, lb, ub, x)
-            if feasible and max(eq, ineq, bnd) <= 1e-6:
+            if feasible and max(eq, ineq, bnd) <= kernels.ACCEPT_TOL:
                 return BackendResult(x, True, "solved (nullspace)", time.perf_counter() - t0)
         res = self.general.solve(problem)
         return res._replace(status=f"{res.status} ({self.general.name}: nullspace found none)",

@@ -21,6 +21,7 @@ import numpy as np
 import pinocchio as pin
 
 from .config import Config
+from .kernels import ACCEPT_TOL
 from .resolvers.base import Resolver
 from .robot import Robot
 from .scenarios import Scenario
@@ -176,7 +177,7 @@ def _summarize(result: SimulationResult, robot: Robot, config: Config) -> dict[s
     still = lg["standstill_allowed"]
     s["max_uncommanded_linear"] = float(lg["uncommanded_linear"][still].max()) if still.any() else 0.0
     s["max_uncommanded_angular"] = float(lg["uncommanded_angular"][still].max()) if still.any() else 0.0
-    inexact = lg["residual"] > 1e-6
+    inexact = lg["residual"] > ACCEPT_TOL  # the tolerance a solve is accepted within
     s["inexact_ticks"] = int(inexact.sum())
     # inexact although the structural solve found the hard QP feasible (numerics)
     s["inexact_feasible_ticks"] = int((inexact & (lg["hard_feasible"] == 1.0)).sum())
