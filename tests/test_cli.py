@@ -134,3 +134,67 @@ def test_summary_records_config_and_versions(tmp_path):
     assert summary["config"]["resolver"]["kind"] == "qp"
     assert summary["versions"]["pin"] != "not installed"
     assert summary["max_qdot_change"] >= 0.0
+
+
+def test_version_lists_every_backend(capsys):
+    with pytest.raises(SystemExit):
+        main(["--version"])
+    out = capsys.readouterr().out
+    for name in v7.available_solvers():
+        assert name in out.split("QP backends:")[1]
+
+
+def test_empty_out_is_an_error(capsys):
+    assert main(["run", "man_machine_yaw", "--out", ""]) == 2
+    err = capsys.readouterr().err
+    assert "option --out: is empty" in err and err.count("\n") == 1
+
+
+def test_view_refuses_a_taken_port_and_a_pause_outside_the_scenario(capsys):
+    import socket
+
+    with socket.socket() as held:
+        held.bind(("127.0.0.1", 0))
+        held.listen()
+        port = held.getsockname()[1]
+        assert main(["view", "man_machine_yaw", "--port", str(port), "--duration", "0.1"]) == 2
+        err = capsys.readouterr().err
+        assert f"option --port: 127.0.0.1:{port} is taken" in err and err.count("\n") == 1
+    assert main(["view", "man_machine_yaw", "--port", "0", "--pause-at", "99"]) == 2
+    err = capsys.readouterr().err
+    assert "option --pause-at: got 99.0; allowed: a time within the scenario" in err and "config key" not in err
+
+
+def test_ctrl_c_exits_130_in_one_line(capsys, monkeypatch, tmp_path):
+    import vishard7_qp.comparison as comparison
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(comparison, "run_all", interrupted)
+    assert main(["compare", "man_machine_yaw", "--out", str(tmp_path)]) == 130
+    err = capsys.readouterr().err
+    assert err.startswith("vishard7-qp: interrupted") and "Traceback" not in err and err.count("\n") == 1
+
+
+def test_first_compile_is_announced(tmp_path):
+    """With an empty numba cache the kernels compile: the notice comes on stderr within a
+    few seconds, long before the compile ends (the process is stopped then)."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    proc = subprocess.Popen([sys.executable, "-m", "vishard7_qp", "run", "man_machine_yaw", "--out",
+                             str(tmp_path / "out")], stderr=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                            env=env, text=True)
+    try:
+        t0 = time.monotonic()
+        line = proc.stderr.readline()
+        took = time.monotonic() - t0
+    finally:
+        proc.kill()
+        proc.wait(10)
+    assert "compiling the kernels" in line and "once" in line, line
+    assert took < 15.0, took

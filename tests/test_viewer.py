@@ -70,7 +70,7 @@ def test_pause_at_fixes_the_scene():
         assert not viewer.playing and viewer.time_s == pytest.approx(1.5)
         viewer.run(duration=0.3)
         assert viewer.time_s == pytest.approx(1.5)  # paused: time does not move
-        with pytest.raises(v7.ConfigError, match="pause-at"):
+        with pytest.raises(v7.InputError, match="pause_at: got 99.0"):
             Viewer(v7.scenarios.get(SCENARIO), ("qp",), port=0, pause_at=99.0)
     finally:
         viewer.close()
@@ -87,7 +87,7 @@ def test_interactive_mode_follows_the_target():
         robot.update(viewer.q)
         assert np.linalg.norm(robot.position() - goal) < 1e-3
         assert viewer.ticks >= 1500 and not viewer.last.fallback
-        with pytest.raises(v7.ConfigError, match="target position"):
+        with pytest.raises(v7.InputError, match="position: got"):
             viewer.set_target([0.0, np.nan, 0.0])
     finally:
         viewer.close()

@@ -33,6 +33,50 @@ def _config(args: argparse.Namespace) -> Config:
     return config
 
 
+def _out_option(value: str | None, default: str) -> Path:
+    """The --out directory: ``default`` when the option is absent; an empty value is an
+    error (it used to fall back to the default without a word)."""
+    if value is None:
+        return _output_dir(Path(default))
+    if not value.strip():
+        raise OptionError("--out", "is empty; give a directory, or leave the option out for " + default)
+    return _output_dir(Path(value))
+
+
+#: Seconds after which a compile still running is announced (a cached load takes < 1 s).
+COMPILE_NOTICE_AFTER_S = 1.0
+
+
+def _compile_kernels() -> None:
+    """Load the compiled kernels, announcing a first-time compile on stderr: numba
+    compiles them once per installation (~1 min on 2 cores) and caches them beside the
+    package; later runs load them in about a second."""
+    import threading
+    import time
+
+    from .resolvers.base import _warm_kernels
+
+    t0 = time.perf_counter()
+    done = threading.Event()
+
+    def notice() -> None:
+        if not done.wait(COMPILE_NOTICE_AFTER_S):
+            print("vishard7-qp: compiling the kernels (numba, once per installation; about a minute on "
+                  "2 cores, cached afterwards) ...", file=sys.stderr, flush=True)
+            while not done.wait(10.0):
+                print(f"vishard7-qp: still compiling ({time.perf_counter() - t0:.0f} s)", file=sys.stderr,
+                      flush=True)
+            print(f"vishard7-qp: compiled in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+
+    thread = threading.Thread(target=notice, daemon=True)
+    thread.start()
+    try:
+        _warm_kernels()
+    finally:
+        done.set()
+        thread.join(1.0)
+
+
 def _output_dir(path: Path) -> Path:
     """Create ``path`` and check that files can be written there, before any simulation
     runs (a bad --out must not cost a whole comparison)."""
@@ -77,7 +121,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     config = _config(args)
     scenario = scenario_registry.get(args.scenario)
-    out = _output_dir(Path(args.out or f"results/{scenario.name}-{config.resolver.kind}"))
+    out = _out_option(args.out, f"results/{scenario.name}-{config.resolver.kind}")
+    _compile_kernels()
     robot = Vishard7()
     resolver = make_resolver(robot, config)
     result = simulate(robot, resolver, scenario, config=config)
@@ -101,7 +146,8 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     config = _config(args)
     chosen = [scenario_registry.get(n) for n in args.scenarios] if args.scenarios \
         else list(scenario_registry.all_scenarios())
-    out = _output_dir(Path(args.out or "results/compare"))
+    out = _out_option(args.out, "results/compare")
+    _compile_kernels()
     robot = Vishard7()
     results = run_all(robot, chosen, config, progress=lambda m: print(f"running {m}", file=sys.stderr))
     write_outputs(results, robot, config, out)
@@ -124,6 +170,12 @@ def _cmd_view(args: argparse.Namespace) -> int:
         raise OptionError("--port", f"got {args.port!r}; allowed: 0..65535 (0: a free port)")
     config = _config(args)
     scenario = scenario_registry.get(args.scenario)
+    if args.pause_at is not None and not 0.0 <= args.pause_at <= scenario.duration:
+        raise OptionError("--pause-at", f"got {args.pause_at!r}; allowed: a time within the scenario, "
+                                        f"0..{scenario.duration:g} s")
+    if args.port != 0:
+        _check_port_free(args.host, args.port)
+    _compile_kernels()
     viewer = Viewer(scenario, kinds, config, host=args.host, port=args.port, interactive=args.interactive,
                     pause_at=args.pause_at)
     mode = "interactive: drag the handle's gizmo" if args.interactive else "playback"
@@ -137,12 +189,26 @@ def _cmd_view(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_port_free(host: str, port: int) -> None:
+    """Refuse a --port that another program holds (the web server would otherwise move
+    to another port while this command printed the taken one)."""
+    import socket
+
+    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM) as sock:
+        try:
+            sock.bind((host, port))
+        except OSError as exc:
+            raise OptionError("--port", f"{host}:{port} is taken ({exc.strerror or exc}); "
+                                        "choose another port, or 0 for a free one") from None
+
+
 def _version() -> str:
     from .simulation import library_versions
 
     v = library_versions()
-    libs = ", ".join(f"{k} {v[k]}" for k in ("pin", "numpy", "qpsolvers", "proxsuite", "osqp", "daqp"))
-    return f"vishard7-qp {v['vishard7-qp']} ({libs}; Python {sys.version.split()[0]})"
+    libs = ", ".join(f"{k} {v[k]}" for k in ("pin", "numpy", "qpsolvers") if k in v)
+    return (f"vishard7-qp {v['vishard7-qp']} ({libs}; Python {sys.version.split()[0]}); "
+            f"QP backends: {', '.join(available_solvers())}")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -209,6 +275,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as exc:  # writing the results failed after the checks (disk full, ...)
         print(f"vishard7-qp: error: {exc.strerror or exc}: {exc.filename or ''}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        out = getattr(args, "out", None)
+        where = " (outputs written so far may be incomplete)" if args.command in ("run", "compare") else ""
+        print(f"vishard7-qp: interrupted{where}{(': ' + out) if out and where else ''}", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":  # pragma: no cover

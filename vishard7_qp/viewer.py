@@ -32,7 +32,7 @@ import numpy as np
 import pinocchio as pin
 
 from .config import Config
-from .errors import ConfigError
+from .errors import InputError
 from .kernels import arm_ends
 from .resolvers import config_pairs, make_resolver
 from .scenarios import Scenario
@@ -236,12 +236,12 @@ class Viewer:
         import viser
 
         if not kinds:
-            raise ConfigError("--resolver", "no resolver given", "one or more of gp-sa, gp, qp")
+            raise InputError("kinds", "no resolver given; allowed: one or more of gp-sa, gp, qp")
         if not 0 <= port <= 65535:
-            raise ConfigError("--port", f"got {port!r}", "a TCP port 0..65535")
+            raise InputError("port", f"got {port!r}; allowed: a TCP port 0..65535")
         if pause_at is not None and not 0.0 <= pause_at <= scenario.duration:
-            raise ConfigError("--pause-at", f"got {pause_at!r}",
-                              f"a time within the scenario, 0..{scenario.duration} s")
+            raise InputError("pause_at", f"got {pause_at!r}; allowed: a time within the scenario, "
+                                         f"0..{scenario.duration:g} s")
         self.config = config or Config()
         self.scenario = scenario
         self.kinds = tuple(kinds) if not interactive else tuple(kinds[:1])
@@ -339,7 +339,7 @@ class Viewer:
         orientation as a quaternion (w, x, y, z), default unchanged."""
         p = np.asarray(position, dtype=float)
         if p.shape != (3,) or not np.all(np.isfinite(p)):
-            raise ConfigError("target position", f"got {position!r}", "3 finite numbers [m]")
+            raise InputError("position", f"got {position!r}; allowed: 3 finite numbers [m]")
         with self._lock:
             rot = self.target.rotation
             if wxyz is not None:
