@@ -473,7 +473,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--sweep-resolvers", nargs="+", choices=("gp-sa", "gp", "qp"), default=["gp-sa", "gp", "qp"],
                         help="resolvers of the sweep (default: all three; gp-sa screens the cases in any case)")
     parser.add_argument("--config", help="TOML config (default: the library's defaults)")
-    parser.add_argument("--out", default=str(common.RESULTS), help="results folder")
+    parser.add_argument("--out", default=str(common.RESULTS),
+                        help="results folder (default: results/bench/, untracked; the committed ones: "
+                             "benchmarks/results)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument("--dask", metavar="ADDRESS",
                         help="run the sweep and the gain study on a Dask cluster: a scheduler's address "

@@ -113,10 +113,13 @@ def soak(ticks: int, seed: int, sample_every: int) -> dict:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--ticks", type=int, default=1_000_000)
-    parser.add_argument("--seed", type=int, default=11)
-    parser.add_argument("--sample-every", type=int, default=20_000)
-    parser.add_argument("--out", default=str(common.RESULTS))
+    parser.add_argument("--ticks", type=int, default=1_000_000, help="consecutive qp ticks (default 10^6)")
+    parser.add_argument("--seed", type=int, default=11, help="seed of the chained random motions (default 11)")
+    parser.add_argument("--sample-every", type=int, default=20_000,
+                        help="ticks between two samples of the resident memory (default 20,000)")
+    parser.add_argument("--out", default=str(common.RESULTS),
+                        help="results folder (default: results/bench/, untracked; the committed ones: "
+                             "benchmarks/results)")
     args = parser.parse_args(argv)
     if args.ticks < 1 or args.sample_every < 1:
         parser.error("--ticks and --sample-every must be at least 1")

@@ -518,7 +518,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--sweep-runs", type=int, default=20,
                         help="cases of the hard random sweep (0: skip; default 20)")
     parser.add_argument("--sweep-seed", type=int, default=7, help="seed of the hard sweep (default 7)")
-    parser.add_argument("--out", default=str(common.RESULTS), help="results folder")
+    parser.add_argument("--out", default=str(common.RESULTS),
+                        help="results folder (default: results/bench/, untracked; the committed ones: "
+                             "benchmarks/results)")
     args = parser.parse_args(argv)
     solvers = args.solvers or list(available_solvers())
     unknown = sorted(set(solvers) - set(available_solvers()))

@@ -12,7 +12,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-RESULTS = Path(__file__).resolve().parent / "results"
+#: The committed results (written only when asked: ``--out benchmarks/results``).
+COMMITTED = Path(__file__).resolve().parent / "results"
+#: Where a benchmark writes by default: outside the tracked tree (``/results/`` is ignored).
+RESULTS = Path(__file__).resolve().parent.parent / "results" / "bench"
 
 PACKAGES = ("vishard7-qp", "pin", "numpy", "scipy", "qpsolvers", "osqp", "proxsuite", "daqp", "quadprog",
             "clarabel", "piqp", "pin-pink", "matplotlib")

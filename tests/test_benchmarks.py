@@ -191,3 +191,21 @@ def test_give_way_stays_within_the_rows_demand_on_sweep_recoveries(bench_compare
             break
     assert seen > 100, seen
     assert worst <= 1.0, worst
+
+
+def test_benchmarks_write_outside_the_tracked_tree_by_default(bench_compare):
+    """The default --out of every benchmark is git-ignored, so running the README's
+    commands leaves `git status` clean; the committed results are written only when asked."""
+    import subprocess
+
+    common = importlib.import_module("common")
+    root = BENCH.parent
+    assert common.RESULTS.resolve() != common.COMMITTED.resolve()
+    if not (root / ".git").exists():
+        pytest.skip("not a git checkout")
+    probe = common.RESULTS / "sweep.json"
+    ignored = subprocess.run(["git", "check-ignore", "-q", str(probe)], cwd=root)
+    assert ignored.returncode == 0, f"{probe} would be tracked"
+    for script in ("bench_compare", "bench_tick", "bench_soak"):
+        text = (BENCH / f"{script}.py").read_text()
+        assert 'default=str(common.RESULTS)' in text, script
