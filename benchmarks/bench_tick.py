@@ -129,9 +129,14 @@ def reference_qp(robot: v7.Vishard7, config: v7.Config, results: Sequence[Simula
         resolver = make(robot, config, "qp", solver)
         lg = result.log
         moving = bool(np.isfinite(lg["shoulder"]).all() and np.ptp(lg["shoulder"], axis=0).max() > 0.0)
+        previous = None
         for k in range(lg["t"].size):
             obstacles = {"shoulder": (lg["shoulder"][k], lg["shoulder_velocity"][k])} if moving else None
             out = resolver.step(lg["q"][k], lg["twist"][k], obstacles)
+            last, previous = previous, out.qdot
+            # within one motion (the per-tick bound applied) a scaled tick adds the
+            # least-change term ½μ|q̇ − q̇_last|²_W
+            mu = config.qp.change_weight if last is not None and resolver._info[K.I_RATEBOX] != 0.0 else 0.0
             # skipped: rows changed for this tick (bound dropped; inside d_s: following a
             # command, held) and fallbacks
             if k % every or out.fallback or any(w in out.status for w in ("dropped", "following", "held")):
@@ -141,9 +146,9 @@ def reference_qp(robot: v7.Vishard7, config: v7.Config, results: Sequence[Simula
             # the scaled task's weight of the tick; the soft task's 1/λ² or slack weight
             rho = out.task_weight if scaled else (1.0 / out.damping**2 if out.damped else config.qp.slack_weight)
             if scaled and "giving way" in out.status:  # with the give-way term
-                problem = give_way(problem, rho, K.GIVEWAY_RHO)
+                problem = give_way(problem, rho, (1.0 + mu) * K.GIVEWAY_RHO, change_weight=mu, last=last)
             elif scaled:  # the scaled task, posed whole in (q̇, s)
-                problem = scale_task(problem, rho)
+                problem = scale_task(problem, rho, mu, last)
             elif out.relaxed or out.damped:  # the soft task
                 problem = relax(problem, rho)
             ref = reference.solve(problem)
@@ -339,8 +344,9 @@ def bare_qp_times(robot: v7.Vishard7, config: v7.Config, qs: np.ndarray, twists:
 
 def run(scenario_name: str, solvers: Sequence[str], realtime: float, with_pink: bool,
         config: v7.Config | None = None, verify_every: int = 10, repeats: int = 3,
-        sweep_runs: int = 20, sweep_seed: int = 7) -> dict[str, Any]:
-    """Every measurement; returns the JSON payload."""
+        sweep_runs: int = 20, sweep_seed: int = 7, cold_startup: bool = True) -> dict[str, Any]:
+    """Every measurement; returns the JSON payload (``cold_startup``: also time a fresh
+    process with an empty numba cache, ~1 min)."""
     config = config or v7.Config()
     robot = v7.Vishard7()
     scenario = v7.scenarios.get(scenario_name)
@@ -430,7 +436,7 @@ def run(scenario_name: str, solvers: Sequence[str], realtime: float, with_pink: 
     if realtime > 0:
         payload["realtime"] = [realtime_check(robot, config, "qp", "nullspace", realtime),
                                realtime_check(robot, config, "gp", None, realtime)]
-    payload["startup"] = {"cached": startup(cold=False), "cold": startup(cold=True)}
+    payload["startup"] = {"cached": startup(cold=False), "cold": startup(cold=True) if cold_startup else None}
     return payload
 
 
@@ -500,6 +506,8 @@ def markdown(payload: dict[str, Any]) -> str:
                   "| numba cache | import | construction | of which kernels | first tick | second tick |",
                   "|---|---|---|---|---|---|"]
         for name, t in (("filled", st["cached"]), ("empty (compiles)", st["cold"])):
+            if t is None:
+                continue
             lines.append(f"| {name} | {t['import_s']:.2f} | {t['construct_s']:.2f} | {t['warm_up_s']:.2f} | "
                          f"{t['first_tick_s'] * 1e6:.0f} µs | {t['second_tick_s'] * 1e6:.0f} µs |")
     return "\n".join(lines) + "\n"
@@ -518,10 +526,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--sweep-runs", type=int, default=20,
                         help="cases of the hard random sweep (0: skip; default 20)")
     parser.add_argument("--sweep-seed", type=int, default=7, help="seed of the hard sweep (default 7)")
+    parser.add_argument("--quick", action="store_true",
+                        help="a first look in under a minute: the default qp, gp and gp-sa only, one repeat, "
+                             "3 sweep cases, no pink, no real-time check, no empty-cache start-up")
     parser.add_argument("--out", default=str(common.RESULTS),
                         help="results folder (default: results/bench/, untracked; the committed ones: "
                              "benchmarks/results)")
     args = parser.parse_args(argv)
+    if args.quick:
+        args.solvers = args.solvers or ["nullspace"]
+        args.repeats, args.realtime, args.no_pink = 1, 0.0, True
+        args.sweep_runs = min(args.sweep_runs, 3)
     solvers = args.solvers or list(available_solvers())
     unknown = sorted(set(solvers) - set(available_solvers()))
     if unknown:
@@ -533,7 +548,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.sweep_runs < 0:
         parser.error("--sweep-runs must be >= 0")
     payload = run(args.scenario, solvers, args.realtime, not args.no_pink, repeats=args.repeats,
-                  sweep_runs=args.sweep_runs, sweep_seed=args.sweep_seed)
+                  sweep_runs=args.sweep_runs, sweep_seed=args.sweep_seed, cold_startup=not args.quick)
     out = Path(args.out)
     common.write_json(out / "tick.json", payload)
     report = markdown(payload)

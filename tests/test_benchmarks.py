@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import json
 import math
 import sys
 from pathlib import Path
@@ -209,3 +210,13 @@ def test_benchmarks_write_outside_the_tracked_tree_by_default(bench_compare):
     for script in ("bench_compare", "bench_tick", "bench_soak"):
         text = (BENCH / f"{script}.py").read_text()
         assert 'default=str(common.RESULTS)' in text, script
+
+
+def test_bench_tick_quick_verifies_its_ticks(bench_tick, tmp_path):
+    """`bench_tick.py --quick`: the default qp and gp only, every timed q̇ checked against an
+    independent solve (exit 0), no empty-cache start-up (the minute-long part)."""
+    assert bench_tick.main(["--quick", "--out", str(tmp_path)]) == 0
+    payload = json.loads((tmp_path / "tick.json").read_text())
+    assert [r["variant"] for r in payload["rows"]] == ["gp-sa", "gp", "qp (nullspace, default)"]
+    assert payload["startup"]["cold"] is None and "pink" not in payload
+    assert all(r["verified"] for r in payload["rows"] + payload["sweep"]["rows"])

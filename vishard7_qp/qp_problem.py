@@ -136,14 +136,17 @@ def scale_task(problem: QPProblem, slack_weight: float, change_weight: float = 0
                      problem.names, relaxed=True)
 
 
-def give_way(problem: QPProblem, slack_weight: float, way_weight: float, cap: float = math.inf) -> QPProblem:
+def give_way(problem: QPProblem, slack_weight: float, way_weight: float, cap: float = math.inf,
+             change_weight: float = 0.0, last: np.ndarray | None = None) -> QPProblem:
     """The scaled task with a give-way term (docs/formulation.md §6), in the variables
     (q̇, s): cost ½ q̇ᵀPq̇ + qᵀq̇ + ½ρ_way|A q̇ − S s|² + ½ρ Σ (1 − s_i)²|part_i|², no
     equality, the same rows, 0 ≤ s ≤ 1 (S as in :func:`scale_task`), and with a finite
     ``cap`` [m/s] each linear component of the deviation A q̇ − S s within ±cap. The
     problem the compiled tick's :func:`~vishard7_qp.kernels.giveway_solve` solves,
-    posed for an independent solver (x[:nv] is q̇)."""
-    whole = scale_task(problem, slack_weight)
+    posed for an independent solver (x[:nv] is q̇); ``change_weight`` and ``last`` add
+    the least-change term as in :func:`scale_task` (the tick then weighs the deviation
+    by (1 + μ)·GIVEWAY_RHO: pass that as ``way_weight``)."""
+    whole = scale_task(problem, slack_weight, change_weight, last)
     _check_weight(way_weight)
     E = whole.A  # [A, −S]: the handle's deviation from the shortened command
     out = whole._replace(P=whole.P + way_weight * (E.T @ E), A=None, b=None)
