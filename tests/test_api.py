@@ -61,3 +61,15 @@ def test_docs_refer_only_to_files_in_the_repository():
         for target in re.findall(r"\]\(([^)#]+)\)", text):
             if not target.startswith("http"):
                 assert (doc.parent / target).exists(), f"{doc.name} links to missing {target}"
+
+
+def test_readme_is_a_front_door():
+    """At most 16,000 characters: what it is, install, the two commands, use, links; the
+    reference, results and design notes live in docs/ and are linked from it."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    text = (root / "README.md").read_text()
+    assert len(text) <= 16_000, len(text)
+    for page in ("formulation", "configuration", "summary", "design", "results"):
+        assert f"](docs/{page}.md)" in text, page
