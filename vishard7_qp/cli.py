@@ -189,6 +189,55 @@ def _cmd_view(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_serve(args: argparse.Namespace) -> int:
+    import os
+    import signal
+
+    from .bridge import Server
+    from .resolvers import make_resolver
+    from .vishard7 import Vishard7
+
+    if not 0 <= args.port <= 65535:
+        raise OptionError("--port", f"got {args.port!r}; allowed: 0..65535 (0: a free port)")
+    config = _config(args)
+    _compile_kernels()
+    resolver = make_resolver(Vishard7(), config)
+    if args.cpu is not None:
+        try:
+            os.sched_setaffinity(0, {args.cpu})
+        except (OSError, AttributeError, ValueError) as exc:
+            raise OptionError("--cpu", f"cannot pin to CPU {args.cpu} ({exc}); allowed: one of "
+                                       f"{sorted(os.sched_getaffinity(0)) if hasattr(os, 'sched_getaffinity') else '?'}") from None
+    if args.realtime:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
+            print("vishard7-qp serve: real-time priority SCHED_FIFO 50", file=sys.stderr)
+        except (PermissionError, AttributeError, OSError) as exc:
+            print(f"vishard7-qp serve: real-time priority not permitted here ({exc}); running at normal priority "
+                  "(needs root or CAP_SYS_NICE)", file=sys.stderr)
+    try:
+        server = Server(resolver, host=args.host, port=args.port, poll=args.poll)
+    except Vishard7QPError as exc:
+        raise OptionError("--port", str(exc)) from None
+    # Ctrl-C and SIGTERM finish the datagram at hand, then stop (no exception mid-reply)
+    signal.signal(signal.SIGTERM, lambda *_: server.stop())
+    signal.signal(signal.SIGINT, lambda *_: server.stop())
+    note = "" if args.host in ("127.0.0.1", "::1", "localhost") else \
+        f" — NOTE: bound to {args.host}, reachable from other machines"
+    print(f"vishard7-qp serve: listening on udp://{server.host}:{server.port} ({config.resolver.kind}, "
+          f"solver {config.resolver.solver}, poll {args.poll}; protocol: docs/bridge.md){note}", flush=True)
+    try:
+        counters = server.serve()
+    except KeyboardInterrupt:
+        counters = server.counters
+    finally:
+        server.close()
+    print(f"vishard7-qp serve: stopped; {counters.requests} requests, {counters.replies} replies, "
+          f"{counters.malformed} malformed, {counters.duplicates} duplicate or late, {counters.wrong_version} "
+          f"wrong version, {counters.refused} refused, {counters.internal_errors} internal errors", flush=True)
+    return 0
+
+
 def _check_port_free(host: str, port: int) -> None:
     """Refuse a --port that another program holds (the web server would otherwise move
     to another port while this command printed the taken one)."""
@@ -261,6 +310,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--geometry", choices=GEOMETRY_MODELS,
                    help="distances: 'clearance' (air between bodies, default) or 'paper' (the point model)")
     p.set_defaults(func=_cmd_view)
+
+    p = sub.add_parser("serve", help="the resolver as a UDP service for a device loop (docs/bridge.md)")
+    p.add_argument("--resolver", choices=RESOLVER_KINDS, help="resolver kind (default: from config)")
+    p.add_argument("--solver", choices=solvers, metavar="SOLVER", help="QP backend (default: from config)")
+    p.add_argument("--config", help="TOML configuration file")
+    p.add_argument("--geometry", choices=GEOMETRY_MODELS, help="distance model (default: from config)")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
+    p.add_argument("--port", type=int, default=30200, help="UDP port (default 30200; 0: a free port)")
+    p.add_argument("--poll", choices=("spin", "block"), default="spin",
+                   help="'spin' (default): poll for the next request for 2 ms before sleeping — lowest latency, "
+                        "one core busy while a loop runs; 'block': sleep in recv — no CPU, slower wake-ups")
+    p.add_argument("--cpu", type=int, help="pin the server to this CPU")
+    p.add_argument("--realtime", action="store_true",
+                   help="ask for SCHED_FIFO priority (needs root or CAP_SYS_NICE; says so when refused)")
+    p.set_defaults(func=_cmd_serve)
     return parser
 
 

@@ -1,0 +1,133 @@
+"""Round trip of the UDP bridge as a device loop sees it (docs/bridge.md).
+
+Starts ``vishard7-qp serve`` (qp, defaults) on a free loopback port, then
+
+* the C client (examples/bridge_client.c, built with cc) at 1 kHz for ``--seconds``:
+  round trip p50, p99, p99.9, max, replies, deadline misses (no reply in 0.8 ms) and
+  replies later than 500 µs;
+* the Python client (``vishard7_qp.bridge.Client``) paced at 1 kHz for ``--python-ticks``.
+
+    python benchmarks/bench_bridge.py                    # 60 s C loop, spin server (~1.5 min)
+    python benchmarks/bench_bridge.py --poll block --seconds 10
+
+Writes bridge.json and bridge.md to ``--out`` (default results/bench/).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+import common
+import vishard7_qp as v7
+from vishard7_qp.bridge import Client
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _serve(poll: str) -> tuple[subprocess.Popen, int]:
+    proc = subprocess.Popen([sys.executable, "-m", "vishard7_qp", "serve", "--port", "0", "--poll", poll],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    line = proc.stdout.readline()
+    if "udp://127.0.0.1:" not in line:
+        raise SystemExit(f"the server did not start: {line}{proc.stderr.read()}")
+    return proc, int(line.split("udp://127.0.0.1:")[1].split()[0])
+
+
+def c_client(port: int, seconds: float) -> dict:
+    """The C loop's own report, parsed."""
+    if shutil.which("cc") is None:
+        return {"skipped": "no C compiler (cc)"}
+    with tempfile.TemporaryDirectory() as tmp:
+        exe = Path(tmp) / "bridge_client"
+        subprocess.run(["cc", "-O2", "-Wall", str(ROOT / "examples" / "bridge_client.c"), "-lm", "-o", str(exe)],
+                       check=True)
+        out = subprocess.run([str(exe), "--port", str(port), "--seconds", str(seconds)], capture_output=True,
+                             text=True, check=True, timeout=seconds + 60).stdout
+    num = r"([-0-9.eEnaif]+)"
+    m = re.search(rf"ticks (\d+) replies (\d+) errors (\d+)", out)
+    r = re.search(rf"p50 {num} p99 {num} p99.9 {num} max {num}", out)
+    d = re.search(r"deadline misses: (\d+) without a reply .*?, (\d+) over", out)
+    return {"ticks": int(m[1]), "replies": int(m[2]), "errors": int(m[3]), "p50_us": float(r[1]),
+            "p99_us": float(r[2]), "p999_us": float(r[3]), "max_us": float(r[4]), "no_reply": int(d[1]),
+            "over_500us": int(d[2]), "report": out}
+
+
+def python_client(port: int, ticks: int) -> dict:
+    """The Python client at 1 kHz (absolute deadlines by sleeping to the next ms)."""
+    robot = v7.Vishard7()
+    q = robot.posture_from_handle((0.30, 0.0), -math.pi / 2)
+    rtt = np.empty(ticks)
+    lost = 0
+    with Client(port=port, timeout=0.0008) as client:
+        start = time.perf_counter()
+        for k in range(ticks):
+            twist = np.array([0.0, 0.05 * math.sin(math.pi * k * 1e-3), 0.0, 0.0, 0.0,
+                              0.3 * math.sin(0.5 * math.pi * k * 1e-3)])
+            t0 = time.perf_counter()
+            try:
+                out = client.step(q, twist)
+                rtt[k] = (time.perf_counter() - t0) * 1e6
+                q = q + 1e-3 * out.qdot
+            except v7.Vishard7QPError:
+                rtt[k] = math.nan
+                lost += 1
+            wait = start + (k + 1) * 1e-3 - time.perf_counter()
+            if wait > 0:
+                time.sleep(wait)
+    ok = rtt[np.isfinite(rtt)]
+    return {"ticks": ticks, "no_reply": lost, **{f"{n}_us": float(np.percentile(ok, p)) for n, p in
+                                                   (("p50", 50), ("p99", 99), ("p999", 99.9), ("max", 100))}}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seconds", type=float, default=60.0, help="length of the C client's 1 kHz loop (default 60)")
+    parser.add_argument("--python-ticks", type=int, default=5000, help="ticks of the Python client (default 5000)")
+    parser.add_argument("--poll", choices=("spin", "block"), default="spin", help="the server's --poll (default spin)")
+    parser.add_argument("--out", default=str(common.RESULTS),
+                        help="results folder (default: results/bench/, untracked; the committed ones: "
+                             "benchmarks/results)")
+    args = parser.parse_args(argv)
+    if not args.seconds > 0 or args.python_ticks < 1:
+        parser.error("--seconds must be > 0 and --python-ticks >= 1")
+    proc, port = _serve(args.poll)
+    try:
+        c = c_client(port, args.seconds)
+        py = python_client(port, args.python_ticks)
+    finally:
+        proc.terminate()
+        server_report = proc.communicate(timeout=20)[0].strip().splitlines()[-1]
+    payload = {"environment": common.environment(), "poll": args.poll, "c": c, "python": py,
+               "server": server_report}
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    common.write_json(out / "bridge.json", payload)
+    env = payload["environment"]
+    lines = [f"# UDP bridge round trip (server --poll {args.poll})", "",
+             common.environment_markdown(env), "", "Loopback, 1 kHz; the qp resolver with the defaults.", "",
+             "| client | ticks | no reply | p50 [µs] | p99 [µs] | p99.9 [µs] | max [µs] | over 500 µs |",
+             "|---|---|---|---|---|---|---|---|"]
+    if "skipped" not in c:
+        lines.append(f"| C (examples/bridge_client.c) | {c['ticks']} | {c['no_reply']} | {c['p50_us']:.0f} | "
+                     f"{c['p99_us']:.0f} | {c['p999_us']:.0f} | {c['max_us']:.0f} | {c['over_500us']} |")
+    lines.append(f"| Python (bridge.Client) | {py['ticks']} | {py['no_reply']} | {py['p50_us']:.0f} | "
+                 f"{py['p99_us']:.0f} | {py['p999_us']:.0f} | {py['max_us']:.0f} | – |")
+    lines += ["", f"Server: {server_report}"]
+    (out / "bridge.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
