@@ -198,3 +198,15 @@ def test_first_compile_is_announced(tmp_path):
         proc.wait(10)
     assert "compiling the kernels" in line and "once" in line, line
     assert took < 15.0, took
+
+
+def test_table_columns_have_one_number_format():
+    from vishard7_qp.comparison import markdown_table
+
+    rows = [{"scenario": "a", "tick_us_median": 10.2925, "max_task_residual": 1e-12, "min_distance_human": 0.05},
+            {"scenario": "b", "tick_us_median": 1750.0, "max_task_residual": 0.3, "min_distance_human": 0.1234}]
+    table = markdown_table(rows, ("scenario", "tick_us_median", "max_task_residual", "min_distance_human"))
+    body = [line.split(" | ") for line in table.splitlines()[2:]]
+    assert [r[1] for r in body] == ["10.3", "1750.0"]
+    assert [r[2] for r in body] == ["1.00e-12", "3.00e-01"]
+    assert [r[3].rstrip(" |") for r in body] == ["0.0500", "0.1234"]

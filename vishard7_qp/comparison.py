@@ -5,7 +5,9 @@ Used by ``vishard7-qp compare`` and by ``benchmarks/bench_compare.py``.
 
 from __future__ import annotations
 
+
 import json
+import math
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -62,23 +64,35 @@ def run_all(robot: Robot, scenarios: Iterable[Scenario], config: Config,
     return results
 
 
-def _fmt(value: Any) -> str:
+def _column_format(values: Sequence[Any]) -> str:
+    """One number format for a whole column: fixed with 1 decimal when every value is
+    0 or ≥ 1 in magnitude (µs, counts as floats), fixed with 4 decimals when every one
+    is 0 or within [0.01, 1000), else scientific with 3 significant digits."""
+    nums = [abs(v) for v in values if isinstance(v, float) and math.isfinite(v) and v != 0.0]
+    if all(x >= 1.0 for x in nums):
+        return ".1f"
+    if all(1e-2 <= x < 1e3 for x in nums):
+        return ".4f"
+    return ".2e"
+
+
+def _cell(value: Any, fmt: str) -> str:
     if value is None:
         return "–"
     if isinstance(value, float):
-        if value == 0.0:
-            return "0"
-        return f"{value:.3g}" if abs(value) < 1e-2 or abs(value) >= 1e3 else f"{value:.4f}".rstrip("0").rstrip(".")
+        return format(value, fmt) if math.isfinite(value) else str(value)
     return str(value)
 
 
 def markdown_table(summaries: Sequence[dict[str, Any]], columns: Sequence[str] = TABLE_COLUMNS) -> str:
     """A Markdown table with one row per summary; headers from :data:`COLUMN_LABELS`
-    (with units), a column without a label under its summary key."""
+    (with units), a column without a label under its summary key; one number format
+    per column (:func:`_column_format`)."""
     heads = [COLUMN_LABELS.get(c, c) for c in columns]
+    fmts = [_column_format([s.get(c) for s in summaries]) for c in columns]
     lines = ["| " + " | ".join(heads) + " |", "|" + "|".join("---" for _ in columns) + "|"]
     for s in summaries:
-        lines.append("| " + " | ".join(_fmt(s.get(c)) for c in columns) + " |")
+        lines.append("| " + " | ".join(_cell(s.get(c), f) for c, f in zip(columns, fmts)) + " |")
     return "\n".join(lines) + "\n"
 
 
