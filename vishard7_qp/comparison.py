@@ -5,7 +5,6 @@ Used by ``vishard7-qp compare`` and by ``benchmarks/bench_compare.py``.
 
 from __future__ import annotations
 
-
 import json
 import math
 from collections.abc import Callable, Iterable, Sequence
