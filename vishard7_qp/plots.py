@@ -56,20 +56,18 @@ def plot_criteria(result: SimulationResult, path: str | Path, dist_min: float = 
     joint velocity over time (``robot``: the run's, for J; default VISHARD7)."""
     lg = result.log
     t = lg["t"]
-    fig, axes = plt.subplots(4, 1, figsize=(7, 9.6), sharex=True)
+    fig, axes = plt.subplots(4, 1, figsize=(8.6, 9.6), sharex=True, layout="constrained")
     ax = axes[0]
     ax.plot(t, np.degrees(lg["sa_term"][:, 5]), label="k_SA C_SA ∇H_SA (q6)")
     for j in (1, 2, 3):
         ax.plot(t, np.degrees(lg["ca_term"][:, j]), label=f"k_CA Σ C_CA H_CA (q{j + 1})")
     ax.set_ylabel("side criteria [deg/s]")
-    ax.legend(fontsize=7, ncol=2)
     ax = axes[1]
     for i, name in enumerate(result.pair_names):
         ax.plot(t, lg["c_ca"][:, i], label=f"C_CA {name}")
     ax.plot(t, lg["c_sa"], "k", label="C_SA")
     ax.set_ylabel("weights")
     ax.set_ylim(-0.05, 1.05)
-    ax.legend(fontsize=7)
     ax = axes[2]
     for i, name in enumerate(result.pair_names):
         ax.plot(t, lg["distance"][:, i], label=f"d {name}")
@@ -77,18 +75,16 @@ def plot_criteria(result: SimulationResult, path: str | Path, dist_min: float = 
     ax.axhline(dist_max, color="g", ls=":", label="d_M")
     ax.set_ylabel("distance [m]")
     ax.set_ylim(bottom=min(0.0, float(np.nanmin(lg["distance"])) - 0.01))  # penetration shows below 0
-    ax.legend(fontsize=7)
     ax = axes[3]  # the paper's Figs. 17-18: the null-space share of q̇
     redundant = redundant_velocity(result, robot)
     for j in (1, 2, 3, 5):
         ax.plot(t, np.degrees(redundant[:, j]), label=f"q{j + 1}")
     ax.set_ylabel("redundant joint vel.\n(I − J⁺J) q̇ [deg/s]")
     ax.set_xlabel("t [s]")
-    ax.legend(fontsize=7, ncol=4)
-    for a in axes:
+    for a in axes:  # legends beside the panels, never over the curves
         a.grid(alpha=0.3)
+        a.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     fig.suptitle(f"{result.scenario}: {label(result)}")
-    fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -131,7 +127,7 @@ def plot_top_view(results: Sequence[SimulationResult], robot, path: str | Path, 
             shoulders = np.tile(np.asarray(geom.shoulder, dtype=float), (len(q_log), 1))
         for k, c in zip(idx, colors):
             pts = _arm_points(robot, q_log[k])
-            ax.plot(pts[:3, 0], pts[:3, 1], "-", color=c, lw=1, alpha=0.5)
+            ax.plot(pts[:3, 0], pts[:3, 1], "-", color=c, lw=1, alpha=0.5)  # links 2-3
             ax.plot(pts[2:, 0], pts[2:, 1], "-", color=c, lw=3, label=f"t={res.log['t'][k]:.1f}s")
             hand, sh = pts[3], shoulders[k]
             ax.plot([hand[0], sh[0]], [hand[1], sh[1]], ":", color=c, lw=1)
@@ -146,8 +142,10 @@ def plot_top_view(results: Sequence[SimulationResult], robot, path: str | Path, 
         ax.grid(alpha=0.3)
         ax.set_xlabel("x [m] (towards operator)")
     axes[0][0].set_ylabel("y [m]")
-    axes[0][0].legend(fontsize=7, loc="lower left")
-    fig.suptitle(f"{results[0].scenario}: top view\nthick: link 4, dotted: operator arm", fontsize=10)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside right upper", fontsize=7)  # beside the panels, never over the data
+    fig.suptitle(f"{results[0].scenario}: top view\nthick: link 4, thin: links 2-3, dotted: operator arm "
+                 "(hand to shoulder)", fontsize=10)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -172,7 +170,7 @@ def plot_distances(results: Sequence[SimulationResult], pair: str, path: str | P
                    dist_min: float = 0.05, safety: float = 0.05, dist_max: float | None = None) -> None:
     """The distance of ``pair`` over time for every result of one scenario (runs with
     the same curve drawn once, with every backend in its label)."""
-    fig, ax = plt.subplots(figsize=(7, 3.6))
+    fig, ax = plt.subplots(figsize=(8.6, 3.6), layout="constrained")
     for group in _same_curves(results, pair):
         res = group[0]
         i = res.pair_names.index(pair)
@@ -190,7 +188,6 @@ def plot_distances(results: Sequence[SimulationResult], pair: str, path: str | P
     ax.set_ylabel(f"distance {pair} [m]")
     ax.set_title(results[0].scenario)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)  # beside the data
     fig.savefig(path, dpi=110)
     plt.close(fig)
