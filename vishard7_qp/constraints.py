@@ -88,7 +88,8 @@ class VelocityDamper:
         if not recovery > 0.0:
             raise ConfigError("damper.recovery_speed", f"got {recovery!r}", "a positive speed [m/s]")
         self.recovery = float(recovery)
-        self._gain = self.xi / (self.influence - self.safety)
+        #: ξ/(d_inf − d_s) [1/s]: the row's gain (the kernel's P_DGAIN).
+        self.gain = self.xi / (self.influence - self.safety)
         self._names: dict[tuple, tuple[str, ...]] = {}
 
     def rows(self, witnesses: Sequence[Witnesses | Proximity], nv: int,
@@ -108,7 +109,7 @@ class VelocityDamper:
         FE, _ = feature_array(blocks, nv)
         GH = np.empty((FE.shape[0], nv + 1))
         drift = np.zeros((FE.shape[0], kernels.FEAT_COLS))  # static obstacles: no ḋ of their own
-        kernels.damper_rows(FE, drift, self._gain, self.safety, self.recovery, GH, 0)
+        kernels.damper_rows(FE, drift, self.gain, self.safety, self.recovery, GH, 0)
         G, h = GH[:, :nv].copy(), GH[:, nv].copy()
         if names is None:
             names = [getattr(w, "name", f"pair{j}") for j, w in enumerate(witnesses)]

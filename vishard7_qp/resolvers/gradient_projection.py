@@ -32,6 +32,12 @@ _LAM, _EQ, _CHANGE, _CODE, _BAD_INPUT = (kernels.I_LAM, kernels.I_EQ, kernels.I_
                                          kernels.CODE_BAD_INPUT)
 
 
+def discrete_time_rates(dt: float, damping_length: float) -> tuple[float, float]:
+    """(dt ℓ, dt) of the discrete-time damping bound σ² + λ² ≥ dt(ℓ|v| + |ω|)
+    (:func:`vishard7_qp.kernels.damping`); both 0 when ℓ = 0 (the bound is off)."""
+    return float(dt * damping_length), float(dt) if damping_length > 0.0 else 0.0
+
+
 class TaskProjector:
     """The least-W-norm correction of q̇₀ that meets the task: the core of eq. 19.
 
@@ -61,8 +67,7 @@ class TaskProjector:
         self.damping_threshold = float(damping_threshold)
         self.damping_max = float(damping_max)
         #: dt ℓ and dt of the discrete-time bound (both 0 when ℓ = 0).
-        self.rate_lin = float(dt * damping_length)
-        self.rate_ang = float(dt) if damping_length > 0.0 else 0.0
+        self.rate_lin, self.rate_ang = discrete_time_rates(dt, damping_length)
         self._factor = np.zeros((6, 6))
         self._scratch = np.zeros(kernels.N_SCRATCH)
         self._avail = np.ones(self.w_inv.shape[0])

@@ -56,7 +56,7 @@ from ..proximity import DistancePair
 from ..qp_problem import QPProblem, relax, scale_task
 from ..robot import Robot
 from .base import Resolver, StepResult
-from .gradient_projection import TaskProjector, least_squares
+from .gradient_projection import discrete_time_rates, least_squares
 
 __all__ = ["QPResolver", "ACCEPT_TOL"]
 
@@ -125,15 +125,13 @@ class QPResolver(Resolver):
         #: Solves the hard QP when the structural solve does not apply (no 1-D null space).
         self.general_backend = self.relaxed_backend if self.structural else self.backend
         self.solver_name = self.backend.name
-        self.slack_weight = config.qp.slack_weight
-        self.projector = TaskProjector(self.weights, r.damping_threshold, r.damping_max, r.damping_length, self.dt)
         self._P = np.diag(self.weights)
         self._P.flags.writeable = False
         # the kernel's constants
         prm, V = self._prm, self._V
         prm[K.P_THRESH], prm[K.P_LAMMAX] = r.damping_threshold, r.damping_max
-        prm[K.P_RATE_LIN], prm[K.P_RATE_ANG] = self.projector.rate_lin, self.projector.rate_ang
-        prm[K.P_DGAIN], prm[K.P_DSAFE] = self.damper.xi / (d.influence - d.safety), d.safety
+        prm[K.P_RATE_LIN], prm[K.P_RATE_ANG] = discrete_time_rates(self.dt, r.damping_length)
+        prm[K.P_DGAIN], prm[K.P_DSAFE] = self.damper.gain, self.damper.safety
         sd = self.singularity_damper
         if sd is not None:
             prm[K.P_SDAMP], prm[K.P_SINF], prm[K.P_SSAFE], prm[K.P_SXI] = 1.0, sd.influence, sd.safety, sd.xi
@@ -149,6 +147,11 @@ class QPResolver(Resolver):
         prm[K.P_CHANGE] = config.qp.change_weight
         V[K.V_LOW], V[K.V_HIGH] = self.limits.low, self.limits.high
         self._allocate_rows()
+
+    @property
+    def slack_weight(self) -> float:
+        """ρ of the soft task (``qp.slack_weight``; read from the config, the one source)."""
+        return self.config.qp.slack_weight
 
     def _extra_rows(self) -> int:
         return 0 if self.singularity_damper is None else 1
@@ -239,9 +242,9 @@ class QPResolver(Resolver):
             # DLS: ½|q̇ − q̇₀|²_W + ½ (1/λ²)|J q̇ − ω|², whose free optimum is gp's q̇
             # (ρ → ∞ as λ → 0 at the threshold: continuous with the hard task)
             first_status = "damped"
-            rho = min(1.0 / (lam * lam), 1e12) if lam > 0.0 else self.slack_weight
+            rho = min(1.0 / (lam * lam), 1e12) if lam > 0.0 else self.config.qp.slack_weight
         else:
-            rho = self.slack_weight
+            rho = self.config.qp.slack_weight
         soft = relax(problem, rho)
         if code == K.CODE_SINGULAR and math.isfinite(float(qdot.sum())):
             r = soft.residuals(qdot)
