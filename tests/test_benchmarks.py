@@ -220,3 +220,21 @@ def test_bench_tick_quick_verifies_its_ticks(bench_tick, tmp_path):
     assert [r["variant"] for r in payload["rows"]] == ["gp-sa", "gp", "qp (nullspace, default)"]
     assert payload["startup"]["cold"] is None and "pink" not in payload
     assert all(r["verified"] for r in payload["rows"] + payload["sweep"]["rows"])
+
+
+def test_stretched_arm_against_a_damper_does_not_chatter(bench_compare, robot):
+    """Sweep case random_1420_free of seed 31: the arm stretched out, the handle pulled
+    out of reach along the operator's arm damper. With the shortfall weight 1e6 and no
+    least-change term its scaled optimum swung between far vertices: q̇ changed by more
+    than 0.05 rad/s on 2,385 of 4,231 ticks and jumped by 6 rad/s where the per-tick bound
+    had to go; now neither (measured: 18 ticks, max 0.25)."""
+    for scenario, q0 in bench_compare.candidates(31, robot):
+        if scenario.name == "random_1420_free":
+            break
+        assert int(scenario.name.split("_")[1]) < 1420, "sweep case not found"
+    config = v7.Config()
+    result = v7.simulate(robot, v7.make_resolver(robot, config, kind="qp"), scenario, config=config, q0=q0)
+    change = np.abs(np.diff(result.log["qdot"], axis=0)).max(axis=1)
+    assert change.max() <= 0.5, change.max()
+    assert (change > 0.05).sum() <= 200, (change > 0.05).sum()
+    assert result.summary["fallback_ticks"] == 0 and result.summary["max_uncommanded_linear"] <= 5e-3
