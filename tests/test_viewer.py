@@ -37,7 +37,8 @@ def test_playback_scene_holds_both_devices_and_their_distances(playback):
         assert sum(k.startswith("shape") for k in dev.handles) == shapes  # every visual box/cylinder
         for pair in ("machine", "human"):
             assert f"line_{pair}" in dev.handles and f"point_{pair}_link" in dev.handles
-        assert "C_CA" in dev.readout.content and "q6 margin" in dev.readout.content
+        assert "C_CA machine" in dev.readout.content and "C_CA human" in dev.readout.content  # which pair each is
+        assert "q6 margin" in dev.readout.content and "\u00a0rad" in dev.readout.content
     # the second device stands DEVICE_SPACING along y from the first
     a = playback.devices[0].handles["shoulder"].position
     b = playback.devices[1].handles["shoulder"].position

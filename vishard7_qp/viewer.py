@@ -210,9 +210,11 @@ class _Device:
                                     np.array([[self._world(hand + a * e), self._world(hand + b * e)]]),
                                     np.array([[(230, 190, 150)] * 2], dtype=np.uint8), thickness=2.0 * g.arm_radius)
         dist = ", ".join(f"d {name} {v:.3f} m" for name, v in distances.items())
-        c_ca = ", ".join(f"{v:.2f}" for v in np.atleast_1d(readout.c_ca))
-        self.readout.content = (f"**{self.prefix}** — {readout.status}  \n{dist}  \n"
-                                f"C_CA {c_ca}, C_SA {readout.c_sa:.2f}, q6 margin {readout.margin:.3f} rad")
+        names = list(distances) or [f"pair {j}" for j in range(np.atleast_1d(readout.c_ca).size)]
+        c_ca = ", ".join(f"C_CA {name} {v:.2f}" for name, v in zip(names, np.atleast_1d(readout.c_ca)))
+        # one quantity per line, the unit joined to its number (no lone "rad" on a line)
+        self.readout.content = (f"**{self.prefix}** — {readout.status}  \n{dist}  \n{c_ca}  \n"
+                                f"C_SA {readout.c_sa:.2f}  \nq6 margin {readout.margin:.3f}\u00a0rad")
         return distances
 
 
