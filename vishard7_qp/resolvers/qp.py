@@ -256,8 +256,13 @@ class QPResolver(Resolver):
             # damped ticks): the same scaled task posed whole, on DAQP — still faithful
             scaled = [problem] + ([self._problem(rate_box=False)] if info[K.I_RATEBOX] != 0.0 else [])
             weight = float(info[K.I_RHO])  # the scaled task's ρ of this tick (set by the kernel)
+            # within one motion the kernel's least-change term too (V_LASTQD: the last
+            # tick's q̇, not yet replaced on this path)
+            same_motion = info[K.I_RATEBOX] != 0.0
+            mu = self.config.qp.change_weight if same_motion else 0.0
+            last = V[K.V_LASTQD].copy() if same_motion else None
             for i, attempt in enumerate(scaled):
-                whole = scale_task(attempt, weight)
+                whole = scale_task(attempt, weight, mu, last)
                 res = self.relaxed_backend.solve(whole)
                 solve_time += res.solve_time_s
                 if res.found and whole.residuals(res.x).ok(ACCEPT_TOL):
