@@ -35,8 +35,9 @@ from vishard7_qp.bridge import Client
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def _serve(poll: str) -> tuple[subprocess.Popen, int]:
-    proc = subprocess.Popen([sys.executable, "-m", "vishard7_qp", "serve", "--port", "0", "--poll", poll],
+def _serve(poll: str, keep_gc: bool = False) -> tuple[subprocess.Popen, int]:
+    proc = subprocess.Popen([sys.executable, "-m", "vishard7_qp", "serve", "--port", "0", "--poll", poll]
+                            + (["--keep-gc"] if keep_gc else []),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     line = proc.stdout.readline()
     if "udp://127.0.0.1:" not in line:
@@ -95,26 +96,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=60.0, help="length of the C client's 1 kHz loop (default 60)")
     parser.add_argument("--python-ticks", type=int, default=5000, help="ticks of the Python client (default 5000)")
     parser.add_argument("--poll", choices=("spin", "block"), default="spin", help="the server's --poll (default spin)")
+    parser.add_argument("--keep-gc", action="store_true", help="the server's --keep-gc (default: gc frozen and off)")
     parser.add_argument("--out", default=str(common.RESULTS),
                         help="results folder (default: results/bench/, untracked; the committed ones: "
                              "benchmarks/results)")
     args = parser.parse_args(argv)
     if not args.seconds > 0 or args.python_ticks < 1:
         parser.error("--seconds must be > 0 and --python-ticks >= 1")
-    proc, port = _serve(args.poll)
+    proc, port = _serve(args.poll, args.keep_gc)
     try:
         c = c_client(port, args.seconds)
         py = python_client(port, args.python_ticks)
     finally:
         proc.terminate()
         server_report = proc.communicate(timeout=20)[0].strip().splitlines()[-1]
-    payload = {"environment": common.environment(), "poll": args.poll, "c": c, "python": py,
+    payload = {"environment": common.environment(), "poll": args.poll, "keep_gc": args.keep_gc, "c": c, "python": py,
                "server": server_report}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     common.write_json(out / "bridge.json", payload)
     env = payload["environment"]
-    lines = [f"# UDP bridge round trip (server --poll {args.poll})", "",
+    lines = [f"# UDP bridge round trip (server --poll {args.poll}{', --keep-gc' if args.keep_gc else ''})", "",
              common.environment_markdown(env), "", "Loopback, 1 kHz; the qp resolver with the defaults.", "",
              "| client | ticks | no reply | p50 [µs] | p99 [µs] | p99.9 [µs] | max [µs] | over 500 µs |",
              "|---|---|---|---|---|---|---|---|"]

@@ -216,7 +216,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
             print(f"vishard7-qp serve: real-time priority not permitted here ({exc}); running at normal priority "
                   "(needs root or CAP_SYS_NICE)", file=sys.stderr)
     try:
-        server = Server(resolver, host=args.host, port=args.port, poll=args.poll)
+        server = Server(resolver, host=args.host, port=args.port, poll=args.poll, keep_gc=args.keep_gc)
     except Vishard7QPError as exc:
         raise OptionError("--port", str(exc)) from None
     # Ctrl-C and SIGTERM finish the datagram at hand, then stop (no exception mid-reply)
@@ -322,6 +322,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="'spin' (default): poll for the next request for 2 ms before sleeping — lowest latency, "
                         "one core busy while a loop runs; 'block': sleep in recv — no CPU, slower wake-ups")
     p.add_argument("--cpu", type=int, help="pin the server to this CPU")
+    p.add_argument("--keep-gc", action="store_true",
+                   help="leave Python's garbage collector on while serving (default: frozen and off)")
     p.add_argument("--realtime", action="store_true",
                    help="ask for SCHED_FIFO priority (needs root or CAP_SYS_NICE; says so when refused)")
     p.set_defaults(func=_cmd_serve)
