@@ -68,7 +68,7 @@ _clock = time.perf_counter
 _run_tick = K.run_tick
 _CODE, _SOLVED, _EQ, _INEQ, _BND, _ACTIVE, _CHANGE = (K.I_CODE, K.CODE_SOLVED, K.I_EQ, K.I_INEQ, K.I_BND,
                                                       K.I_ACTIVE, K.I_CHANGE)
-_RELAXED, _DAMPED_SOFT, _DROPPED, _LAM = K.CODE_RELAXED, K.CODE_DAMPED_SOFT, K.I_DROPPED, K.I_LAM
+_DROPPED, _LAM = K.I_DROPPED, K.I_LAM
 #: status texts of relaxed and damped ticks by I_DROPPED (kernels.LEVEL_*)
 _RELAXED_STATUS = ("relaxed (scaled task)", "relaxed (scaled task, giving way within the tolerance)",
                    "relaxed (scaled task), per-tick bound dropped",
@@ -78,6 +78,9 @@ _DAMPED_STATUS = ("damped (scaled task)", "damped (scaled task, giving way withi
                   "damped (scaled task), per-tick bound dropped",
                   "damped (scaled task), following a command that clears", "damped (scaled task, giving way), recovering",
                   "damped (scaled task), violated rows held")
+#: The one table from a kernel result code settled in the tick to (damped, relaxed, status
+#: texts by I_DROPPED); CODE_SOLVED's texts name the active row (``_solved``).
+_SETTLED = {K.CODE_RELAXED: (False, True, _RELAXED_STATUS), K.CODE_DAMPED_SOFT: (True, False, _DAMPED_STATUS)}
 
 
 class QPResolver(Resolver):
@@ -203,12 +206,11 @@ class QPResolver(Resolver):
         if code == _SOLVED:
             return self._result(None, i[_EQ], False, 0.0, False, False, self._solved[int(i[_ACTIVE]) + 1],
                                 _clock() - t0, max(i[_INEQ], i[_BND]), i[_CHANGE])
-        if code == _RELAXED:
-            return self._result(None, i[_EQ], False, 0.0, True, False, _RELAXED_STATUS[int(i[_DROPPED])],
-                                _clock() - t0, max(i[_INEQ], i[_BND]), i[_CHANGE])
-        if code == _DAMPED_SOFT:
-            return self._result(None, i[_EQ], True, i[_LAM], False, False, _DAMPED_STATUS[int(i[_DROPPED])],
-                                _clock() - t0, max(i[_INEQ], i[_BND]), i[_CHANGE])
+        settled = _SETTLED.get(code)
+        if settled is not None:
+            damped, relaxed, texts = settled
+            return self._result(None, i[_EQ], damped, i[_LAM] if damped else 0.0, relaxed, False,
+                                texts[int(i[_DROPPED])], _clock() - t0, max(i[_INEQ], i[_BND]), i[_CHANGE])
         return self._resolve_hard_case(int(code), q, twist, jac, _clock() - t0)
 
     def _resolve_hard_case(self, code: int, q: np.ndarray, twist: np.ndarray, jac: np.ndarray,
