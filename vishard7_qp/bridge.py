@@ -162,7 +162,9 @@ class Server:
         self._out = bytearray(REPLY.size)
         self._q = np.zeros(NQ)
         self._twist = np.zeros(NT)
-        self._pairs = tuple(getattr(resolver, "pair_names", ()))
+        pairs = tuple(getattr(resolver, "pair_names", ()))
+        #: where the reply's two distance slots (machine, human) come from (None: NaN)
+        self._slots = tuple(pairs.index(n) if n in pairs else None for n in ("machine", "human"))
 
     def stop(self) -> None:
         """Ask the loop to end after the current datagram (thread- and signal-safe)."""
@@ -210,12 +212,7 @@ class Server:
                             *([0.0] * NQ), math.nan, math.nan, math.nan, compute_us, math.nan)
         else:
             d = out.distances
-            dist = [math.nan, math.nan]
-            for i, name in enumerate(("machine", "human")):
-                if name in self._pairs:
-                    dist[i] = float(d[self._pairs.index(name)])
-            if not self._pairs and len(d):
-                dist[0] = float(d[0])
+            dist = [math.nan if k is None else float(d[k]) for k in self._slots]
             f = flags | (R_DAMPED if out.damped else 0) | (R_RELAXED if out.relaxed else 0) | \
                 (R_FALLBACK if out.fallback else 0)
             REPLY.pack_into(self._out, 0, MAGIC, PROTOCOL_VERSION, f, seq, code, *out.qdot.tolist(), dist[0], dist[1],

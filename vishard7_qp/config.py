@@ -5,7 +5,7 @@ A :class:`Config` is built from defaults (``Config()``), from a mapping
 checked when the object is made: an unknown key, a wrong type or an impossible value
 raises :class:`~vishard7_qp.errors.ConfigError` naming the key and what is allowed.
 
-Defaults (docs/formulation.md §3-6; the gains are this project's tuned values, see README):
+Defaults (docs/formulation.md §3-6; the gains are this project's tuned values, see docs/configuration.md):
 
 ============================  =============  ==========================================
 key                           default        meaning

@@ -1,4 +1,4 @@
-"""The paper's simulations (README.md, "The paper's three scenarios") and random handle motions.
+"""The paper's simulations (docs/results.md, "The paper's three scenarios") and random handle motions.
 
 A :class:`Scenario` gives the start posture (handle position P_EE, link-4 heading θ)
 and the reference pose of the handle over time: a yaw about the vertical through the

@@ -1,4 +1,4 @@
-"""Kinematic simulation at the control rate (README.md, "The paper's three scenarios").
+"""Kinematic simulation at the control rate (docs/results.md, "The paper's three scenarios").
 
 Each tick: the commanded twist is the reference twist plus a proportional correction
 of the pose error, ω = ω_ref + K (pose_ref ⊖ pose); the resolver maps it to q̇; the

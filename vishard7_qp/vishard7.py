@@ -233,7 +233,7 @@ class Vishard7(Robot):
     def posture_from_handle(self, p_ee: tuple[float, float], theta: float, *, q1: float = 0.0,
                             q5: float = 0.0, q6: float = math.pi / 2, q7: float = 0.0) -> np.ndarray:
         """Joint positions that put the handle at planar ``p_ee`` [m] with link-4 heading
-        ``theta`` [rad], elbow q3 > 0 (README.md, "The paper's three scenarios").
+        ``theta`` [rad], elbow q3 > 0 (docs/results.md, "The paper's three scenarios").
 
         Raises:
             InputError: the point is out of reach of the 3R arm or outside joint limits.
