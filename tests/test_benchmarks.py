@@ -238,3 +238,27 @@ def test_stretched_arm_against_a_damper_does_not_chatter(bench_compare, robot):
     assert change.max() <= 0.5, change.max()
     assert (change > 0.05).sum() <= 200, (change > 0.05).sum()
     assert result.summary["fallback_ticks"] == 0 and result.summary["max_uncommanded_linear"] <= 5e-3
+
+
+def test_wrist_inside_its_margin_on_a_stretched_arm_recovers_without_jumps(bench_compare, robot):
+    """Sweep case random_11007_near_singularity of seed 31: q6 starts 0.042 rad from π
+    (inside its 0.1 rad margin) with the arm stretched, where the self-motion hardly
+    turns q6 (n₆ ≈ ±0.005, changing sign along the motion). Meeting the wrist row's
+    whole recovery demand needed ~2 rad/s of self-motion whose sign flipped: jumps of
+    5.4 rad/s with the per-tick bound dropped (1,063 ticks over 0.05), or ±1.5 rad/s
+    oscillation at the bound. Now the recovery is slowed instead (LEVEL_EASE): measured
+    max 0.25, 49 ticks over 0.05 — and the margin still recovers (to 0.098 rad)."""
+    for scenario, q0 in bench_compare.candidates(31, robot):
+        if scenario.name == "random_11007_near_singularity":
+            break
+        assert int(scenario.name.split("_")[1]) < 11007, "sweep case not found"
+    config = v7.Config()
+    result = v7.simulate(robot, v7.make_resolver(robot, config, kind="qp"), scenario, config=config, q0=q0)
+    change = np.abs(np.diff(result.log["qdot"], axis=0)).max(axis=1)
+    assert change.max() <= 0.5, change.max()
+    assert (change > 0.05).sum() <= 150, (change > 0.05).sum()
+    q6 = result.log["q"][:, 5]
+    margin = np.minimum(np.abs(q6), np.abs(np.pi - q6))
+    assert margin[0] < 0.05 and margin[-1] >= 0.09, (margin[0], margin[-1])  # never stuck inside it
+    assert np.all(np.diff(margin) >= -1e-9), np.diff(margin).min()  # never worse on the way
+    assert result.summary["fallback_ticks"] == 0 and result.summary["max_uncommanded_linear"] <= 5e-3

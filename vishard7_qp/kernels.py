@@ -77,7 +77,11 @@ N_PRM = 28
 N_INFO = 17
 
 # I_DROPPED values: which relaxation of the scaled task was needed (see :func:`_scaled`)
-LEVEL_AS_BUILT, LEVEL_SMOOTH, LEVEL_NO_RATEBOX, LEVEL_FOLLOW, LEVEL_RECOVER, LEVEL_HOLD = 0, 1, 2, 3, 4, 5
+LEVEL_AS_BUILT, LEVEL_SMOOTH, LEVEL_NO_RATEBOX, LEVEL_FOLLOW, LEVEL_RECOVER, LEVEL_HOLD, LEVEL_EASE = range(7)
+
+#: LEVEL_EASE: the shares of the violated rows' recovery demand tried, largest first,
+#: under the per-tick bound before it is dropped (0: held at "no worse").
+EASE_SHARES = (0.5, 0.25, 0.0)
 
 #: LEVEL_SMOOTH: the largest handle motion off the command [m/s, rad/s] (off the
 #: segment from 0 to the commanded linear / angular velocity) that the give-way solve
@@ -1167,9 +1171,14 @@ def _scaled_levels(q, twist, jac, FE, offsets, prm, V, GH, info, Lf, rho, code):
       as far as the rows demand, each linear component at most at the largest
       separation speed a violated row asks for (≤ ``damper.recovery_speed`` + the
       approach speed of the obstacle) from the shortened command: safety before
-      faithfulness) — FOLLOW and RECOVER with the
-      per-tick bound, then both without it; LEVEL_HOLD: else they are held at "no
-      worse", which q̇ = 0 always meets.
+      faithfulness); LEVEL_EASE (:func:`_eased`): else the violated rows ask for a
+      share of their recovery, under the per-tick bound only (where the wrist's row is
+      the only violated one, before RECOVER: it is met by self-motion and rotation,
+      never by giving way). Here every attempt under the per-tick bound comes before
+      any without it (giving way is allowed, so smoothness before the command's
+      direction): AS_BUILT, FOLLOW, RECOVER, EASE with it; NO_RATEBOX (as built),
+      FOLLOW, RECOVER without it; LEVEL_HOLD: else they are held at "no worse", which
+      q̇ = 0 always meets.
 
     A pair's clearance is its closest feature's: in FOLLOW and HOLD another feature
     inside d_s (a vertex of an overlapping body) may approach, within the tick, no
@@ -1197,7 +1206,7 @@ def _scaled_levels(q, twist, jac, FE, offsets, prm, V, GH, info, Lf, rho, code):
                 return
             continue
         if level == LEVEL_NO_RATEBOX:
-            if info[I_RATEBOX] == 0.0:
+            if info[I_RATEBOX] == 0.0 or info[I_STILL] == 0.0:  # (standing still breaks a row: below)
                 continue
             limit_bounds(q, V[V_LOW], V[V_HIGH], V[V_VMAX], prm[P_LGAIN], lb, ub)
         info[I_DROPPED] = level
@@ -1205,24 +1214,25 @@ def _scaled_levels(q, twist, jac, FE, offsets, prm, V, GH, info, Lf, rho, code):
             return
     if info[I_STILL] != 0.0:
         return
-    # standing still breaks a row: FOLLOW, then RECOVER, with the per-tick bound, then
-    # without it; then HOLD
+    # standing still breaks a row: FOLLOW, (EASE,) RECOVER, EASE with the per-tick bound,
+    # then NO_RATEBOX, FOLLOW, RECOVER without it; then HOLD
     closest, allow = _pair_clearance_rows(FE, offsets, rows, prm[P_DT])
     qgp = V[V_WORK]
     task_point(jac, twist, V[V_QP0], V[V_WINV], Lf, 1.0, 1.0, qgp)
     follows = True
+    ffloor = np.full(rows, -math.inf)  # FOLLOW's rows (floor stays −inf: the rows as built)
     for r in range(rows):
         h = GH[r, nv]
         if h < 0.0:
             if not closest[r]:
-                floor[r] = allow[r]
+                ffloor[r] = allow[r]
                 continue
             g = 0.0
             for k in range(nv):
                 g += GH[r, k] * qgp[k]
             if not g < 0.0:  # the command does not increase this clearance
                 follows = False
-            floor[r] = g
+            ffloor[r] = g
     # the handle gives way, per linear component of its deviation from the (shortened)
     # command, at most at the largest separation speed a violated row asks for (≤ the
     # recovery speed plus the approach speed of an obstacle, which it may have to
@@ -1237,10 +1247,17 @@ def _scaled_levels(q, twist, jac, FE, offsets, prm, V, GH, info, Lf, rho, code):
         limit_bounds(q, V[V_LOW], V[V_HIGH], V[V_VMAX], prm[P_LGAIN], lb, ub)
         if boxed == 0:
             _rate_box(V, prm[P_MAXCHANGE], lb, ub)
+        elif info[I_RATEBOX] != 0.0:  # the rows as built without the per-tick bound
+            info[I_DROPPED] = LEVEL_NO_RATEBOX
+            if _scaled_attempt(jac, twist, V, GH, floor, lb, ub, Lf, rho, info, code, False):
+                return
         if follows:
             info[I_DROPPED] = LEVEL_FOLLOW
-            if _scaled_attempt(jac, twist, V, GH, floor, lb, ub, Lf, rho, info, code, True):
+            if _scaled_attempt(jac, twist, V, GH, ffloor, lb, ub, Lf, rho, info, code, True):
                 return
+        if boxed == 0 and cap == 0.0 and _eased(jac, twist, FE, offsets, closest, allow, prm, V, GH, lb, ub, Lf, rho,
+                                                info, code):
+            return
         info[I_DROPPED] = LEVEL_RECOVER
         if prm[P_SOFT] != 0.0:
             ok, eq, ineq, bnd, s_lin, s_ang = giveway_solve(jac, twist, V, GH, lb, ub, rho, GIVEWAY_RHO, cap,
@@ -1251,11 +1268,46 @@ def _scaled_levels(q, twist, jac, FE, offsets, prm, V, GH, info, Lf, rho, code):
                 info[I_ALPHA_LIN] = info[I_ALPHA_ANG] = math.nan
                 info[I_CODE] = code
                 return
+        if boxed == 0 and cap != 0.0 and _eased(jac, twist, FE, offsets, closest, allow, prm, V, GH, lb, ub, Lf, rho,
+                                                info, code):
+            return
     limit_bounds(q, V[V_LOW], V[V_HIGH], V[V_VMAX], prm[P_LGAIN], lb, ub)
     for r in range(rows):
         floor[r] = 0.0 if closest[r] else max(0.0, allow[r])
     info[I_DROPPED] = LEVEL_HOLD
     _scaled_attempt(jac, twist, V, GH, floor, lb, ub, Lf, rho, info, code, True)
+
+
+@_kernel
+def _eased(jac, twist, FE, offsets, closest, allow, prm, V, GH, lb, ub, Lf, rho, info, code):
+    """LEVEL_EASE: where standing still breaks a row and the rows as built cannot be
+    met under the per-tick bound, the scaled task under that bound with the violated
+    rows asking for only a share β of their recovery (β ∈ EASE_SHARES, largest first;
+    β = 0 holds them at "no worse"): the recovery slows down instead of q̇ jumping.
+    A violated row whose demand only a large self-motion meets (the wrist inside its
+    margin where the self-motion hardly turns q6) otherwise costs a jump of the size of
+    that self-motion — and, as its effect changes sign along the motion, alternating
+    jumps. Only the recovery part max(gain (d − d_s), −recover) of a damper row's h is
+    shared, never the obstacle's rate: safety is kept (no violated clearance shrinks, no
+    other row is relaxed), the handle stays on its command (the scaled task), only the
+    recovery is slower. closest, allow: :func:`_pair_clearance_rows`."""
+    nv = V.shape[1]
+    rows = GH.shape[0]
+    features = offsets[offsets.shape[0] - 1]
+    floor = np.full(rows, -math.inf)
+    for beta in EASE_SHARES:
+        for r in range(rows):
+            h = GH[r, nv]
+            if h < 0.0:
+                # the recovery part of h only: a damper row's obstacle rate (h − that
+                # part) is kept whole, so that a moving obstacle is still outrun
+                part = h if r >= features else max(prm[P_DGAIN] * (FE[r, 0] - prm[P_DSAFE]), -prm[P_RECOVER])
+                eased = h - (1.0 - beta) * min(part, 0.0)
+                floor[r] = eased if closest[r] else max(eased, allow[r])
+        info[I_DROPPED] = LEVEL_EASE
+        if _scaled_attempt(jac, twist, V, GH, floor, lb, ub, Lf, rho, info, code, True):
+            return True
+    return False
 
 
 @_kernel

@@ -73,11 +73,13 @@ _DROPPED, _LAM = K.I_DROPPED, K.I_LAM
 _RELAXED_STATUS = ("relaxed (scaled task)", "relaxed (scaled task, giving way within the tolerance)",
                    "relaxed (scaled task), per-tick bound dropped",
                    "relaxed (scaled task), following a command that clears", "relaxed (scaled task, giving way), recovering",
-                   "relaxed (scaled task), violated rows held")
+                   "relaxed (scaled task), violated rows held",
+                   "relaxed (scaled task), recovering slower within the per-tick bound")
 _DAMPED_STATUS = ("damped (scaled task)", "damped (scaled task, giving way within the tolerance)",
                   "damped (scaled task), per-tick bound dropped",
                   "damped (scaled task), following a command that clears", "damped (scaled task, giving way), recovering",
-                  "damped (scaled task), violated rows held")
+                  "damped (scaled task), violated rows held",
+                  "damped (scaled task), recovering slower within the per-tick bound")
 #: The one table from a kernel result code settled in the tick to (damped, relaxed, status
 #: texts by I_DROPPED); CODE_SOLVED's texts name the active row (``_solved``).
 _SETTLED = {K.CODE_RELAXED: (False, True, _RELAXED_STATUS), K.CODE_DAMPED_SOFT: (True, False, _DAMPED_STATUS)}
