@@ -56,7 +56,7 @@ def c_client(port: int, seconds: float) -> dict:
         out = subprocess.run([str(exe), "--port", str(port), "--seconds", str(seconds)], capture_output=True,
                              text=True, check=True, timeout=seconds + 60).stdout
     num = r"([-0-9.eEnaif]+)"
-    m = re.search(rf"ticks (\d+) replies (\d+) errors (\d+)", out)
+    m = re.search(r"ticks (\d+) replies (\d+) errors (\d+)", out)
     r = re.search(rf"p50 {num} p99 {num} p99.9 {num} max {num}", out)
     d = re.search(r"deadline misses: (\d+) without a reply .*?, (\d+) over", out)
     return {"ticks": int(m[1]), "replies": int(m[2]), "errors": int(m[3]), "p50_us": float(r[1]),

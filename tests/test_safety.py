@@ -252,7 +252,7 @@ def test_panda_sphere_on_the_hands_path_with_the_default_backend():
     config = v7.Config()
     resolver = v7.make_resolver(robot, config, kind="qp", pairs=pairs)
     assert resolver.solver_name == "nullspace"
-    assert not resolver._features.compiled  # coal pairs: the generic feature path
+    assert resolver._features.primitive is not None  # capsule parts against a sphere: the compiled closed form
     res = v7.simulate(robot, resolver, scenario, config=config, q0=q0)
     s = res.summary
     assert s["relaxed_ticks"] > 0  # the hard task runs into the sphere

@@ -3,9 +3,10 @@
 :class:`FeatureSet` holds, for a fixed list of pairs, the arrays of
 :mod:`~vishard7_qp.kernels` (``FE``: distance, link row and rate row of every
 feature). VISHARD7's pairs on the closed-form link 4 are computed by one compiled
-call (:func:`~vishard7_qp.kernels.pair_features`); any other pair (pinocchio frames,
-coal, a robot of the user's) by its own :meth:`~vishard7_qp.proximity.DistancePair.
-evaluate`, copied in. The typed :class:`~vishard7_qp.proximity.Proximity` of a pair is
+call (:func:`~vishard7_qp.kernels.pair_features`), and so are coal pairs of primitive
+shapes against spheres on any serial arm (:mod:`~vishard7_qp.primitives`); any other
+pair (meshes, pinocchio frames, a robot of the user's) by its own
+:meth:`~vishard7_qp.proximity.DistancePair.evaluate`, copied in. The typed :class:`~vishard7_qp.proximity.Proximity` of a pair is
 made only when asked for (:meth:`FeatureSet.snapshot`).
 """
 
@@ -17,6 +18,7 @@ import numpy as np
 
 from . import kernels as K
 from .errors import InputError
+from .primitives import PrimitiveSet, primitive_set
 from .proximity import DistancePair, Proximity, Witnesses
 
 __all__ = ["FeatureSet", "Snapshot", "link4_body_jacobian"]
@@ -74,10 +76,12 @@ class FeatureSet:
     Attributes:
         FE: (K, 1 + 2 nv) distance, link row, rate row of every feature.
         offsets: (npairs + 1,) first row of each pair.
-        compiled: True when every pair is computed by the compiled kernel.
+        compiled: True when every pair is computed by the compiled kernel (VISHARD7's
+            closed-form pairs, or primitive shapes against spheres: ``primitive``).
     """
 
-    def __init__(self, pairs: Sequence[DistancePair], nv: int, buffer: np.ndarray | None = None) -> None:
+    def __init__(self, pairs: Sequence[DistancePair], nv: int, buffer: np.ndarray | None = None,
+                 robot: object | None = None) -> None:
         self.pairs = tuple(pairs)
         self.nv = nv
         counts = [int(p.witness_count) for p in self.pairs]
@@ -92,9 +96,18 @@ class FeatureSet:
         specs = [getattr(p, "kernel_spec", lambda: None)() for p in self.pairs]
         self.compiled = bool(specs) and all(s is not None for s in specs) and nv == 7 and len(
             {tuple(s[1][:3]) for s in specs}) == 1  # one link 4 for all of them
+        #: The closed-form primitive shapes of coal pairs (:mod:`~vishard7_qp.primitives`),
+        #: or None.
+        self.primitive: PrimitiveSet | None = None
+        if not self.compiled and robot is not None and all(int(p.witness_count) == 1 for p in self.pairs):
+            self.primitive = primitive_set(robot, self.pairs)
         if self.compiled:
             self.kinds = np.array([s[0] for s in specs], dtype=np.int64)
             self.params = np.array([s[1] for s in specs], dtype=float)
+        elif self.primitive is not None:  # compiled too: every pair in one call, the packed model
+            self.compiled = True
+            self.kinds = np.full(len(self.pairs), K.PAIR_PRIMITIVE, dtype=np.int64)
+            self.params = self.primitive.packed
         else:
             self.kinds = np.zeros(0, dtype=np.int64)
             self.params = np.zeros((0, 12))
@@ -106,7 +119,7 @@ class FeatureSet:
     def buffer_size(pairs: Sequence[DistancePair], nv: int) -> int:
         """Floats that the arrays of ``pairs`` take (FE, feat, aux, link 4)."""
         k = sum(int(p.witness_count) for p in pairs)
-        return k * (1 + 2 * nv) + k * K.FEAT_COLS + len(pairs) * 4 + 10
+        return k * (1 + 2 * nv) + k * K.FEAT_COLS + len(pairs) * 4 + K.link_state_size(nv)
 
     def views(self, buffer: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(FE, feat, aux, link4) as views of a buffer laid out like this set's."""
@@ -115,12 +128,12 @@ class FeatureSet:
         b = a + K.FEAT_COLS * k
         c = b + 4 * npairs
         return (buffer[:a].reshape(k, 1 + 2 * nv), buffer[a:b].reshape(k, K.FEAT_COLS), buffer[b:c].reshape(npairs, 4),
-                buffer[c:c + 10])
+                buffer[c:c + K.link_state_size(nv)])
 
     def evaluate(self, q: np.ndarray, robot: object) -> None:
         """Fill the arrays for posture q (``robot`` updated to q for the generic pairs)."""
         if self.compiled:
-            K.pair_features(q, self.kinds, self.params, self.offsets, self.FE, self.feat, self.aux, self.link4)
+            K.features(q, self.kinds, self.params, self.offsets, self.FE, self.feat, self.aux, self.link4)
             self._last = None
             return
         nv = self.nv
@@ -154,6 +167,11 @@ class FeatureSet:
         else:
             dist, feat, aux, L = snap.dist, snap.feat, snap.aux, snap.link4
         i = int(aux[j, 3])
+        if self.primitive is not None:  # 3-D witness points and normal; J_p recomputed from q
+            p_link, normal = feat[i, 0:3].copy(), feat[i, 6:9].copy()
+            jac = self.primitive.jacobian(j, L[:self.nv], p_link)
+            return Proximity(self.pairs[j].name, float(dist[i]), p_link, feat[i, 3:6].copy(), normal, float("nan"),
+                             jac, None)
         px, py, ox, oy, nx, ny, s, k, du, _ = feat[i].tolist()
         kind = int(self.kinds[j])
         jac_o = None

@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-K = "vishard7_qp/kernels.py"
+K = "vishard7_qp/kernels/__init__.py"
 
 #: name: (file, original text, mutated text, test files)
 MUTATIONS = {

@@ -240,7 +240,7 @@ class Resolver(ABC):
         self._ws = np.zeros(int(self._lay[K.L_END]))
         lay = self._lay
         self._record_size = int(lay[K.L_GH])
-        self._features = FeatureSet(self._pairs, nv, self._ws[:int(lay[K.L_V])])
+        self._features = FeatureSet(self._pairs, nv, self._ws[:int(lay[K.L_V])], robot=self._kin)
         (_, _, _, _, self._V, self._c_ca, self._info, self._GH, self._Lf, _, self._prm,
          _) = K.views(self._ws, lay)
         self._qdot_at = int(lay[K.L_V]) + K.V_QDOT * nv  # where q̇ sits in the record
@@ -360,6 +360,8 @@ class Resolver(ABC):
             else:
                 self._coal_moves[slot] = pos.copy()
                 self._features.obstacle_velocity[j] = vel.copy()
+                if self._features.primitive is not None:
+                    self._features.primitive.move(slot, pos, vel)
 
     @property
     def pair_names(self) -> tuple[str, ...]:

@@ -21,11 +21,12 @@ Array layouts (float64, C order) shared with the Python side:
 
 * ``FE`` (K, 1 + 2 nv), one row per feature: distance [m], link row nᵀJ_p (nv), rate
   row nᵀ(J_p − J_o) (nv).
-* ``feat`` (K, FEAT_COLS = 10): witness point on link 4 (x, y), on the obstacle (x, y),
+* ``feat`` (K, FEAT_COLS = 10): for VISHARD7's pairs witness point on link 4 (x, y), on the obstacle (x, y),
   unit normal (x, y), parameter s along link 4, obstacle-Jacobian factor k = u/r (−1:
   static), du/dr of the arm point's distance u from the hand (``F_DU``), and the
   obstacle's own rate ḋ_o = −nᵀ v_o [m/s] (``F_DRIFT``: the part of ḋ that q̇ does not
-  make, from the obstacle's velocity).
+  make, from the obstacle's velocity); for primitive pairs (:mod:`.shapes`) the 3-D
+  witness points on the link and the obstacle, the normal, and ḋ_o in the same column.
 * ``link4`` (10,): P4 (x, y), P5 (x, y), u = (cos θ, sin θ), ∂P4/∂(q2, q3) as
   (x2, x3, y2, y3).
 * ``V`` (NV_ROWS, nv): per-joint vectors, rows named by the ``V_*`` indices.
@@ -37,24 +38,19 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 __all__ = [
     "PAIR_COLUMN", "PAIR_ARM", "PAIR_POINT", "PAIR_ARM_POINT", "pair_features", "preferred_velocity",
     "damper_rows", "limit_bounds", "return_velocity", "project", "nullspace_solve", "tick", "warm_up",
 ]
 
-#: Compiled once and cached on disk; IEEE arithmetic (a division by zero gives inf or
-#: NaN, which the callers' checks catch, instead of raising inside the control loop).
-_kernel = njit(cache=True, error_model="numpy", nogil=True)
-
-PAIR_COLUMN, PAIR_ARM, PAIR_POINT, PAIR_ARM_POINT = 0, 1, 2, 3
+from .common import _kernel, FEAT_COLS, F_K, F_DU, F_DRIFT  # noqa: F401  (re-exported)
+from .common import PAIR_COLUMN, PAIR_ARM, PAIR_POINT, PAIR_ARM_POINT, PAIR_PRIMITIVE  # noqa: F401
+from .shapes import primitive_features
 
 _TINY = 1e-12
 _ARM_MIN = 1e-9
 
-#: Columns of ``feat``; F_K: obstacle factor k, F_DU: du/dr, F_DRIFT: ḋ_o [m/s].
-FEAT_COLS, F_K, F_DU, F_DRIFT = 10, 7, 8, 9
 #: Half width [m] over which the forearm capsule's ends, min(arm_start, r) and
 #: min(arm_end, r), are rounded (C¹) where the hand comes within arm_start of the
 #: shoulder: the hard clip gave the damper row a jump of its gradient (a seam).
@@ -1936,12 +1932,18 @@ def giveway_solve(jac, twist, V, GH, lb, ub, rho, rho_way, cap, out):
 N_SCRATCH = 72
 
 
+def link_state_size(nv: int) -> int:
+    """Floats of the record's link state: VISHARD7's link 4 (10), or the posture q of
+    the primitive pairs (:mod:`~vishard7_qp.primitives`), whichever is larger."""
+    return max(10, nv)
+
+
 def layout(counts: list[int], nv: int, m: int) -> np.ndarray:
     """The workspace layout for pairs of ``counts`` features, ``nv`` joints and ``m``
     damper rows: offsets of each array in one float64 buffer; the record a step result
     copies is ``ws[:lay[L_GH]]`` (features, V, C_CA, info)."""
     k, npairs = sum(counts), len(counts)
-    sizes = [k * (1 + 2 * nv), FEAT_COLS * k, 4 * npairs, 10, NV_ROWS * nv, npairs, N_INFO, m * (nv + 1), 36,
+    sizes = [k * (1 + 2 * nv), FEAT_COLS * k, 4 * npairs, link_state_size(nv), NV_ROWS * nv, npairs, N_INFO, m * (nv + 1), 36,
              max(N_SCRATCH, 6 * nv + 12), N_PRM]
     offsets = np.concatenate(([0], np.cumsum(sizes)))
     pair_offsets = np.concatenate(([0], np.cumsum(counts))).astype(np.int64)
@@ -1969,6 +1971,17 @@ def views(ws, lay):
 
 
 @_kernel
+def features(q, kinds, params, offsets, FE, feat, aux, L):
+    """The compiled pairs' features: VISHARD7's (:func:`pair_features`), or the
+    primitive shapes of any serial arm (kinds all PAIR_PRIMITIVE, params packed by
+    :class:`~vishard7_qp.primitives.PrimitiveSet`: :func:`.shapes.primitive_features`)."""
+    if kinds[0] == PAIR_PRIMITIVE:
+        primitive_features(q, params, FE, feat, aux, L)
+    else:
+        pair_features(q, kinds, params, offsets, FE, feat, aux, L)
+
+
+@_kernel
 def run_tick(qp, q, twist, jac, kinds, params, ws, lay):
     """One whole tick after pinocchio's kinematics, in one call: the compiled pairs'
     features (when ``kinds`` is not empty; else FE was filled by the caller),
@@ -1978,7 +1991,7 @@ def run_tick(qp, q, twist, jac, kinds, params, ws, lay):
         info[I_CODE] = CODE_BAD_INPUT  # the caller raises, naming the entries
         return
     if kinds.shape[0] > 0:
-        pair_features(q, kinds, params, offsets, FE, feat, aux, L)
+        features(q, kinds, params, offsets, FE, feat, aux, L)
     tick(qp, q, twist, jac, FE, feat, offsets, prm, V, GH, c_ca, info, Lf, scratch)
     code = info[I_CODE]
     if code == CODE_GP or code == CODE_SOLVED or code == CODE_DAMPED or code == CODE_RELAXED \

@@ -1,0 +1,223 @@
+"""The compiled closed form of primitive shapes against spheres (vishard7_qp.primitives),
+checked against independent answers: coal's distances and witness points, pinocchio's
+Jacobians, and the support function of each shape."""
+
+from __future__ import annotations
+
+import math
+
+import coal
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import vishard7_qp as v7
+import vishard7_qp.features as features_module
+from vishard7_qp.coal_pair import CoalDistancePair, add_sphere_obstacle
+from vishard7_qp.features import FeatureSet
+from vishard7_qp.kernels import shapes as S
+from vishard7_qp.panda import SPHERE_ON_PATH, panda_obstacle_demo
+from vishard7_qp.primitives import primitive_set
+from vishard7_qp.robot import Robot
+
+SAFETY = v7.Config().damper.safety
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+@pytest.fixture(scope="module")
+def panda():
+    return panda_obstacle_demo(capsules=True)
+
+
+def _compare_with_coal(robot, pairs, postures):
+    """The compiled features against coal's, pair by pair, where the pair is apart
+    (coal's GJK is exact there; inside, its EPA may pick another face)."""
+    kin = robot.fork()
+    compiled = FeatureSet(pairs, robot.nv, robot=kin)
+    generic = FeatureSet(pairs, robot.nv)
+    assert compiled.primitive is not None and compiled.compiled and generic.primitive is None
+    apart = 0
+    for q in postures:
+        kin.update(q)
+        generic.evaluate(q, kin)
+        compiled.evaluate(q, kin)
+        ok = generic.FE[:, 0] > 1e-4
+        apart += int(ok.sum())
+        np.testing.assert_allclose(compiled.FE[ok], generic.FE[ok], atol=1e-9)
+        for j in np.flatnonzero(ok):
+            got, want = compiled.proximity(j), generic._last[j]
+            np.testing.assert_allclose(got.point, want.point, atol=1e-9)
+            np.testing.assert_allclose(got.obstacle_point, want.obstacle_point, atol=1e-9)
+            np.testing.assert_allclose(got.normal, want.normal, atol=1e-9)
+            np.testing.assert_allclose(got.jacobian, want.jacobian, atol=1e-12)
+    return apart
+
+
+def test_panda_capsule_pairs_equal_coal_where_apart(panda):
+    robot, pairs, _, _ = panda
+    rng = np.random.default_rng(7)
+    postures = [rng.uniform(robot.q_min, robot.q_max) for _ in range(150)]
+    assert _compare_with_coal(robot, pairs, postures) > 150 * 25
+
+
+def _support(kind, dim, u):
+    """h_K(u) = max over the shape of u·x, for unit directions u (rows)."""
+    if kind == S.SHAPE_SPHERE:
+        return np.full(len(u), dim[0])
+    if kind == S.SHAPE_CAPSULE:
+        return dim[0] + dim[1] * np.abs(u[:, 2])
+    if kind == S.SHAPE_CYLINDER:
+        return dim[0] * np.hypot(u[:, 0], u[:, 1]) + dim[1] * np.abs(u[:, 2])
+    return np.abs(u) @ np.asarray(dim)
+
+
+def _oracle_distance(kind, dim, c, u):
+    """max over unit u of (u·c − h_K(u)): the signed distance of c to a convex K, inside
+    (−depth) and out. Over the directions u, then refined on a patch around the best."""
+    value = u @ c - _support(kind, dim, u)
+    top = float(value.max())
+    # h has kinks (edges, rims) along which the maximum may be flat: refine around
+    # several of the best directions, each on shrinking patches
+    a, b = np.meshgrid(np.linspace(-1.0, 1.0, 81), np.linspace(-1.0, 1.0, 81))
+    a, b = a.reshape(-1, 1), b.reshape(-1, 1)
+    for start in np.argsort(value)[-12:]:
+        best = u[start]
+        for width in (0.2, 1e-2, 5e-4, 2.5e-5, 1.2e-6):
+            e1 = np.cross(best, (1.0, 0.0, 0.0) if abs(best[0]) < 0.9 else (0.0, 1.0, 0.0))
+            e1 /= np.linalg.norm(e1)
+            e2 = np.cross(best, e1)
+            patch = best + width * (a * e1 + b * e2)
+            patch /= np.linalg.norm(patch, axis=1, keepdims=True)
+            value_p = patch @ c - _support(kind, dim, patch)
+            best = patch[int(np.argmax(value_p))]
+            top = max(top, float(value_p.max()))
+    return top
+
+
+def test_signed_distance_of_each_shape_against_its_support_function():
+    """The closed form against an oracle that shares nothing with it: the support
+    function of each shape (:func:`_oracle_distance`; its own error is below 1e-6 m at
+    these sizes)."""
+    rng = np.random.default_rng(11)
+    k = 20_000
+    i = np.arange(k) + 0.5
+    phi = np.arccos(1.0 - 2.0 * i / k)
+    theta = math.pi * (1.0 + 5.0 ** 0.5) * i
+    u = np.column_stack((np.cos(theta) * np.sin(phi), np.sin(theta) * np.sin(phi), np.cos(phi)))
+    shapes = [(S.SHAPE_SPHERE, (0.07, 0.0, 0.0)), (S.SHAPE_CAPSULE, (0.05, 0.12, 0.0)),
+              (S.SHAPE_CYLINDER, (0.09, 0.05, 0.0)), (S.SHAPE_CYLINDER, (0.03, 0.2, 0.0)),
+              (S.SHAPE_BOX, (0.1, 0.04, 0.07))]
+    w, n = np.empty(3), np.empty(3)
+    inside = 0
+    for kind, dim in shapes:
+        for _ in range(40):
+            c = rng.uniform(-0.25, 0.25, 3) * rng.choice((0.2, 0.5, 1.0))
+            d = S.shape_closest(kind, np.array(dim), c, w, n)
+            assert d == pytest.approx(_oracle_distance(kind, dim, c, u), abs=1e-6), (kind, dim, c)
+            np.testing.assert_allclose(np.linalg.norm(n), 1.0)
+            # the witness lies in the shape (u·w ≤ h(u) for every u), |d| from c, along n
+            assert float(np.max(u @ w - _support(kind, dim, u))) <= 1e-12
+            assert float(np.linalg.norm(c - w)) == pytest.approx(abs(d), abs=1e-12)
+            if d > 1e-6:
+                np.testing.assert_allclose(c, w + d * n, atol=1e-12)
+            inside += d < 0.0
+    assert inside > 20
+
+
+def _odd_chain_robot():
+    """A 4-joint chain with every joint kind the closed form knows (revolute about a
+    tilted axis, prismatic along one, RX, PY) carrying a box, a capsule, a cylinder and
+    a sphere; a sphere obstacle."""
+    model = pin.Model()
+    axes = [np.array((0.3, -0.5, 0.8)), np.array((0.6, 0.0, 0.8)), None, None]
+    joints = [pin.JointModelRevoluteUnaligned(axes[0] / np.linalg.norm(axes[0])),
+              pin.JointModelPrismaticUnaligned(axes[1] / np.linalg.norm(axes[1])), pin.JointModelRX(),
+              pin.JointModelPY()]
+    parent = 0
+    rng = np.random.default_rng(2)
+    for i, joint in enumerate(joints):
+        rot = pin.rpy.rpyToMatrix(*rng.uniform(-1.0, 1.0, 3))
+        placement = pin.SE3(rot, np.array((0.0, 0.05 * i, 0.2)))
+        parent = model.addJoint(parent, joint, placement, f"j{i}", np.full(1, 10.0), np.full(1, 2.0),
+                                np.full(1, -2.0), np.full(1, 2.0))
+        model.appendBodyToJoint(parent, pin.Inertia.FromSphere(1.0, 0.05), pin.SE3.Identity())
+        model.addFrame(pin.Frame(f"b{i}", parent, pin.SE3.Identity(), pin.FrameType.OP_FRAME))
+    gm = pin.GeometryModel()
+    bodies = [coal.Box(0.2, 0.08, 0.14), coal.Capsule(0.04, 0.2), coal.Cylinder(0.05, 0.16), coal.Sphere(0.06)]
+    for i, shape in enumerate(bodies):
+        rot = pin.rpy.rpyToMatrix(*rng.uniform(-1.0, 1.0, 3))
+        gm.addGeometryObject(pin.GeometryObject(f"g{i}", i + 1, pin.SE3(rot, rng.uniform(-0.05, 0.05, 3)), shape))
+    robot = Robot(model, "b3", geometry_model=gm)
+    add_sphere_obstacle(robot, "ball", (0.3, 0.2, 0.5), 0.05)
+    pairs = [CoalDistancePair(f"g{i}", robot, f"g{i}", "ball") for i in range(4)]
+    return robot, pairs
+
+
+def test_every_joint_kind_and_shape_equal_coal_and_pinocchio():
+    robot, pairs = _odd_chain_robot()
+    rng = np.random.default_rng(5)
+    postures = [rng.uniform(-2.0, 2.0, robot.nv) for _ in range(200)]
+    assert _compare_with_coal(robot, pairs, postures) > 200 * 3
+    # the forward kinematics itself against pinocchio's placements
+    ps = primitive_set(robot, pairs)
+    chain, _, _ = S.unpack(ps.packed)
+    R, p = np.zeros((chain.shape[0], 3, 3)), np.zeros((chain.shape[0], 3))
+    for q in postures[:20]:
+        S.chain_placements(q, chain, R, p)
+        pin.forwardKinematics(robot.model, robot.data, q)
+        for i in range(1, robot.model.njoints):
+            np.testing.assert_allclose(R[i], robot.data.oMi[i].rotation, atol=1e-12)
+            np.testing.assert_allclose(p[i], robot.data.oMi[i].translation, atol=1e-12)
+
+
+def test_other_geometry_keeps_coal_one_pair_at_a_time(panda):
+    meshes, mesh_pairs, _, _ = panda_obstacle_demo()  # the Panda's meshes
+    assert primitive_set(meshes, mesh_pairs) is None
+    assert FeatureSet(mesh_pairs, meshes.nv, robot=meshes).compiled is False
+    robot, pairs = _odd_chain_robot()
+    gm = robot.geometry_model
+    gm.addGeometryObject(pin.GeometryObject("crate", 0, pin.SE3(np.eye(3), np.array((0.0, 0.6, 0.3))),
+                                            coal.Box(0.1, 0.1, 0.1)))
+    robot.geometry_data = gm.createData()
+    boxed = pairs + [CoalDistancePair("g0-crate", robot, "g0", "crate")]
+    assert primitive_set(robot, boxed) is None  # an obstacle that is not a sphere
+
+
+def test_a_moving_sphere_gives_the_same_steps_as_coal(panda, monkeypatch):
+    """The same run — the sphere moving towards the forearm through obstacles= — with
+    the compiled closed form and with coal pair by pair: the same q̇ on every tick."""
+    robot, pairs, q0, _ = panda
+    config = v7.Config()
+    fast = v7.make_resolver(robot, config, kind="qp", pairs=pairs)
+    monkeypatch.setattr(features_module, "primitive_set", lambda robot, pairs: None)
+    slow = v7.make_resolver(robot, config, kind="qp", pairs=pairs)
+    assert fast._features.primitive is not None and slow._features.primitive is None
+    start = np.array(robot.geometry_model.geometryObjects[robot.geometry_model.getGeometryId("sphere")]
+                     .placement.translation)
+    velocity = np.array((0.0, -0.2, 0.0))
+    q, dt = q0.copy(), config.simulation.dt
+    twist = np.array((0.0, 0.05, 0.0, 0.0, 0.0, 0.0))
+    for k in range(600):
+        obstacles = {"sphere": (start + k * dt * velocity, velocity)}
+        a, b = fast.step(q, twist, obstacles), slow.step(q, twist, obstacles)
+        np.testing.assert_allclose(a.qdot, b.qdot, atol=1e-8)
+        assert a.status == b.status
+        q = q + dt * a.qdot
+    assert min(a.distances) < 0.12  # the sphere came close
+
+
+def test_panda_sphere_on_the_path_keeps_its_clearance_by_coal(panda):
+    """The hard task runs into a sphere on the hand's path: the compiled closed form
+    keeps d_s, measured by coal on the logged postures."""
+    robot, pairs, q0, scenario = panda_obstacle_demo(center=SPHERE_ON_PATH, capsules=True)
+    config = v7.Config()
+    resolver = v7.make_resolver(robot, config, kind="qp", pairs=pairs)
+    assert resolver._features.primitive is not None
+    res = v7.simulate(robot, resolver, scenario, config=config, q0=q0)
+    assert res.summary["relaxed_ticks"] > 0 and res.summary["fallback_ticks"] == 0
+    meter = robot.fork()
+    worst = math.inf
+    for q in res.log["q"][::5]:
+        meter.update(q)
+        worst = min(worst, min(p.compute(meter).distance for p in pairs))
+    assert worst >= SAFETY - 1e-3, worst

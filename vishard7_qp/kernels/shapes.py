@@ -1,0 +1,223 @@
+"""Compiled closed-form distances of primitive shapes against spheres, for any serial arm.
+
+The kernels of :mod:`~vishard7_qp.primitives` (which packs the model into their one
+array): forward kinematics of a chain of one-coordinate joints, the signed distance
+of a point to a sphere, capsule, cylinder or box, and every pair's feature and
+damper row of a tick in one call (:func:`primitive_features`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .common import F_DRIFT, _kernel
+
+SHAPE_SPHERE, SHAPE_CAPSULE, SHAPE_CYLINDER, SHAPE_BOX = 0, 1, 2, 3
+JOINT_REVOLUTE, JOINT_PRISMATIC = 0, 1
+
+#: Width of the packed array: a header row (joints, pairs, obstacles), then one row per
+#: joint of the model (row 0 the universe), per pair (its shape) and per obstacle.
+PACK_COLS = 18
+# columns of a joint's row
+C_PARENT, C_KIND, C_IDX, C_AXIS, C_ROT, C_POS = 0, 1, 2, 3, 6, 15
+# columns of a pair's row (the link shape's joint, kind, sizes, placement in the joint
+# frame (rotation row-major, translation), obstacle row)
+S_JOINT, S_KIND, S_DIM, S_ROT, S_POS, S_OBST = 0, 1, 2, 5, 14, 17
+# columns of an obstacle's row: centre [m], radius [m], velocity [m/s]
+O_POS, O_RADIUS, O_VEL = 0, 3, 4
+
+
+@_kernel
+def unpack(packed):
+    """(chain, shapes, obstacles): views of the packed array's three blocks."""
+    nj, npairs, nobs = int(packed[0, 0]), int(packed[0, 1]), int(packed[0, 2])
+    return packed[1:1 + nj], packed[1 + nj:1 + nj + npairs], packed[1 + nj + npairs:1 + nj + npairs + nobs]
+
+
+@_kernel
+def chain_placements(q, chain, R, p):
+    """Forward kinematics: R[i], p[i] the world placement of joint i's frame (i = 0 the
+    universe), oMi = oMparent · M_i · X(q_i) with X a rotation about, or a translation
+    along, the joint's axis (no allocation)."""
+    for r in range(3):
+        p[0, r] = 0.0
+        for c in range(3):
+            R[0, r, c] = 1.0 if r == c else 0.0
+    for i in range(1, chain.shape[0]):
+        par = int(chain[i, C_PARENT])
+        qi = q[int(chain[i, C_IDX])]
+        ax, ay, az = chain[i, C_AXIS], chain[i, C_AXIS + 1], chain[i, C_AXIS + 2]
+        revolute = int(chain[i, C_KIND]) == JOINT_REVOLUTE
+        if revolute:  # Rodrigues: X = I + sin θ [a]× + (1 − cos θ) [a]×²
+            c, s = math.cos(qi), math.sin(qi)
+            t = 1.0 - c
+            x00, x01, x02 = c + t * ax * ax, t * ax * ay - s * az, t * ax * az + s * ay
+            x10, x11, x12 = t * ax * ay + s * az, c + t * ay * ay, t * ay * az - s * ax
+            x20, x21, x22 = t * ax * az - s * ay, t * ay * az + s * ax, c + t * az * az
+        else:
+            x00, x01, x02, x10, x11, x12, x20, x21, x22 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
+        for r in range(3):
+            # row r of A = R_par M_R, and of the position p_par + R_par M_p
+            a0 = R[par, r, 0] * chain[i, C_ROT] + R[par, r, 1] * chain[i, C_ROT + 3] + \
+                R[par, r, 2] * chain[i, C_ROT + 6]
+            a1 = R[par, r, 0] * chain[i, C_ROT + 1] + R[par, r, 1] * chain[i, C_ROT + 4] + \
+                R[par, r, 2] * chain[i, C_ROT + 7]
+            a2 = R[par, r, 0] * chain[i, C_ROT + 2] + R[par, r, 1] * chain[i, C_ROT + 5] + \
+                R[par, r, 2] * chain[i, C_ROT + 8]
+            pr = p[par, r] + R[par, r, 0] * chain[i, C_POS] + R[par, r, 1] * chain[i, C_POS + 1] + \
+                R[par, r, 2] * chain[i, C_POS + 2]
+            R[i, r, 0] = a0 * x00 + a1 * x10 + a2 * x20
+            R[i, r, 1] = a0 * x01 + a1 * x11 + a2 * x21
+            R[i, r, 2] = a0 * x02 + a1 * x12 + a2 * x22
+            p[i, r] = pr if revolute else pr + qi * (a0 * ax + a1 * ay + a2 * az)
+
+
+@_kernel
+def point_jacobian(chain, R, p, joint, x, out):
+    """out (3 x nv): the Jacobian of the material point at world position x [m] that
+    moves with ``joint``: a_k × (x − o_k) for each revolute joint k from ``joint`` down
+    to the base, a_k for a prismatic one (a_k its world axis, o_k its frame's origin)."""
+    out[:, :] = 0.0
+    k = joint
+    while k > 0:
+        v = int(chain[k, C_IDX])
+        bx, by, bz = chain[k, C_AXIS], chain[k, C_AXIS + 1], chain[k, C_AXIS + 2]
+        a0 = R[k, 0, 0] * bx + R[k, 0, 1] * by + R[k, 0, 2] * bz
+        a1 = R[k, 1, 0] * bx + R[k, 1, 1] * by + R[k, 1, 2] * bz
+        a2 = R[k, 2, 0] * bx + R[k, 2, 1] * by + R[k, 2, 2] * bz
+        if int(chain[k, C_KIND]) == JOINT_REVOLUTE:
+            r0, r1, r2 = x[0] - p[k, 0], x[1] - p[k, 1], x[2] - p[k, 2]
+            out[0, v] += a1 * r2 - a2 * r1
+            out[1, v] += a2 * r0 - a0 * r2
+            out[2, v] += a0 * r1 - a1 * r0
+        else:
+            out[0, v] += a0
+            out[1, v] += a1
+            out[2, v] += a2
+        k = int(chain[k, C_PARENT])
+
+
+@_kernel
+def shape_closest(kind, dim, c, w, n):
+    """Signed distance from the point c to a shape in the shape's own frame (sphere of
+    radius dim[0]; capsule and cylinder of radius dim[0] and half length dim[1] along
+    z; box of half sizes dim[0:3]); w: the closest surface point, n: the outward unit
+    normal there (towards c when c is outside)."""
+    if kind == SHAPE_SPHERE or kind == SHAPE_CAPSULE:
+        az = 0.0
+        if kind == SHAPE_CAPSULE:
+            az = min(max(c[2], -dim[1]), dim[1])
+        v0, v1, v2 = c[0], c[1], c[2] - az
+        rho = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+        if rho > 1e-12:
+            n[0], n[1], n[2] = v0 / rho, v1 / rho, v2 / rho
+        else:
+            n[0], n[1], n[2] = 0.0, 0.0, 1.0
+        w[0], w[1], w[2] = dim[0] * n[0], dim[0] * n[1], az + dim[0] * n[2]
+        return rho - dim[0]
+    if kind == SHAPE_CYLINDER:
+        rad, hl = dim[0], dim[1]
+        rho = math.sqrt(c[0] * c[0] + c[1] * c[1])
+        ux, uy = (c[0] / rho, c[1] / rho) if rho > 1e-12 else (1.0, 0.0)
+        sz = 1.0 if c[2] >= 0.0 else -1.0
+        dr, dz = rho - rad, abs(c[2]) - hl
+        if dr > 0.0 and dz > 0.0:  # beyond the rim
+            d = math.sqrt(dr * dr + dz * dz)
+            n[0], n[1], n[2] = dr * ux / d, dr * uy / d, dz * sz / d
+            w[0], w[1], w[2] = rad * ux, rad * uy, sz * hl
+            return d
+        if dr > dz:  # the side is nearest (outside it, or the shallower way out)
+            n[0], n[1], n[2] = ux, uy, 0.0
+            w[0], w[1], w[2] = rad * ux, rad * uy, c[2]
+            return dr
+        n[0], n[1], n[2] = 0.0, 0.0, sz
+        w[0], w[1], w[2] = c[0], c[1], sz * hl
+        return dz
+    # box
+    inside = True
+    for k in range(3):
+        if abs(c[k]) > dim[k]:
+            inside = False
+    if inside:  # the shallowest face
+        best, kb = -math.inf, 0
+        for k in range(3):
+            g = abs(c[k]) - dim[k]
+            if g > best:
+                best, kb = g, k
+        for k in range(3):
+            w[k] = c[k]
+            n[k] = 0.0
+        sk = 1.0 if c[kb] >= 0.0 else -1.0
+        w[kb] = sk * dim[kb]
+        n[kb] = sk
+        return best
+    s = 0.0
+    for k in range(3):
+        w[k] = min(max(c[k], -dim[k]), dim[k])
+        n[k] = c[k] - w[k]
+        s += n[k] * n[k]
+    d = math.sqrt(s)
+    for k in range(3):
+        n[k] /= d
+    return d
+
+
+@_kernel
+def primitive_features(q, packed, FE, feat, aux, L):
+    """Every pair's feature of one tick (one feature per pair): FE[j] = (d, nᵀJ_p,
+    nᵀJ_p) (a world obstacle has J_o = 0), feat[j] = (witness on the link, witness on
+    the obstacle, n, −nᵀv_o), aux[j, 3] = j (the pair's closest feature), L[:nv] = q
+    (what :meth:`~vishard7_qp.primitives.PrimitiveSet.jacobian` recomputes a Jacobian
+    from). ``packed``: :func:`unpack`'s layout."""
+    nv = q.shape[0]
+    chain, shapes, obstacles = unpack(packed)
+    nj = chain.shape[0]
+    R = np.empty((nj, 3, 3))
+    p = np.empty((nj, 3))
+    jp = np.empty((3, nv))
+    work = np.empty((6, 3))
+    chain_placements(q, chain, R, p)
+    c, w, n, x, pg, nn = work[0], work[1], work[2], work[3], work[4], work[5]
+    for j in range(shapes.shape[0]):
+        joint = int(shapes[j, S_JOINT])
+        o = int(shapes[j, S_OBST])
+        # the shape's world placement: Rg = R_joint Rs (row by row), pg = p_joint + R_joint ps
+        for r in range(3):
+            pg[r] = p[joint, r] + R[joint, r, 0] * shapes[j, S_POS] + R[joint, r, 1] * shapes[j, S_POS + 1] + \
+                R[joint, r, 2] * shapes[j, S_POS + 2]
+        # the obstacle's centre in the shape's frame: c = Rgᵀ (centre − pg) = Rsᵀ R_jointᵀ (centre − pg)
+        for r in range(3):
+            x[r] = R[joint, 0, r] * (obstacles[o, O_POS] - pg[0]) + R[joint, 1, r] * (obstacles[o, O_POS + 1] - pg[1]) + \
+                R[joint, 2, r] * (obstacles[o, O_POS + 2] - pg[2])
+        for r in range(3):
+            c[r] = shapes[j, S_ROT + r] * x[0] + shapes[j, S_ROT + 3 + r] * x[1] + shapes[j, S_ROT + 6 + r] * x[2]
+        rad = obstacles[o, O_RADIUS]
+        d = shape_closest(int(shapes[j, S_KIND]), shapes[j, S_DIM:S_DIM + 3], c, w, n) - rad
+        # to the world (v_world = R_joint Rs v): witness on the link x, normal from the obstacle to the link
+        for r in range(3):
+            sw = shapes[j, S_ROT + 3 * r] * w[0] + shapes[j, S_ROT + 3 * r + 1] * w[1] + \
+                shapes[j, S_ROT + 3 * r + 2] * w[2]
+            sn = shapes[j, S_ROT + 3 * r] * n[0] + shapes[j, S_ROT + 3 * r + 1] * n[1] + \
+                shapes[j, S_ROT + 3 * r + 2] * n[2]
+            c[r], nn[r] = sw, sn  # (c is free now)
+        drift = 0.0
+        for r in range(3):
+            xr = pg[r] + R[joint, r, 0] * c[0] + R[joint, r, 1] * c[1] + R[joint, r, 2] * c[2]
+            nr = -(R[joint, r, 0] * nn[0] + R[joint, r, 1] * nn[1] + R[joint, r, 2] * nn[2])
+            x[r] = xr
+            feat[j, r] = xr
+            feat[j, 3 + r] = obstacles[o, O_POS + r] + rad * nr
+            feat[j, 6 + r] = nr
+            drift -= nr * obstacles[o, O_VEL + r]
+        feat[j, F_DRIFT] = drift
+        point_jacobian(chain, R, p, joint, x, jp)
+        FE[j, 0] = d
+        for k in range(nv):
+            s = feat[j, 6] * jp[0, k] + feat[j, 7] * jp[1, k] + feat[j, 8] * jp[2, k]
+            FE[j, 1 + k] = s
+            FE[j, 1 + nv + k] = s
+        aux[j, 3] = j
+    for k in range(nv):
+        L[k] = q[k]

@@ -1,0 +1,152 @@
+"""Closed-form distances of primitive collision shapes, all pairs of a tick in one call.
+
+For a robot other than VISHARD7 whose collision geometry is made of primitives —
+spheres, capsules, cylinders (flat caps) and boxes, as Robotics Toolbox's and
+example-robot-data's capsule models of the Panda — against sphere obstacles, every
+coal pair (:class:`~vishard7_qp.coal_pair.CoalDistancePair`) has a closed form: the
+distance from the obstacle's centre to the shape, less its radius. :func:`primitive_set`
+takes the pairs apart once into one packed array (the joint chain of the pinocchio
+model, each shape's placement and size, each obstacle); the compiled tick then
+computes, in the same call as the solve (:func:`~vishard7_qp.kernels.shapes.
+primitive_features`), the forward kinematics of the chain, every pair's signed distance,
+witness points and normal, the damper's row nᵀJ_p and the obstacle's own rate −nᵀv_o.
+Checked against coal (distances, witness points, rows) and pinocchio (placements,
+Jacobians) in ``tests/test_primitives.py``.
+
+Conventions (as :class:`~vishard7_qp.coal_pair.CoalDistancePair`): d < 0 is the depth
+of penetration; the normal n points from the obstacle to the link; ḋ = nᵀ(J_p q̇ − v_o)
+with J_p the Jacobian of the link's material point at its witness point. Inside a
+shape the depth is exact (the way out through the nearest face); coal's EPA can pick
+another face there (measured on the Panda's cylinders: up to 3.5 cm deeper).
+
+The chain's joints must each have one coordinate (nq = nv = 1): revolute about x, y, z
+or a fixed axis, prismatic along x, y, z or a fixed axis (what serial arms use);
+:func:`primitive_set` returns None for anything else (meshes, another obstacle shape, a
+free-flyer or spherical joint), and those pairs are computed by coal one by one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from .kernels import shapes as S
+
+__all__ = ["PrimitiveSet", "primitive_set"]
+
+#: pinocchio joint model short names -> (kind, axis); "unaligned" ones carry their axis
+_JOINTS = {
+    "JointModelRX": (S.JOINT_REVOLUTE, (1.0, 0.0, 0.0)), "JointModelRY": (S.JOINT_REVOLUTE, (0.0, 1.0, 0.0)),
+    "JointModelRZ": (S.JOINT_REVOLUTE, (0.0, 0.0, 1.0)), "JointModelPX": (S.JOINT_PRISMATIC, (1.0, 0.0, 0.0)),
+    "JointModelPY": (S.JOINT_PRISMATIC, (0.0, 1.0, 0.0)), "JointModelPZ": (S.JOINT_PRISMATIC, (0.0, 0.0, 1.0)),
+    "JointModelRevoluteUnaligned": (S.JOINT_REVOLUTE, None),
+    "JointModelPrismaticUnaligned": (S.JOINT_PRISMATIC, None),
+}
+
+
+class PrimitiveSet:
+    """The packed array of :func:`~vishard7_qp.kernels.shapes.primitive_features`
+    for coal pairs of primitive shapes (made by :func:`primitive_set`).
+
+    Attributes:
+        packed: (rows, PACK_COLS): header, joints, pairs' shapes, obstacles.
+        obstacle_rows: obstacle geometry index -> its row in ``packed``.
+    """
+
+    def __init__(self, packed: np.ndarray, obstacle_rows: dict[int, int], nv: int) -> None:
+        self.packed = packed
+        self.obstacle_rows = obstacle_rows
+        self.nv = nv
+
+    def move(self, geometry_id: int, position: np.ndarray, velocity: np.ndarray) -> None:
+        """Set an obstacle's centre [m] and velocity [m/s] (world frame)."""
+        row = self.packed[self.obstacle_rows[geometry_id]]
+        row[S.O_POS:S.O_POS + 3] = position
+        row[S.O_VEL:S.O_VEL + 3] = velocity
+
+    def jacobian(self, j: int, q: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """3 x nv Jacobian of pair j's link point at world position x [m], posture q."""
+        chain, shapes, _ = S.unpack(self.packed)
+        nj = chain.shape[0]
+        R, p = np.zeros((nj, 3, 3)), np.zeros((nj, 3))
+        S.chain_placements(np.ascontiguousarray(q, dtype=float), chain, R, p)
+        out = np.zeros((3, self.nv))
+        S.point_jacobian(chain, R, p, int(shapes[j, S.S_JOINT]), np.ascontiguousarray(x, dtype=float), out)
+        return out
+
+
+def _placement_row(se3) -> np.ndarray:
+    out = np.empty(12)
+    out[:9] = np.asarray(se3.rotation, dtype=float).reshape(9)
+    out[9:] = np.asarray(se3.translation, dtype=float)
+    return out
+
+
+def _shape(geometry) -> tuple[int, tuple[float, float, float]] | None:
+    name = type(geometry).__name__
+    if name == "Sphere":
+        return S.SHAPE_SPHERE, (float(geometry.radius), 0.0, 0.0)
+    if name == "Capsule":
+        return S.SHAPE_CAPSULE, (float(geometry.radius), float(geometry.halfLength), 0.0)
+    if name == "Cylinder":
+        return S.SHAPE_CYLINDER, (float(geometry.radius), float(geometry.halfLength), 0.0)
+    if name == "Box":
+        h = np.asarray(geometry.halfSide, dtype=float)
+        return S.SHAPE_BOX, (float(h[0]), float(h[1]), float(h[2]))
+    return None
+
+
+def _joint_axis(joint) -> tuple[float, float, float]:
+    return tuple(float(a) for a in np.asarray(joint.extract().axis, dtype=float))  # type: ignore[return-value]
+
+
+def primitive_set(robot, pairs: Sequence) -> PrimitiveSet | None:
+    """The :class:`PrimitiveSet` of ``pairs`` on ``robot``, or None when one of them is
+    not a coal pair of a primitive link shape against a sphere obstacle attached to the
+    world, or the robot's chain has a joint of another kind."""
+    model, gm = robot.model, getattr(robot, "geometry_model", None)
+    if gm is None or not pairs or any(not hasattr(pr, "pair_index") or not hasattr(pr, "obstacle_id")
+                                      for pr in pairs):
+        return None
+    nj = model.njoints
+    chain = np.zeros((nj, S.PACK_COLS))
+    for i in range(1, nj):
+        joint = model.joints[i]
+        spec = _JOINTS.get(joint.shortname())
+        if spec is None or joint.nq != 1 or joint.nv != 1:
+            return None
+        kind, axis = spec
+        chain[i, S.C_PARENT] = model.parents[i]
+        chain[i, S.C_KIND] = kind
+        chain[i, S.C_IDX] = joint.idx_v
+        chain[i, S.C_AXIS:S.C_AXIS + 3] = axis if axis is not None else _joint_axis(joint)
+        chain[i, S.C_ROT:S.C_POS + 3] = _placement_row(model.jointPlacements[i])
+    shapes = np.zeros((len(pairs), S.PACK_COLS))
+    obstacle_index: dict[int, int] = {}
+    obstacles: list[np.ndarray] = []
+    for j, pr in enumerate(pairs):
+        cp = gm.collisionPairs[pr.pair_index]
+        link, obst = gm.geometryObjects[cp.first], gm.geometryObjects[cp.second]
+        if cp.second != pr.obstacle_id:
+            link, obst = obst, link
+        shape = _shape(link.geometry)
+        if shape is None or type(obst.geometry).__name__ != "Sphere" or obst.parentJoint != 0:
+            return None
+        shapes[j, S.S_JOINT] = link.parentJoint
+        shapes[j, S.S_KIND] = shape[0]
+        shapes[j, S.S_DIM:S.S_DIM + 3] = shape[1]
+        shapes[j, S.S_ROT:S.S_POS + 3] = _placement_row(link.placement)
+        oid = int(pr.obstacle_id)
+        if oid not in obstacle_index:
+            obstacle_index[oid] = len(obstacles)
+            row = np.zeros(S.PACK_COLS)
+            row[S.O_POS:S.O_POS + 3] = np.asarray(obst.placement.translation, dtype=float)
+            row[S.O_RADIUS] = float(obst.geometry.radius)
+            obstacles.append(row)
+        shapes[j, S.S_OBST] = obstacle_index[oid]
+    header = np.zeros((1, S.PACK_COLS))
+    header[0, :3] = nj, len(pairs), len(obstacles)
+    packed = np.ascontiguousarray(np.vstack([header, chain, shapes, np.array(obstacles)]))
+    first = 1 + nj + len(pairs)
+    return PrimitiveSet(packed, {oid: first + row for oid, row in obstacle_index.items()}, model.nv)
