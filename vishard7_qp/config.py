@@ -16,6 +16,7 @@ resolver.joint_weights        [] (= ones)    diagonal of W, one positive value p
 resolver.damping_threshold    5e-3           manipulability sqrt(det JW⁻¹Jᵀ) below which DLS damps
 resolver.damping_max          0.05           largest damping factor lambda
 resolver.damping_length       0.35           [m] discrete-time damping: sigma² + lambda² >= dt (l |v| + |w|)
+resolver.task                 "pose"         "pose" (twist of 6: linear, angular) | "position" (twist of 3)
 criteria.k_sa                 -2.0           singularity gain (descent: <= 0)
 criteria.k_ca                 20.0           escape-velocity gain [1/s] (>= 0)
 criteria.dist_min             0.05           d_m [m]
@@ -81,6 +82,9 @@ __all__ = [
     "load_config",
 ]
 
+#: What ``resolver.task`` may name: the rows of the task frame's twist that are commanded.
+TASKS = {"pose": 6, "position": 3}
+
 #: Resolver kinds that :func:`vishard7_qp.make_resolver` knows.
 RESOLVER_KINDS: tuple[str, ...] = ("gp-sa", "gp", "qp")
 
@@ -133,8 +137,14 @@ class ResolverConfig:
     #: (the stretched arm's singular value changes by l2 l3/(l2 + l3) = 0.175 m/rad);
     #: for another arm, its longest link. 0 disables it.
     damping_length: float = 0.35
+    #: What the twist commands: "pose", the task frame's linear and angular velocity
+    #: (6 values), or "position", its linear velocity only (3 values; the orientation is
+    #: left free, and the null space grows by three dimensions).
+    task: str = "pose"
 
     def __post_init__(self) -> None:
+        if self.task not in TASKS:
+            raise ConfigError("resolver.task", f"unknown task {self.task!r}", ", ".join(repr(t) for t in TASKS))
         if self.kind not in RESOLVER_KINDS:
             raise ConfigError("resolver.kind", f"unknown resolver kind {self.kind!r}",
                               ", ".join(repr(k) for k in RESOLVER_KINDS))

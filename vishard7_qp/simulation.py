@@ -247,6 +247,10 @@ def simulate(robot: Robot, resolver: Resolver, scenario: Scenario, *, config: Co
     moving = shoulder0 is not None and scenario.moves_shoulder and "shoulder" in getattr(
         resolver, "obstacle_names", ())
     twist = np.empty(6)
+    # a position task (``resolver.task = "position"``) is given the linear part only: its
+    # orientation is free (logged, not commanded)
+    m = getattr(resolver, "task_size", 6)
+    command = twist[:m]
     resolver.reset()
     clock = time.perf_counter
     for k in range(ticks):
@@ -259,7 +263,7 @@ def simulate(robot: Robot, resolver: Resolver, scenario: Scenario, *, config: Co
         twist[3:] = ref.angular + gain * e_r
         obstacles = scenario.obstacles(k * dt, shoulder0) if moving else None
         t0 = clock()
-        out = resolver.step(q, twist, obstacles)
+        out = resolver.step(q, command, obstacles)
         lg["tick_us"][k] = (clock() - t0) * 1e6
         if shoulder0 is not None:
             lg["shoulder"][k] = obstacles["shoulder"][0] if moving else shoulder0
@@ -267,7 +271,7 @@ def simulate(robot: Robot, resolver: Resolver, scenario: Scenario, *, config: Co
                 lg["shoulder_velocity"][k] = obstacles["shoulder"][1]
         handle = pin.computeFrameJacobian(model, data, q, fid, _LWA) @ out.qdot
         lg["uncommanded_linear"][k] = off_segment(handle[:3], twist[:3])
-        lg["uncommanded_angular"][k] = off_segment(handle[3:], twist[3:])
+        lg["uncommanded_angular"][k] = off_segment(handle[3:], twist[3:]) if m == 6 else 0.0
         lg["standstill_allowed"][k] = out.standstill_allowed
         feasible = out.hard_feasible
         lg["hard_feasible"][k] = np.nan if feasible is None else float(feasible)

@@ -791,7 +791,8 @@ def project(jac, twist, qdot0, w_inv, avail, threshold, lam_max, rate_lin, rate_
     else:
         manip = 0.0
     y = scratch[m * m + m:m * m + 2 * m]
-    lam, rho = damping(jac, twist, w_inv, avail, manip, ok, Lf, threshold, lam_max, rate_lin, rate_ang, y)
+    # (Lf holds a 6 x 6 factor; a task of m < 6 rows uses its leading m x m block)
+    lam, rho = damping(jac, twist, w_inv, avail, manip, ok, Lf[:m, :m], threshold, lam_max, rate_lin, rate_ang, y)
     if lam > 0.0 or not ok:
         damped = gram.copy()
         for i in range(m):
@@ -1072,6 +1073,9 @@ def _qp_tick(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, lam, scratc
         return
     structural = prm[P_NULLSPACE] != 0.0 and nv == jac.shape[0] + 1 and info[I_MANIP] > 0.0
     if not structural:
+        if prm[P_NULLSPACE] != 0.0 and nv > jac.shape[0] + 1 and info[I_MANIP] > 0.0:
+            _reduced_tick(q, twist, jac, prm, V, GH, info, Lf, lam)
+            return
         if lam != 0.0:  # DLS: the soft problem with ρ = 1/λ², whose free optimum is V_GP
             eq, ineq, bnd = residuals(jac, twist, GH, lb, ub, V[V_QDOT])
             info[I_EQ], info[I_INEQ], info[I_BND] = eq, ineq, bnd
@@ -1105,6 +1109,253 @@ def _qp_tick(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, lam, scratc
         info[I_CODE] = CODE_NEED_SOFT
         return
     _scaled(q, twist, jac, FE, offsets, prm, V, GH, info, Lf, rho, CODE_DAMPED_SOFT if lam != 0.0 else CODE_RELAXED)
+
+
+@_kernel
+def _reduced_tick(q, twist, jac, prm, V, GH, info, Lf, lam):
+    """The QP part of a tick whose null space has k > 1 dimensions (a position task, an
+    arm of more joints): the hard QP reduced to t ∈ R^k (:func:`reduced_solve`) unless
+    damped; else the scaled task in reduced form (:func:`scaled_reduced_solve`), under
+    the per-tick bound, then without it; else CODE_NEED_GENERAL for the caller."""
+    nv = V.shape[1]
+    lb, ub = V[V_LB], V[V_UB]
+    if lam == 0.0:
+        feasible = reduced_solve(jac, V[V_GP], V[V_WINV], V[V_W], Lf, GH, lb, ub, V[V_QDOT])
+        info[I_HARD] = 1.0 if feasible else 0.0
+        if feasible:
+            eq, ineq, bnd = residuals(jac, twist, GH, lb, ub, V[V_QDOT])
+            info[I_EQ], info[I_INEQ], info[I_BND] = eq, ineq, bnd
+            if eq <= ACCEPT_TOL and ineq <= ACCEPT_TOL and bnd <= ACCEPT_TOL:
+                info[I_ACTIVE] = -1.0  # (which rows are active is not reported here)
+                info[I_CODE] = CODE_SOLVED
+                return
+    rho = min(info[I_RHO], prm[P_SHORTFALL])
+    info[I_RHO] = rho
+    code = CODE_DAMPED_SOFT if lam != 0.0 else CODE_RELAXED
+    for level in range(2):
+        if level == 1:
+            if info[I_RATEBOX] == 0.0:
+                break
+            limit_bounds(q, V[V_LOW], V[V_HIGH], V[V_VMAX], prm[P_LGAIN], lb, ub)
+        ok, s_lin, s_ang = scaled_reduced_solve(jac, twist, V, GH, lb, ub, Lf, rho, V[V_WORK])
+        if ok:
+            V[V_QDOT] = V[V_WORK]
+            eq, ineq, bnd = residuals(jac, twist, GH, lb, ub, V[V_QDOT])
+            info[I_EQ], info[I_INEQ], info[I_BND] = eq, ineq, bnd
+            info[I_ALPHA_LIN], info[I_ALPHA_ANG] = s_lin, s_ang
+            info[I_DROPPED] = LEVEL_AS_BUILT if level == 0 else LEVEL_NO_RATEBOX
+            info[I_CODE] = code
+            return
+    V[V_QDOT] = V[V_GP]
+    info[I_CODE] = CODE_NEED_GENERAL  # neither: the caller's general and relaxed backends
+
+
+@_kernel
+def scaled_reduced_solve(jac, twist, V, GH, lb, ub, Lf, rho, out):
+    """The scaled task (docs/formulation.md §6) for a null space of k > 1 dimensions:
+    J q̇ = S ω with S scaling the linear part (and the angular part, for a pose task)
+    by s ∈ [0, 1]; every such q̇ is c₀ + A s + N t (c₀ the task-only optimum for ω = 0,
+    A's columns the optimum's change per unit of each scale, N a W-orthonormal basis of
+    the null space), and the cost ½|q̇ − q̇₀|²_W + ½ρ Σ (1 − s_i)²|ω_i|² is
+    ½|c₀ − q̇₀ + A s|²_W + ½|t|² + ½ρ Σ (1 − s_i)²|ω_i|² (c₀ − q̇₀ and A are
+    W-orthogonal to N): a QP in (s, t) with the rows, the bounds and 0 ≤ s ≤ 1, by
+    :func:`dual_active_set`. Standing still (s = 0) is in it whenever it meets every row
+    and bound. Returns (solved, s_lin, s_ang); ``out`` gets q̇."""
+    m, nv = jac.shape
+    k = nv - m
+    parts = 2 if m == 6 else 1
+    n = parts + k
+    N = np.empty((nv, k))
+    null_basis(jac, V[V_WINV], V[V_W], Lf, N)
+    c0 = np.empty(nv)
+    zero = np.zeros(m)
+    task_point(jac, zero, V[V_QP0], V[V_WINV], Lf, 1.0, 1.0, c0)
+    A = np.zeros((nv, parts))
+    norms = np.zeros(parts)
+    part = np.zeros(m)
+    col = np.empty(nv)
+    still = np.zeros(nv)
+    for p in range(parts):  # a_p = W⁻¹JᵀM ω_p: the task-only optimum's change per unit of s_p
+        for i in range(m):
+            inside = parts == 1 or ((i < 3) if p == 0 else (i >= 3))
+            part[i] = twist[i] if inside else 0.0
+            if inside:
+                norms[p] += twist[i] * twist[i]
+        task_point(jac, part, still, V[V_WINV], Lf, 1.0, 1.0, col)
+        for c in range(nv):
+            A[c, p] = col[c]
+    # H = [AᵀWA + diag(ρ|ω_i|²), 0; 0, I], f = [Aᵀ W (c₀ − q̇₀) − ρ|ω_i|², 0]
+    H = np.zeros((n, n))
+    f = np.zeros(n)
+    for a in range(parts):
+        for b in range(parts):
+            s = 0.0
+            for c in range(nv):
+                s += A[c, a] * V[V_W, c] * A[c, b]
+            H[a, b] = s
+        H[a, a] += rho * norms[a] + 1e-12
+        s = 0.0
+        for c in range(nv):
+            s += A[c, a] * V[V_W, c] * (c0[c] - V[V_QP0, c])
+        f[a] = s - rho * norms[a]
+    for j in range(k):
+        H[parts + j, parts + j] = 1.0
+    # q̇(x) = c₀ + B x, B = [A N]
+    B = np.empty((nv, n))
+    for c in range(nv):
+        for a in range(parts):
+            B[c, a] = A[c, a]
+        for j in range(k):
+            B[c, parts + j] = N[c, j]
+    rows = GH.shape[0]
+    C = np.zeros((rows + 2 * nv + 2 * parts, n))
+    b = np.empty(rows + 2 * nv + 2 * parts)
+    nc = 0
+    for r in range(rows):
+        h = GH[r, nv]
+        if h < math.inf:  # −(G B) x ≥ G c₀ − h
+            g = -h
+            for c in range(nv):
+                g += GH[r, c] * c0[c]
+            for j in range(n):
+                s = 0.0
+                for c in range(nv):
+                    s += GH[r, c] * B[c, j]
+                C[nc, j] = -s
+            b[nc] = g
+            nc += 1
+    for c in range(nv):
+        if lb[c] > -math.inf:
+            for j in range(n):
+                C[nc, j] = B[c, j]
+            b[nc] = lb[c] - c0[c]
+            nc += 1
+        if ub[c] < math.inf:
+            for j in range(n):
+                C[nc, j] = -B[c, j]
+            b[nc] = c0[c] - ub[c]
+            nc += 1
+    for a in range(parts):  # 0 ≤ s ≤ 1
+        C[nc, a] = 1.0
+        b[nc] = 0.0
+        C[nc + 1, a] = -1.0
+        b[nc + 1] = -1.0
+        nc += 2
+    x = np.zeros(n)
+    u = np.zeros(n + 1)
+    active = np.zeros(n + 1, dtype=np.int64)
+    work = np.empty(n)
+    status, _ = dual_active_set(H, f, C, b, nc, x, u, active, work)
+    for c in range(nv):
+        s = c0[c]
+        for j in range(n):
+            s += B[c, j] * x[j]
+        out[c] = s
+    ok = status == 0
+    for c in range(nv):
+        ok = ok and math.isfinite(out[c])
+    if ok:
+        _g, ineq, bnd = residuals(jac, twist, GH, lb, ub, out)
+        ok = ineq <= ACCEPT_TOL and bnd <= ACCEPT_TOL
+    return ok, x[0], (x[1] if parts == 2 else 1.0)
+
+
+@_kernel
+def null_basis(jac, w_inv, w, Lf, N):
+    """N (nv x k, k = nv − m): a W-orthonormal basis of the null space of J (full row
+    rank; Lf the factor of JW⁻¹Jᵀ): the columns of the W-orthogonal projector
+    P = I − W⁻¹JᵀM J (M = (JW⁻¹Jᵀ)⁻¹) by Gram-Schmidt in the metric W, the largest
+    remaining column first."""
+    m, nv = jac.shape
+    k = nv - m
+    P = np.empty((nv, nv))
+    rhs = np.empty(m)
+    y = np.empty(m)
+    for i in range(nv):
+        for r in range(m):
+            rhs[r] = jac[r, i]
+        _chol_solve(Lf, rhs, y)
+        for c in range(nv):
+            s = 0.0
+            for r in range(m):
+                s += jac[r, c] * y[r]
+            P[c, i] = (1.0 if c == i else 0.0) - w_inv[c] * s
+    used = np.zeros(nv, dtype=np.bool_)
+    for j in range(k):
+        best, bi = -1.0, 0
+        for i in range(nv):
+            if not used[i]:
+                s = 0.0
+                for c in range(nv):
+                    s += w[c] * P[c, i] * P[c, i]
+                if s > best:
+                    best, bi = s, i
+        used[bi] = True
+        norm = math.sqrt(best)
+        for c in range(nv):
+            N[c, j] = P[c, bi] / norm
+        for i in range(nv):  # the other columns W-orthogonal to this one
+            if not used[i]:
+                s = 0.0
+                for c in range(nv):
+                    s += w[c] * N[c, j] * P[c, i]
+                for c in range(nv):
+                    P[c, i] -= s * N[c, j]
+
+
+@_kernel
+def reduced_solve(jac, qgp, w_inv, w, Lf, GH, lb, ub, out):
+    """The hard QP for a null space of k = nv − m > 1 dimensions, reduced to t ∈ R^k:
+    every q̇ with J q̇ = ω is q̇_gp + N t (q̇_gp the task-only optimum, N a W-orthonormal
+    basis of the null space, :func:`null_basis`), and ½|q̇ − q̇₀|²_W = ½|t|² + const
+    (q̇_gp − q̇₀ = W⁻¹Jᵀy is W-orthogonal to N t): min ½|t|² s.t. G(q̇_gp + N t) ≤ h,
+    lb ≤ q̇_gp + N t ≤ ub — k variables, no equality, by :func:`dual_active_set`.
+    ``out`` gets q̇; returns whether it was solved (False: infeasible)."""
+    m, nv = jac.shape
+    k = nv - m
+    N = np.empty((nv, k))
+    null_basis(jac, w_inv, w, Lf, N)
+    rows = GH.shape[0]
+    C = np.empty((rows + 2 * nv, k))
+    b = np.empty(rows + 2 * nv)
+    nc = 0
+    for r in range(rows):
+        h = GH[r, nv]
+        if h < math.inf:  # −(G N) t ≥ G q̇_gp − h
+            g = -h
+            for c in range(nv):
+                g += GH[r, c] * qgp[c]
+            for j in range(k):
+                s = 0.0
+                for c in range(nv):
+                    s += GH[r, c] * N[c, j]
+                C[nc, j] = -s
+            b[nc] = g
+            nc += 1
+    for c in range(nv):
+        if lb[c] > -math.inf:  # N_c t ≥ lb − q̇_gp
+            for j in range(k):
+                C[nc, j] = N[c, j]
+            b[nc] = lb[c] - qgp[c]
+            nc += 1
+        if ub[c] < math.inf:  # −N_c t ≥ q̇_gp − ub
+            for j in range(k):
+                C[nc, j] = -N[c, j]
+            b[nc] = qgp[c] - ub[c]
+            nc += 1
+    H = np.eye(k)
+    f = np.zeros(k)
+    t = np.zeros(k)
+    u = np.zeros(k + 1)
+    active = np.zeros(k + 1, dtype=np.int64)
+    work = np.empty(k)
+    status, _ = dual_active_set(H, f, C, b, nc, t, u, active, work)
+    for c in range(nv):
+        s = qgp[c]
+        for j in range(k):
+            s += N[c, j] * t[j]
+        out[c] = s
+    return status == 0
 
 
 @_kernel

@@ -70,7 +70,7 @@ def make_resolver(robot: Robot, config: Config | None = None, *, kind: str | Non
         resolver = GradientProjectionResolver(
             robot, preferred, pairs, r.joint_weights or None, config.simulation.dt, kind=kind,
             damping_threshold=r.damping_threshold, damping_max=r.damping_max,
-            damping_length=r.damping_length)
+            damping_length=r.damping_length, task=r.task)
     elif kind == "qp":
         resolver = QPResolver(robot, preferred, pairs, config)
     else:  # pragma: no cover - Config refuses other kinds

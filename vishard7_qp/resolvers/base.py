@@ -13,7 +13,7 @@ import numpy as np
 import pinocchio as pin
 
 from .. import kernels as K
-from ..config import Config
+from ..config import TASKS, Config
 from ..criteria import Preference, PreferredVelocity
 from ..errors import ConcurrentUseError, ConfigError, InputError
 from ..features import FeatureSet, Snapshot
@@ -170,8 +170,17 @@ class Resolver(ABC):
 
     def __init__(self, robot: Robot, preferred: PreferredVelocity,
                  pairs: Sequence[DistancePair] = (),
-                 joint_weights: Sequence[float] | None = None, dt: float = 0.001) -> None:
+                 joint_weights: Sequence[float] | None = None, dt: float = 0.001, *, task: str = "pose") -> None:
         nv = robot.nv
+        if task not in TASKS:
+            raise ConfigError("resolver.task", f"unknown task {task!r}", ", ".join(repr(t) for t in TASKS))
+        if TASKS[task] >= nv:
+            raise ConfigError("resolver.task", f"{task!r} has {TASKS[task]} rows, the robot {nv} joints",
+                              "a task with fewer rows than the robot has joints (a redundant arm)")
+        #: "pose" (a twist of 6: linear [m/s], angular [rad/s]) or "position" (3: linear).
+        self.task = task
+        #: Rows of the commanded twist (6 or 3).
+        self.task_size = TASKS[task]
         if preferred.nv != nv:
             raise ConfigError("criteria", f"built for {preferred.nv} joints, robot has {nv}")
         if joint_weights is None or len(joint_weights) == 0:
@@ -201,9 +210,9 @@ class Resolver(ABC):
         self.dt = float(dt)
         #: The configuration the resolver was made from (None when built by hand).
         self.config: Config | None = None
-        self._twist = np.zeros(6)
+        self._twist = np.zeros(self.task_size)
         self._q = np.zeros(nv)
-        self._jac = np.zeros((6, nv))
+        self._jac = np.zeros((self.task_size, nv))
         #: name -> (position, velocity) of each moving obstacle given to :meth:`step`
         self._obstacle_state: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         self._busy = threading.Lock()
@@ -408,16 +417,17 @@ class Resolver(ABC):
             self._q[:] = q
         else:
             self._q[:] = check_vector("q", q, kin.nq)
-        if type(twist) is np.ndarray and twist.shape == (6,) and twist.dtype == np.float64:
+        m = self.task_size
+        if type(twist) is np.ndarray and twist.shape == (m,) and twist.dtype == np.float64:
             self._twist[:] = twist
         else:
-            self._twist[:] = check_vector("twist", twist, 6)
+            self._twist[:] = check_vector("twist", twist, m)
         q, twist = self._q, self._twist
         if obstacles is not None:
             self._set_obstacles(obstacles)
         fs = self._features
         if fs.compiled:  # the compiled tick checks q and twist, and needs no frame placements
-            jac = self._jac = _frame_jacobian(kin.model, kin.data, q, kin.frame_id, _LWA)  # = kin.jacobian_at(q)
+            jac = _frame_jacobian(kin.model, kin.data, q, kin.frame_id, _LWA)  # = kin.jacobian_at(q)
         else:
             self._check(q, twist)
             kin.update(q)
@@ -425,8 +435,13 @@ class Resolver(ABC):
                 oMg = kin.geometry_data.oMg
                 for gid, pos in self._coal_moves.items():
                     oMg[gid].translation = pos
-            jac = self._jac = kin.jacobian()
+            jac = kin.jacobian()
             fs.evaluate(q, kin)
+        if m == 6:
+            self._jac = jac
+        else:  # the commanded rows, in the resolver's own contiguous buffer
+            self._jac[:] = jac[:m]
+            jac = self._jac
         return self._resolve(q, twist, jac)
 
     def _check(self, q: np.ndarray, twist: np.ndarray) -> None:

@@ -110,8 +110,8 @@ class GradientProjectionResolver(Resolver):
     def __init__(self, robot: Robot, preferred: PreferredVelocity,
                  pairs: Sequence[DistancePair] = (), joint_weights: Sequence[float] | None = None,
                  dt: float = 0.001, *, kind: str = "gp", damping_threshold: float = 5e-3,
-                 damping_max: float = 0.05, damping_length: float = 0.0) -> None:
-        super().__init__(robot, preferred, pairs, joint_weights, dt)
+                 damping_max: float = 0.05, damping_length: float = 0.0, task: str = "pose") -> None:
+        super().__init__(robot, preferred, pairs, joint_weights, dt, task=task)
         self.kind = kind
         self.project = TaskProjector(self.weights, damping_threshold, damping_max, damping_length, self.dt)
         self._prm[kernels.P_THRESH] = damping_threshold

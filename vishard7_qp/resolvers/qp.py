@@ -110,7 +110,7 @@ class QPResolver(Resolver):
             SingularityDamper(joint, robot.nv, d.singularity_influence, d.singularity_safety, d.singularity_xi)
             if d.singularity and joint is not None else None
         )
-        super().__init__(robot, preferred, pairs, r.joint_weights or None, config.simulation.dt)
+        super().__init__(robot, preferred, pairs, r.joint_weights or None, config.simulation.dt, task=r.task)
         self.config = config
         lim = config.limits
         self.limits = JointLimits(robot, lim.gain, lim.margin, lim.return_rate)

@@ -1,0 +1,141 @@
+"""The hard QP reduced to the null space (k = nv − m dimensions) against quadprog on the
+full problem, and the position task (``resolver.task = "position"``) that uses it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import quadprog
+
+import vishard7_qp as v7
+from vishard7_qp import kernels as K
+from vishard7_qp.errors import ConfigError, InputError
+from vishard7_qp.panda import SPHERE_ON_PATH, panda_obstacle_demo
+
+SAFETY = v7.Config().damper.safety
+
+
+def _full_qp(W, qdot0, J, twist, G, h, lb, ub):
+    """quadprog on the whole problem: min ½|q̇ − q̇₀|²_W s.t. J q̇ = ω, G q̇ ≤ h, lb ≤ q̇ ≤ ub."""
+    nv = len(qdot0)
+    C = np.vstack([J, -G, np.eye(nv), -np.eye(nv)]).T
+    b = np.concatenate([twist, -h, lb, -ub])
+    return quadprog.solve_qp(np.diag(W), W * qdot0, C, b, meq=J.shape[0])[0]
+
+
+def _problem(rng, m, nv=7, rows=12):
+    J = rng.normal(size=(m, nv))
+    W = rng.uniform(0.5, 2.0, nv)
+    qdot0 = 2.0 * rng.normal(size=nv)  # far from the feasible set: rows and bounds bind
+    twist = rng.normal(size=m) * 0.3
+    # rows and bounds that a random feasible point meets with slack, many of them active at the optimum
+    x_feas = np.linalg.lstsq(J, twist, rcond=None)[0]
+    G = rng.normal(size=(rows, nv))
+    h = G @ x_feas + rng.uniform(0.0, 0.5, rows)
+    lb, ub = x_feas - rng.uniform(0.1, 1.0, nv), x_feas + rng.uniform(0.1, 1.0, nv)
+    return J, W, qdot0, twist, G, h, lb, ub
+
+
+@pytest.mark.parametrize("m", [6, 5, 4, 3])  # k = 1 .. 4
+def test_reduced_qp_equals_quadprog_on_the_full_problem(m):
+    rng = np.random.default_rng(100 + m)
+    active_seen = 0
+    for _ in range(40):
+        J, W, qdot0, twist, G, h, lb, ub = _problem(rng, m)
+        nv = len(qdot0)
+        gram = J @ np.diag(1.0 / W) @ J.T
+        Lf = np.zeros((6, 6))
+        Lf[:m, :m] = np.linalg.cholesky(gram)
+        qgp = qdot0 + (1.0 / W) * (J.T @ np.linalg.solve(gram, twist - J @ qdot0))
+        GH = np.zeros((len(h) + 2, nv + 1))
+        GH[:len(h), :nv], GH[:len(h), nv] = G, h
+        GH[len(h):, nv] = np.inf  # unused rows are skipped
+        out = np.empty(nv)
+        assert K.reduced_solve(np.ascontiguousarray(J), qgp, 1.0 / W, W, Lf, GH, lb, ub, out)
+        want = _full_qp(W, qdot0, J, twist, G, h, lb, ub)
+        np.testing.assert_allclose(out, want, atol=1e-8)
+        np.testing.assert_allclose(J @ out, twist, atol=1e-10)
+        active_seen += int(np.sum(G @ out >= h - 1e-9) + np.sum(out <= lb + 1e-9) + np.sum(out >= ub - 1e-9))
+    assert active_seen >= 20  # rows and bounds bind in most of the 40 problems (at most k at once)
+
+
+def test_reduced_qp_says_infeasible():
+    rng = np.random.default_rng(7)
+    J, W, qdot0, twist, G, h, lb, ub = _problem(rng, 3)
+    nv = len(qdot0)
+    gram = J @ np.diag(1.0 / W) @ J.T
+    Lf = np.zeros((6, 6))
+    Lf[:3, :3] = np.linalg.cholesky(gram)
+    qgp = qdot0 + (1.0 / W) * (J.T @ np.linalg.solve(gram, twist - J @ qdot0))
+    GH = np.zeros((2, nv + 1))
+    GH[0, :nv], GH[0, nv] = J[0], twist[0] - 1.0  # J₀ q̇ ≤ ω₀ − 1 contradicts J₀ q̇ = ω₀
+    GH[1, nv] = np.inf
+    assert not K.reduced_solve(np.ascontiguousarray(J), qgp, 1.0 / W, W, Lf, GH, lb, ub, np.empty(nv))
+
+
+def test_position_task_is_configured_and_checked():
+    with pytest.raises(ConfigError, match="resolver.task"):
+        v7.Config.from_dict({"resolver": {"task": "orientation"}})
+    robot, pairs, q0, _ = panda_obstacle_demo(capsules=True)
+    config = v7.Config.from_dict({"resolver": {"task": "position"}})
+    resolver = v7.make_resolver(robot, config, kind="qp", pairs=pairs)
+    assert resolver.task_size == 3
+    with pytest.raises(InputError, match="twist"):
+        resolver.step(q0, np.zeros(6))
+    out = resolver.step(q0, np.array((0.0, 0.05, 0.0)))
+    assert out.status.startswith("solved")
+    robot.update(q0)
+    np.testing.assert_allclose(robot.jacobian()[:3] @ out.qdot, (0.0, 0.05, 0.0), atol=1e-10)
+
+
+def test_position_task_on_the_panda_keeps_the_clearance_by_coal():
+    """The hand's position only, past and then into a sphere on its path: exact where the
+    hard problem is feasible (reduced QP), relaxed where not; d_s kept, by coal."""
+    robot, pairs, q0, scenario = panda_obstacle_demo(center=SPHERE_ON_PATH, capsules=True)
+    config = v7.Config.from_dict({"resolver": {"task": "position"}})
+    resolver = v7.make_resolver(robot, config, kind="qp", pairs=pairs)
+    res = v7.simulate(robot, resolver, scenario, config=config, q0=q0)
+    s = res.summary
+    assert s["fallback_ticks"] == 0 and s["non_finite_ticks"] == 0
+    solved = np.array([not (r or d) for r, d in zip(res.log["relaxed"], res.log["damped"])])
+    assert solved.sum() > 1000 and np.abs(res.log["residual"][solved]).max() <= 1e-9
+    meter = robot.fork()
+    worst = math.inf
+    for q in res.log["q"][::5]:
+        meter.update(q)
+        worst = min(worst, min(p.compute(meter).distance for p in pairs))
+    assert worst >= SAFETY - 1e-3, worst
+
+
+def test_relaxed_position_task_is_the_scaled_task_and_moves_along_the_command():
+    """Where the sphere on the hand's path makes the hard problem infeasible, the compiled
+    tick's scaled task in reduced form (s, t ∈ R^4) against DAQP on the scaled task posed
+    whole in (q̇, s) (``scale_task``), tick by tick; the hand moves along its command, less."""
+    from vishard7_qp.backends import make_backend
+    from vishard7_qp.qp_problem import scale_task
+
+    daqp = make_backend("daqp", v7.Config().qp)
+    robot, pairs, q0, scenario = panda_obstacle_demo(center=SPHERE_ON_PATH, capsules=True)
+    config = v7.Config.from_dict({"resolver": {"task": "position"}})
+    resolver = v7.make_resolver(robot, config, kind="qp", pairs=pairs)
+    step = resolver.step
+    seen = {"compared": 0, "worst": 0.0}
+
+    def checked(q, twist, obstacles=None):
+        out = step(q, twist, obstacles)
+        if out.relaxed and seen["compared"] < 300:
+            ref = daqp.solve(scale_task(resolver.last_problem, out.task_weight))
+            assert ref.found, ref.status
+            seen["worst"] = max(seen["worst"], float(np.abs(ref.x[:7] - out.qdot).max()))
+            assert ref.x[7] == pytest.approx(out.task_scale[0], abs=1e-6)
+            seen["compared"] += 1
+        return out
+
+    resolver.step = checked  # type: ignore[method-assign]
+    res = v7.simulate(robot, resolver, scenario, config=config, q0=q0)
+    assert seen["compared"] == 300 and seen["worst"] <= 1e-6, seen
+    s = res.summary
+    assert s["relaxed_ticks"] > 1000 and s["fallback_ticks"] == 0
+    assert s["max_uncommanded_linear"] <= 1e-6  # along the command, shortened: never sideways
