@@ -139,3 +139,35 @@ def test_relaxed_position_task_is_the_scaled_task_and_moves_along_the_command():
     s = res.summary
     assert s["relaxed_ticks"] > 1000 and s["fallback_ticks"] == 0
     assert s["max_uncommanded_linear"] <= 1e-6  # along the command, shortened: never sideways
+
+
+def test_general_backends_get_the_reduced_problem_and_return_the_structural_optimum(robot):
+    """With ``resolver.solver`` a general backend, each tick's hard QP goes to it in t
+    (q̇ = q̇_gp + N t). The resolver's reduced problem equals ``reduce_to_nullspace`` of
+    ``last_problem`` (written apart, in numpy), and each backend's q̇ equals the
+    structural solve's."""
+    from vishard7_qp.qp_problem import reduce_to_nullspace
+
+    rng = np.random.default_rng(4)
+    structural = v7.make_resolver(robot, v7.Config.from_dict({"resolver": {"kind": "qp"}}))
+    for solver in ("proxsuite", "daqp", "quadprog"):
+        resolver = v7.make_resolver(robot, v7.Config.from_dict({"resolver": {"kind": "qp", "solver": solver}}))
+        compared = 0
+        for _ in range(60):
+            q = rng.uniform(robot.q_min, robot.q_max)
+            twist = rng.normal(size=6) * 0.1
+            structural.reset()
+            resolver.reset()
+            want = structural.step(q, twist)
+            if not want.status.startswith("solved") or structural._info[K.I_LAM] != 0.0:
+                continue  # (near rank loss a general backend gets the damped problem instead)
+            got = resolver.step(q, twist)
+            np.testing.assert_allclose(got.qdot, want.qdot, atol=1e-7)
+            reduced, basis, particular = resolver._reduced(resolver._jac)
+            oracle = reduce_to_nullspace(resolver.last_problem, basis, particular)
+            np.testing.assert_allclose(reduced.P, oracle.P, atol=1e-12)
+            np.testing.assert_allclose(reduced.q, oracle.q, atol=1e-12)
+            np.testing.assert_allclose(reduced.G, oracle.G, atol=1e-12)
+            np.testing.assert_allclose(reduced.h, oracle.h, atol=1e-12)
+            compared += 1
+        assert compared >= 30, (solver, compared)

@@ -1304,44 +1304,71 @@ def null_basis(jac, w_inv, w, Lf, N):
 
 
 @_kernel
+def reduced_rows(GH, lb, ub, qgp, N, Gt, ht):
+    """The hard QP's rows and bounds in t, q̇ = q̇_gp + N t: Gt t ≤ ht with the damper rows
+    first (G N t ≤ h − G q̇_gp; an inactive row keeps h = +inf and a zero row), then the
+    bounds (N t ≤ ub − q̇_gp, −N t ≤ q̇_gp − lb). Gt (m + 2 nv, k), ht (m + 2 nv,)."""
+    nv, k = N.shape
+    rows = GH.shape[0]
+    for r in range(rows):
+        h = GH[r, nv]
+        if h < math.inf:
+            g = h
+            for c in range(nv):
+                g -= GH[r, c] * qgp[c]
+            ht[r] = g
+            for j in range(k):
+                s = 0.0
+                for c in range(nv):
+                    s += GH[r, c] * N[c, j]
+                Gt[r, j] = s
+        else:
+            ht[r] = math.inf
+            for j in range(k):
+                Gt[r, j] = 0.0
+    for c in range(nv):
+        for j in range(k):
+            Gt[rows + c, j] = N[c, j]
+            Gt[rows + nv + c, j] = -N[c, j]
+        ht[rows + c] = ub[c] - qgp[c]
+        ht[rows + nv + c] = qgp[c] - lb[c]
+
+
+@_kernel
+def reduced_box(w, lb, ub, qgp):
+    """A bound on |t| that no feasible t reaches (N W-orthonormal: |t| = |N t|_W, and
+    |N t| within the bounds' widths), for the backends that want finite bounds."""
+    s = 0.0
+    for c in range(qgp.shape[0]):
+        reach = max(abs(ub[c] - qgp[c]), abs(lb[c] - qgp[c]))
+        s += w[c] * reach * reach
+    return 2.0 * math.sqrt(s) + 1.0
+
+
+@_kernel
 def reduced_solve(jac, qgp, w_inv, w, Lf, GH, lb, ub, out):
     """The hard QP for a null space of k = nv − m > 1 dimensions, reduced to t ∈ R^k:
     every q̇ with J q̇ = ω is q̇_gp + N t (q̇_gp the task-only optimum, N a W-orthonormal
     basis of the null space, :func:`null_basis`), and ½|q̇ − q̇₀|²_W = ½|t|² + const
-    (q̇_gp − q̇₀ = W⁻¹Jᵀy is W-orthogonal to N t): min ½|t|² s.t. G(q̇_gp + N t) ≤ h,
-    lb ≤ q̇_gp + N t ≤ ub — k variables, no equality, by :func:`dual_active_set`.
+    (q̇_gp − q̇₀ = W⁻¹Jᵀy is W-orthogonal to N t): min ½|t|² s.t. the rows of
+    :func:`reduced_rows` — k variables, no equality, by :func:`dual_active_set`.
     ``out`` gets q̇; returns whether it was solved (False: infeasible)."""
     m, nv = jac.shape
     k = nv - m
     N = np.empty((nv, k))
     null_basis(jac, w_inv, w, Lf, N)
-    rows = GH.shape[0]
-    C = np.empty((rows + 2 * nv, k))
-    b = np.empty(rows + 2 * nv)
+    total = GH.shape[0] + 2 * nv
+    Gt = np.empty((total, k))
+    ht = np.empty(total)
+    reduced_rows(GH, lb, ub, qgp, N, Gt, ht)
+    C = np.empty((total, k))
+    b = np.empty(total)
     nc = 0
-    for r in range(rows):
-        h = GH[r, nv]
-        if h < math.inf:  # −(G N) t ≥ G q̇_gp − h
-            g = -h
-            for c in range(nv):
-                g += GH[r, c] * qgp[c]
+    for r in range(total):
+        if ht[r] < math.inf:  # C t ≥ b: −Gt t ≥ −ht
             for j in range(k):
-                s = 0.0
-                for c in range(nv):
-                    s += GH[r, c] * N[c, j]
-                C[nc, j] = -s
-            b[nc] = g
-            nc += 1
-    for c in range(nv):
-        if lb[c] > -math.inf:  # N_c t ≥ lb − q̇_gp
-            for j in range(k):
-                C[nc, j] = N[c, j]
-            b[nc] = lb[c] - qgp[c]
-            nc += 1
-        if ub[c] < math.inf:  # −N_c t ≥ q̇_gp − ub
-            for j in range(k):
-                C[nc, j] = -N[c, j]
-            b[nc] = qgp[c] - ub[c]
+                C[nc, j] = -Gt[r, j]
+            b[nc] = -ht[r]
             nc += 1
     H = np.eye(k)
     f = np.zeros(k)

@@ -53,7 +53,7 @@ from ..config import Config
 from ..constraints import JointLimits, SingularityDamper, VelocityDamper
 from ..criteria import PreferredVelocity
 from ..proximity import DistancePair
-from ..qp_problem import QPProblem, relax, scale_task
+from ..qp_problem import QPProblem, bound_row_names, relax, scale_task
 from ..robot import Robot
 from .base import Resolver, StepResult
 from .gradient_projection import discrete_time_rates, least_squares
@@ -175,6 +175,7 @@ class QPResolver(Resolver):
         assert len(self._solved) == m + 2 * nv + 1
         self._problem_cache: QPProblem | None = None
         self._has_problem = False
+        self._reduced_arrays: tuple | None = None
 
     @property
     def last_problem(self) -> QPProblem | None:
@@ -223,6 +224,20 @@ class QPResolver(Resolver):
             self._check(q, twist)  # raises
         info, V = self._info, self._V
         lam = float(info[K.I_LAM])
+        if code == K.CODE_NEED_GENERAL and lam == 0.0 and info[K.I_MANIP] > 0.0:
+            # the hard QP reduced to the null space (k variables, no equality): smaller and
+            # better conditioned for every backend (formulation §5.1); checked on the
+            # tick's own arrays (last_problem is made only when read)
+            t0 = _clock()
+            reduced, basis, particular = self._reduced(jac)
+            res = self.general_backend.solve(reduced)
+            if res.found:
+                x = particular + basis @ res.x
+                eq, ineq, bnd = K.residuals(jac, twist, self._GH, V[K.V_LB], V[K.V_UB], x)
+                if eq <= ACCEPT_TOL and ineq <= ACCEPT_TOL and bnd <= ACCEPT_TOL:
+                    return self._result(x, eq, False, 0.0, False, False, res.status,
+                                        solve_time + _clock() - t0, max(ineq, bnd))
+            solve_time += _clock() - t0
         problem = self._problem(rate_box=True)
         self._problem_cache = problem
         qdot = V[K.V_GP].copy()
@@ -234,7 +249,7 @@ class QPResolver(Resolver):
             return self._result(None, float(info[K.I_EQ]), True, lam, False, False, "damped", solve_time,
                               max(float(info[K.I_INEQ]), float(info[K.I_BND])))
         if code == K.CODE_NEED_GENERAL:
-            res = self.general_backend.solve(problem)
+            res = self.general_backend.solve(problem)  # (the whole problem: the reduced one failed)
             solve_time += res.solve_time_s
             if res.found:
                 r = problem.residuals(res.x)
@@ -320,6 +335,27 @@ class QPResolver(Resolver):
         return self._result(qdot, r.equality, damped, lam if damped and math.isfinite(lam) else 0.0,
                           True, True, f"fallback ({first_status}; relaxed: {res.status})", solve_time,
                           max(r.inequality, r.bounds))
+
+    def _reduced(self, jac: np.ndarray) -> tuple[QPProblem, np.ndarray, np.ndarray]:
+        """The tick's hard QP in t (q̇ = q̇_gp + N t, N W-orthonormal, so P_t = I and
+        q_t = 0: :func:`~vishard7_qp.kernels.reduced_rows`), its basis N and q̇_gp, in
+        arrays kept from tick to tick (P_t stays the same object: a warm backend keeps
+        its factorization)."""
+        V, nv = self._V, self._nv
+        k = nv - jac.shape[0]
+        kept = self._reduced_arrays
+        if kept is None or kept[0].shape[0] != k:
+            n_rows = self._GH.shape[0] + 2 * nv
+            kept = self._reduced_arrays = (np.eye(k), np.zeros(k), np.empty((n_rows, k)), np.empty(n_rows),
+                                           np.empty((nv, k)), self.row_names + bound_row_names(nv))
+        P, q, Gt, ht, basis, names = kept
+        K.null_basis(jac, V[K.V_WINV], V[K.V_W], self._Lf, basis)
+        particular = V[K.V_GP].copy()
+        K.reduced_rows(self._GH, V[K.V_LB], V[K.V_UB], particular, basis, Gt, ht)
+        box = K.reduced_box(V[K.V_W], V[K.V_LB], V[K.V_UB], particular)
+        lb = np.empty(k)
+        lb.fill(-box)
+        return QPProblem(P, q, None, None, Gt, ht, lb, -lb, names), basis, particular
 
     @staticmethod
     def safe_velocity(problem: QPProblem, candidate: np.ndarray) -> np.ndarray:
