@@ -113,7 +113,7 @@ def test_criteria_weights_with_two_pairs_by_hand(qp):
     c_ca = np.zeros(2)
     q = np.zeros(NV)
     q[5] = 1.0
-    c_sa = K.preferred_velocity(q, FE, offsets, qp._prm, V, c_ca)
+    c_sa = K.preferred_velocity(q, np.zeros((6, NV)), FE, offsets, qp._prm, V, c_ca)
     np.testing.assert_allclose(c_ca, [0.5, 0.8], atol=1e-12)
     assert c_sa == pytest.approx(0.2, abs=1e-12)
     escape = 20.0 * (0.5 / 3.0 + 0.8 * 8.0 / 15.0 + 0.3 * 0.2)

@@ -18,6 +18,7 @@ resolver.damping_max          0.05           largest damping factor lambda
 resolver.damping_length       0.35           [m] discrete-time damping: sigma² + lambda² >= dt (l |v| + |w|)
 resolver.task                 "pose"         "pose" (twist of 6: linear, angular) | "position" (twist of 3)
 criteria.k_sa                 -2.0           singularity gain (descent: <= 0)
+criteria.singularity          "auto"         "auto" (the robot's wrist term, if it names one) | "wrist" | "manipulability" | "none"
 criteria.k_ca                 20.0           escape-velocity gain [1/s] (>= 0)
 criteria.dist_min             0.05           d_m [m]
 criteria.dist_max             0.15           d_M [m]
@@ -81,6 +82,9 @@ __all__ = [
     "available_solvers",
     "load_config",
 ]
+
+#: What ``criteria.singularity`` may name.
+SINGULARITY_CRITERIA = ("auto", "wrist", "manipulability", "none")
 
 #: What ``resolver.task`` may name: the rows of the task frame's twist that are commanded.
 TASKS = {"pose": 6, "position": 3}
@@ -174,8 +178,16 @@ class CriteriaConfig:
     dist_min: float = 0.05
     dist_max: float = 0.15
     escape_radius: float = 0.15
+    #: Which H_SA: "auto" — the robot's wrist term (eq. 20) where it names a singular
+    #: joint (VISHARD7's q6), else none; "wrist" — that term, refused on a robot that
+    #: names none; "manipulability" — H_SA = −w, Yoshikawa's manipulability of the task
+    #: Jacobian (any serial arm of revolute joints, pose task); "none".
+    singularity: str = "auto"
 
     def __post_init__(self) -> None:
+        if self.singularity not in SINGULARITY_CRITERIA:
+            raise ConfigError("criteria.singularity", f"unknown criterion {self.singularity!r}",
+                              ", ".join(repr(c) for c in SINGULARITY_CRITERIA))
         if self.k_sa > 0.0:
             raise ConfigError("criteria.k_sa", f"must be <= 0 (H_SA is descended), got {self.k_sa!r}",
                               "a number <= 0")

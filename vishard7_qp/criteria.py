@@ -18,7 +18,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import kernels as _kernels
-from .errors import ConfigError
+from .errors import ConfigError, InputError
 from .proximity import Proximity, Witnesses, as_witnesses
 
 __all__ = [
@@ -127,11 +127,14 @@ class PreferredVelocity:
             (``gp-sa``: C_SA = 1, no H_CA).
         k_ca: Gain on H_CA [1/s] (≥ 0).
         d_min, d_max: d_m < d_M [m] of the weights C_CA (eq. 21).
+        manipulability: H_SA = −w (Yoshikawa's manipulability of the 6 x nv task
+            Jacobian, ascended) instead of a wrist term: any serial arm of revolute
+            joints; :meth:`compute` then needs the Jacobian.
     """
 
     def __init__(self, nv: int, singularity: SingularityCriterion | None, k_sa: float,
                  escape: EscapeVelocity | None = None, k_ca: float = 0.0,
-                 d_min: float = 0.05, d_max: float = 0.15) -> None:
+                 d_min: float = 0.05, d_max: float = 0.15, *, manipulability: bool = False) -> None:
         if k_sa > 0.0:
             raise ConfigError("criteria.k_sa", f"got {k_sa!r}", "a number <= 0")
         if k_ca < 0.0:
@@ -145,6 +148,12 @@ class PreferredVelocity:
         self.k_ca = float(k_ca)
         self.d_min = float(d_min)
         self.d_max = float(d_max)
+        if manipulability and singularity is not None:
+            raise ConfigError("criteria.singularity", "both the wrist term and the manipulability asked for",
+                              "one singularity criterion")
+        #: H_SA = −w, Yoshikawa's manipulability of the task Jacobian, instead of a wrist
+        #: term (``criteria.singularity = "manipulability"``; any serial revolute arm).
+        self.manipulability = bool(manipulability)
 
     def fill_params(self, prm: np.ndarray) -> None:
         """Write the criteria's constants into a kernel parameter vector
@@ -158,8 +167,10 @@ class PreferredVelocity:
         prm[K.P_K_CA] = self.k_ca
         prm[K.P_DMIN] = self.d_min
         prm[K.P_DMAX] = self.d_max
+        prm[K.P_MANIP] = 1.0 if self.manipulability else 0.0
 
-    def compute(self, q: np.ndarray, witnesses: Sequence[Witnesses | Proximity]) -> Preference:
+    def compute(self, q: np.ndarray, witnesses: Sequence[Witnesses | Proximity],
+                jacobian: np.ndarray | None = None) -> Preference:
         """Preferred velocity at posture q from each pair's features (a
         :class:`~vishard7_qp.proximity.Proximity` counts as one feature).
 
@@ -171,12 +182,17 @@ class PreferredVelocity:
         """
         from . import kernels as K
 
+        if self.manipulability and jacobian is None:
+            raise InputError("jacobian", "the manipulability criterion needs the 6 x nv task Jacobian at q")
+        jac = np.zeros((6, self.nv)) if jacobian is None else np.ascontiguousarray(jacobian, dtype=float)
+        if jac.shape != (6, self.nv):
+            raise InputError("jacobian", f"expected shape (6, {self.nv}), got {jac.shape}")
         FE, offsets = feature_array([as_witnesses(w) for w in witnesses], self.nv)
         prm = np.zeros(K.N_PRM)
         self.fill_params(prm)
         V = np.zeros((K.NV_ROWS, self.nv))
         c_ca = np.zeros(len(witnesses))
-        c_sa = K.preferred_velocity(np.asarray(q, dtype=float), FE, offsets, prm, V, c_ca)
+        c_sa = K.preferred_velocity(np.asarray(q, dtype=float), jac, FE, offsets, prm, V, c_ca)
         return Preference(V[K.V_QDOT0].copy(), V[K.V_SING].copy(), V[K.V_COLL].copy(), tuple(c_ca.tolist()),
                           float(c_sa))
 

@@ -64,8 +64,8 @@ NV_ROWS = 18
 # prm (constant parameters of a resolver)
 (P_SING_JOINT, P_K_SA, P_ESCAPE, P_RADIUS, P_K_CA, P_DMIN, P_DMAX, P_THRESH, P_LAMMAX, P_DGAIN, P_DSAFE,
  P_SDAMP, P_SINF, P_SSAFE, P_SXI, P_LGAIN, P_RETURN, P_MAXCHANGE, P_REACH, P_NULLSPACE, P_SOFT,
- P_SHORTFALL, P_RATE_LIN, P_RATE_ANG, P_RECOVER, P_EXACT, P_DT, P_CHANGE) = range(28)
-N_PRM = 28
+ P_SHORTFALL, P_RATE_LIN, P_RATE_ANG, P_RECOVER, P_EXACT, P_DT, P_CHANGE, P_MANIP) = range(29)
+N_PRM = 29
 
 # info (outputs of a tick)
 (I_CSA, I_LAM, I_MANIP, I_CODE, I_EQ, I_INEQ, I_BND, I_RATEBOX, I_ACTIVE,
@@ -532,11 +532,13 @@ def collision_weight(d, d_min, d_max):
 
 
 @_kernel
-def preferred_velocity(q, FE, offsets, prm, V, c_ca):
+def preferred_velocity(q, jac, FE, offsets, prm, V, c_ca):
     """q̇₀ = k_SA C_SA ∇H_SA + k_CA Σ_i C_CA,i H_CA,i (eq. 19 with eqs. 16-18, 20-22) into
     V[V_QDOT0] with its parts V[V_SING], V[V_COLL]; C_CA per pair into ``c_ca``.
     Returns C_SA. Every feature i adds k_CA C_CA(d_i) J_p,iᵀn_i (d_f − d_i)/d_f; a
-    pair's C_CA is that of its closest feature; C_SA = 1 − max C_CA."""
+    pair's C_CA is that of its closest feature; C_SA = 1 − max C_CA. H_SA is VISHARD7's
+    wrist term (eq. 20) on joint P_SING_JOINT, or with P_MANIP set H_SA = −w, Yoshikawa's
+    manipulability of ``jac`` (:func:`manipulability_gradient`; ascended, as k_SA ≤ 0)."""
     nv = V.shape[1]
     coll = V[V_COLL]
     coll[:] = 0.0
@@ -567,9 +569,66 @@ def preferred_velocity(q, FE, offsets, prm, V, c_ca):
     joint = int(prm[P_SING_JOINT])
     if joint >= 0:  # k_SA C_SA ∇H_SA (eq. 20)
         sing[joint] = prm[P_K_SA] * c_sa * (2.0 * q[joint] - math.pi) / math.pi
+    elif prm[P_MANIP] != 0.0 and jac.shape[0] == 6:  # H_SA = −w: k_SA C_SA (−∇w)
+        manipulability_gradient(jac, V[V_WORK])
+        for k in range(nv):
+            sing[k] = -prm[P_K_SA] * c_sa * V[V_WORK, k]
     for k in range(nv):
         V[V_QDOT0, k] = sing[k] + coll[k]
     return c_sa
+
+
+@_kernel
+def manipulability_gradient(jac, out):
+    """w = sqrt(det(J Jᵀ)) (Yoshikawa) of a 6 x nv Jacobian (linear rows first, at the
+    task point, base-aligned) of a serial chain of revolute joints in chain order, and
+    ∂w/∂q into ``out``: ∂w/∂q_k = w tr(J⁺ ∂J/∂q_k), J⁺ = Jᵀ(JJᵀ)⁻¹, with the geometric
+    Hessian of such a chain from J alone (column i = (a_i × (p − o_i), a_i)): for
+    j ≤ i, ∂J_i/∂q_j = (a_j × J_v,i, a_j × a_i); for j > i, (a_i × J_v,j, 0).
+    Returns w (0 and out = 0 where J J ᵀ is singular)."""
+    m, nv = jac.shape
+    A = np.empty((m, m))
+    for r in range(m):
+        for c in range(r + 1):
+            s = 0.0
+            for k in range(nv):
+                s += jac[r, k] * jac[c, k]
+            A[r, c] = s
+            A[c, r] = s
+    Lw = np.empty((m, m))
+    out[:] = 0.0
+    if not _cholesky(A, Lw):
+        return 0.0
+    w = 1.0
+    for r in range(m):
+        w *= Lw[r, r]
+    # Y = (JJᵀ)⁻¹ J, column by column
+    Y = np.empty((m, nv))
+    col = np.empty(m)
+    y = np.empty(m)
+    for i in range(nv):
+        for r in range(m):
+            col[r] = jac[r, i]
+        _chol_solve(Lw, col, y)
+        for r in range(m):
+            Y[r, i] = y[r]
+    for k in range(nv):  # tr(J⁺ ∂J/∂q_k) = Σ_i Y[:, i] · ∂J_i/∂q_k
+        ak0, ak1, ak2 = jac[3, k], jac[4, k], jac[5, k]
+        total = 0.0
+        for i in range(nv):
+            if k <= i:  # joint k moves column i rigidly
+                v0, v1, v2 = jac[0, i], jac[1, i], jac[2, i]
+                a0, a1, a2 = jac[3, i], jac[4, i], jac[5, i]
+                d0, d1, d2 = ak1 * v2 - ak2 * v1, ak2 * v0 - ak0 * v2, ak0 * v1 - ak1 * v0
+                e0, e1, e2 = ak1 * a2 - ak2 * a1, ak2 * a0 - ak0 * a2, ak0 * a1 - ak1 * a0
+            else:  # joint k moves only the task point
+                a0, a1, a2 = jac[3, i], jac[4, i], jac[5, i]
+                v0, v1, v2 = jac[0, k], jac[1, k], jac[2, k]
+                d0, d1, d2 = a1 * v2 - a2 * v1, a2 * v0 - a0 * v2, a0 * v1 - a1 * v0
+                e0 = e1 = e2 = 0.0
+            total += Y[0, i] * d0 + Y[1, i] * d1 + Y[2, i] * d2 + Y[3, i] * e0 + Y[4, i] * e1 + Y[5, i] * e2
+        out[k] = w * total
+    return w
 
 
 # --- rows of the QP (docs/formulation.md §5) ------------------------------------------
@@ -973,7 +1032,7 @@ def tick(qp, q, twist, jac, FE, feat, offsets, prm, V, GH, c_ca, info, Lf, scrat
     CODE_BAD_INPUT (from :func:`run_tick`: q or the twist is non-finite or too large).
     """
     nv = V.shape[1]
-    c_sa = preferred_velocity(q, FE, offsets, prm, V, c_ca)
+    c_sa = preferred_velocity(q, jac, FE, offsets, prm, V, c_ca)
     info[I_CSA] = c_sa
     info[I_ALPHA_LIN] = info[I_ALPHA_ANG] = info[I_STILL] = 1.0
     info[I_HARD] = math.nan

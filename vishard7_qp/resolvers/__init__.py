@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 from ..config import Config
 from ..criteria import EscapeVelocity, PreferredVelocity, SingularityCriterion
-from ..errors import UnknownNameError
+from ..errors import ConfigError, UnknownNameError
 from ..proximity import DistancePair
 from ..robot import Robot
 from .base import Resolver, StepResult
@@ -31,10 +31,30 @@ def make_preference(robot: Robot, config: Config, kind: str) -> PreferredVelocit
     """The criteria of docs/formulation.md §3 for ``kind``: singularity only for "gp-sa",
     singularity and escape velocity with the C weights otherwise."""
     joint = getattr(robot, "singularity_joint", None)
-    singularity = SingularityCriterion(joint, robot.nv) if joint is not None else None
     c = config.criteria
+    which = c.singularity
+    if which == "wrist" and joint is None:
+        raise ConfigError("criteria.singularity", "'wrist' needs a robot that names its singular joint "
+                          "(VISHARD7's q6); this one names none", "'auto', 'manipulability' or 'none'")
+    manipulability = which == "manipulability"
+    if manipulability:
+        model = robot.model
+        revolute = all(model.joints[i].shortname() in _REVOLUTE and model.parents[i] == i - 1
+                       for i in range(1, model.njoints))
+        if not revolute or model.nq != model.nv:
+            raise ConfigError("criteria.singularity", "'manipulability' needs a serial chain of revolute joints",
+                              "'auto', 'wrist' or 'none' for this robot")
+        if config.resolver.task != "pose":
+            raise ConfigError("criteria.singularity", f"'manipulability' needs resolver.task = 'pose', got "
+                              f"{config.resolver.task!r}", "'auto' or 'none' with this task")
+    singularity = SingularityCriterion(joint, robot.nv) if joint is not None and which in ("auto", "wrist") else None
     escape = None if kind == "gp-sa" else EscapeVelocity(c.escape_radius)
-    return PreferredVelocity(robot.nv, singularity, c.k_sa, escape, c.k_ca, c.dist_min, c.dist_max)
+    return PreferredVelocity(robot.nv, singularity, c.k_sa, escape, c.k_ca, c.dist_min, c.dist_max,
+                             manipulability=manipulability)
+
+
+#: pinocchio's revolute joint models (what the manipulability gradient's Hessian assumes)
+_REVOLUTE = ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned")
 
 
 def make_resolver(robot: Robot, config: Config | None = None, *, kind: str | None = None,
