@@ -1,6 +1,6 @@
 """The cost of one tick on the Panda, interleaved with mink in one process.
 
-    python benchmarks/bench_panda.py [--seconds 60] [--mink/--no-mink] [--out DIR]
+    python benchmarks/bench_panda.py [--seconds 60] [--tasks pose position] [--mink/--no-mink] [--out DIR]
 
 The Panda of example-robot-data with its capsule model (cylinders and spheres; 33
 link-part pairs against a 0.05 m sphere near the forearm's path, d_s = 0.05 m), the
@@ -8,13 +8,15 @@ hand following a reference pose that translates 0.3 m along +y past the sphere
 (quintic over 3 s, 1 s hold), over and over for ``--seconds`` of simulated 1 kHz ticks.
 Per tick, one after the other on the same reference:
 
-* vishard7_qp's default QP (structural solve; the 33 pairs in closed form inside the
-  compiled tick): ``step(q, twist)`` with the pose-feedback twist
-  ṗ_ref + 20 (p_ref − p), 20 log(R_ref Rᵀ);
+* vishard7_qp's default QP (the 33 pairs in closed form inside the compiled tick):
+  ``step(q, twist)`` with the pose-feedback twist ṗ_ref + 20 (p_ref − p),
+  20 log(R_ref Rᵀ) (``resolver.task = "pose"``: the structural solve on a 1-D null
+  space), or its linear part alone (``"position"``: the reduced QP on a 4-D one);
 * mink 1.3 (if installed: ``pip install mink``) on a MuJoCo model made from the same
   pinocchio model and geometry: a FrameTask on the same reference, ConfigurationLimit,
   VelocityLimit and CollisionAvoidanceLimit over the same 33 pairs (minimum distance
-  d_s, detection distance d_inf), ``solve_ik`` with daqp.
+  d_s, detection distance d_inf), ``solve_ik`` with daqp (for the position task the
+  FrameTask's orientation cost is 0).
 
 The clock wraps the call only (mink: ``set_target`` + ``solve_ik``; ours: ``step``),
 not the twist or the integration. Clearance of both runs measured by coal on every
@@ -110,9 +112,9 @@ def _pose_twist(robot, q, p_ref, v_ref, R_ref) -> np.ndarray:
     return twist
 
 
-def run(seconds: float, with_mink: bool) -> dict:
+def run(seconds: float, with_mink: bool, task: str = "pose") -> dict:
     robot, pairs, q0, _ = panda_obstacle_demo(capsules=True)
-    config = v7.Config()
+    config = v7.Config.from_dict({"resolver": {"task": task}})
     dt = config.simulation.dt
     resolver = v7.make_resolver(robot, config, kind="qp", pairs=pairs)
     assert resolver._features.primitive is not None
@@ -133,7 +135,8 @@ def run(seconds: float, with_mink: bool) -> dict:
         mj = mujoco.MjModel.from_xml_string(mujoco_model(robot))
         cfg = mink.Configuration(mj)
         cfg.update(q0.copy())
-        task = mink.FrameTask("tcp", "site", position_cost=1.0, orientation_cost=1.0, lm_damping=1e-6)
+        frame_task = mink.FrameTask("tcp", "site", position_cost=1.0,
+                                    orientation_cost=1.0 if task == "pose" else 0.0, lm_damping=1e-6)
         names = [g.name for g in robot.geometry_model.geometryObjects if g.name != "sphere" and g.parentJoint > 1]
         assert len(names) == len(pairs)
         limits = [mink.ConfigurationLimit(mj), mink.VelocityLimit(mj, {mj.joint(i).name: float(robot.v_max[i])
@@ -142,6 +145,19 @@ def run(seconds: float, with_mink: bool) -> dict:
                                                minimum_distance_from_collisions=config.damper.safety,
                                                collision_detection_distance=config.damper.influence)]
         import mink.lie
+
+        # the same geometry: MuJoCo's distances at the start against coal's
+        md = mujoco.MjData(mj)
+        md.qpos[:] = q0
+        mujoco.mj_forward(mj, md)
+        meter.update(q0)
+        sphere_id = mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_GEOM, "sphere")
+        worst = 0.0
+        for pair, name in zip(pairs, names):
+            gid = mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_GEOM, name)
+            d_mj = mujoco.mj_geomDistance(mj, md, gid, sphere_id, 10.0, np.zeros(6))
+            worst = max(worst, abs(d_mj - pair.compute(meter).distance))
+        assert worst < 1e-4, f"the MuJoCo model's geometry differs from coal's by {worst:.3g} m"
 
     for k in range(ticks):
         t = k * dt
@@ -152,16 +168,17 @@ def run(seconds: float, with_mink: bool) -> dict:
                 cfg.update(q0.copy())
         p_ref, v_ref = reference(t, p0)
         twist = _pose_twist(me, q, p_ref, v_ref, R0)
+        command = twist if task == "pose" else twist[:3]
         t0 = time.perf_counter()
-        out = resolver.step(q, twist)
+        out = resolver.step(q, command)
         ours[k] = time.perf_counter() - t0
         statuses[out.status.split(" (")[0]] = statuses.get(out.status.split(" (")[0], 0) + 1
         q = q + dt * out.qdot
         if with_mink:
             target = mink.lie.SE3.from_rotation_and_translation(mink.lie.SO3.from_matrix(R0), p_ref)
             t0 = time.perf_counter()
-            task.set_target(target)
-            vel = mink.solve_ik(cfg, [task], dt, solver="daqp", damping=1e-3, limits=limits)
+            frame_task.set_target(target)
+            vel = mink.solve_ik(cfg, [frame_task], dt, solver="daqp", damping=1e-3, limits=limits)
             theirs[k] = time.perf_counter() - t0
             cfg.integrate_inplace(vel, dt)
         if k % 10 == 0:
@@ -177,7 +194,7 @@ def run(seconds: float, with_mink: bool) -> dict:
                 "p999_us": float(np.percentile(us, 99.9)), "max_us": float(us.max()),
                 "ticks_over_1ms": int((us > 1000.0).sum())}
 
-    result = {"ticks": ticks, "pairs": len(pairs), "safety_m": config.damper.safety,
+    result = {"task": task, "ticks": ticks, "pairs": len(pairs), "safety_m": config.damper.safety,
               "ours": {**stats(ours), "min_clearance_coal_m": clear_ours, "statuses": statuses}}
     if with_mink:
         result["mink"] = {**stats(theirs), "min_clearance_coal_m": clear_mink}
@@ -188,6 +205,8 @@ def run(seconds: float, with_mink: bool) -> dict:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=60.0, help="simulated seconds of 1 kHz ticks (default 60)")
+    parser.add_argument("--tasks", nargs="+", choices=("pose", "position"), default=["pose", "position"],
+                        help="which resolver.task to measure (default: both)")
     parser.add_argument("--mink", action=argparse.BooleanOptionalAction, default=True,
                         help="interleave mink (default: when installed)")
     parser.add_argument("--out", type=Path, default=common.RESULTS, help="output folder (default results/bench/)")
@@ -203,7 +222,6 @@ def main(argv: list[str] | None = None) -> int:
             with_mink = False
     args.out.mkdir(parents=True, exist_ok=True)
     env = common.environment()
-    result = run(args.seconds, with_mink)
     import importlib.metadata as md
 
     for name in ("mink", "mujoco"):
@@ -211,21 +229,27 @@ def main(argv: list[str] | None = None) -> int:
             env["packages"][name] = md.version(name)
         except md.PackageNotFoundError:
             env["packages"][name] = None
-    common.write_json(args.out / "panda_tick.json", {"environment": env, **result})
-    rows = [("vishard7_qp qp (nullspace, closed-form pairs)", result["ours"])]
-    if with_mink:
-        rows.append(("mink 1.3 (daqp, CollisionAvoidanceLimit)", result["mink"]))
+    results = [run(args.seconds, with_mink, task) for task in args.tasks]
+    common.write_json(args.out / "panda_tick.json", {"environment": env, "runs": results})
     lines = [common.environment_markdown(env), "",
-             f"`python benchmarks/bench_panda.py --seconds {args.seconds:g}`: {result['ticks']} ticks, "
-             f"{result['pairs']} pairs, each tick of both in one process, one after the other.", "",
-             "| resolver | median [µs] | p99 [µs] | p99.9 [µs] | max [µs] | ticks > 1 ms | min clearance by coal [m] |",
-             "|---|---|---|---|---|---|---|"]
-    for name, s in rows:
-        lines.append(f"| {name} | {s['median_us']:.1f} | {s['p99_us']:.1f} | {s['p999_us']:.1f} | {s['max_us']:.0f} | "
-                     f"{s['ticks_over_1ms']} | {s['min_clearance_coal_m']:.4f} |")
-    if with_mink:
-        lines += ["", f"Median speed-up over mink: {result['speedup_median']:.1f}x."]
-    lines += ["", "Our statuses: " + ", ".join(f"{k} {v}" for k, v in sorted(result["ours"]["statuses"].items()))]
+             f"`python benchmarks/bench_panda.py --seconds {args.seconds:g}`: per task {results[0]['ticks']} ticks, "
+             f"{results[0]['pairs']} pairs, each tick of both resolvers in one process, one after the other.", "",
+             "| task | resolver | median [µs] | p99 [µs] | p99.9 [µs] | max [µs] | ticks > 1 ms | "
+             "min clearance by coal [m] |",
+             "|---|---|---|---|---|---|---|---|"]
+    for result in results:
+        rows = [("vishard7_qp qp (closed-form pairs)", result["ours"])]
+        if with_mink:
+            rows.append(("mink 1.3 (daqp, CollisionAvoidanceLimit)", result["mink"]))
+        for name, s in rows:
+            lines.append(f"| {result['task']} | {name} | {s['median_us']:.1f} | {s['p99_us']:.1f} | {s['p999_us']:.1f} | "
+                         f"{s['max_us']:.0f} | {s['ticks_over_1ms']} | {s['min_clearance_coal_m']:.4f} |")
+    lines.append("")
+    for result in results:
+        if with_mink:
+            lines.append(f"- {result['task']}: median speed-up over mink {result['speedup_median']:.1f}x.")
+        lines.append(f"- {result['task']}: our statuses " + ", ".join(
+            f"{k} {v}" for k, v in sorted(result["ours"]["statuses"].items())) + ".")
     (args.out / "panda_tick.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0
