@@ -1176,7 +1176,6 @@ def _reduced_tick(q, twist, jac, prm, V, GH, info, Lf, lam):
     arm of more joints): the hard QP reduced to t ∈ R^k (:func:`reduced_solve`) unless
     damped; else the scaled task in reduced form (:func:`scaled_reduced_solve`), under
     the per-tick bound, then without it; else CODE_NEED_GENERAL for the caller."""
-    nv = V.shape[1]
     lb, ub = V[V_LB], V[V_UB]
     if lam == 0.0:
         feasible = reduced_solve(jac, V[V_GP], V[V_WINV], V[V_W], Lf, GH, lb, ub, V[V_QDOT])
@@ -1259,57 +1258,21 @@ def scaled_reduced_solve(jac, twist, V, GH, lb, ub, Lf, rho, out):
         f[a] = s - rho * norms[a]
     for j in range(k):
         H[parts + j, parts + j] = 1.0
-    # q̇(x) = c₀ + B x, B = [A N]
+    # q̇(x) = c₀ + B x, B = [A N]: the rows and bounds in x, and 0 ≤ s ≤ 1
     B = np.empty((nv, n))
     for c in range(nv):
         for a in range(parts):
             B[c, a] = A[c, a]
         for j in range(k):
             B[c, parts + j] = N[c, j]
-    rows = GH.shape[0]
-    C = np.zeros((rows + 2 * nv + 2 * parts, n))
-    b = np.empty(rows + 2 * nv + 2 * parts)
-    nc = 0
-    for r in range(rows):
-        h = GH[r, nv]
-        if h < math.inf:  # −(G B) x ≥ G c₀ − h
-            g = -h
-            for c in range(nv):
-                g += GH[r, c] * c0[c]
-            for j in range(n):
-                s = 0.0
-                for c in range(nv):
-                    s += GH[r, c] * B[c, j]
-                C[nc, j] = -s
-            b[nc] = g
-            nc += 1
-    for c in range(nv):
-        if lb[c] > -math.inf:
-            for j in range(n):
-                C[nc, j] = B[c, j]
-            b[nc] = lb[c] - c0[c]
-            nc += 1
-        if ub[c] < math.inf:
-            for j in range(n):
-                C[nc, j] = -B[c, j]
-            b[nc] = c0[c] - ub[c]
-            nc += 1
-    for a in range(parts):  # 0 ≤ s ≤ 1
-        C[nc, a] = 1.0
-        b[nc] = 0.0
-        C[nc + 1, a] = -1.0
-        b[nc + 1] = -1.0
-        nc += 2
+    C_s = np.zeros((2 * parts, n))
+    b_s = np.zeros(2 * parts)
+    for a in range(parts):
+        C_s[2 * a, a] = 1.0  # s ≥ 0
+        C_s[2 * a + 1, a] = -1.0  # −s ≥ −1
+        b_s[2 * a + 1] = -1.0
     x = np.zeros(n)
-    u = np.zeros(n + 1)
-    active = np.zeros(n + 1, dtype=np.int64)
-    work = np.empty(n)
-    status, _ = dual_active_set(H, f, C, b, nc, x, u, active, work)
-    for c in range(nv):
-        s = c0[c]
-        for j in range(n):
-            s += B[c, j] * x[j]
-        out[c] = s
+    status = _affine_qp(H, f, c0, B, GH, lb, ub, C_s, b_s, x, out)
     ok = status == 0
     for c in range(nv):
         ok = ok and math.isfinite(out[c])
@@ -1405,6 +1368,42 @@ def reduced_box(w, lb, ub, qgp):
 
 
 @_kernel
+def _affine_qp(H, f, base, B, GH, lb, ub, C_extra, b_extra, x, out):
+    """min ½ xᵀHx + fᵀx over q̇ = base + B x subject to the rows and bounds
+    (:func:`reduced_rows`) and C_extra x ≥ b_extra, by :func:`dual_active_set` (H is
+    overwritten); out = base + B x. Returns the solver's status (0: solved)."""
+    nv, n = B.shape
+    total = GH.shape[0] + 2 * nv
+    Gt = np.empty((total, n))
+    ht = np.empty(total)
+    reduced_rows(GH, lb, ub, base, B, Gt, ht)
+    C = np.empty((total + C_extra.shape[0], n))
+    b = np.empty(total + C_extra.shape[0])
+    nc = 0
+    for r in range(total):
+        if ht[r] < math.inf:  # C x ≥ b: −Gt x ≥ −ht
+            for j in range(n):
+                C[nc, j] = -Gt[r, j]
+            b[nc] = -ht[r]
+            nc += 1
+    for r in range(C_extra.shape[0]):
+        for j in range(n):
+            C[nc, j] = C_extra[r, j]
+        b[nc] = b_extra[r]
+        nc += 1
+    u = np.zeros(n + 1)
+    active = np.zeros(n + 1, dtype=np.int64)
+    work = np.empty(n)
+    status, _ = dual_active_set(H, f, C, b, nc, x, u, active, work)
+    for c in range(nv):
+        s = base[c]
+        for j in range(n):
+            s += B[c, j] * x[j]
+        out[c] = s
+    return status
+
+
+@_kernel
 def reduced_solve(jac, qgp, w_inv, w, Lf, GH, lb, ub, out):
     """The hard QP for a null space of k = nv − m > 1 dimensions, reduced to t ∈ R^k:
     every q̇ with J q̇ = ω is q̇_gp + N t (q̇_gp the task-only optimum, N a W-orthonormal
@@ -1416,31 +1415,8 @@ def reduced_solve(jac, qgp, w_inv, w, Lf, GH, lb, ub, out):
     k = nv - m
     N = np.empty((nv, k))
     null_basis(jac, w_inv, w, Lf, N)
-    total = GH.shape[0] + 2 * nv
-    Gt = np.empty((total, k))
-    ht = np.empty(total)
-    reduced_rows(GH, lb, ub, qgp, N, Gt, ht)
-    C = np.empty((total, k))
-    b = np.empty(total)
-    nc = 0
-    for r in range(total):
-        if ht[r] < math.inf:  # C t ≥ b: −Gt t ≥ −ht
-            for j in range(k):
-                C[nc, j] = -Gt[r, j]
-            b[nc] = -ht[r]
-            nc += 1
-    H = np.eye(k)
-    f = np.zeros(k)
     t = np.zeros(k)
-    u = np.zeros(k + 1)
-    active = np.zeros(k + 1, dtype=np.int64)
-    work = np.empty(k)
-    status, _ = dual_active_set(H, f, C, b, nc, t, u, active, work)
-    for c in range(nv):
-        s = qgp[c]
-        for j in range(k):
-            s += N[c, j] * t[j]
-        out[c] = s
+    status = _affine_qp(np.eye(k), np.zeros(k), qgp, N, GH, lb, ub, np.zeros((0, k)), np.zeros(0), t, out)
     return status == 0
 
 
