@@ -27,3 +27,14 @@ def random_posture(robot: v7.Vishard7, rng: np.random.Generator, margin: float =
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
+
+
+def coal_clearance(robot, pairs, postures) -> float:
+    """The smallest distance that coal measures over ``pairs`` at ``postures``, on a
+    fork of ``robot`` (independent of any resolver's own features)."""
+    meter = robot.fork()
+    worst = math.inf
+    for q in postures:
+        meter.update(q)
+        worst = min(worst, min(p.compute(meter).distance for p in pairs))
+    return worst

@@ -12,6 +12,7 @@ import pinocchio as pin
 import pytest
 
 import vishard7_qp as v7
+from conftest import coal_clearance
 import vishard7_qp.features as features_module
 from vishard7_qp.coal_pair import CoalDistancePair, add_sphere_obstacle
 from vishard7_qp.features import FeatureSet
@@ -215,9 +216,5 @@ def test_panda_sphere_on_the_path_keeps_its_clearance_by_coal(panda):
     assert resolver._features.primitive is not None
     res = v7.simulate(robot, resolver, scenario, config=config, q0=q0)
     assert res.summary["relaxed_ticks"] > 0 and res.summary["fallback_ticks"] == 0
-    meter = robot.fork()
-    worst = math.inf
-    for q in res.log["q"][::5]:
-        meter.update(q)
-        worst = min(worst, min(p.compute(meter).distance for p in pairs))
+    worst = coal_clearance(robot, pairs, res.log["q"][::5])
     assert worst >= SAFETY - 1e-3, worst

@@ -3,13 +3,13 @@ full problem, and the position task (``resolver.task = "position"``) that uses i
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import pytest
 import quadprog
 
 import vishard7_qp as v7
+from conftest import coal_clearance
 from vishard7_qp import kernels as K
 from vishard7_qp.errors import ConfigError, InputError
 from vishard7_qp.panda import SPHERE_ON_PATH, panda_obstacle_demo
@@ -101,11 +101,7 @@ def test_position_task_on_the_panda_keeps_the_clearance_by_coal():
     assert s["fallback_ticks"] == 0 and s["non_finite_ticks"] == 0
     solved = np.array([not (r or d) for r, d in zip(res.log["relaxed"], res.log["damped"])])
     assert solved.sum() > 1000 and np.abs(res.log["residual"][solved]).max() <= 1e-9
-    meter = robot.fork()
-    worst = math.inf
-    for q in res.log["q"][::5]:
-        meter.update(q)
-        worst = min(worst, min(p.compute(meter).distance for p in pairs))
+    worst = coal_clearance(robot, pairs, res.log["q"][::5])
     assert worst >= SAFETY - 1e-3, worst
 
 
