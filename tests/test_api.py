@@ -50,6 +50,21 @@ def test_readme_snippet_runs_as_written():
     assert namespace["out"].qdot.shape == (7,)
 
 
+def test_arms_page_snippet_runs_as_written():
+    """docs/arms.md's Panda example, executed as a user would paste it: the compiled
+    closed-form pairs, a moving sphere through ``obstacles=``, a run that keeps d_s."""
+    import re
+    from pathlib import Path
+
+    page = (Path(__file__).resolve().parent.parent / "docs" / "arms.md").read_text()
+    code = re.search(r"```python\n(.*?)```", page, re.S).group(1)
+    namespace: dict = {}
+    exec(compile(code, "arms.md", "exec"), namespace)
+    assert namespace["resolver"]._features.primitive is not None
+    assert namespace["result"].summary["ticks"] == 4000
+    assert namespace["result"].log["distance"].min() >= v7.Config().damper.safety - 1e-3
+
+
 def test_docs_refer_only_to_files_in_the_repository():
     import re
     from pathlib import Path

@@ -2362,4 +2362,20 @@ def warm_up() -> float:
         ws[lay[L_V] + V_W * nv:lay[L_V] + (V_WINV + 1) * nv] = 1.0
         run_tick(qp, q, np.zeros(6), jac, kinds[:2], params[:2], ws, lay)
         run_tick(qp, q, np.zeros(6), jac, kinds[:0], params[:0], ws, lay)
+    # what the Python side calls directly: features (FeatureSet.evaluate), the reduced
+    # problem for the general backends, a primitive pair's Jacobian (its proximity)
+    features(q, kinds, params, offsets, FE, feat, aux, L)
+    N = np.zeros((nv, 1))
+    Lf[:6, :6] = np.eye(6)
+    null_basis(jac, V[V_WINV], V[V_W], Lf, N)
+    Gt = np.zeros((GH.shape[0] + 2 * nv, 1))
+    ht = np.zeros(GH.shape[0] + 2 * nv)
+    reduced_rows(GH, V[V_LB], V[V_UB], q, N, Gt, ht)
+    reduced_box(V[V_W], V[V_LB], V[V_UB], q)
+    from .shapes import chain_placements, point_jacobian
+
+    chain = np.zeros((2, 18))
+    R, p = np.zeros((2, 3, 3)), np.zeros((2, 3))
+    chain_placements(q, chain, R, p)
+    point_jacobian(chain, R, p, 1, np.zeros(3), np.zeros((3, nv)))
     return time.perf_counter() - t0
