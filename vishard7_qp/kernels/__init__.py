@@ -1404,6 +1404,24 @@ def _affine_qp(H, f, base, B, GH, lb, ub, C_extra, b_extra, x, out):
 
 
 @_kernel
+def _meets(GH, lb, ub, x):
+    """Whether x meets every active row (G x ≤ h) and bound exactly."""
+    nv = x.shape[0]
+    for c in range(nv):
+        if x[c] < lb[c] or x[c] > ub[c]:
+            return False
+    for r in range(GH.shape[0]):
+        h = GH[r, nv]
+        if h < math.inf:
+            g = 0.0
+            for c in range(nv):
+                g += GH[r, c] * x[c]
+            if g > h:
+                return False
+    return True
+
+
+@_kernel
 def reduced_solve(jac, qgp, w_inv, w, Lf, GH, lb, ub, out):
     """The hard QP for a null space of k = nv − m > 1 dimensions, reduced to t ∈ R^k:
     every q̇ with J q̇ = ω is q̇_gp + N t (q̇_gp the task-only optimum, N a W-orthonormal
@@ -1413,6 +1431,9 @@ def reduced_solve(jac, qgp, w_inv, w, Lf, GH, lb, ub, out):
     ``out`` gets q̇; returns whether it was solved (False: infeasible)."""
     m, nv = jac.shape
     k = nv - m
+    if _meets(GH, lb, ub, qgp):  # t = 0, the unconstrained optimum, is feasible: no basis needed
+        out[:] = qgp
+        return True
     N = np.empty((nv, k))
     null_basis(jac, w_inv, w, Lf, N)
     t = np.zeros(k)
