@@ -45,10 +45,14 @@ import struct
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .errors import InputError, Vishard7QPError
+
+if TYPE_CHECKING:  # (the bridge imports no resolver at run time)
+    from .resolvers import Resolver
 
 __all__ = ["Client", "Reply", "Server", "BridgeError", "BridgeTimeout", "REQUEST", "REPLY", "ERRORS",
            "PROTOCOL_VERSION", "DEFAULT_PORT"]
@@ -138,7 +142,7 @@ class Server:
             serving, collected at stop).
     """
 
-    def __init__(self, resolver, host: str = "127.0.0.1", port: int = DEFAULT_PORT, poll: str = "spin",
+    def __init__(self, resolver: Resolver, host: str = "127.0.0.1", port: int = DEFAULT_PORT, poll: str = "spin",
                  spin_s: float = 2e-3, keep_gc: bool = False) -> None:
         if poll not in ("spin", "block"):
             raise InputError("poll", f"got {poll!r}; allowed: 'spin' or 'block'")
@@ -282,7 +286,8 @@ class Client:
     """The device side in Python: ``step`` sends one request and waits for its reply.
 
     Args:
-        host, port: The server.
+        host: The server's address.
+        port: The server's UDP port.
         timeout: Seconds to wait for a reply (default 0.1) before :class:`BridgeTimeout`.
     """
 

@@ -49,7 +49,7 @@ COMPILE_NOTICE_AFTER_S = 1.0
 
 def _compile_kernels() -> None:
     """Load the compiled kernels, announcing a first-time compile on stderr: numba
-    compiles them once per installation (40-55 s on 2 cores) and caches them beside the
+    compiles them once per installation (about a minute on 2 cores) and caches them beside the
     package; later runs load them in about a second."""
     import threading
     import time
@@ -61,7 +61,7 @@ def _compile_kernels() -> None:
 
     def notice() -> None:
         if not done.wait(COMPILE_NOTICE_AFTER_S):
-            print("vishard7-qp: compiling the kernels (numba, once per installation; 40-55 s on "
+            print("vishard7-qp: compiling the kernels (numba, once per installation; about a minute on "
                   "2 cores, cached afterwards) ...", file=sys.stderr, flush=True)
             while not done.wait(10.0):
                 print(f"vishard7-qp: still compiling ({time.perf_counter() - t0:.0f} s)", file=sys.stderr,

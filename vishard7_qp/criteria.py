@@ -126,7 +126,8 @@ class PreferredVelocity:
         escape: The escape-velocity criterion, or None for the paper's former scheme
             (``gp-sa``: C_SA = 1, no H_CA).
         k_ca: Gain on H_CA [1/s] (≥ 0).
-        d_min, d_max: d_m < d_M [m] of the weights C_CA (eq. 21).
+        d_min: d_m [m] of the weights C_CA (eq. 21), 0 ≤ d_m < d_M.
+        d_max: d_M [m] of the weights C_CA (eq. 21).
         manipulability: H_SA = −w (Yoshikawa's manipulability of the 6 x nv task
             Jacobian, ascended) instead of a wrist term: any serial arm of revolute
             joints; :meth:`compute` then needs the Jacobian.

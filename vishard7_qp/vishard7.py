@@ -180,8 +180,10 @@ class Vishard7(Robot):
                 centreline (section III; reproduces its figures).
             closed_form: Paper model only: link 4 in closed form (default) or from
                 pinocchio's link-4 frames.
-            arm_radius, arm_start, arm_end: Clearance model only: the forearm capsule
-                [m] (default: :class:`~vishard7_qp.clearance.ClearanceShapes`).
+            arm_radius: Clearance model only: the forearm capsule's radius [m]
+                (default: :class:`~vishard7_qp.clearance.ClearanceShapes`).
+            arm_start: Clearance model only: where the capsule starts, from the hand [m].
+            arm_end: Clearance model only: where it ends, from the hand [m].
         """
         if model not in self.GEOMETRY_MODELS:
             raise UnknownNameError("geometry model", model, self.GEOMETRY_MODELS)

@@ -100,11 +100,16 @@ class GradientProjectionResolver(Resolver):
     """The paper's scheme; ``kind`` is "gp" (both criteria) or "gp-sa" (former scheme).
 
     Args:
-        robot, preferred, pairs, joint_weights, dt: see :class:`Resolver`.
+        robot: The robot (see :class:`Resolver`).
+        preferred: The criteria making q̇₀.
+        pairs: Distance pairs.
+        joint_weights: Diagonal of W (None: ones).
+        dt: Control period [s].
         kind: Label reported in results ("gp" or "gp-sa").
         damping_threshold: Manipulability w₀ below which the inverse is damped (≥ 0).
         damping_max: Largest damping factor λ_max (≥ 0).
         damping_length: ℓ [m] of the discrete-time damping bound (0 disables it).
+        task: "pose" (a twist of 6) or "position" (3).
     """
 
     def __init__(self, robot: Robot, preferred: PreferredVelocity,

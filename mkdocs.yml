@@ -1,0 +1,34 @@
+# The documentation site: the pages of docs/ and the API reference from the docstrings.
+#   pip install ".[docs]" && mkdocs build --strict
+# (CI builds it with --strict: a warning, e.g. a docstring that names a parameter the
+# function does not have, fails the build.)
+site_name: vishard7_qp
+docs_dir: docs
+site_dir: results/site
+nav:
+  - Overview: index.md
+  - Formulation: formulation.md
+  - Configuration: configuration.md
+  - summary.json: summary.md
+  - Design: design.md
+  - Another arm: arms.md
+  - UDP bridge: bridge.md
+  - Results: results.md
+  - API reference: api.md
+theme:
+  name: mkdocs
+validation:
+  # links to files outside docs/ (benchmarks/results/*.png, examples/*.c) are checked by
+  # tests/test_api.py against the repository instead
+  links:
+    not_found: info
+plugins:
+  - search
+  - mkdocstrings:
+      handlers:
+        python:
+          options:
+            docstring_style: google
+            show_source: false
+            members_order: source
+            filters: ["!^_"]
