@@ -450,7 +450,8 @@ def run_panda(config: v7.Config) -> list[dict[str, Any]]:
                               (f"gp, k_CA = {config.criteria.k_ca:g}", "gp", config.criteria.k_ca),
                               ("qp (nullspace)", "qp", config.criteria.k_ca)):
         robot, pairs, q0, scenario = panda_obstacle_demo()
-        cfg = config.with_overrides(criteria={"k_ca": k_ca})
+        # (VISHARD7's [geometry] does not apply to the Panda: its defaults)
+        cfg = config.with_overrides(criteria={"k_ca": k_ca}, geometry=v7.Config().to_dict()["geometry"])
         resolver = v7.make_resolver(robot, cfg, kind=kind, pairs=pairs)
         res = v7.simulate(robot, resolver, scenario, config=cfg, q0=q0)
         s = res.summary

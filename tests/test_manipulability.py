@@ -57,7 +57,7 @@ def test_manipulability_criterion_raises_w_on_the_panda():
     assert np.abs(off.step(q0, np.zeros(6)).qdot).max() < 1e-12  # without it, nothing moves
 
 
-def test_singularity_options_that_cannot_apply_are_refused(robot):
+def test_options_that_cannot_apply_are_refused(robot):
     panda, pairs, _, _ = panda_obstacle_demo(capsules=True)
     with pytest.raises(ConfigError, match="criteria.singularity"):
         v7.make_resolver(panda, v7.Config.from_dict({"criteria": {"singularity": "wrist"}}), kind="qp", pairs=pairs)
@@ -66,6 +66,13 @@ def test_singularity_options_that_cannot_apply_are_refused(robot):
                                                       "resolver": {"task": "position"}}), kind="qp", pairs=pairs)
     with pytest.raises(ConfigError, match="criteria.singularity"):
         v7.Config.from_dict({"criteria": {"singularity": "yoshikawa"}})
+    # VISHARD7's geometry and wrist-damper keys, set on the Panda
+    with pytest.raises(ConfigError, match="geometry.arm_radius"):
+        v7.make_resolver(panda, v7.Config.from_dict({"geometry": {"arm_radius": 0.05}}), kind="qp", pairs=pairs)
+    with pytest.raises(ConfigError, match="damper.singularity_safety"):
+        v7.make_resolver(panda, v7.Config.from_dict({"damper": {"singularity_safety": 0.2}}), kind="qp",
+                         pairs=pairs)
+    assert v7.make_resolver(panda, v7.Config(), kind="qp", pairs=pairs) is not None  # the defaults apply anywhere
     # VISHARD7 names its wrist: "auto" is the paper's term, "none" drops it
     auto = v7.make_resolver(robot, v7.Config(), kind="gp")
     none = v7.make_resolver(robot, v7.Config.from_dict({"criteria": {"singularity": "none"}}), kind="gp")

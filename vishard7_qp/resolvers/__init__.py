@@ -27,6 +27,28 @@ def config_pairs(robot: Robot, config: Config) -> list[DistancePair]:
                                 arm_end=g.arm_end)
 
 
+def _refuse_inapplicable(robot: Robot, config: Config) -> None:
+    """ConfigError for a key set away from its default that cannot apply to ``robot``:
+    the ``[geometry]`` keys (VISHARD7's column and operator arm) on a robot without them,
+    the wrist damper's ``damper.singularity_*`` on a robot that names no wrist joint."""
+    from dataclasses import fields
+
+    from ..config import DamperConfig, GeometryConfig
+
+    if not hasattr(robot, "distance_pairs"):
+        default = GeometryConfig()
+        for f in fields(default):
+            if getattr(config.geometry, f.name) != getattr(default, f.name):
+                raise ConfigError(f"geometry.{f.name}", "sets VISHARD7's column and operator-arm geometry; this "
+                                  "robot has neither", "the default (leave [geometry] out for this robot)")
+    if getattr(robot, "singularity_joint", None) is None:
+        default_d = DamperConfig()
+        for name in ("singularity_influence", "singularity_safety", "singularity_xi"):
+            if getattr(config.damper, name) != getattr(default_d, name):
+                raise ConfigError(f"damper.{name}", "sets the wrist damper; this robot names no wrist joint",
+                                  "the default (leave it out for this robot)")
+
+
 def make_preference(robot: Robot, config: Config, kind: str) -> PreferredVelocity:
     """The criteria of docs/formulation.md §3 for ``kind``: singularity only for "gp-sa",
     singularity and escape velocity with the C weights otherwise."""
@@ -81,6 +103,7 @@ def make_resolver(robot: Robot, config: Config | None = None, *, kind: str | Non
     if overrides:
         config = config.with_overrides(resolver=overrides)
     kind = config.resolver.kind
+    _refuse_inapplicable(robot, config)
     if pairs is None:
         pairs = config_pairs(robot, config)
     preferred = make_preference(robot, config, kind)
