@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import re
 import shutil
 import subprocess
@@ -35,9 +36,9 @@ from vishard7_qp.bridge import Client
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def _serve(poll: str, keep_gc: bool = False) -> tuple[subprocess.Popen, int]:
+def _serve(poll: str, keep_gc: bool = False, cpu: int | None = None) -> tuple[subprocess.Popen, int]:
     proc = subprocess.Popen([sys.executable, "-m", "vishard7_qp", "serve", "--port", "0", "--poll", poll]
-                            + (["--keep-gc"] if keep_gc else []),
+                            + (["--keep-gc"] if keep_gc else []) + ([] if cpu is None else ["--cpu", str(cpu)]),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     line = proc.stdout.readline()
     if "udp://127.0.0.1:" not in line:
@@ -45,16 +46,17 @@ def _serve(poll: str, keep_gc: bool = False) -> tuple[subprocess.Popen, int]:
     return proc, int(line.split("udp://127.0.0.1:")[1].split()[0])
 
 
-def c_client(port: int, seconds: float) -> dict:
-    """The C loop's own report, parsed."""
+def c_client(port: int, seconds: float, cpu: int | None = None) -> dict:
+    """The C loop's own report, parsed (pinned to ``cpu`` when given)."""
     if shutil.which("cc") is None:
         return {"skipped": "no C compiler (cc)"}
     with tempfile.TemporaryDirectory() as tmp:
         exe = Path(tmp) / "bridge_client"
         subprocess.run(["cc", "-O2", "-Wall", str(ROOT / "examples" / "bridge_client.c"), "-lm", "-o", str(exe)],
                        check=True)
+        pin = (lambda: os.sched_setaffinity(0, {cpu})) if cpu is not None else None
         out = subprocess.run([str(exe), "--port", str(port), "--seconds", str(seconds)], capture_output=True,
-                             text=True, check=True, timeout=seconds + 60).stdout
+                             text=True, check=True, timeout=seconds + 60, preexec_fn=pin).stdout
     num = r"([-0-9.eEnaif]+)"
     m = re.search(r"ticks (\d+) replies (\d+) errors (\d+)", out)
     r = re.search(rf"p50 {num} p99 {num} p99.9 {num} max {num}", out)
@@ -97,15 +99,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--python-ticks", type=int, default=5000, help="ticks of the Python client (default 5000)")
     parser.add_argument("--poll", choices=("spin", "block"), default="spin", help="the server's --poll (default spin)")
     parser.add_argument("--keep-gc", action="store_true", help="the server's --keep-gc (default: gc frozen and off)")
+    parser.add_argument("--server-cpu", type=int, default=None, help="the server's --cpu (default: not pinned)")
+    parser.add_argument("--client-cpu", type=int, default=None, help="pin the C client to this core (default: not)")
     parser.add_argument("--out", default=str(common.RESULTS),
                         help="results folder (default: results/bench/, untracked; the committed ones: "
                              "benchmarks/results)")
     args = parser.parse_args(argv)
     if not args.seconds > 0 or args.python_ticks < 1:
         parser.error("--seconds must be > 0 and --python-ticks >= 1")
-    proc, port = _serve(args.poll, args.keep_gc)
+    proc, port = _serve(args.poll, args.keep_gc, args.server_cpu)
     try:
-        c = c_client(port, args.seconds)
+        c = c_client(port, args.seconds, args.client_cpu)
         py = python_client(port, args.python_ticks)
     finally:
         proc.terminate()
@@ -116,7 +120,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     common.write_json(out / "bridge.json", payload)
     env = payload["environment"]
-    lines = [f"# UDP bridge round trip (server --poll {args.poll}{', --keep-gc' if args.keep_gc else ''})", "",
+    pinned = "".join(f", {n} {v}" for n, v in (("server --cpu", args.server_cpu), ("C client on core", args.client_cpu))
+                     if v is not None)
+    lines = [f"# UDP bridge round trip (server --poll {args.poll}{', --keep-gc' if args.keep_gc else ''}{pinned})", "",
              common.environment_markdown(env), "", "Loopback, 1 kHz; the qp resolver with the defaults.", "",
              "| client | ticks | no reply | p50 [µs] | p99 [µs] | p99.9 [µs] | max [µs] | over 500 µs |",
              "|---|---|---|---|---|---|---|---|"]
