@@ -123,3 +123,36 @@ def test_random_shoulder_motion_is_a_bounded_step():
         assert 0.1 - 1e-4 <= max(speeds) <= 0.4 + 1e-12  # the peak speed drawn
         # minimum-jerk: the velocity starts and ends at rest, no step of it in one tick
         assert max(abs(a - b) for a, b in zip(speeds, speeds[1:])) < 0.01
+
+
+def test_a_scenario_in_se3_moves_another_robot_along_it():
+    """A 3-D translation and a rotation about a tilted axis, followed by the Panda: the
+    final pose is the start pose moved by them (pinocchio's exp3 as the reference)."""
+    import pinocchio as pin
+
+    from vishard7_qp.panda import panda_obstacle_demo
+    from vishard7_qp.scenarios import Profile, Scenario
+
+    robot, pairs, q0, _ = panda_obstacle_demo(capsules=True)
+    axis = np.array((1.0, 0.5, 0.0)) / np.linalg.norm((1.0, 0.5, 0.0))
+    scenario = Scenario("panda_se3", "0.1 m along (0, 0.6, 0.8) while turning 0.4 rad about a tilted axis",
+                        (0.0, 0.0), 0.0, 3.0, yaw=Profile(0.4, 2.5), translation_direction=(0.0, 0.6, 0.8),
+                        translation_profile=Profile(0.1, 2.5), rotation_axis=(2.0, 1.0, 0.0))
+    np.testing.assert_allclose(scenario.rotation_axis, axis)
+    config = v7.Config()
+    res = v7.simulate(robot, v7.make_resolver(robot, config, kind="qp", pairs=pairs), scenario, config=config, q0=q0)
+    assert res.summary["fallback_ticks"] == 0 and res.summary["max_position_error"] < 1e-4
+    robot.update(q0)
+    p0, r0 = robot.position().copy(), robot.rotation().copy()
+    robot.update(res.log["q"][-1])
+    np.testing.assert_allclose(robot.position(), p0 + 0.1 * np.array((0.0, 0.6, 0.8)), atol=1e-4)
+    np.testing.assert_allclose(robot.rotation(), pin.exp3(0.4 * axis) @ r0, atol=1e-4)
+
+
+def test_scenario_directions_are_checked():
+    from vishard7_qp.scenarios import Scenario
+
+    with pytest.raises(v7.InputError, match="rotation_axis"):
+        Scenario("s", "", (0.0, 0.0), 0.0, 1.0, rotation_axis=(0.0, 0.0, 0.0))
+    with pytest.raises(v7.InputError, match="translation_direction"):
+        Scenario("s", "", (0.0, 0.0), 0.0, 1.0, translation_direction=(0.0, 1.0, 0.0, 0.0))

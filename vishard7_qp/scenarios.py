@@ -1,8 +1,9 @@
 """The paper's simulations (docs/results.md, "The paper's three scenarios") and random handle motions.
 
 A :class:`Scenario` gives the start posture (handle position P_EE, link-4 heading θ)
-and the reference pose of the handle over time: a yaw about the vertical through the
-handle and/or a planar translation, each a :class:`Profile` of time.
+and the reference pose of the handle over time: a rotation about a fixed axis through
+the handle (VISHARD7's: the vertical, a yaw) and/or a translation along a fixed direction
+(planar for VISHARD7, any in 3-D for another robot), each a :class:`Profile` of time.
 """
 
 from __future__ import annotations
@@ -68,6 +69,18 @@ def _rot_z(a: float) -> np.ndarray:
     return np.array(((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0)))
 
 
+def _rot(axis: tuple[float, float, float], a: float) -> np.ndarray:
+    """Rotation by ``a`` [rad] about the unit ``axis`` (Rodrigues)."""
+    if axis == (0.0, 0.0, 1.0):
+        return _rot_z(a)
+    x, y, z = axis
+    c, s = math.cos(a), math.sin(a)
+    t = 1.0 - c
+    return np.array(((c + t * x * x, t * x * y - s * z, t * x * z + s * y),
+                     (t * x * y + s * z, c + t * y * y, t * y * z - s * x),
+                     (t * x * z - s * y, t * y * z + s * x, c + t * z * z)))
+
+
 @dataclass(frozen=True)
 class Scenario:
     """A start posture and a reference handle motion.
@@ -78,9 +91,14 @@ class Scenario:
         start_handle: Planar handle position P_EE at t = 0 [m].
         start_heading: Heading θ of link 4 at t = 0 [rad].
         duration: Simulated time [s].
-        yaw: Yaw of the handle about the vertical through it [rad] over time.
-        translation: Direction-times-profile of the planar translation: the handle moves
-            by ``translation_profile.at(t)[0] * translation_direction`` [m].
+        yaw: Rotation of the handle [rad] over time about ``rotation_axis`` through it
+            (default the vertical: a yaw).
+        translation_direction: The handle moves by ``translation_profile.at(t)[0] *
+            translation_direction`` [m]: (x, y) in the horizontal plane, or (x, y, z).
+        translation_profile: The translation's profile.
+        rotation_axis: Unit axis (x, y, z) of ``yaw`` in the base frame (default (0, 0, 1);
+            normalized when made). With a 3-D direction and another axis a scenario is a
+            reference pose path in SE(3) for any robot (``simulate(..., q0=...)``).
         pair: The distance pair the scenario is about ("human" or "machine").
         figure: The paper's figures it reproduces.
         shoulder_direction, shoulder_profile: The operator's shoulder moves by
@@ -94,12 +112,25 @@ class Scenario:
     start_heading: float
     duration: float
     yaw: Profile = field(default_factory=lambda: Profile(0.0))
-    translation_direction: tuple[float, float] = (0.0, 0.0)
+    translation_direction: tuple[float, ...] = (0.0, 0.0)
     translation_profile: Profile = field(default_factory=lambda: Profile(0.0))
     pair: str = "machine"
     figure: str = ""
     shoulder_direction: tuple[float, float] = (0.0, 0.0)
     shoulder_profile: Profile = field(default_factory=lambda: Profile(0.0))
+    rotation_axis: tuple[float, float, float] = (0.0, 0.0, 1.0)
+
+    def __post_init__(self) -> None:
+        direction = tuple(float(v) for v in self.translation_direction)
+        if len(direction) not in (2, 3) or not all(math.isfinite(v) for v in direction):
+            raise InputError("translation_direction", f"got {self.translation_direction!r}; allowed: (x, y) or "
+                                                      "(x, y, z), finite [m]")
+        axis = tuple(float(v) for v in self.rotation_axis)
+        norm = math.sqrt(sum(v * v for v in axis)) if len(axis) == 3 else math.nan
+        if not (norm > 0.0 and math.isfinite(norm)):
+            raise InputError("rotation_axis", f"got {self.rotation_axis!r}; allowed: a finite non-zero (x, y, z)")
+        object.__setattr__(self, "translation_direction", direction)
+        object.__setattr__(self, "rotation_axis", axis if norm == 1.0 else tuple(v / norm for v in axis))
 
     @property
     def moves_shoulder(self) -> bool:
@@ -118,10 +149,13 @@ class Scenario:
         """The reference pose and twist at time t [s] relative to the start pose."""
         psi, dpsi = self.yaw.at(t)
         dist, ddist = self.translation_profile.at(t)
-        ux, uy = self.translation_direction
-        position = start_position + np.array((ux * dist, uy * dist, 0.0))
-        linear = np.array((ux * ddist, uy * ddist, 0.0))
-        return Reference(position, _rot_z(psi) @ start_rotation, linear, np.array((0.0, 0.0, dpsi)))
+        d = self.translation_direction
+        ux, uy, uz = d[0], d[1], (d[2] if len(d) == 3 else 0.0)
+        position = start_position + np.array((ux * dist, uy * dist, uz * dist))
+        linear = np.array((ux * ddist, uy * ddist, uz * ddist))
+        ax, ay, az = self.rotation_axis
+        return Reference(position, _rot(self.rotation_axis, psi) @ start_rotation, linear,
+                         np.array((ax * dpsi, ay * dpsi, az * dpsi)))
 
 
 _SCENARIOS: dict[str, Scenario] = {
