@@ -1357,6 +1357,16 @@ def reduced_rows(GH, lb, ub, qgp, N, Gt, ht):
 
 
 @_kernel
+def reduced_problem(jac, V, Lf, GH, N, Gt, ht):
+    """The tick's hard QP in t for a general backend, in one call: N (:func:`null_basis`),
+    the rows Gt t ≤ ht (:func:`reduced_rows`, about q̇_gp = V[V_GP]) and the box on t
+    (:func:`reduced_box`, returned)."""
+    null_basis(jac, V[V_WINV], V[V_W], Lf, N)
+    reduced_rows(GH, V[V_LB], V[V_UB], V[V_GP], N, Gt, ht)
+    return reduced_box(V[V_W], V[V_LB], V[V_UB], V[V_GP])
+
+
+@_kernel
 def reduced_box(w, lb, ub, qgp):
     """A bound on |t| that no feasible t reaches (N W-orthonormal: |t| = |N t|_W, and
     |N t| within the bounds' widths), for the backends that want finite bounds."""
@@ -2388,11 +2398,9 @@ def warm_up() -> float:
     features(q, kinds, params, offsets, FE, feat, aux, L)
     N = np.zeros((nv, 1))
     Lf[:6, :6] = np.eye(6)
-    null_basis(jac, V[V_WINV], V[V_W], Lf, N)
     Gt = np.zeros((GH.shape[0] + 2 * nv, 1))
     ht = np.zeros(GH.shape[0] + 2 * nv)
-    reduced_rows(GH, V[V_LB], V[V_UB], q, N, Gt, ht)
-    reduced_box(V[V_W], V[V_LB], V[V_UB], q)
+    reduced_problem(jac, V, Lf, GH, N, Gt, ht)
     from .shapes import chain_placements, point_jacobian
 
     chain = np.zeros((2, 18))

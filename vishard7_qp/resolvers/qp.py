@@ -349,10 +349,8 @@ class QPResolver(Resolver):
             kept = self._reduced_arrays = (np.eye(k), np.zeros(k), np.empty((n_rows, k)), np.empty(n_rows),
                                            np.empty((nv, k)), self.row_names + bound_row_names(nv))
         P, q, Gt, ht, basis, names = kept
-        K.null_basis(jac, V[K.V_WINV], V[K.V_W], self._Lf, basis)
+        box = K.reduced_problem(jac, V, self._Lf, self._GH, basis, Gt, ht)
         particular = V[K.V_GP].copy()
-        K.reduced_rows(self._GH, V[K.V_LB], V[K.V_UB], particular, basis, Gt, ht)
-        box = K.reduced_box(V[K.V_W], V[K.V_LB], V[K.V_UB], particular)
         lb = np.empty(k)
         lb.fill(-box)
         return QPProblem(P, q, None, None, Gt, ht, lb, -lb, names), basis, particular
