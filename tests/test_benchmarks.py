@@ -222,18 +222,25 @@ def test_bench_tick_quick_verifies_its_ticks(bench_tick, tmp_path):
     assert all(r["verified"] for r in payload["rows"] + payload["sweep"]["rows"])
 
 
+def _run_sweep_case(bench_compare, robot, seed: int, name: str):
+    """The default qp run of the sweep case ``name`` of ``seed`` (the cases come in
+    numbered order: past its number it is not there)."""
+    number = int(name.split("_")[1])
+    for scenario, q0 in bench_compare.candidates(seed, robot):
+        if scenario.name == name:
+            break
+        assert int(scenario.name.split("_")[1]) < number, "sweep case not found"
+    config = v7.Config()
+    return v7.simulate(robot, v7.make_resolver(robot, config, kind="qp"), scenario, config=config, q0=q0)
+
+
 def test_stretched_arm_against_a_damper_does_not_chatter(bench_compare, robot):
     """Sweep case random_1420_free of seed 31: the arm stretched out, the handle pulled
     out of reach along the operator's arm damper. With the shortfall weight 1e6 and no
     least-change term its scaled optimum swung between far vertices: q̇ changed by more
     than 0.05 rad/s on 2,385 of 4,231 ticks and jumped by 6 rad/s where the per-tick bound
     had to go; now neither (measured: 18 ticks, max 0.25)."""
-    for scenario, q0 in bench_compare.candidates(31, robot):
-        if scenario.name == "random_1420_free":
-            break
-        assert int(scenario.name.split("_")[1]) < 1420, "sweep case not found"
-    config = v7.Config()
-    result = v7.simulate(robot, v7.make_resolver(robot, config, kind="qp"), scenario, config=config, q0=q0)
+    result = _run_sweep_case(bench_compare, robot, 31, "random_1420_free")
     change = np.abs(np.diff(result.log["qdot"], axis=0)).max(axis=1)
     assert change.max() <= 0.5, change.max()
     assert (change > 0.05).sum() <= 200, (change > 0.05).sum()
@@ -248,12 +255,7 @@ def test_wrist_inside_its_margin_on_a_stretched_arm_recovers_without_jumps(bench
     5.4 rad/s with the per-tick bound dropped (1,063 ticks over 0.05), or ±1.5 rad/s
     oscillation at the bound. Now the recovery is slowed instead (LEVEL_EASE): measured
     max 0.25, 49 ticks over 0.05 — and the margin still recovers (to 0.098 rad)."""
-    for scenario, q0 in bench_compare.candidates(31, robot):
-        if scenario.name == "random_11007_near_singularity":
-            break
-        assert int(scenario.name.split("_")[1]) < 11007, "sweep case not found"
-    config = v7.Config()
-    result = v7.simulate(robot, v7.make_resolver(robot, config, kind="qp"), scenario, config=config, q0=q0)
+    result = _run_sweep_case(bench_compare, robot, 31, "random_11007_near_singularity")
     change = np.abs(np.diff(result.log["qdot"], axis=0)).max(axis=1)
     assert change.max() <= 0.5, change.max()
     assert (change > 0.05).sum() <= 150, (change > 0.05).sum()

@@ -2147,13 +2147,11 @@ def _put_bounds(lb, ub, C, b, nc):
 
 
 @_kernel
-def soft_solve(jac, twist, V, GH, lb, ub, rho, out):
-    """The relaxed (soft-task) QP: min ½|q̇ − q̇₀|²_W + ½ρ|Jq̇ − ω|² s.t. Gq̇ ≤ h (active
-    rows), lb ≤ q̇ ≤ ub, q̇₀ = V[V_QP0], W = V[V_W], by :func:`dual_active_set`.
-    Returns (solved, |Jq̇ − ω|∞, max(Gq̇ − h), max(lb − q̇, q̇ − ub)); ``out`` gets q̇."""
+def _task_block(jac, V, rho, H, f):
+    """The q̇ block of a soft or give-way task's cost ½|q̇ − q̇₀|²_W + ½ρ|J q̇ − …|²:
+    H[:nv, :nv] = ρ JᵀJ + W and f[:nv] = −W q̇₀ (W = V[V_W], q̇₀ = V[V_QP0]); the
+    terms in the task's target are the caller's."""
     m, nv = jac.shape
-    H = np.empty((nv, nv))
-    f = np.empty(nv)
     for i in range(nv):
         for j in range(i + 1):
             s = 0.0
@@ -2162,10 +2160,23 @@ def soft_solve(jac, twist, V, GH, lb, ub, rho, out):
             H[i, j] = rho * s
             H[j, i] = rho * s
         H[i, i] += V[V_W, i]
+        f[i] = -V[V_W, i] * V[V_QP0, i]
+
+
+@_kernel
+def soft_solve(jac, twist, V, GH, lb, ub, rho, out):
+    """The relaxed (soft-task) QP: min ½|q̇ − q̇₀|²_W + ½ρ|Jq̇ − ω|² s.t. Gq̇ ≤ h (active
+    rows), lb ≤ q̇ ≤ ub, q̇₀ = V[V_QP0], W = V[V_W], by :func:`dual_active_set`.
+    Returns (solved, |Jq̇ − ω|∞, max(Gq̇ − h), max(lb − q̇, q̇ − ub)); ``out`` gets q̇."""
+    m, nv = jac.shape
+    H = np.empty((nv, nv))
+    f = np.empty(nv)
+    _task_block(jac, V, rho, H, f)
+    for i in range(nv):
         s = 0.0
         for k in range(m):
             s += jac[k, i] * twist[k]
-        f[i] = -V[V_W, i] * V[V_QP0, i] - rho * s
+        f[i] -= rho * s
     rows = GH.shape[0]
     C = np.zeros((rows + 2 * nv, nv))
     b = np.empty(rows + 2 * nv)
@@ -2206,15 +2217,8 @@ def giveway_solve(jac, twist, V, GH, lb, ub, rho, rho_way, cap, out):
         norms[0 if (m != 6 or i < 3) else 1] += twist[i] * twist[i]
     H = np.zeros((nx, nx))
     f = np.zeros(nx)
+    _task_block(jac, V, rho_way, H, f)
     for i in range(nv):
-        for j in range(i + 1):
-            acc = 0.0
-            for k in range(m):
-                acc += jac[k, i] * jac[k, j]
-            H[i, j] = rho_way * acc
-            H[j, i] = rho_way * acc
-        H[i, i] += V[V_W, i]
-        f[i] = -V[V_W, i] * V[V_QP0, i]
         for p in range(parts):  # −ρ_way (J_pᵀ ω_p) s_p
             lo, hi = (3 * p, 3 * p + 3) if m == 6 else (0, m)
             acc = 0.0
