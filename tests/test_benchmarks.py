@@ -247,6 +247,22 @@ def test_stretched_arm_against_a_damper_does_not_chatter(bench_compare, robot):
     assert result.summary["fallback_ticks"] == 0 and result.summary["max_uncommanded_linear"] <= 5e-3
 
 
+def test_joints_held_outside_their_range_leave_no_chatter_at_the_task_weight_floor(bench_compare, robot):
+    """Sweep case random_7993_outside_limit of seed 31: q5 held outside its range, the
+    wrist's other axes aligned, so the joints left free are singular for the task and
+    the scaled task's weight ρ sits at its floor. With the floor at 1 the discrete-time
+    bound was undone: s_w swung 0.27 ↔ 0.77 and q̇7 ±0.15 rad/s tick to tick for
+    seconds (775 ticks changing q̇ by more than 0.05 rad/s). Measured with the floor at
+    0.01: 32 — and the handle still follows (only slower), never elsewhere."""
+    result = _run_sweep_case(bench_compare, robot, 31, "random_7993_outside_limit")
+    change = np.abs(np.diff(result.log["qdot"], axis=0)).max(axis=1)
+    assert change.max() <= 0.5, change.max()
+    assert (change > 0.05).sum() <= 100, (change > 0.05).sum()
+    s = result.summary
+    assert s["fallback_ticks"] == 0 and s["max_uncommanded_linear"] <= 5e-3 and s["max_uncommanded_angular"] <= 0.02
+    assert min(s["min_distance_human"], s["min_distance_machine"]) >= 0.05 - 1e-4
+
+
 def test_wrist_inside_its_margin_on_a_stretched_arm_recovers_without_jumps(bench_compare, robot):
     """Sweep case random_11007_near_singularity of seed 31: q6 starts 0.042 rad from π
     (inside its 0.1 rad margin) with the arm stretched, where the self-motion hardly

@@ -103,8 +103,11 @@ FEAS_MARGIN = 1e-9
 LAMBDA_MIN = 1e-4
 
 #: Smallest weight ρ of the scaled task on a damped tick (see :func:`damping`): at a
-#: singular posture (σ = 0) its bound 4σ²/need² is 0.
-RHO_MIN = 1.0
+#: singular posture (σ = 0) its bound 4σ²/need² is 0. At 1 (before) the floor undid the
+#: bound where joints held by their bounds leave the rest singular (a joint outside its
+#: range, the wrist aligned): s_w swung 0.27 ↔ 0.77 and q̇7 ±0.15 rad/s tick to tick
+#: (docs/formulation.md §6, item 2).
+RHO_MIN = 0.01
 
 #: Largest |entry| of q or of a twist (as :data:`vishard7_qp.robot.MAX_INPUT`).
 MAX_INPUT = 1e6
