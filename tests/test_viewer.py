@@ -103,7 +103,8 @@ def test_headless_chromium_renders_the_scene(tmp_path):
     from matplotlib.image import imread
 
     shot = tmp_path / "view.png"
-    take_screenshot(shot, duration=40.0)
+    notices = take_screenshot(shot, duration=40.0)
+    assert notices == 0  # no browser notice over the scene (the README's screenshot)
     img = imread(shot)[..., :3]
     assert img.shape[0] >= 600 and img.shape[1] >= 900
     assert img.std() > 0.05  # not a blank page
@@ -125,12 +126,87 @@ def _free_port() -> int:
         return int(sock.getsockname()[1])
 
 
-def take_screenshot(path: Path, duration: float = 40.0, port: int | None = None, wait_ms: int = 12000,
-                    pause_at: float = 2.5) -> None:
+#: Run in the page before its own scripts: viser warns, in a notice over the scene, when
+#: the WebGL renderer's name says software (headless Chromium renders with SwiftShader).
+#: Without the debug-renderer extension it skips that check; the scene is drawn the same.
+_NO_RENDERER_NAME = """
+(() => {
+  for (const proto of [WebGLRenderingContext.prototype, WebGL2RenderingContext.prototype]) {
+    const get = proto.getExtension;
+    proto.getExtension = function (name) {
+      return name === "WEBGL_debug_renderer_info" ? null : get.call(this, name);
+    };
+  }
+})();
+"""
+
+
+def _devtools_screenshot(url: str, path: Path, wait_s: float, width: int = 1280, height: int = 800) -> int:
+    """Headless Chromium on ``url`` through the DevTools protocol (``websockets``, which
+    viser depends on): the page loaded with :data:`_NO_RENDERER_NAME`, ``wait_s`` seconds
+    to draw, then a PNG screenshot into ``path``. Returns how many notices (Mantine
+    notifications) the page shows."""
+    import base64
+    import json
+    import urllib.request
+
+    from websockets.sync.client import connect
+
+    debug_port = _free_port()
+    env = dict(os.environ, HOME=tempfile.mkdtemp(prefix="chromium-home-"))  # its profile, not beside the PNG
+    browser = subprocess.Popen([_chromium(), "--headless=new", "--no-sandbox", "--enable-unsafe-swiftshader",
+                                "--use-angle=swiftshader", "--hide-scrollbars", f"--window-size={width},{height}",
+                                f"--remote-debugging-port={debug_port}", "about:blank"],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    try:
+        socket_url = None
+        t_end = time.time() + 60
+        while socket_url is None and time.time() < t_end:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{debug_port}/json/list", timeout=2) as reply:
+                    pages = [t for t in json.load(reply) if t.get("type") == "page"]
+                socket_url = pages[0]["webSocketDebuggerUrl"] if pages else None
+            except OSError:
+                pass
+            if socket_url is None:
+                time.sleep(0.2)
+        assert socket_url, "headless Chromium did not open its DevTools port"
+        with connect(socket_url, max_size=None, open_timeout=30) as ws:
+            ids = iter(range(1, 1_000_000))
+
+            def call(method: str, **params) -> dict:
+                n = next(ids)
+                ws.send(json.dumps({"id": n, "method": method, "params": params}))
+                while True:  # events arrive in between; the answer carries our id
+                    message = json.loads(ws.recv(timeout=120))
+                    if message.get("id") == n:
+                        assert "error" not in message, message
+                        return message.get("result", {})
+
+            call("Page.enable")
+            call("Emulation.setDeviceMetricsOverride", width=width, height=height, deviceScaleFactor=1, mobile=False)
+            call("Page.addScriptToEvaluateOnNewDocument", source=_NO_RENDERER_NAME)
+            call("Page.navigate", url=url)
+            time.sleep(wait_s)
+            shot = call("Page.captureScreenshot", format="png")
+            notices = call("Runtime.evaluate", returnByValue=True,
+                           expression="document.querySelectorAll('.mantine-Notification-root').length")
+        path.write_bytes(base64.b64decode(shot["data"]))
+        return int(notices["result"]["value"])
+    finally:
+        browser.terminate()
+        try:
+            browser.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            browser.kill()
+
+
+def take_screenshot(path: Path, duration: float = 40.0, port: int | None = None, wait_s: float = 12.0,
+                    pause_at: float = 2.5) -> int:
     """Start ``vishard7-qp view`` paused at ``pause_at`` [s] (a fixed scene: while it
     plays, link 4 can pass under link 3 in the camera's view) and let headless Chromium
-    save a screenshot of it. ``port``: default a free one (a fixed port failed on a busy
-    machine)."""
+    save a screenshot of it after ``wait_s`` seconds. ``port``: default a free one (a fixed
+    port failed on a busy machine). Returns the number of notices over the page."""
     port = _free_port() if port is None else port
     proc = subprocess.Popen([sys.executable, "-m", "vishard7_qp", "view", SCENARIO, "--port", str(port),
                              "--duration", str(duration), "--pause-at", str(pause_at)],
@@ -143,12 +219,9 @@ def take_screenshot(path: Path, duration: float = 40.0, port: int | None = None,
             if line.startswith("vishard7-qp view: "):
                 url = line.split()[2]
         assert url, "the view did not print its URL"
-        env = dict(os.environ, HOME=tempfile.mkdtemp(prefix="chromium-home-"))  # its profile, not beside the PNG
-        subprocess.run([_chromium(), "--headless=new", "--no-sandbox", "--enable-unsafe-swiftshader",
-                        "--use-angle=swiftshader", "--hide-scrollbars", "--window-size=1280,800",
-                        f"--virtual-time-budget={wait_ms}", f"--timeout={wait_ms}", f"--screenshot={path}", url],
-                       check=True, capture_output=True, timeout=180, env=env)
+        notices = _devtools_screenshot(url, path, wait_s)
         assert path.is_file()
+        return notices
     finally:
         proc.terminate()
         proc.wait(timeout=30)
