@@ -298,10 +298,9 @@ class NullspaceBackend(Backend):
         lb = np.ascontiguousarray(problem.lb, dtype=float)
         ub = np.ascontiguousarray(problem.ub, dtype=float)
         if not math.isnan(lam):
-            kernels._null_vector(jac, w_inv, self._factor, null, scratch)
-            feasible, *_ = kernels.nullspace_solve(x_task, null, GH, lb, ub, x)
-            eq, ineq, bnd = kernels.residuals(jac, b, GH, lb, ub, x)
-            if feasible and max(eq, ineq, bnd) <= kernels.ACCEPT_TOL:
+            kernels.null_vector(jac, w_inv, self._factor, null, scratch)
+            accepted, feasible, *_ = kernels.structural_solve(jac, b, x_task, null, GH, lb, ub, x)
+            if feasible and accepted:
                 return BackendResult(x, True, "solved (nullspace)", time.perf_counter() - t0)
         res = self.general.solve(problem)
         return res._replace(status=f"{res.status} ({self.general.name}: nullspace found none)",

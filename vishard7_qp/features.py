@@ -27,10 +27,9 @@ __all__ = ["FeatureSet", "Snapshot", "link4_body_jacobian"]
 def link4_body_jacobian(L: np.ndarray, px: float, py: float, nv: int = 7) -> np.ndarray:
     """2 x nv planar Jacobian of the link-4 material point (px, py) [m], from the link-4
     state ``L`` of :func:`~vishard7_qp.kernels.link4_state` (paper eq. 17 off the axis)."""
-    rx, ry = px - float(L[0]), py - float(L[1])
     jac = np.zeros((2, nv))
-    jac[0, 1:4] = (L[6] - ry, L[7] - ry, -ry)
-    jac[1, 1:4] = (L[8] + rx, L[9] + rx, rx)
+    K._body_row(L, px, py, 1.0, 0.0, jac[0])  # the compiled rows' own formula: x and y rows
+    K._body_row(L, px, py, 0.0, 1.0, jac[1])
     return jac
 
 

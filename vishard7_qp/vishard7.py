@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from . import kernels as K
 from .clearance import ArmClearancePair, ClearanceShapes, ColumnClearancePair, shapes_from_geometry
 from .config import GEOMETRY_MODELS
 from .errors import InputError, UnknownNameError
@@ -62,20 +63,16 @@ class Vishard7Geometry:
 def link4_point_jacobian(q: np.ndarray, s: float, geometry: Vishard7Geometry = Vishard7Geometry()) -> np.ndarray:
     """J42(s), the planar Jacobian of the point at parameter s on link 4 (paper eq. 17).
 
-    Returns a 2 x 7 array; the columns of q1 and q5..q7 are zero.
+    Returns a 2 x 7 array; the columns of q1 and q5..q7 are zero. The compiled damper
+    rows' formula (:func:`~vishard7_qp.kernels.link4_state`,
+    :func:`~vishard7_qp.features.link4_body_jacobian`), not a copy of it.
     """
+    from .features import link4_body_jacobian
+
     g = geometry
-    t2, t23, t234 = q[1], q[1] + q[2], q[1] + q[2] + q[3]
-    s2, s23, s234 = math.sin(t2), math.sin(t23), math.sin(t234)
-    c2, c23, c234 = math.cos(t2), math.cos(t23), math.cos(t234)
-    jac = np.zeros((2, 7))
-    jac[0, 1] = -g.l2 * s2 - g.l3 * s23 - s * g.l4h * s234
-    jac[0, 2] = -g.l3 * s23 - s * g.l4h * s234
-    jac[0, 3] = -s * g.l4h * s234
-    jac[1, 1] = g.l2 * c2 + g.l3 * c23 + s * g.l4h * c234
-    jac[1, 2] = g.l3 * c23 + s * g.l4h * c234
-    jac[1, 3] = s * g.l4h * c234
-    return jac
+    L = np.empty(10)
+    K.link4_state(np.ascontiguousarray(q, dtype=float), g.l2, g.l3, g.l4h, L)
+    return link4_body_jacobian(L, L[0] + s * (L[2] - L[0]), L[1] + s * (L[3] - L[1]))
 
 
 class Link4Segment(Segment):
@@ -96,35 +93,26 @@ class Link4Segment(Segment):
         self._key: object = None
         self.a = self.b = (0.0, 0.0)
         self.u = (1.0, 0.0)
-        self._ja = (0.0, 0.0, 0.0, 0.0)
-        self._jab = (0.0, 0.0)
+        self._state = np.zeros(10)  # kernels.link4_state
 
     def refresh(self, robot: Robot) -> None:
         key = (id(robot), robot.revision)
         if key == self._key:
             return
         g = self.geometry
-        q = robot.q
-        t2 = float(q[1])
-        t23 = t2 + float(q[2])
-        t234 = t23 + float(q[3])
-        c2, s2, c23, s23 = math.cos(t2), math.sin(t2), math.cos(t23), math.sin(t23)
-        c234, s234 = math.cos(t234), math.sin(t234)
-        x4, y4 = g.l2 * c2 + g.l3 * c23, g.l2 * s2 + g.l3 * s23
-        self.a = (x4, y4)
-        self.b = (x4 + g.l4h * c234, y4 + g.l4h * s234)
-        # J of P4 (columns q2, q3) and of P5 − P4 (columns q2, q3, q4 alike), eq. 17
-        self._ja = (-g.l2 * s2 - g.l3 * s23, -g.l3 * s23, g.l2 * c2 + g.l3 * c23, g.l3 * c23)
-        self._jab = (-g.l4h * s234, g.l4h * c234)
-        self.u = (c234, s234)
+        K.link4_state(np.ascontiguousarray(robot.q, dtype=float), g.l2, g.l3, g.l4h, self._state)
+        L = self._state
+        self.a = (float(L[0]), float(L[1]))
+        self.b = (float(L[2]), float(L[3]))
+        self.u = (float(L[4]), float(L[5]))
         self._key = key
 
     def point_jacobian(self, s: float) -> np.ndarray:
         """J42(s) (paper eq. 17), 2 x 7."""
-        gx, gy = s * self._jab[0], s * self._jab[1]
-        a = self._ja
-        return np.array(((0.0, a[0] + gx, a[1] + gx, gx, 0.0, 0.0, 0.0),
-                         (0.0, a[2] + gy, a[3] + gy, gy, 0.0, 0.0, 0.0)))
+        from .features import link4_body_jacobian
+
+        (ax, ay), (bx, by) = self.a, self.b
+        return link4_body_jacobian(self._state, ax + s * (bx - ax), ay + s * (by - ay))
 
 
 def _rot_x(a: float) -> np.ndarray:

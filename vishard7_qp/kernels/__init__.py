@@ -874,7 +874,7 @@ def project(jac, twist, qdot0, w_inv, avail, threshold, lam_max, rate_lin, rate_
 
 
 @_kernel
-def _null_vector(jac, w_inv, Lf, n, scratch):
+def null_vector(jac, w_inv, Lf, n, scratch):
     """Unit vector spanning the null space of J (6 x 7, full rank; Lf: factor of
     JW⁻¹Jᵀ): the largest column of the W-projector I − W⁻¹Jᵀ(JW⁻¹Jᵀ)⁻¹J, projected
     once more to clean its task component (|J n| ~ 1e-16)."""
@@ -1020,6 +1020,19 @@ def nullspace_solve(qgp, n, GH, lb, ub, out):
 # --- the whole tick --------------------------------------------------------------
 
 @_kernel
+def structural_solve(jac, twist, qgp, n, GH, lb, ub, out):
+    """The hard QP of a 6-D task on 7 joints (formulation §5) on its solution line
+    q̇ = q̇_gp + t n (q̇_gp from :func:`project`, n from :func:`null_vector`):
+    :func:`nullspace_solve`, then the residuals of its q̇ (into ``out``). The one
+    structural path of the tick and of :class:`~vishard7_qp.backends.NullspaceBackend`.
+
+    Returns (accepted: every residual ≤ ACCEPT_TOL, feasible, active, eq, ineq, bnd)."""
+    feasible, _t, _t_lo, _t_hi, active = nullspace_solve(qgp, n, GH, lb, ub, out)
+    eq, ineq, bnd = residuals(jac, twist, GH, lb, ub, out)
+    return eq <= ACCEPT_TOL and ineq <= ACCEPT_TOL and bnd <= ACCEPT_TOL, feasible, active, eq, ineq, bnd
+
+
+@_kernel
 def tick(qp, q, twist, jac, FE, feat, offsets, prm, V, GH, c_ca, info, Lf, scratch):
     """One tick after the kinematics and the features: q̇₀, the task projection and,
     for the QP (``qp`` True), its rows, bounds and the structural solve.
@@ -1149,7 +1162,7 @@ def _qp_tick(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, lam, scratc
             return
         info[I_CODE] = CODE_NEED_GENERAL
         return
-    _null_vector(jac, V[V_WINV], Lf, V[V_N], scratch)
+    null_vector(jac, V[V_WINV], Lf, V[V_N], scratch)
     # the scaled task's weight: qp.shortfall_weight, or on a damped tick the damping's
     rho = min(info[I_RHO], prm[P_SHORTFALL])
     info[I_RHO] = rho
@@ -1158,12 +1171,11 @@ def _qp_tick(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, lam, scratc
         if lam != 0.0:  # V_GP is the damped q̇: the exact task-only optimum into V_WORK
             qgp = V[V_WORK]
             task_point(jac, twist, V[V_QP0], V[V_WINV], Lf, 1.0, 1.0, qgp)
-        feasible, _t, _t_lo, _t_hi, active = nullspace_solve(qgp, V[V_N], GH, lb, ub, V[V_QDOT])
+        accepted, feasible, active, eq, ineq, bnd = structural_solve(jac, twist, qgp, V[V_N], GH, lb, ub, V[V_QDOT])
         info[I_ACTIVE] = active
         info[I_HARD] = 1.0 if feasible else 0.0
-        eq, ineq, bnd = residuals(jac, twist, GH, lb, ub, V[V_QDOT])
         info[I_EQ], info[I_INEQ], info[I_BND] = eq, ineq, bnd
-        if eq <= ACCEPT_TOL and ineq <= ACCEPT_TOL and bnd <= ACCEPT_TOL:
+        if accepted:
             info[I_CODE] = CODE_SOLVED  # feasible within tolerance: KKT holds on the line
             return
     # the task cannot be met exactly (or the numerics forbid it: λ > 0): scale it
@@ -2279,7 +2291,7 @@ def giveway_solve(jac, twist, V, GH, lb, ub, rho, rho_way, cap, out):
 # layout of a resolver's workspace (``lay``, int64)
 (L_K, L_NPAIRS, L_NV, L_M, L_FE, L_FEAT, L_AUX, L_LINK4, L_V, L_CCA, L_INFO, L_GH, L_LF, L_SCRATCH, L_PRM,
  L_END, L_OFFSETS) = range(17)
-#: Floats of work space of :func:`project` and :func:`_null_vector` (6-D task, ≤ 9 joints).
+#: Floats of work space of :func:`project` and :func:`null_vector` (6-D task, ≤ 9 joints).
 N_SCRATCH = 72
 
 
