@@ -1,8 +1,10 @@
 """Break the maths on purpose and see which tests notice (issue "one truth in the code").
 
 Each mutation is a text replacement in one source file of a scratch copy of HEAD (a git
-worktree in a temporary folder); the named test files run against it (``pytest -x -q``,
-the package imported from the copy). A mutation that no test catches "survives".
+worktree in a temporary folder); the named test files run against it (``pytest -q``, all
+of them, the package imported from the copy), and the table lists which tests failed. A
+mutation that no test catches "survives"; one that a single test catches is "weak" (the
+goal: at least two tests aimed at each).
 
     python benchmarks/probes/mutations.py                 # every mutation (~1-2 min each:
     python benchmarks/probes/mutations.py limit_gain ...  # numba recompiles the kernels)
@@ -54,19 +56,24 @@ MUTATIONS = {
                          "            if True:", ["tests/test_faithful.py"]),
     "fallback_unscaled": ("vishard7_qp/resolvers/qp.py", "        return alpha * candidate", "        return candidate",
                           ["tests/test_safety.py", "tests/test_qp.py"]),
+    "safe_velocity_zero": ("vishard7_qp/resolvers/qp.py", "        return alpha * candidate", "        return 0.0 * candidate",
+                           ["tests/test_safety.py", "tests/test_qp.py"]),
     "singularity_xi_halved": (K, "    GH[r, nv] = xi * (margin - safety) / (influence - safety)",
                               "    GH[r, nv] = 0.5 * xi * (margin - safety) / (influence - safety)",
                               ["tests/test_qp.py", "tests/test_safety.py", "tests/test_constraints.py"]),
 }
 
 
-def _run(tree: Path, tests: list[str]) -> tuple[bool, str]:
-    proc = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests],
+def _run(tree: Path, tests: list[str]) -> tuple[list[str], str]:
+    """The failed tests' names and pytest's last line."""
+    proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-rf", "-p", "no:cacheprovider", *tests],
                           cwd=tree, capture_output=True, text=True, env={"PYTHONPATH": str(tree), "PATH": "/usr/bin:/bin"})
-    last = [line for line in proc.stdout.splitlines() if line.strip()][-1:] or ["(no output)"]
+    lines = [line for line in proc.stdout.splitlines() if line.strip()]
+    last = lines[-1:] or ["(no output)"]
     if proc.returncode != 0 and not any(w in last[0] for w in ("failed", "error")):
         raise RuntimeError(f"the mutant did not run: {(proc.stdout + proc.stderr)[-400:]}")
-    return proc.returncode == 0, last[0]
+    failed = [line.split()[1].split("::")[-1] for line in lines if line.startswith("FAILED ")]
+    return failed, last[0].strip("= ")
 
 
 def main(names: list[str]) -> None:
@@ -85,18 +92,26 @@ def main(names: list[str]) -> None:
                     continue
                 (tree / path).write_text(src.replace(old, new))
                 t0 = time.perf_counter()
+                failed: list[str] = []
                 try:
-                    passed, last = _run(tree, [t for t in tests if (tree / t).exists()])
-                    verdict = "SURVIVES" if passed else "caught"
+                    failed, last = _run(tree, [t for t in tests if (tree / t).exists()])
+                    verdict = ("SURVIVES" if not failed else "weak: 1 test" if len(failed) == 1
+                               else f"caught by {len(failed)}")
                 except RuntimeError as exc:  # a mutant that does not compile is no evidence
                     verdict, last = "mutant broken", str(exc).splitlines()[-1][:80]
                 (tree / path).write_text(src)
-                rows.append((name, verdict, f"{last} ({time.perf_counter() - t0:.0f} s)"))
+                rows.append((name, verdict, f"{', '.join(failed) or '-'} [{last}, {time.perf_counter() - t0:.0f} s]"))
                 print(f"{name}: {rows[-1][1]}: {last}", flush=True)
         finally:
             subprocess.run(["git", "worktree", "remove", "--force", str(tree)], cwd=ROOT, capture_output=True)
     out = ROOT / "benchmarks" / "results" / "mutations.md"
-    lines = ["| mutation | result | tests (last line) |", "|---|---|---|"]
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                            text=True).stdout.strip()
+    command = " ".join(["python benchmarks/probes/mutations.py", *names])
+    lines = [f"Last run: {time.strftime('%Y-%m-%d', time.gmtime())} on commit {commit}, `{command}`",
+             "(each mutation applied alone to a scratch copy; the test files named in the script run in full).",
+             "SURVIVES: no test failed; weak: one did.", "",
+             "| mutation | result | failed tests [pytest's summary, time] |", "|---|---|---|"]
     lines += [f"| {n} | {r} | {t} |" for n, r, t in rows]
     out.write_text("\n".join(lines) + "\n")
     print(out)
