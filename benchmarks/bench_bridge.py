@@ -9,6 +9,7 @@ Starts ``vishard7-qp serve`` (qp, defaults) on a free loopback port, then
 
     python benchmarks/bench_bridge.py                    # 60 s C loop, spin server (~1.5 min)
     python benchmarks/bench_bridge.py --poll block --seconds 10
+    python benchmarks/bench_bridge.py --client-wait poll   # the C client sleeps in poll()
 
 Writes bridge.json and bridge.md to ``--out`` (default results/bench/).
 """
@@ -46,8 +47,9 @@ def _serve(poll: str, keep_gc: bool = False, cpu: int | None = None) -> tuple[su
     return proc, int(line.split("udp://127.0.0.1:")[1].split()[0])
 
 
-def c_client(port: int, seconds: float, cpu: int | None = None) -> dict:
-    """The C loop's own report, parsed (pinned to ``cpu`` when given)."""
+def c_client(port: int, seconds: float, cpu: int | None = None, wait: str = "spin") -> dict:
+    """The C loop's own report, parsed (pinned to ``cpu`` when given; ``wait``: its
+    --wait, spin or poll for the reply)."""
     if shutil.which("cc") is None:
         return {"skipped": "no C compiler (cc)"}
     with tempfile.TemporaryDirectory() as tmp:
@@ -55,7 +57,8 @@ def c_client(port: int, seconds: float, cpu: int | None = None) -> dict:
         subprocess.run(["cc", "-O2", "-Wall", str(ROOT / "examples" / "bridge_client.c"), "-lm", "-o", str(exe)],
                        check=True)
         pin = (lambda: os.sched_setaffinity(0, {cpu})) if cpu is not None else None
-        out = subprocess.run([str(exe), "--port", str(port), "--seconds", str(seconds)], capture_output=True,
+        out = subprocess.run([str(exe), "--port", str(port), "--seconds", str(seconds), "--wait", wait],
+                             capture_output=True,
                              text=True, check=True, timeout=seconds + 60, preexec_fn=pin).stdout
     num = r"([-0-9.eEnaif]+)"
     m = re.search(r"ticks (\d+) replies (\d+) errors (\d+)", out)
@@ -101,6 +104,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--keep-gc", action="store_true", help="the server's --keep-gc (default: gc frozen and off)")
     parser.add_argument("--server-cpu", type=int, default=None, help="the server's --cpu (default: not pinned)")
     parser.add_argument("--client-cpu", type=int, default=None, help="pin the C client to this core (default: not)")
+    parser.add_argument("--client-wait", choices=("spin", "poll"), default="spin",
+                        help="how the C client waits for a reply: spin (busy, default) or poll (sleeps)")
     parser.add_argument("--out", default=str(common.RESULTS),
                         help="results folder (default: results/bench/, untracked; the committed ones: "
                              "benchmarks/results)")
@@ -109,12 +114,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error("--seconds must be > 0 and --python-ticks >= 1")
     proc, port = _serve(args.poll, args.keep_gc, args.server_cpu)
     try:
-        c = c_client(port, args.seconds, args.client_cpu)
+        c = c_client(port, args.seconds, args.client_cpu, args.client_wait)
         py = python_client(port, args.python_ticks)
     finally:
         proc.terminate()
         server_report = proc.communicate(timeout=20)[0].strip().splitlines()[-1]
-    payload = {"environment": common.environment(), "poll": args.poll, "keep_gc": args.keep_gc, "c": c, "python": py,
+    payload = {"environment": common.environment(), "poll": args.poll, "client_wait": args.client_wait,
+               "keep_gc": args.keep_gc, "c": c, "python": py,
                "server": server_report}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -122,7 +128,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     env = payload["environment"]
     pinned = "".join(f", {n} {v}" for n, v in (("server --cpu", args.server_cpu), ("C client on core", args.client_cpu))
                      if v is not None)
-    lines = [f"# UDP bridge round trip (server --poll {args.poll}{', --keep-gc' if args.keep_gc else ''}{pinned})", "",
+    lines = [f"# UDP bridge round trip (server --poll {args.poll}{', --keep-gc' if args.keep_gc else ''}{pinned}, "
+             f"C client --wait {args.client_wait})", "",
              common.environment_markdown(env), "", "Loopback, 1 kHz; the qp resolver with the defaults.", "",
              "| client | ticks | no reply | p50 [µs] | p99 [µs] | p99.9 [µs] | max [µs] | over 500 µs |",
              "|---|---|---|---|---|---|---|---|"]

@@ -1,11 +1,15 @@
 /* A device loop at 1 kHz against `vishard7-qp serve` (protocol: docs/bridge.md).
  *
  *   cc -O2 -Wall examples/bridge_client.c -lm -o bridge_client
- *   ./bridge_client [--host 127.0.0.1] [--port 30200] [--seconds 10]
+ *   ./bridge_client [--host 127.0.0.1] [--port 30200] [--seconds 10] [--wait spin|poll]
  *
  * Every period (absolute clock_nanosleep deadlines on CLOCK_MONOTONIC) it sends the
  * posture q and a commanded twist (a slow sideways sway with a yaw), waits for the reply
- * until 0.8 ms into the period, and integrates q <- q + dt qdot as the device would. The
+ * until 0.8 ms into the period, and integrates q <- q + dt qdot as the device would.
+ * --wait spin (default): it polls the socket without sleeping while it waits for the
+ * reply (this core busy for the round trip, ~0.1 ms of each period: a sleeping
+ * process's wake-up costs tens of microseconds, and more in the tail); --wait poll:
+ * it sleeps in poll() until the reply comes. The
  * watchdog: no reply in time -> this period holds the last safe command, zero velocity
  * (a haptic device must never keep an old velocity), and counts a miss. At the end it
  * prints the round trip (p50, p99, p99.9, max) and the deadline misses.
@@ -69,11 +73,17 @@ int main(int argc, char **argv) {
     const char *host = "127.0.0.1";
     int port = 30200;
     double seconds = 10.0;
+    int spin = 1;
     for (int i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--host") && i + 1 < argc) host = argv[++i];
         else if (!strcmp(argv[i], "--port") && i + 1 < argc) port = atoi(argv[++i]);
         else if (!strcmp(argv[i], "--seconds") && i + 1 < argc) seconds = atof(argv[++i]);
-        else { fprintf(stderr, "usage: %s [--host H] [--port P] [--seconds S]\n", argv[0]); return 2; }
+        else if (!strcmp(argv[i], "--wait") && i + 1 < argc && !strcmp(argv[i + 1], "spin")) { spin = 1; i++; }
+        else if (!strcmp(argv[i], "--wait") && i + 1 < argc && !strcmp(argv[i + 1], "poll")) { spin = 0; i++; }
+        else {
+            fprintf(stderr, "usage: %s [--host H] [--port P] [--seconds S] [--wait spin|poll]\n", argv[0]);
+            return 2;
+        }
     }
     if (port <= 0 || port > 65535 || !(seconds > 0.0)) { fprintf(stderr, "bad --port or --seconds\n"); return 2; }
     uint16_t probe = 1;
@@ -112,10 +122,16 @@ int main(int argc, char **argv) {
         while (!got) {
             double left_us = WAIT_NS * 1e-3 - (now_us() - t0);
             if (left_us <= 0) break;
-            struct pollfd pfd = {fd, POLLIN, 0};
-            int r = poll(&pfd, 1, (int)ceil(left_us / 1000.0));
-            if (r <= 0) { if (r < 0 && errno == EINTR) continue; break; }
-            ssize_t n = recv(fd, rep, sizeof rep, 0);
+            ssize_t n;
+            if (spin) {  /* busy-wait: no wake-up between the reply and us */
+                n = recv(fd, rep, sizeof rep, MSG_DONTWAIT);
+                if (n < 0) continue;  /* EAGAIN: nothing yet (the loop re-checks the deadline) */
+            } else {
+                struct pollfd pfd = {fd, POLLIN, 0};
+                int r = poll(&pfd, 1, (int)ceil(left_us / 1000.0));
+                if (r <= 0) { if (r < 0 && errno == EINTR) continue; break; }
+                n = recv(fd, rep, sizeof rep, 0);
+            }
             if (n != REPLY_SIZE || memcmp(rep, "V7QP", 4) || get_u32(rep + 8) != seq) continue;  /* stale */
             double us = now_us() - t0;
             uint16_t flags = get_u16(rep + 6);
@@ -133,6 +149,7 @@ int main(int argc, char **argv) {
         while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &next, NULL) == EINTR) {}
     }
     qsort(rtt, replies, sizeof(double), cmp);
+    printf("wait for the reply: %s\n", spin ? "spin" : "poll");
     printf("ticks %ld replies %ld errors %ld (damped %ld relaxed %ld fallback %ld)\n", ticks, replies, errors,
            damped, relaxed, fallback);
     printf("round trip [us]: p50 %.1f p99 %.1f p99.9 %.1f max %.1f\n", pct(rtt, replies, 50), pct(rtt, replies, 99),

@@ -10,6 +10,7 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +33,11 @@ def served(robot):
     thread.join(5.0)
     server.close()
     assert not thread.is_alive()
+
+
+def _seen(c) -> int:
+    """Datagrams the server has taken in (any kind)."""
+    return c.requests + c.malformed + c.wrong_version + c.duplicates
 
 
 def _ticks(robot, name="man_machine_yaw", every=5):
@@ -90,6 +96,10 @@ def test_garbage_does_not_stop_the_server(robot, served):
             else:  # the same valid request again and again: duplicates
                 data = good
             rogue.sendto(data, ("127.0.0.1", served.port))
+            if i % 60 == 59:  # let the server keep up (a busy machine would drop most of a burst)
+                deadline = time.monotonic() + 2.0
+                while _seen(served.counters) < i + 1 - 30 and time.monotonic() < deadline:
+                    time.sleep(0.001)
     # well-formed random requests among them were steps (some moved the shoulder): the
     # client's first step resets the motion, and each tick gives the shoulder
     qs, ws = _ticks(robot, every=50)
