@@ -36,6 +36,7 @@ Array layouts (float64, C order) shared with the Python side:
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -56,21 +57,21 @@ _ARM_MIN = 1e-9
 #: shoulder: the hard clip gave the damper row a jump of its gradient (a seam).
 ARM_BLEND = 0.02
 
+# Index families: each is unpacked from one range, whose last name is the family's size
+# (a name added or dropped without changing the count raises at import).
+
 # rows of V
-V_W, V_WINV, V_LOW, V_HIGH, V_VMAX, V_LASTQ, V_LASTQD = 0, 1, 2, 3, 4, 5, 6
-V_QDOT, V_QDOT0, V_QP0, V_SING, V_COLL, V_LB, V_UB, V_GP, V_N, V_WORK, V_AVAIL = 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17
-NV_ROWS = 18
+(V_W, V_WINV, V_LOW, V_HIGH, V_VMAX, V_LASTQ, V_LASTQD, V_QDOT, V_QDOT0, V_QP0, V_SING, V_COLL, V_LB, V_UB,
+ V_GP, V_N, V_WORK, V_AVAIL, NV_ROWS) = range(19)
 
 # prm (constant parameters of a resolver)
 (P_SING_JOINT, P_K_SA, P_ESCAPE, P_RADIUS, P_K_CA, P_DMIN, P_DMAX, P_THRESH, P_LAMMAX, P_DGAIN, P_DSAFE,
  P_SDAMP, P_SINF, P_SSAFE, P_SXI, P_LGAIN, P_RETURN, P_MAXCHANGE, P_REACH, P_NULLSPACE, P_SOFT,
- P_SHORTFALL, P_RATE_LIN, P_RATE_ANG, P_RECOVER, P_EXACT, P_DT, P_CHANGE, P_MANIP) = range(29)
-N_PRM = 29
+ P_SHORTFALL, P_RATE_LIN, P_RATE_ANG, P_RECOVER, P_EXACT, P_DT, P_CHANGE, P_MANIP, N_PRM) = range(30)
 
 # info (outputs of a tick)
 (I_CSA, I_LAM, I_MANIP, I_CODE, I_EQ, I_INEQ, I_BND, I_RATEBOX, I_ACTIVE,
- I_HAS_LAST, I_CHANGE, I_DROPPED, I_ALPHA_LIN, I_ALPHA_ANG, I_STILL, I_HARD, I_RHO) = range(17)
-N_INFO = 17
+ I_HAS_LAST, I_CHANGE, I_DROPPED, I_ALPHA_LIN, I_ALPHA_ANG, I_STILL, I_HARD, I_RHO, N_INFO) = range(18)
 
 # I_DROPPED values: which relaxation of the scaled task was needed (see :func:`_scaled`)
 LEVEL_AS_BUILT, LEVEL_SMOOTH, LEVEL_NO_RATEBOX, LEVEL_FOLLOW, LEVEL_RECOVER, LEVEL_HOLD, LEVEL_EASE = range(7)
@@ -2313,10 +2314,26 @@ def layout(counts: list[int], nv: int, m: int) -> np.ndarray:
     return np.array([k, npairs, nv, m, *offsets, *pair_offsets], dtype=np.int64)
 
 
+class Views(NamedTuple):
+    """The arrays of a resolver's workspace (views of one float64 buffer, :func:`views`)."""
+
+    FE: np.ndarray  #: (K, 1 + 2 nv): per feature d, its row ∂d/∂q, the obstacle's part
+    feat: np.ndarray  #: (K, FEAT_COLS): witness points, normal, s, k, du, ḋ_o
+    aux: np.ndarray  #: (pairs, 4): per pair its arm direction and factors
+    link: np.ndarray  #: link state: link 4's (:func:`link4_state`) or the posture q
+    V: np.ndarray  #: (NV_ROWS, nv): the per-joint rows V_*
+    c_ca: np.ndarray  #: (pairs,): C_CA of each pair
+    info: np.ndarray  #: (N_INFO,): the tick's outputs I_*
+    GH: np.ndarray  #: (m, nv + 1): damper rows G and their h
+    Lf: np.ndarray  #: (6, 6): Cholesky factor of JW⁻¹Jᵀ
+    scratch: np.ndarray  #: work space
+    prm: np.ndarray  #: (N_PRM,): the resolver's parameters P_*
+    offsets: np.ndarray  #: (pairs + 1,) int64: first feature of each pair
+
+
 @_kernel
 def views(ws, lay):
-    """The arrays of a workspace: FE, feat, aux, link4, V, c_ca, info, GH, Lf, scratch, prm,
-    offsets."""
+    """The arrays of a workspace (:class:`Views`)."""
     k, npairs, nv, m = lay[L_K], lay[L_NPAIRS], lay[L_NV], lay[L_M]
     FE = ws[lay[L_FE]:lay[L_FEAT]].reshape((k, 1 + 2 * nv))
     feat = ws[lay[L_FEAT]:lay[L_AUX]].reshape((k, FEAT_COLS))
@@ -2330,7 +2347,7 @@ def views(ws, lay):
     scratch = ws[lay[L_SCRATCH]:lay[L_PRM]]
     prm = ws[lay[L_PRM]:lay[L_END]]
     offsets = lay[L_OFFSETS:L_OFFSETS + npairs + 1]
-    return FE, feat, aux, L, V, c_ca, info, GH, Lf, scratch, prm, offsets
+    return Views(FE, feat, aux, L, V, c_ca, info, GH, Lf, scratch, prm, offsets)
 
 
 @_kernel

@@ -250,8 +250,8 @@ class Resolver(ABC):
         lay = self._lay
         self._record_size = int(lay[K.L_GH])
         self._features = FeatureSet(self._pairs, nv, self._ws[:int(lay[K.L_V])], robot=self._kin)
-        (_, _, _, _, self._V, self._c_ca, self._info, self._GH, self._Lf, _, self._prm,
-         _) = K.views(self._ws, lay)
+        v = K.views(self._ws, lay)
+        self._V, self._c_ca, self._info, self._GH, self._Lf, self._prm = v.V, v.c_ca, v.info, v.GH, v.Lf, v.prm
         self._qdot_at = int(lay[K.L_V]) + K.V_QDOT * nv  # where q̇ sits in the record
         self._nv = nv
         self._kinds, self._params = self._features.kinds, self._features.params
