@@ -163,8 +163,8 @@ class ColumnClearancePair(_Link4Pair):
         from . import kernels
 
         (cx, cy), (hx, hy) = self.shapes.column_center, self.shapes.column_half
-        reach = math.hypot(hx, hy) + self.shapes.link_half_width  # bounding circle + half width
-        return kernels.PAIR_COLUMN, self._common() + [cx - hx, cy - hy, cx + hx, cy + hy, reach, cx, cy]
+        bound_radius = math.hypot(hx, hy) + self.shapes.link_half_width  # bounding circle + half width
+        return kernels.PAIR_COLUMN, self._common() + [cx - hx, cy - hy, cx + hx, cy + hy, bound_radius, cx, cy]
 
 
 class ArmClearancePair(_Link4Pair):

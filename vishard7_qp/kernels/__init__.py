@@ -64,9 +64,11 @@ ARM_BLEND = 0.02
 (V_W, V_WINV, V_LOW, V_HIGH, V_VMAX, V_LASTQ, V_LASTQD, V_QDOT, V_QDOT0, V_QP0, V_SING, V_COLL, V_LB, V_UB,
  V_GP, V_N, V_WORK, V_AVAIL, NV_ROWS) = range(19)
 
-# prm (constant parameters of a resolver)
+# prm (constant parameters of a resolver; P_SAME_MOTION: the largest |Δq| of a joint
+# between two ticks of one motion [rad or m], beyond which the least-change term and the
+# per-tick bound do not apply)
 (P_SING_JOINT, P_K_SA, P_ESCAPE, P_RADIUS, P_K_CA, P_DMIN, P_DMAX, P_THRESH, P_LAMMAX, P_DGAIN, P_DSAFE,
- P_SDAMP, P_SINF, P_SSAFE, P_SXI, P_LGAIN, P_RETURN, P_MAXCHANGE, P_REACH, P_NULLSPACE, P_SOFT,
+ P_SDAMP, P_SINF, P_SSAFE, P_SXI, P_LGAIN, P_RETURN, P_MAXCHANGE, P_SAME_MOTION, P_NULLSPACE, P_SOFT,
  P_SHORTFALL, P_RATE_LIN, P_RATE_ANG, P_RECOVER, P_EXACT, P_DT, P_CHANGE, P_MANIP, N_PRM) = range(30)
 
 # info (outputs of a tick)
@@ -274,7 +276,7 @@ def _column_pair(L, p, FE, feat, o):
     """Link 4's box and cylinder against the column's box: 10 features from row ``o``
     (4 link corners, 4 column corners, the handle's cylinder, penetration)."""
     length, w, rc = p[2], p[3], p[4]
-    lox, loy, hix, hiy, reach, ccx, ccy = p[5], p[6], p[7], p[8], p[9], p[10], p[11]
+    lox, loy, hix, hiy, bound_radius, ccx, ccy = p[5], p[6], p[7], p[8], p[9], p[10], p[11]
     verts = _corners(L, length, w)
     k = 0
     for x, y in verts:
@@ -299,7 +301,7 @@ def _column_pair(L, p, FE, feat, o):
     hit = False
     nx, ny = 0.0, 0.0
     depth = 0.0
-    if math.sqrt((sx - ccx) ** 2 + (sy - ccy) ** 2) <= reach:  # else certainly apart
+    if math.sqrt((sx - ccx) ** 2 + (sy - ccy) ** 2) <= bound_radius:  # else certainly apart
         axes = ((1.0, 0.0), (0.0, 1.0), (L[4], L[5]), (-L[5], L[4]))
         hit, depth, nx, ny = _penetration(verts, col, axes)
     if not hit:
@@ -496,7 +498,7 @@ def pair_features(q, kinds, params, offsets, FE, feat, aux, L):
     """Every feature of VISHARD7's pairs at posture q.
 
     kinds (npairs,) int: PAIR_*; params (npairs, 12): l2, l3, link length, half width,
-    disc radius, then the pair's own (column box: lo, hi, reach, centre; capsule:
+    disc radius, then the pair's own (column box: lo, hi, bounding radius, centre; capsule:
     shoulder, radius, start, end; point: o; arm point: shoulder, reach); offsets
     (npairs + 1,): first feature row of each pair. Writes FE, feat, aux (npairs, 4:
     e_x, e_y, r of the arm, index of the closest feature) and L (link 4).
@@ -1125,7 +1127,7 @@ def _qp_tick(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, lam, scratc
     if info[I_HAS_LAST] != 0.0 and c > 0.0:
         same = True
         for k in range(nv):
-            if abs(q[k] - V[V_LASTQ, k]) > prm[P_REACH]:
+            if abs(q[k] - V[V_LASTQ, k]) > prm[P_SAME_MOTION]:
                 same = False
         if same:
             fits = True
@@ -2404,7 +2406,7 @@ def warm_up() -> float:
     prm[P_SING_JOINT], prm[P_K_SA], prm[P_ESCAPE], prm[P_RADIUS], prm[P_K_CA] = 5, -2.0, 1.0, 0.2, 20.0
     prm[P_DMIN], prm[P_DMAX], prm[P_THRESH], prm[P_LAMMAX] = 0.05, 0.15, 5e-3, 0.05
     prm[P_DGAIN], prm[P_DSAFE], prm[P_SDAMP], prm[P_SINF], prm[P_SSAFE], prm[P_SXI] = 1, 0.05, 1, 0.5, 0.1, 1
-    prm[P_LGAIN], prm[P_RETURN], prm[P_MAXCHANGE], prm[P_REACH], prm[P_NULLSPACE] = 10, 0.5, 0.25, 1e-2, 1
+    prm[P_LGAIN], prm[P_RETURN], prm[P_MAXCHANGE], prm[P_SAME_MOTION], prm[P_NULLSPACE] = 10, 0.5, 0.25, 1e-2, 1
     prm[P_SOFT], prm[P_SHORTFALL], prm[P_RATE_LIN], prm[P_RATE_ANG] = 1.0, 400.0, 3.5e-4, 1e-3
     prm[P_RECOVER], prm[P_EXACT], prm[P_DT] = 0.1, 1.0, 1e-3
     V = np.zeros((NV_ROWS, nv))

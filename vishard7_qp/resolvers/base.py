@@ -26,6 +26,12 @@ __all__ = ["StepResult", "Resolver", "MAX_WEIGHT_RATIO"]
 MAX_WEIGHT_RATIO = 1e12
 
 
+# Slots of StepResult.lazy (a list, the cheapest container to build on every tick): the
+# record (a copy of the tick's arrays), its feature set, the layout, and the preference
+# and the feature snapshot, made when first read.
+_REC, _FSET, _LAY, _PREF, _SNAP = range(5)
+
+
 class StepResult(NamedTuple):
     """The output of one resolver tick.
 
@@ -62,15 +68,15 @@ class StepResult(NamedTuple):
     solve_time_s: float = math.nan
     constraint_violation: float = math.nan
     qdot_change: float = math.nan
-    lazy: list | None = None  #: internal: [record, feature set, layout, preference, snapshot]
+    lazy: list | None = None  #: internal (slots _REC, _FSET, _LAY, _PREF, _SNAP): what the properties are made from
 
     @property
     def preference(self) -> Preference:
         """q̇₀ and its parts (:class:`~vishard7_qp.criteria.Preference`)."""
         lazy = self.lazy
-        if lazy[3] is None:  # type: ignore[index]
-            lazy[3] = _preference(lazy)  # type: ignore[index]
-        return lazy[3]  # type: ignore[index]
+        if lazy[_PREF] is None:  # type: ignore[index]
+            lazy[_PREF] = _preference(lazy)  # type: ignore[index]
+        return lazy[_PREF]  # type: ignore[index]
 
     @property
     def proximities(self) -> tuple[Proximity, ...]:
@@ -110,7 +116,7 @@ class StepResult(NamedTuple):
         return None if math.isnan(x) else x != 0.0
 
     def _info_row(self) -> np.ndarray:
-        record, lay = self.lazy[0], self.lazy[2]  # type: ignore[index]
+        record, lay = self.lazy[_REC], self.lazy[_LAY]  # type: ignore[index]
         return record[lay[K.L_INFO]:lay[K.L_GH]]
 
     @property
@@ -130,14 +136,14 @@ class StepResult(NamedTuple):
 
 def _features(lazy: list) -> Snapshot:
     """The features of a step result's record (made once)."""
-    if lazy[4] is None:
-        fs = lazy[1]
-        lazy[4] = fs.snapshot(lazy[0][:fs.size])
-    return lazy[4]
+    if lazy[_SNAP] is None:
+        fs = lazy[_FSET]
+        lazy[_SNAP] = fs.snapshot(lazy[_REC][:fs.size])
+    return lazy[_SNAP]
 
 
 def _preference(lazy: list) -> Preference:
-    record, lay = lazy[0], lazy[2]
+    record, lay = lazy[_REC], lazy[_LAY]
     V = record[lay[K.L_V]:lay[K.L_CCA]].reshape(K.NV_ROWS, -1)
     c_ca, info = record[lay[K.L_CCA]:lay[K.L_INFO]], record[lay[K.L_INFO]:lay[K.L_GH]]
     return Preference(V[K.V_QDOT0], V[K.V_SING], V[K.V_COLL], tuple(c_ca.tolist()), float(info[K.I_CSA]))
@@ -468,7 +474,7 @@ class Resolver(ABC):
         at = self._qdot_at
         return _new_result(StepResult, (record[at:at + self._nv], task_residual, damped, damping, relaxed,
                                         fallback, status, solve_time_s, constraint_violation, change,
-                                        [record, self._features, self._lay, None, None]))
+                                        [record, self._features, self._lay, None, None]))  # _REC .. _SNAP
 
     @abstractmethod
     def _resolve(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray) -> StepResult:
