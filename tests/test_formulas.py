@@ -100,6 +100,27 @@ def test_return_pull_by_hand(robot, qp):
     assert not K.return_velocity(0.5 * (low + high), low, high, 10.0, 0.5, out) and not out.any()
 
 
+def test_return_pull_reaches_the_qp_preference_capped(robot):
+    """The same pull seen from outside, in the tick's own QP: last_problem's q = −W q̇₀
+    with q̇₀ = the criteria's velocity (StepResult.preference) + the return pull. q4
+    0.30 rad below its limit asks 10 x 0.30 = 3 → capped at return_rate towards the
+    range: 0.5 rad/s by default, 0.2 with ``limits.return_rate = 0.2`` (both by hand);
+    every joint inside its range gets none."""
+    low, high = robot.model.lowerPositionLimit, robot.model.upperPositionLimit
+    q = robot.posture_from_handle((0.30, 0.0), -math.pi / 2)
+    assert np.all(q > low) and np.all(q < high)
+    q[3] = low[3] - 0.30
+    for rate in (0.5, 0.2):
+        config = v7.Config().with_overrides(resolver={"kind": "qp"}, limits={"return_rate": rate})
+        resolver = v7.make_resolver(robot, config)
+        out = resolver.step(q, np.zeros(6))
+        problem = resolver.last_problem
+        pull = -problem.q / np.diagonal(problem.P) - out.preference.qdot0
+        expected = np.zeros(NV)
+        expected[3] = rate
+        np.testing.assert_allclose(pull, expected, atol=1e-9)
+
+
 def test_criteria_weights_with_two_pairs_by_hand(qp):
     """C_CA(d) = (d_M − d)/(d_M − d_m) between d_m = 0.05 and d_M = 0.15 (eq. 21), a
     pair's that of its closest feature; C_SA = 1 − max C_CA (eq. 22): pairs at 0.10 m
