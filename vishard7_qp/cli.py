@@ -11,7 +11,7 @@ from pathlib import Path
 from . import scenarios as scenario_registry
 from .backends import available_solvers
 from .config import GEOMETRY_MODELS, RESOLVER_KINDS, Config, load_config
-from .errors import OptionError, Vishard7QPError
+from .errors import ConfigError, OptionError, Vishard7QPError
 
 __all__ = ["main"]
 
@@ -94,17 +94,26 @@ def _output_dir(path: Path) -> Path:
 def _cmd_scenarios(args: argparse.Namespace) -> int:
     for s in scenario_registry.all_scenarios():
         print(f"{s.name:30s} {s.figure:12s} {s.description}")
+    print("for another arm ([robot] in the config; the motion relative to robot.q0's pose):")
+    for name in scenario_registry.arm_names():
+        print(f"{name:30s} {'':12s} {scenario_registry.get(name).description}")
     return 0
 
 
-def _print_summary(summary: dict) -> None:
+def _print_summary(summary: dict, arm: tuple[str, str | None] | None = None) -> None:
+    """The summary's main numbers; ``arm``: (robot.model, the closest pair) for an arm
+    other than VISHARD7."""
     def f(key: str, fmt: str = ".4f") -> str:
         v = summary.get(key)
         return "–" if v is None else format(v, fmt)
 
     print(f"{summary['scenario']} with {summary['resolver']}"
-          f"{' (' + summary['solver'] + ')' if summary['solver'] != 'none' else ''}: {summary['ticks']} ticks")
-    print(f"  min distance machine {f('min_distance_machine')} m, human {f('min_distance_human')} m")
+          f"{' (' + summary['solver'] + ')' if summary['solver'] != 'none' else ''}"
+          f"{' on ' + arm[0] if arm else ''}: {summary['ticks']} ticks")
+    if arm is None:
+        print(f"  min distance machine {f('min_distance_machine')} m, human {f('min_distance_human')} m")
+    elif arm[1] is not None:
+        print(f"  min distance {f('min_distance_' + arm[1])} m ({arm[1]}, the closest pair)")
     print(f"  max task residual {f('max_task_residual', '.2e')}, position error "
           f"{f('max_position_error', '.2e')} m, orientation error {f('max_orientation_error', '.2e')} rad")
     print(f"  min singularity margin {f('min_singularity_margin', '.3f')} rad, joint-limit ticks "
@@ -115,28 +124,51 @@ def _print_summary(summary: dict) -> None:
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from . import plots
+    from .arms import build_arm
     from .resolvers import make_resolver
     from .simulation import simulate
-    from .vishard7 import Vishard7
 
     config = _config(args)
-    scenario = scenario_registry.get(args.scenario)
+    scenario = _scenario_for(config, args.scenario)
     out = _out_option(args.out, f"results/{scenario.name}-{config.resolver.kind}")
+    arm = build_arm(config.robot)
     _compile_kernels()
-    robot = Vishard7()
-    resolver = make_resolver(robot, config)
-    result = simulate(robot, resolver, scenario, config=config)
+    robot = arm.robot
+    resolver = make_resolver(robot, config, pairs=arm.pairs)
+    result = simulate(robot, resolver, scenario, config=config, q0=arm.q0)
     result.write_summary(out / "summary.json")
     result.write_csv(out / "log.csv")
     c = config.criteria
-    plots.plot_criteria(result, out / "criteria.png", c.dist_min, c.dist_max, robot)
-    plots.plot_yaw_split([result], out / "yaw_split.png")
-    plots.plot_top_view([result], robot, out / "top_view.png")
-    plots.plot_distances([result], scenario.pair, out / "distance.png", c.dist_min, config.damper.safety,
-                         c.dist_max)
-    _print_summary(result.summary)
+    if arm.is_vishard7:
+        plots.plot_criteria(result, out / "criteria.png", c.dist_min, c.dist_max, robot)
+        plots.plot_yaw_split([result], out / "yaw_split.png")
+        plots.plot_top_view([result], robot, out / "top_view.png")
+        pair = scenario.pair
+    else:  # the planar plots are VISHARD7's; the distance of the pair that came closest
+        pair = min(resolver.pair_names, key=lambda n: result.summary[f"min_distance_{n}"], default=None)
+    if pair is not None:
+        plots.plot_distances([result], pair, out / "distance.png", c.dist_min, config.damper.safety, c.dist_max)
+    _print_summary(result.summary, None if arm.is_vishard7 else (config.robot.model, pair))
     print(f"  written to {out}/ (summary.json, log.csv, *.png)")
     return 0
+
+
+def _scenario_for(config: Config, name: str):
+    """The scenario ``name`` for the config's robot: VISHARD7 runs its own, another arm
+    those of ``scenarios.arm_names()`` or VISHARD7's as motions relative to its q0."""
+    scenario = scenario_registry.get(name)
+    if config.robot.model == "vishard7" and name in scenario_registry.arm_names():
+        raise OptionError("SCENARIO", f"{name!r} is a scenario for another arm (robot.model in the config); "
+                                      f"VISHARD7's: {', '.join(scenario_registry.names())}")
+    return scenario
+
+
+def _vishard7_only(config: Config, command: str) -> None:
+    """``compare``, ``view`` and ``serve`` draw or serve VISHARD7 (its planar plots, the
+    browser view, the bridge's 7 + 6 layout): refuse another robot by name."""
+    if config.robot.model != "vishard7":
+        raise ConfigError("robot.model", f"{command} runs VISHARD7 only (got {config.robot.model!r})",
+                          "'vishard7' here; another arm runs with `vishard7-qp run SCENARIO --config FILE`")
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
@@ -144,6 +176,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     from .vishard7 import Vishard7
 
     config = _config(args)
+    _vishard7_only(config, "compare")
     chosen = [scenario_registry.get(n) for n in args.scenarios] if args.scenarios \
         else list(scenario_registry.all_scenarios())
     out = _out_option(args.out, "results/compare")
@@ -169,7 +202,8 @@ def _cmd_view(args: argparse.Namespace) -> int:
     if not 0 <= args.port <= 65535:
         raise OptionError("--port", f"got {args.port!r}; allowed: 0..65535 (0: a free port)")
     config = _config(args)
-    scenario = scenario_registry.get(args.scenario)
+    _vishard7_only(config, "view")
+    scenario = _scenario_for(config, args.scenario)
     if args.pause_at is not None and not 0.0 <= args.pause_at <= scenario.duration:
         raise OptionError("--pause-at", f"got {args.pause_at!r}; allowed: a time within the scenario, "
                                         f"0..{scenario.duration:g} s")
@@ -200,6 +234,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     if not 0 <= args.port <= 65535:
         raise OptionError("--port", f"got {args.port!r}; allowed: 0..65535 (0: a free port)")
     config = _config(args)
+    _vishard7_only(config, "serve")
     _compile_kernels()
     resolver = make_resolver(Vishard7(), config)
     if args.cpu is not None:

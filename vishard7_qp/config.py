@@ -49,6 +49,11 @@ qp.exact_when_feasible        true           damped ticks: the exact task first 
 simulation.dt                 0.001          control period [s]
 simulation.pose_gain          20.0           pose-error feedback [1/s]
 compare.solvers               [] (= all)     QP backends that ``compare`` runs
+robot.model                   "vishard7"     the CLI's arm: "vishard7" | "panda" (example-robot-data) | a URDF file
+robot.frame                   "" (= own)     task frame ("": VISHARD7's handle, the Panda's panda_hand_tcp)
+robot.collision               "capsules"     the Panda's collision model: "capsules" | "meshes"
+robot.q0                      [] (= own)     start posture [rad or m] ("": the Panda's ready posture; a URDF: required)
+robot.spheres                 []             obstacles fixed in the world, [x, y, z, radius] [m] each (not VISHARD7)
 ============================  =============  ==========================================
 """
 
@@ -380,6 +385,55 @@ class CompareConfig:
         return self.solvers or available_solvers()
 
 
+#: robot.model values other than a path to a URDF file.
+ROBOT_MODELS = ("vishard7", "panda")
+ROBOT_COLLISIONS = ("capsules", "meshes")
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """[robot]: which arm the command line runs (in code, any :class:`~vishard7_qp.robot.Robot`
+    is built directly; docs/arms.md).
+
+    ``model = "vishard7"`` (default): VISHARD7 with its column and the operator's arm;
+    ``"panda"``: example-robot-data's Panda (fingers locked); a path ending in ``.urdf``:
+    that robot, its collision elements as the geometry. For an arm other than VISHARD7
+    the distance pairs are every collision geometry on a moving link against every
+    sphere of ``spheres``, and a scenario is its motion relative to the start pose of
+    ``q0``.
+    """
+
+    model: str = "vishard7"
+    frame: str = ""
+    collision: str = "capsules"
+    q0: tuple[float, ...] = ()
+    spheres: tuple[tuple[float, ...], ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.model not in ROBOT_MODELS and not self.model.endswith(".urdf"):
+            raise ConfigError("robot.model", f"unknown robot {self.model!r}",
+                              ", ".join(repr(m) for m in ROBOT_MODELS) + " or a path to a .urdf file")
+        if self.collision not in ROBOT_COLLISIONS:
+            raise ConfigError("robot.collision", f"unknown collision model {self.collision!r}",
+                              ", ".join(repr(m) for m in ROBOT_COLLISIONS))
+        if self.model == "vishard7":
+            for key in ("frame", "q0", "spheres"):
+                if getattr(self, key):
+                    raise ConfigError(f"robot.{key}", "does not apply to VISHARD7 (its task frame is the handle, "
+                                      "its start posture the scenario's, its obstacles the column and the operator)",
+                                      "leave it out, or set robot.model to 'panda' or a URDF")
+        if self.model.endswith(".urdf") and (not self.frame or not self.q0):
+            raise ConfigError("robot.frame" if not self.frame else "robot.q0",
+                              f"a URDF robot ({self.model}) needs its task frame and start posture",
+                              "robot.frame = a frame of the URDF, robot.q0 = one value per joint")
+        for i, sphere in enumerate(self.spheres):
+            ok = isinstance(sphere, (list, tuple)) and len(sphere) == 4 and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in sphere)
+            if not ok or not sphere[3] > 0.0:
+                raise ConfigError(f"robot.spheres[{i}]", f"got {sphere!r}",
+                                  "[x, y, z, radius]: 4 finite numbers [m], radius > 0")
+
+
 _SECTIONS: dict[str, type] = {
     "resolver": ResolverConfig,
     "criteria": CriteriaConfig,
@@ -389,6 +443,7 @@ _SECTIONS: dict[str, type] = {
     "geometry": GeometryConfig,
     "simulation": SimulationConfig,
     "compare": CompareConfig,
+    "robot": RobotConfig,
 }
 
 
@@ -404,6 +459,7 @@ class Config:
     geometry: GeometryConfig = field(default_factory=GeometryConfig)
     simulation: SimulationConfig = field(default_factory=SimulationConfig)
     compare: CompareConfig = field(default_factory=CompareConfig)
+    robot: RobotConfig = field(default_factory=RobotConfig)
 
     def __post_init__(self) -> None:
         # One tick of the discrete damper must not jump over d_s: xi dt < d_inf - d_s.
@@ -448,11 +504,13 @@ class Config:
         out: dict[str, dict[str, Any]] = {}
         for name in _SECTIONS:
             section = getattr(self, name)
-            out[name] = {
-                f.name: list(v) if isinstance(v := getattr(section, f.name), tuple) else v
-                for f in fields(section)
-            }
+            out[name] = {f.name: _plain(getattr(section, f.name)) for f in fields(section)}
         return out
+
+
+def _plain(value: Any) -> Any:
+    """Tuples (also nested) as lists."""
+    return [_plain(v) for v in value] if isinstance(value, tuple) else value
 
 
 def _coerce(key: str, value: Any, default: Any) -> Any:
@@ -497,6 +555,10 @@ def _section_from_mapping(name: str, cls: type, values: Mapping[str, Any]) -> An
             coerced = tuple(_coerce(f"{name}.{key}[{i}]", w, 1.0) for i, w in enumerate(coerced))
         elif key == "solvers":
             coerced = tuple(_coerce(f"{name}.{key}[{i}]", s, "") for i, s in enumerate(coerced))
+        elif key == "q0":
+            coerced = tuple(_coerce(f"{name}.{key}[{i}]", v, 1.0) for i, v in enumerate(coerced))
+        elif key == "spheres":
+            coerced = tuple(tuple(v) if isinstance(v, (list, tuple)) else v for v in coerced)
         kwargs[key] = coerced
     return replace(defaults, **kwargs)
 

@@ -17,9 +17,10 @@ import pinocchio as pin
 from .coal_pair import CoalDistancePair, add_sphere_obstacle
 from .errors import ModelError
 from .robot import Robot
-from .scenarios import Profile, Scenario
+from . import scenarios
+from .scenarios import Scenario
 
-__all__ = ["panda_urdf", "load_panda", "panda_obstacle_demo", "PANDA_READY", "SPHERE_CENTER", "SPHERE_ON_PATH"]
+__all__ = ["panda_urdf", "panda_models", "load_panda", "panda_obstacle_demo", "PANDA_READY", "SPHERE_CENTER", "SPHERE_ON_PATH"]
 
 #: The Panda's usual "ready" posture [rad].
 PANDA_READY = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
@@ -41,8 +42,8 @@ def panda_urdf() -> Path:
     return _robots_dir() / "panda_description" / "urdf" / "panda.urdf"
 
 
-def load_panda(frame: str = "panda_hand_tcp", *, capsules: bool = False) -> Robot:
-    """The Panda's 7 arm joints (fingers locked closed) with collision geometry: its
+def panda_models(*, capsules: bool = False) -> tuple[pin.Model, pin.GeometryModel]:
+    """The Panda's 7 arm joints (fingers locked closed) and its collision geometry: its
     meshes, or with ``capsules=True`` example-robot-data's capsules (a cylinder and two
     spheres per link, ``panda_collision.urdf``)."""
     root = _robots_dir()
@@ -51,6 +52,13 @@ def load_panda(frame: str = "panda_hand_tcp", *, capsules: bool = False) -> Robo
     fingers = [model.getJointId(n) for n in ("panda_finger_joint1", "panda_finger_joint2")]
     q_ref = pin.neutral(model)
     arm, (arm_collision,) = pin.buildReducedModel(model, [collision], fingers, q_ref)
+    return arm, arm_collision
+
+
+def load_panda(frame: str = "panda_hand_tcp", *, capsules: bool = False) -> Robot:
+    """The Panda of :func:`panda_models` as a :class:`~vishard7_qp.robot.Robot` with
+    task frame ``frame``."""
+    arm, arm_collision = panda_models(capsules=capsules)
     return Robot(arm, frame, geometry_model=arm_collision)
 
 
@@ -85,7 +93,4 @@ def panda_obstacle_demo(radius: float = 0.05, center: tuple[float, float, float]
     else:
         pairs = [CoalDistancePair(link, robot, f"{link}_0", "sphere")
                  for link in ("panda_link3", "panda_link4", "panda_link5", "panda_link6", "panda_hand")]
-    scenario = Scenario("panda_past_sphere", "Panda hand translates 0.3 m along +y past a sphere",
-                        (0.0, 0.0), 0.0, 4.0, translation_direction=(0.0, 1.0),
-                        translation_profile=Profile(0.30, 3.0), pair="panda_link5")
-    return robot, pairs, q0, scenario
+    return robot, pairs, q0, scenarios.get("panda_past_sphere")

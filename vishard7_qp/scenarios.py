@@ -15,7 +15,7 @@ import numpy as np
 
 from .errors import InputError, UnknownNameError
 
-__all__ = ["Profile", "Scenario", "Reference", "get", "names", "all_scenarios", "paper_scenarios", "random_scenario",
+__all__ = ["Profile", "Scenario", "Reference", "get", "names", "arm_names", "all_scenarios", "paper_scenarios", "random_scenario",
            "random_shoulder_motion"]
 
 
@@ -192,6 +192,27 @@ _SCENARIOS: dict[str, Scenario] = {
 }
 
 
+#: Scenarios for an arm other than VISHARD7 (``[robot]`` in the config, docs/arms.md): only
+#: their motion counts, relative to the start pose of ``robot.q0`` (start_handle and
+#: start_heading are VISHARD7's and unused).
+_ARM_SCENARIOS: dict[str, Scenario] = {
+    s.name: s
+    for s in (
+        Scenario("panda_past_sphere", "the hand translates 0.3 m along +y (quintic over 3 s, hold 1 s)",
+                 (0.0, 0.0), 0.0, 4.0, translation_direction=(0.0, 1.0, 0.0),
+                 translation_profile=Profile(0.30, 3.0), pair="panda_link5"),
+        Scenario("arm_reach_down", "the hand moves 0.2 m down and turns 60 deg about z (quintic over 3 s, "
+                 "hold 1 s)", (0.0, 0.0), 0.0, 4.0, translation_direction=(0.0, 0.0, -1.0),
+                 translation_profile=Profile(0.20, 3.0), yaw=Profile(math.radians(60.0), 3.0), pair=""),
+    )
+}
+
+
+def arm_names() -> tuple[str, ...]:
+    """Names of the scenarios for other arms (their motion relative to the start pose)."""
+    return tuple(_ARM_SCENARIOS)
+
+
 def names() -> tuple[str, ...]:
     """Names of the scenarios: the paper's three, then ``man_machine_step`` (a moving
     operator)."""
@@ -209,11 +230,12 @@ def paper_scenarios() -> tuple[Scenario, ...]:
 
 
 def get(name: str) -> Scenario:
-    """The scenario called ``name``; UnknownNameError lists the names."""
-    try:
-        return _SCENARIOS[name]
-    except KeyError:
-        raise UnknownNameError("scenario", name, _SCENARIOS) from None
+    """The scenario called ``name`` (VISHARD7's or another arm's); UnknownNameError
+    lists the names."""
+    found = _SCENARIOS.get(name) or _ARM_SCENARIOS.get(name)
+    if found is None:
+        raise UnknownNameError("scenario", name, {**_SCENARIOS, **_ARM_SCENARIOS})
+    return found
 
 
 def random_scenario(rng: np.random.Generator, index: int = 0) -> Scenario:
