@@ -86,11 +86,27 @@ def test_wrong_robots_are_refused_when_built(robot, key, text):
     assert err.value.key == key and text in str(err.value)
 
 
-def test_commands_that_draw_vishard7_refuse_another_arm(tmp_path, capsys):
-    assert main(["compare", "--config", str(PANDA_TOML), "--out", str(tmp_path / "c")]) == 2
-    assert "compare runs VISHARD7 only" in capsys.readouterr().err
+def test_compare_runs_the_arm_with_its_closest_pair(tmp_path, capsys):
+    cfg = tmp_path / "panda.toml"
+    cfg.write_text(PANDA_TOML.read_text() + '\n[compare]\nsolvers = ["daqp"]\n')
+    out = tmp_path / "cmp"
+    assert main(["compare", "panda_past_sphere", "--config", str(cfg), "--out", str(out)]) == 0
+    table = (out / "comparison.md").read_text()
+    assert "closest pair" in table and "Robot: panda (7 joints" in table
+    rows = [line for line in table.splitlines() if line.startswith("| panda_past_sphere")]
+    assert [r.split("|")[2].strip() for r in rows] == ["gp-sa", "gp", "qp"]
+    summaries = json.loads((out / "comparison.json").read_text())
+    qp = [s for s in summaries if s["resolver"] == "qp"][0]
+    assert min(v for k, v in qp.items() if k.startswith("min_distance_panda_")) >= 0.05 - 1e-3
+    assert (out / "panda_past_sphere_distance.png").is_file()
+    assert not list(out.glob("*_top_view.png"))  # the planar plots are VISHARD7's
+
+
+def test_commands_that_serve_or_draw_vishard7_refuse_another_arm(tmp_path, capsys):
     assert main(["view", "man_machine_yaw", "--config", str(PANDA_TOML), "--duration", "1"]) == 2
     assert "view runs VISHARD7 only" in capsys.readouterr().err
+    assert main(["serve", "--config", str(PANDA_TOML), "--port", "0"]) == 2
+    assert "serve runs VISHARD7 only" in capsys.readouterr().err
     # and VISHARD7 does not take another arm's scenario
     assert main(["run", "panda_past_sphere", "--out", str(tmp_path / "r")]) == 2
     assert "a scenario for another arm" in capsys.readouterr().err

@@ -152,6 +152,7 @@ class ProxsuiteBackend(Backend):
         self._config = config or QPConfig()
         self._solvers: dict[tuple[int, int, int], Any] = {}
         self._last_p: dict[tuple[int, int, int], np.ndarray] = {}  # H left as is when unchanged
+        self._lower: dict[int, np.ndarray] = {}  # the rows' lower side, −∞ (as −_BIG), per row count
 
     def _new(self, n: int, n_eq: int, n_in: int) -> Any:
         qp = self._proxqp.dense.QP(n, n_eq, n_in, True)
@@ -163,6 +164,10 @@ class ProxsuiteBackend(Backend):
         s.initial_guess = self._proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
         for key, value in _proxqp_accuracy(self._config.eps_abs).items():
             setattr(s, key, value)
+        # no Ruiz equilibration on every solve: the reduced problems it gets (P = I, unit
+        # null-space basis) need none, and it was half of a VISHARD7 tick's solve
+        # (22 -> 13 us, the same x on machine_machine_yaw)
+        s.compute_preconditioner = False
         return qp
 
     def solve(self, problem: QPProblem) -> BackendResult:
@@ -183,7 +188,9 @@ class ProxsuiteBackend(Backend):
     def _solve(self, problem: QPProblem, key: tuple[int, int, int]) -> tuple[np.ndarray | None, str, int]:
         n, n_eq, n_in = key
         u = np.minimum(problem.h, _BIG)
-        lower = np.full(n_in, -_BIG)
+        lower = self._lower.get(n_in)
+        if lower is None:
+            lower = self._lower[n_in] = np.full(n_in, -_BIG)
         try:
             qp = self._solvers.get(key)
             if qp is None:

@@ -164,27 +164,34 @@ def _scenario_for(config: Config, name: str):
 
 
 def _vishard7_only(config: Config, command: str) -> None:
-    """``compare``, ``view`` and ``serve`` draw or serve VISHARD7 (its planar plots, the
-    browser view, the bridge's 7 + 6 layout): refuse another robot by name."""
+    """``view`` and ``serve`` draw or serve VISHARD7 (the browser view, the bridge's
+    7 + 6 layout): refuse another robot by name."""
     if config.robot.model != "vishard7":
         raise ConfigError("robot.model", f"{command} runs VISHARD7 only (got {config.robot.model!r})",
                           "'vishard7' here; another arm runs with `vishard7-qp run SCENARIO --config FILE`")
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from .comparison import markdown_table, run_all, write_outputs
-    from .vishard7 import Vishard7
+    from .arms import build_arm
+    from .comparison import ARM_TABLE_COLUMNS, arm_rows, markdown_table, run_all, write_outputs
 
     config = _config(args)
-    _vishard7_only(config, "compare")
-    chosen = [scenario_registry.get(n) for n in args.scenarios] if args.scenarios \
-        else list(scenario_registry.all_scenarios())
+    if args.scenarios:
+        chosen = [_scenario_for(config, n) for n in args.scenarios]
+    elif config.robot.model == "vishard7":
+        chosen = list(scenario_registry.all_scenarios())
+    else:  # another arm: the scenarios written for it
+        chosen = [scenario_registry.get(n) for n in scenario_registry.arm_names()]
     out = _out_option(args.out, "results/compare")
+    arm = build_arm(config.robot)
     _compile_kernels()
-    robot = Vishard7()
-    results = run_all(robot, chosen, config, progress=lambda m: print(f"running {m}", file=sys.stderr))
-    write_outputs(results, robot, config, out)
-    print(markdown_table([r.summary for r in results]))
+    results = run_all(arm.robot, chosen, config, progress=lambda m: print(f"running {m}", file=sys.stderr),
+                      pairs=arm.pairs, q0=arm.q0)
+    write_outputs(results, arm.robot, config, out)
+    if arm.is_vishard7:
+        print(markdown_table([r.summary for r in results]))
+    else:
+        print(markdown_table(arm_rows(results), ARM_TABLE_COLUMNS))
     print(f"written to {out}/ (comparison.json, comparison.md, *.png)")
     return 0
 

@@ -18,7 +18,8 @@ from .robot import Robot
 from .scenarios import Scenario
 from .simulation import SimulationResult, simulate
 
-__all__ = ["TABLE_COLUMNS", "COLUMN_LABELS", "variants", "run_all", "markdown_table", "write_outputs"]
+__all__ = ["TABLE_COLUMNS", "ARM_TABLE_COLUMNS", "COLUMN_LABELS", "variants", "run_all", "arm_rows", "markdown_table",
+           "write_outputs"]
 
 #: Columns of the comparison table (summary keys).
 TABLE_COLUMNS = (
@@ -39,6 +40,7 @@ COLUMN_LABELS = {
     "solve_us_median": "solve median [µs]", "max_qdot_change": "max Δq̇ per tick [rad/s]",
     "fallback_ticks": "fallback ticks", "damped_ticks": "damped ticks",
     "min_constraint_margin": "min constraint margin [m/s, rad/s]",
+    "closest_pair": "closest pair", "min_distance": "its min d [m]",
 }
 
 
@@ -48,19 +50,40 @@ def variants(config: Config) -> list[tuple[str, str | None]]:
     return out + [("qp", s) for s in config.compare.resolved()]
 
 
+#: The comparison table's columns for an arm other than VISHARD7: its closest pair
+#: instead of VISHARD7's machine and human pairs (see :func:`arm_rows`).
+ARM_TABLE_COLUMNS = ("scenario", "resolver", "solver", "closest_pair", "min_distance") + TABLE_COLUMNS[5:]
+
+
 def run_all(robot: Robot, scenarios: Iterable[Scenario], config: Config,
             kinds: Sequence[tuple[str, str | None]] | None = None,
-            progress: Callable[[str], None] | None = None) -> list[SimulationResult]:
-    """Every scenario with every (kind, solver) variant; one fresh resolver per run."""
+            progress: Callable[[str], None] | None = None, pairs: Sequence | None = None,
+            q0: Any = None) -> list[SimulationResult]:
+    """Every scenario with every (kind, solver) variant; one fresh resolver per run.
+    ``pairs``, ``q0``: an arm's distance pairs and start posture (:func:`~vishard7_qp.arms.build_arm`;
+    None: VISHARD7's own pairs and each scenario's start)."""
     kinds = variants(config) if kinds is None else kinds
     results = []
     for scenario in scenarios:
         for kind, solver in kinds:
             if progress:
                 progress(f"{scenario.name} / {kind}{' / ' + solver if solver else ''}")
-            resolver = make_resolver(robot, config, kind=kind, solver=solver)
-            results.append(simulate(robot, resolver, scenario, config=config))
+            resolver = make_resolver(robot, config, kind=kind, solver=solver, pairs=pairs)
+            results.append(simulate(robot, resolver, scenario, config=config, q0=q0))
     return results
+
+
+def arm_rows(results: Sequence[SimulationResult]) -> list[dict[str, Any]]:
+    """Summaries with ``closest_pair`` and its ``min_distance`` [m] added (copies), for
+    :data:`ARM_TABLE_COLUMNS`."""
+    rows = []
+    for r in results:
+        s = dict(r.summary)
+        closest = min(r.pair_names, key=lambda n: s[f"min_distance_{n}"], default=None)
+        s["closest_pair"] = closest
+        s["min_distance"] = None if closest is None else s[f"min_distance_{closest}"]
+        rows.append(s)
+    return rows
 
 
 def _column_format(values: Sequence[Any]) -> str:
@@ -105,13 +128,21 @@ def write_outputs(results: Sequence[SimulationResult], robot: Robot, config: Con
     """comparison.json, comparison.md and per-scenario plots under ``out``."""
     from . import plots
 
+    from .vishard7 import Vishard7
+
     out.mkdir(parents=True, exist_ok=True)
     summaries = [r.summary for r in results]
     (out / "comparison.json").write_text(json.dumps(summaries, indent=2) + "\n")
     c = config.criteria
+    vishard7 = isinstance(robot, Vishard7)
+    if vishard7:
+        what = f"Geometry: {config.geometry.model} ({_GEOMETRY_TEXT[config.geometry.model]}). "
+    else:
+        n_pairs = len(results[0].pair_names) if results else 0
+        what = (f"Robot: {config.robot.model} ({robot.nv} joints, task frame {robot.frame_name}), {n_pairs} "
+                "distance pairs; `closest pair`: the one that came closest in that run. ")
     header = (
-        "# vishard7-qp comparison\n\n"
-        f"Geometry: {config.geometry.model} ({_GEOMETRY_TEXT[config.geometry.model]}). "
+        "# vishard7-qp comparison\n\n" + what +
         f"d_m = {c.dist_min} m, d_M = {c.dist_max} m, k_SA = {c.k_sa}, k_CA = {c.k_ca} 1/s, "
         f"d_s = {config.damper.safety} m, d_inf = {config.damper.influence} m, xi = {config.damper.xi} m/s, "
         f"dt = {config.simulation.dt} s. Distances in m, residuals in m/s or rad/s, angles in rad, "
@@ -119,17 +150,25 @@ def write_outputs(results: Sequence[SimulationResult], robot: Robot, config: Con
         "tick — features, criteria, rows and the structural solve; for the others the backend call, made on "
         "every tick).\n\n"
     )
-    (out / "comparison.md").write_text(header + markdown_table(summaries))
+    table = markdown_table(summaries) if vishard7 else markdown_table(arm_rows(results), ARM_TABLE_COLUMNS)
+    (out / "comparison.md").write_text(header + table)
     by_scenario: dict[str, list[SimulationResult]] = {}
     for r in results:
         by_scenario.setdefault(r.scenario, []).append(r)
     for name, group in by_scenario.items():
-        try:
-            pair = scenario_registry.get(name).pair
-        except Exception:  # random scenarios are not registered
-            pair = group[0].pair_names[0]
-        plots.plot_distances(group, pair, out / f"{name}_distance.png", c.dist_min, config.damper.safety,
-                             c.dist_max)
+        if vishard7:
+            try:
+                pair = scenario_registry.get(name).pair
+            except Exception:  # random scenarios are not registered
+                pair = group[0].pair_names[0]
+        else:  # the pair that came closest in any run
+            pair = min((row["min_distance"], row["closest_pair"]) for row in arm_rows(group)
+                       if row["closest_pair"] is not None)[1] if group[0].pair_names else None
+        if pair is not None:
+            plots.plot_distances(group, pair, out / f"{name}_distance.png", c.dist_min, config.damper.safety,
+                                 c.dist_max)
+        if not vishard7:  # the planar plots (yaw split, top view, criteria) are VISHARD7's
+            continue
         # one panel per scheme: the QP backends give the same motion (the table shows it),
         # so the panels show the first backend's run only
         qp_runs = [r for r in group if r.resolver == "qp"]
