@@ -10,6 +10,7 @@ Starts ``vishard7-qp serve`` (qp, defaults) on a free loopback port, then
     python benchmarks/bench_bridge.py                    # 60 s C loop, spin server (~1.5 min)
     python benchmarks/bench_bridge.py --poll block --seconds 10
     python benchmarks/bench_bridge.py --client-wait poll   # the C client sleeps in poll()
+    python benchmarks/bench_bridge.py --seconds 3600 --python-ticks 1000   # an hour's soak
 
 Writes bridge.json and bridge.md to ``--out`` (default results/bench/).
 """
@@ -69,6 +70,59 @@ def c_client(port: int, seconds: float, cpu: int | None = None, wait: str = "spi
             "over_500us": int(d[2]), "report": out}
 
 
+def _rss_kib(pid: int) -> int | None:
+    """The process's resident set size [KiB] (Linux /proc), None elsewhere."""
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+class RssSampler:
+    """The server's resident memory every ``every_s`` seconds while the C loop runs (a
+    soak: flat over the run, or growing)."""
+
+    def __init__(self, pid: int, every_s: float) -> None:
+        import threading
+
+        self.pid, self.every_s = pid, every_s
+        self.samples: list[tuple[float, int]] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        t0 = time.monotonic()
+        while not self._stop.is_set():
+            rss = _rss_kib(self.pid)
+            if rss is not None:
+                self.samples.append((time.monotonic() - t0, rss))
+            self._stop.wait(self.every_s)
+
+    def __enter__(self) -> RssSampler:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join()
+        rss = _rss_kib(self.pid)
+        if rss is not None:
+            self.samples.append((self.samples[-1][0] if self.samples else 0.0, rss))
+
+    def summary(self) -> dict:
+        if not self.samples:
+            return {"samples": 0}
+        values = [r for _, r in self.samples]
+        # after the first minute (allocations of the first ticks) to the end
+        late = [r for t, r in self.samples if t >= 60.0] or values
+        return {"samples": len(values), "first_kib": values[0], "last_kib": values[-1], "max_kib": max(values),
+                "growth_after_60s_kib": late[-1] - late[0], "every_s": self.every_s}
+
+
 def python_client(port: int, ticks: int) -> dict:
     """The Python client at 1 kHz (absolute deadlines by sleeping to the next ms)."""
     robot = v7.Vishard7()
@@ -114,13 +168,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error("--seconds must be > 0 and --python-ticks >= 1")
     proc, port = _serve(args.poll, args.keep_gc, args.server_cpu)
     try:
-        c = c_client(port, args.seconds, args.client_cpu, args.client_wait)
+        with RssSampler(proc.pid, max(1.0, min(30.0, args.seconds / 60.0))) as rss:
+            c = c_client(port, args.seconds, args.client_cpu, args.client_wait)
         py = python_client(port, args.python_ticks)
     finally:
         proc.terminate()
         server_report = proc.communicate(timeout=20)[0].strip().splitlines()[-1]
     payload = {"environment": common.environment(), "poll": args.poll, "client_wait": args.client_wait,
-               "keep_gc": args.keep_gc, "c": c, "python": py,
+               "keep_gc": args.keep_gc, "c": c, "python": py, "server_rss": rss.summary(),
                "server": server_report}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -138,6 +193,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                      f"{c['p99_us']:.0f} | {c['p999_us']:.0f} | {c['max_us']:.0f} | {c['over_500us']} |")
     lines.append(f"| Python (bridge.Client) | {py['ticks']} | {py['no_reply']} | {py['p50_us']:.0f} | "
                  f"{py['p99_us']:.0f} | {py['p999_us']:.0f} | {py['max_us']:.0f} | – |")
+    r = payload["server_rss"]
+    if r.get("samples"):
+        lines += ["", f"Server resident memory during the C loop ({r['samples']} samples every {r['every_s']:g} s): "
+                      f"{r['first_kib']} KiB at the start, {r['last_kib']} KiB at the end, max {r['max_kib']} KiB; "
+                      f"growth after the first minute (the whole run if shorter) {r['growth_after_60s_kib']} KiB."]
     lines += ["", f"Server: {server_report}"]
     (out / "bridge.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -48,7 +48,7 @@ MUTATIONS = {
                            ["tests/test_faithful.py", "tests/test_damping.py", "tests/test_qp.py"]),
     "damped_rho_is_inverse_lambda2": (K, "rho = min(rho, 1.0 / (need - s2) if 2.0 * s2 >= need else max(4.0 * s2 / (need * need), RHO_MIN))",
                                       "rho = min(rho, 1.0 / (need - s2))",
-                                      ["tests/test_faithful.py", "tests/test_damping.py"]),
+                                      ["tests/test_faithful.py", "tests/test_damping.py", "tests/test_benchmarks.py"]),
     "giveway_cap_off": (K, "            cap = max(cap, -GH[r, nv])", "            cap = math.inf",
                         ["tests/test_faithful.py", "tests/test_kernels.py", "tests/test_benchmarks.py"]),
     "least_change_off": (K, "    mu = prm[P_CHANGE]", "    mu = 0.0", ["tests/test_faithful.py"]),
