@@ -65,6 +65,18 @@ def test_overflowing_posture_is_refused(robot, kind):
     assert info.value.name == "q"
 
 
+@pytest.mark.parametrize("kind", ["gp", "qp"])
+def test_input_the_compiled_tick_refuses_always_raises(robot, q0, kind, monkeypatch):
+    """Where the compiled tick refuses q or twist, the resolver raises even if its own
+    Python check were to let them through (two checks apart once let gp return the last
+    tick's q̇ with status "ok")."""
+    resolver = v7.make_resolver(robot, kind=kind)
+    resolver.step(q0, np.zeros(6))
+    monkeypatch.setattr(resolver, "_check", lambda q, twist: None)
+    with pytest.raises(v7.InputError, match="refused by the compiled tick"):
+        resolver.step(q0, np.array([0.0, 0.0, 0.0, 0.0, 0.0, 5e6]))
+
+
 @pytest.mark.parametrize("kind", ["gp-sa", "gp", "qp"])
 @pytest.mark.parametrize("model", ["clearance", "paper"])
 def test_handle_on_the_shoulder_gives_finite_velocities(robot, kind, model):

@@ -7,7 +7,7 @@ import math
 import threading
 from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
-from typing import NamedTuple
+from typing import NamedTuple, NoReturn
 
 import numpy as np
 import pinocchio as pin
@@ -457,6 +457,12 @@ class Resolver(ABC):
             check_vector("q", q, q.shape[0])  # raises, naming the entries
             check_vector("twist", twist, twist.shape[0])
             raise InputError("q, twist", f"an entry is non-finite or beyond ±{MAX_INPUT:g}")
+
+    def _refuse_input(self, q: np.ndarray, twist: np.ndarray) -> NoReturn:
+        """The compiled tick refused q or twist (CODE_BAD_INPUT): raise in every case,
+        naming the entries where :meth:`_check` can."""
+        self._check(q, twist)
+        raise InputError("q, twist", f"refused by the compiled tick: an entry is non-finite or beyond ±{MAX_INPUT:g}")
 
     def _result(self, qdot: np.ndarray | None, task_residual: float, damped: bool = False, damping: float = 0.0,
                 relaxed: bool = False, fallback: bool = False, status: str = "ok", solve_time_s: float = math.nan,

@@ -128,7 +128,7 @@ class GradientProjectionResolver(Resolver):
         _run_tick(False, q, twist, jac, self._kinds, self._params, self._ws, self._lay)
         i = self._info.tolist()
         if i[_CODE] == _BAD_INPUT:
-            self._check(q, twist)  # raises
+            self._refuse_input(q, twist)
         lam = i[_LAM]
         if lam == 0.0:
             return self._result(None, i[_EQ], False, 0.0, False, False, "ok", math.nan, math.nan, i[_CHANGE])

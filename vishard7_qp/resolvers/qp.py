@@ -221,7 +221,7 @@ class QPResolver(Resolver):
         """Every tick the structural solve does not settle: a general backend, the
         damped or relaxed soft problem, the fallback."""
         if code == K.CODE_BAD_INPUT:
-            self._check(q, twist)  # raises
+            self._refuse_input(q, twist)
         info, V = self._info, self._V
         lam = float(info[K.I_LAM])
         if code == K.CODE_NEED_GENERAL and lam == 0.0 and info[K.I_MANIP] > 0.0:
