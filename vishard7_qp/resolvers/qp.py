@@ -82,7 +82,8 @@ _DAMPED_STATUS = ("damped (scaled task)", "damped (scaled task, giving way withi
                   "damped (scaled task), recovering slower within the per-tick bound")
 #: The one table from a kernel result code settled in the tick to (damped, relaxed, status
 #: texts by I_DROPPED); CODE_SOLVED's texts name the active row (``_solved``).
-_SETTLED = {K.CODE_RELAXED: (False, True, _RELAXED_STATUS), K.CODE_DAMPED_SOFT: (True, False, _DAMPED_STATUS)}
+_SETTLED = {K.CODE_RELAXED: (False, True, _RELAXED_STATUS), K.CODE_DAMPED_SOFT: (True, False, _DAMPED_STATUS),
+            K.CODE_DAMPED: (True, False, ("damped",) * len(_DAMPED_STATUS))}  # (DLS met every row: a general backend's)
 
 
 class QPResolver(Resolver):
@@ -245,9 +246,6 @@ class QPResolver(Resolver):
         first_status = "infeasible"
         if code == K.CODE_SINGULAR:
             qdot = least_squares(jac, twist, V[K.V_QP0], V[K.V_WINV])
-        if code == K.CODE_DAMPED:  # the kernel's q̇, already kept
-            return self._result(None, float(info[K.I_EQ]), True, lam, False, False, "damped", solve_time,
-                              max(float(info[K.I_INEQ]), float(info[K.I_BND])))
         if code == K.CODE_NEED_GENERAL:
             res = self.general_backend.solve(problem)  # (the whole problem: the reduced one failed)
             solve_time += res.solve_time_s
