@@ -117,21 +117,27 @@ def test_relaxed_position_task_is_the_scaled_task_and_moves_along_the_command():
     config = v7.Config.from_dict({"resolver": {"task": "position"}})
     resolver = v7.make_resolver(robot, config, kind="qp", pairs=pairs)
     step = resolver.step
-    seen = {"compared": 0, "worst": 0.0}
+    seen = {"compared": 0, "worst": 0.0, "last": None, "blended": 0}
+    mu = config.qp.change_weight
 
     def checked(q, twist, obstacles=None):
         out = step(q, twist, obstacles)
         if out.relaxed and seen["compared"] < 300:
-            ref = daqp.solve(scale_task(resolver.last_problem, out.task_weight))
+            # within one motion (the per-tick bound on) with the least-change term
+            within = resolver._info[K.I_RATEBOX] == 1.0 and seen["last"] is not None
+            seen["blended"] += within
+            ref = daqp.solve(scale_task(resolver.last_problem, out.task_weight, mu if within else 0.0,
+                                        seen["last"] if within else None))
             assert ref.found, ref.status
             seen["worst"] = max(seen["worst"], float(np.abs(ref.x[:7] - out.qdot).max()))
             assert ref.x[7] == pytest.approx(out.task_scale[0], abs=1e-6)
             seen["compared"] += 1
+        seen["last"] = out.qdot.copy()
         return out
 
     resolver.step = checked  # type: ignore[method-assign]
     res = v7.simulate(robot, resolver, scenario, config=config, q0=q0)
-    assert seen["compared"] == 300 and seen["worst"] <= 1e-6, seen
+    assert seen["compared"] == 300 and seen["worst"] <= 1e-6 and seen["blended"] > 200, seen
     s = res.summary
     assert s["relaxed_ticks"] > 1000 and s["fallback_ticks"] == 0
     assert s["max_uncommanded_linear"] <= 1e-6  # along the command, shortened: never sideways

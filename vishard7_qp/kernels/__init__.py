@@ -1192,8 +1192,9 @@ def _qp_tick(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, lam, scratc
 def _reduced_tick(q, twist, jac, prm, V, GH, info, Lf, lam):
     """The QP part of a tick whose null space has k > 1 dimensions (a position task, an
     arm of more joints): the hard QP reduced to t ∈ R^k (:func:`reduced_solve`) unless
-    damped; else the scaled task in reduced form (:func:`scaled_reduced_solve`), under
-    the per-tick bound, then without it; else CODE_NEED_GENERAL for the caller."""
+    damped; else the scaled task in reduced form (:func:`scaled_reduced_solve`, with the
+    least-change term within a motion), under the per-tick bound, then without it; else
+    CODE_NEED_GENERAL for the caller."""
     lb, ub = V[V_LB], V[V_UB]
     if lam == 0.0:
         feasible = reduced_solve(jac, V[V_GP], V[V_WINV], V[V_W], Lf, GH, lb, ub, V[V_QDOT])
@@ -1208,13 +1209,26 @@ def _reduced_tick(q, twist, jac, prm, V, GH, info, Lf, lam):
     rho = min(info[I_RHO], prm[P_SHORTFALL])
     info[I_RHO] = rho
     code = CODE_DAMPED_SOFT if lam != 0.0 else CODE_RELAXED
+    # within one motion the least-change term ½μ|q̇ − q̇_last|²_W, as in :func:`_scaled`:
+    # q̇₀ → q̂ = (q̇₀ + μ q̇_last)/(1 + μ), ρ → ρ/(1 + μ) for the solve, restored after it
+    mu = prm[P_CHANGE]
+    blend = mu > 0.0 and info[I_RATEBOX] != 0.0
+    nv = V.shape[1]
+    keep = V[V_QP0].copy() if blend else V[V_QP0]
+    rho_solve = rho
+    if blend:
+        for k in range(nv):
+            V[V_QP0, k] = (keep[k] + mu * V[V_LASTQD, k]) / (1.0 + mu)
+        rho_solve = rho / (1.0 + mu)
     for level in range(2):
         if level == 1:
             if info[I_RATEBOX] == 0.0:
                 break
             limit_bounds(q, V[V_LOW], V[V_HIGH], V[V_VMAX], prm[P_LGAIN], lb, ub)
-        ok, s_lin, s_ang = scaled_reduced_solve(jac, twist, V, GH, lb, ub, Lf, rho, V[V_WORK])
+        ok, s_lin, s_ang = scaled_reduced_solve(jac, twist, V, GH, lb, ub, Lf, rho_solve, V[V_WORK])
         if ok:
+            if blend:
+                V[V_QP0] = keep
             V[V_QDOT] = V[V_WORK]
             eq, ineq, bnd = residuals(jac, twist, GH, lb, ub, V[V_QDOT])
             info[I_EQ], info[I_INEQ], info[I_BND] = eq, ineq, bnd
@@ -1222,6 +1236,8 @@ def _reduced_tick(q, twist, jac, prm, V, GH, info, Lf, lam):
             info[I_DROPPED] = LEVEL_AS_BUILT if level == 0 else LEVEL_NO_RATEBOX
             info[I_CODE] = code
             return
+    if blend:
+        V[V_QP0] = keep
     V[V_QDOT] = V[V_GP]
     info[I_CODE] = CODE_NEED_GENERAL  # neither: the caller's general and relaxed backends
 
