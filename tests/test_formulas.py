@@ -85,6 +85,24 @@ def test_limit_bounds_by_hand(robot, qp):
         assert (lb[k], ub[k]) == (-vmax[k], vmax[k])
 
 
+def test_limit_bounds_reach_the_tick_by_hand(robot):
+    """The same bounds in the tick's own QP (last_problem's lb, ub on a first tick: no
+    per-tick bound yet), with the default gain 10/s and a gain of 5/s by hand: 2 cm above
+    q2's lower limit −0.2 (−0.1) rad/s, 1 cm below q4's upper limit 0.1 (0.05) rad/s."""
+    low, high = robot.model.lowerPositionLimit, robot.model.upperPositionLimit
+    vmax = robot.model.velocityLimit
+    q = robot.posture_from_handle((0.30, 0.0), -math.pi / 2)
+    q[1] = low[1] + 0.02
+    q[3] = high[3] - 0.01
+    for gain in (10.0, 5.0):
+        config = v7.Config().with_overrides(resolver={"kind": "qp"}, limits={"gain": gain})
+        resolver = v7.make_resolver(robot, config)
+        resolver.step(q, np.zeros(6))
+        p = resolver.last_problem
+        assert p.lb[1] == pytest.approx(-0.02 * gain, abs=1e-12) and p.ub[1] == vmax[1]
+        assert p.ub[3] == pytest.approx(0.01 * gain, abs=1e-12) and p.lb[3] == -vmax[3]
+
+
 def test_return_pull_by_hand(robot, qp):
     """min(gain x excess, return_rate): 0.14 rad below q4's limit asks 10 x 0.14 = 1.4,
     capped at 0.5 rad/s towards the range; 0.02 rad above q5's asks −0.2; within range 0."""

@@ -220,6 +220,21 @@ def test_safe_velocity_keeps_what_standing_still_keeps():
     bad = QPProblem(np.eye(7), np.zeros(7), None, None, np.zeros((0, 7)), np.zeros(0), -np.ones(7),
                     np.ones(7), ())
     assert not v7.QPResolver.safe_velocity(bad, np.full(7, np.nan)).any()
+    # the largest α by hand: a row g·x ≤ 0.3 with g·c = 0.6 gives α = 0.5; a bound
+    # x_3 ≤ 0.2 with c_3 = 0.8 gives 0.25; both: 0.25; neither binding: c itself
+    c = np.array([0.0, 0.0, 0.8, 0.0, 0.0, 0.0, 0.6])
+    row = np.zeros((1, 7))
+    row[0, 6] = 1.0
+    def alpha(h, ub3):
+        ub = np.ones(7)
+        ub[2] = ub3
+        p = QPProblem(np.eye(7), np.zeros(7), None, None, row, np.array([h]), -np.ones(7), ub, ("r",))
+        x = v7.QPResolver.safe_velocity(p, c)
+        return float(x[6] / c[6])
+    assert alpha(0.3, 1.0) == pytest.approx(0.5, abs=1e-12)
+    assert alpha(1.0, 0.2) == pytest.approx(0.25, abs=1e-12)
+    assert alpha(0.3, 0.2) == pytest.approx(0.25, abs=1e-12)
+    assert alpha(1.0, 1.0) == 1.0
 
 
 def test_failed_solves_fall_back_to_a_velocity_that_keeps_the_dampers(robot, monkeypatch):
