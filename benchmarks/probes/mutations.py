@@ -110,15 +110,31 @@ def main(names: list[str]) -> None:
     out = ROOT / "benchmarks" / "results" / "mutations.md"
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
                             text=True).stdout.strip()
-    command = " ".join(["python benchmarks/probes/mutations.py", *names])
-    lines = [f"Last run: {time.strftime('%Y-%m-%d', time.gmtime())} on commit {commit}, `{command}`",
-             "(each mutation applied alone to a scratch copy; the test files named in the script run in full).",
-             "SURVIVES: no test failed; weak: one did.", "",
-             "| mutation | result | failed tests [pytest's summary, time] |", "|---|---|---|"]
-    lines += [f"| {n} | {r} | {t} |" for n, r, t in rows]
+    day = time.strftime('%Y-%m-%d', time.gmtime())
+    # a run of some mutations updates their rows and keeps the others' (each row says
+    # on which commit it was run)
+    kept = _read_rows(out) if names else {}
+    for n, r, t in rows:
+        kept[n] = (r, t, f"{commit} ({day})")
+    order = [n for n in MUTATIONS if n in kept] + [n for n in kept if n not in MUTATIONS]
+    lines = ["`python benchmarks/probes/mutations.py [NAME ...]`: each mutation applied alone to a scratch copy of",
+             "HEAD; the test files named in the script run in full. SURVIVES: no test failed; weak: one did.", "",
+             "| mutation | result | failed tests [pytest's summary, time] | run on |", "|---|---|---|---|"]
+    lines += [f"| {n} | {kept[n][0]} | {kept[n][1]} | {kept[n][2]} |" for n in order]
     out.write_text("\n".join(lines) + "\n")
     print(out)
 
+
+def _read_rows(path: Path) -> dict[str, tuple[str, str, str]]:
+    """The rows of an earlier table: name -> (result, tests, run on)."""
+    rows: dict[str, tuple[str, str, str]] = {}
+    if not path.is_file():
+        return rows
+    for line in path.read_text().splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split(" | ")]
+        if len(cells) == 4 and cells[0] not in ("mutation", "---") and not cells[0].startswith("-"):
+            rows[cells[0]] = (cells[1], cells[2], cells[3])
+    return rows
 
 if __name__ == "__main__":
     main(sys.argv[1:])
