@@ -1,9 +1,14 @@
 """Constraints of the QP resolver, as objects that make rows from the current state.
 
 Each constraint returns a typed :class:`Constraint` (rows G q̇ ≤ h) or :class:`Bounds`
-(lb ≤ q̇ ≤ ub). The same objects serve the QP, the tests and the diagnostics, so what
-is checked is what was solved. Inactive rows stay in the problem with h = +inf, which
-keeps the problem size constant from tick to tick (for warm-started solvers).
+(lb ≤ q̇ ≤ ub). The compiled tick builds its rows with the kernels' own functions
+(``kernels.damper_rows``, ``limit_bounds``, ``singularity_row``); these objects call the
+same functions, and carry the settings the resolver copies into the kernel's
+parameters (gains, distances), for the tests, the diagnostics and problems built
+outside the tick — one formula each. (The tests check the formulas against values
+computed by hand, not against these objects, so a wrong formula cannot pass by being
+wrong in both.) Inactive rows stay in the problem with h = +inf, which keeps the
+problem size constant from tick to tick (for warm-started solvers).
 """
 
 from __future__ import annotations
