@@ -139,6 +139,9 @@ def candidates(seed: int, robot: v7.Vishard7 | None = None,
 #: Bins of the per-tick change of q̇ [rad/s or m/s] kept per run, so that the sweep's
 #: p99.9 over all ticks comes from merged histograms (within one bin, a factor 1.13).
 CHANGE_BINS = np.concatenate(([0.0], np.logspace(-9, 2, 201)))
+#: The per-tick change of q̇ [rad/s] whose exceedances a sweep counts exactly (the
+#: p99.9 target: at most 0.1 % of the ticks above it).
+CHANGE_LIMIT = 0.05
 
 
 def _coal_min_clearance(checker: Any, log: dict[str, np.ndarray], influence: float) -> float:
@@ -175,6 +178,9 @@ def _run_case(args: tuple[Scenario, np.ndarray, Sequence[tuple[str, str | None]]
         summary["exception"] = None
         change = np.abs(np.diff(res.log["qdot"], axis=0)).max(axis=1)
         summary["qdot_change_histogram"] = np.histogram(change, CHANGE_BINS)[0].tolist()
+        # exact, not binned: the ticks whose q̇ changed by more than CHANGE_LIMIT
+        summary["qdot_change_over_limit"] = int((change > CHANGE_LIMIT).sum())
+        summary["qdot_changes"] = int(change.size)
         summary["min_clearance_coal"] = _coal_min_clearance(checker, res.log, config.damper.influence)
         return summary
 
@@ -285,6 +291,11 @@ def sweep_statistics(runs: list[list[dict[str, Any]]], safety: float) -> list[di
             "non_finite_ticks": int(sum(s["non_finite_ticks"] for s in column)),
             "max_qdot_change": float(max(s["max_qdot_change"] for s in column)),
             "qdot_change_p999": _histogram_percentile(hist, 99.9),
+            # the share [%] of per-tick changes above CHANGE_LIMIT, exact (None for summaries
+            # written before it was counted)
+            "qdot_change_over_limit_percent": (
+                100.0 * sum(s["qdot_change_over_limit"] for s in column) / max(1, sum(s["qdot_changes"] for s in column))
+                if all("qdot_change_over_limit" in s for s in column) else None),
             "tick_us_median": float(np.median([s["tick_us_median"] for s in column])),
             "runs_moving_shoulder": int(sum(s.get("moving_shoulder", False) for s in column)),
             # the handle's motion that was not commanded, where standing still was allowed
@@ -301,8 +312,8 @@ SWEEP_COLUMNS = (
     "resolver", "solver", "runs", "exceptions", "runs_below_safety", "runs_below_safety_coal", "runs_in_collision_coal",
     "min_clearance_coal", "min_distance_p5", "median_max_position_error", "max_position_error",
     "min_singularity_margin", "runs_through_singularity", "runs_past_joint_limits", "runs_relaxed",
-    "fallback_ticks", "non_finite_ticks", "max_qdot_change", "qdot_change_p999", "runs_moving_shoulder",
-    "max_uncommanded_linear", "max_uncommanded_angular", "inexact_ticks", "inexact_feasible_ticks",
+    "fallback_ticks", "non_finite_ticks", "max_qdot_change", "qdot_change_p999", "qdot_change_over_limit_percent",
+    "runs_moving_shoulder", "max_uncommanded_linear", "max_uncommanded_angular", "inexact_ticks", "inexact_feasible_ticks",
 )
 
 
@@ -528,7 +539,8 @@ def _run_parts(args: argparse.Namespace, config: v7.Config, out: Path, env: dict
             "runs_through_singularity: q6 crosses 0 or pi; runs_past_joint_limits: a joint gets further outside "
             "its range than it started (> 1e-6); max_qdot_change: largest per-tick change of any joint's q-dot "
             "after the first tick [rad/s or m/s], qdot_change_p999 its 99.9th percentile over every tick of "
-            "every run (from merged histograms, within a factor 1.13). Distances in m.\n\n" + table)
+            f"every run (from merged histograms, within a factor 1.13), qdot_change_over_limit_percent the share "
+            f"of those ticks whose change exceeds {CHANGE_LIMIT} (exact). Distances in m.\n\n" + table)
         plot_sweep(runs, safety, out / "sweep_min_distance.png")
         print(table)
 
