@@ -164,10 +164,6 @@ class ProxsuiteBackend(Backend):
         s.initial_guess = self._proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
         for key, value in _proxqp_accuracy(self._config.eps_abs).items():
             setattr(s, key, value)
-        # no Ruiz equilibration on every solve: the reduced problems it gets (P = I, unit
-        # null-space basis) need none, and it was half of a VISHARD7 tick's solve
-        # (22 -> 13 us, the same x on machine_machine_yaw)
-        s.compute_preconditioner = False
         return qp
 
     def solve(self, problem: QPProblem) -> BackendResult:
