@@ -38,9 +38,12 @@ from vishard7_qp.bridge import Client
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def _serve(poll: str, keep_gc: bool = False, cpu: int | None = None) -> tuple[subprocess.Popen, int]:
-    proc = subprocess.Popen([sys.executable, "-m", "vishard7_qp", "serve", "--port", "0", "--poll", poll]
-                            + (["--keep-gc"] if keep_gc else []) + ([] if cpu is None else ["--cpu", str(cpu)]),
+def _serve(poll: str, keep_gc: bool = False, cpu: int | None = None, realtime: bool = False,
+           resolver: str = "qp") -> tuple[subprocess.Popen, int]:
+    proc = subprocess.Popen([sys.executable, "-m", "vishard7_qp", "serve", "--port", "0", "--poll", poll,
+                             "--resolver", resolver]
+                            + (["--keep-gc"] if keep_gc else []) + ([] if cpu is None else ["--cpu", str(cpu)])
+                            + (["--realtime"] if realtime else []),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     line = proc.stdout.readline()
     if "udp://127.0.0.1:" not in line:
@@ -158,6 +161,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--keep-gc", action="store_true", help="the server's --keep-gc (default: gc frozen and off)")
     parser.add_argument("--server-cpu", type=int, default=None, help="the server's --cpu (default: not pinned)")
     parser.add_argument("--client-cpu", type=int, default=None, help="pin the C client to this core (default: not)")
+    parser.add_argument("--resolver", choices=v7.config.RESOLVER_KINDS, default="qp",
+                        help="the server's resolver (default qp; before 2026-12-16 18:40 the bench ran "
+                             "serve's own default, gp, while its table said qp)")
+    parser.add_argument("--server-realtime", action="store_true",
+                        help="the server's --realtime (SCHED_FIFO where permitted; default: normal priority)")
     parser.add_argument("--client-wait", choices=("spin", "poll"), default="spin",
                         help="how the C client waits for a reply: spin (busy, default) or poll (sleeps)")
     parser.add_argument("--out", default=str(common.RESULTS),
@@ -166,7 +174,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if not args.seconds > 0 or args.python_ticks < 1:
         parser.error("--seconds must be > 0 and --python-ticks >= 1")
-    proc, port = _serve(args.poll, args.keep_gc, args.server_cpu)
+    proc, port = _serve(args.poll, args.keep_gc, args.server_cpu, args.server_realtime, args.resolver)
     try:
         with RssSampler(proc.pid, max(1.0, min(30.0, args.seconds / 60.0))) as rss:
             c = c_client(port, args.seconds, args.client_cpu, args.client_wait)
@@ -174,7 +182,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         proc.terminate()
         server_report = proc.communicate(timeout=20)[0].strip().splitlines()[-1]
-    payload = {"environment": common.environment(), "poll": args.poll, "client_wait": args.client_wait,
+    payload = {"environment": common.environment(), "resolver": args.resolver, "poll": args.poll,
+               "client_wait": args.client_wait,
                "keep_gc": args.keep_gc, "c": c, "python": py, "server_rss": rss.summary(),
                "server": server_report}
     out = Path(args.out)
@@ -182,10 +191,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     common.write_json(out / "bridge.json", payload)
     env = payload["environment"]
     pinned = "".join(f", {n} {v}" for n, v in (("server --cpu", args.server_cpu), ("C client on core", args.client_cpu))
-                     if v is not None)
+                     if v is not None) + (", server --realtime" if args.server_realtime else "")
     lines = [f"# UDP bridge round trip (server --poll {args.poll}{', --keep-gc' if args.keep_gc else ''}{pinned}, "
              f"C client --wait {args.client_wait})", "",
-             common.environment_markdown(env), "", "Loopback, 1 kHz; the qp resolver with the defaults.", "",
+             common.environment_markdown(env), "", f"Loopback, 1 kHz; the {args.resolver} resolver with the defaults.", "",
              "| client | ticks | no reply | p50 [µs] | p99 [µs] | p99.9 [µs] | max [µs] | over 500 µs |",
              "|---|---|---|---|---|---|---|---|"]
     if "skipped" not in c:

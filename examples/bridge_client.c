@@ -7,9 +7,10 @@
  * posture q and a commanded twist (a slow sideways sway with a yaw), waits for the reply
  * until 0.8 ms into the period, and integrates q <- q + dt qdot as the device would.
  * --wait spin (default): it polls the socket without sleeping while it waits for the
- * reply (this core busy for the round trip, ~0.1 ms of each period: a sleeping
- * process's wake-up costs tens of microseconds, and more in the tail); --wait poll:
- * it sleeps in poll() until the reply comes. The
+ * reply, for at most --spin-us (300) microseconds, then sleeps in poll() (this core busy
+ * for the round trip, ~0.1 ms of each period: a sleeping process's wake-up costs tens
+ * of microseconds, and more in the tail; the bound leaves the core to the system when a
+ * reply is late); --wait poll: it sleeps in poll() until the reply comes. The
  * watchdog: no reply in time -> this period holds the last safe command, zero velocity
  * (a haptic device must never keep an old velocity), and counts a miss. At the end it
  * prints the round trip (p50, p99, p99.9, max) and the deadline misses.
@@ -74,18 +75,24 @@ int main(int argc, char **argv) {
     int port = 30200;
     double seconds = 10.0;
     int spin = 1;
+    double spin_us = 300.0;  /* --spin-us: how long --wait spin busy-waits before it sleeps */
     for (int i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--host") && i + 1 < argc) host = argv[++i];
         else if (!strcmp(argv[i], "--port") && i + 1 < argc) port = atoi(argv[++i]);
         else if (!strcmp(argv[i], "--seconds") && i + 1 < argc) seconds = atof(argv[++i]);
         else if (!strcmp(argv[i], "--wait") && i + 1 < argc && !strcmp(argv[i + 1], "spin")) { spin = 1; i++; }
         else if (!strcmp(argv[i], "--wait") && i + 1 < argc && !strcmp(argv[i + 1], "poll")) { spin = 0; i++; }
+        else if (!strcmp(argv[i], "--spin-us") && i + 1 < argc) spin_us = atof(argv[++i]);
         else {
-            fprintf(stderr, "usage: %s [--host H] [--port P] [--seconds S] [--wait spin|poll]\n", argv[0]);
+            fprintf(stderr, "usage: %s [--host H] [--port P] [--seconds S] [--wait spin|poll] [--spin-us US]\n",
+                    argv[0]);
             return 2;
         }
     }
-    if (port <= 0 || port > 65535 || !(seconds > 0.0)) { fprintf(stderr, "bad --port or --seconds\n"); return 2; }
+    if (port <= 0 || port > 65535 || !(seconds > 0.0) || !(spin_us >= 0.0)) {
+        fprintf(stderr, "bad --port, --seconds or --spin-us\n");
+        return 2;
+    }
     uint16_t probe = 1;
     if (*(uint8_t *)&probe != 1) { fprintf(stderr, "this example assumes a little-endian host\n"); return 2; }
 
@@ -123,10 +130,10 @@ int main(int argc, char **argv) {
             double left_us = WAIT_NS * 1e-3 - (now_us() - t0);
             if (left_us <= 0) break;
             ssize_t n;
-            if (spin) {  /* busy-wait: no wake-up between the reply and us */
+            if (spin && now_us() - t0 < spin_us) {  /* busy-wait: no wake-up between the reply and us */
                 n = recv(fd, rep, sizeof rep, MSG_DONTWAIT);
                 if (n < 0) continue;  /* EAGAIN: nothing yet (the loop re-checks the deadline) */
-            } else {
+            } else {  /* sleep until the reply (or, spinning, after spin_us: leave the core to others) */
                 struct pollfd pfd = {fd, POLLIN, 0};
                 int r = poll(&pfd, 1, (int)ceil(left_us / 1000.0));
                 if (r <= 0) { if (r < 0 && errno == EINTR) continue; break; }
@@ -149,7 +156,8 @@ int main(int argc, char **argv) {
         while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &next, NULL) == EINTR) {}
     }
     qsort(rtt, replies, sizeof(double), cmp);
-    printf("wait for the reply: %s\n", spin ? "spin" : "poll");
+    if (spin) printf("wait for the reply: spin (up to %.0f us, then poll)\n", spin_us);
+    else printf("wait for the reply: poll\n");
     printf("ticks %ld replies %ld errors %ld (damped %ld relaxed %ld fallback %ld)\n", ticks, replies, errors,
            damped, relaxed, fallback);
     printf("round trip [us]: p50 %.1f p99 %.1f p99.9 %.1f max %.1f\n", pct(rtt, replies, 50), pct(rtt, replies, 99),
