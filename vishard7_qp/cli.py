@@ -125,6 +125,7 @@ def _print_summary(summary: dict, arm: tuple[str, str | None] | None = None) -> 
 def _cmd_run(args: argparse.Namespace) -> int:
     from . import plots
     from .arms import build_arm
+    from .comparison import closest_pair
     from .resolvers import make_resolver
     from .simulation import simulate
 
@@ -145,7 +146,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         plots.plot_top_view([result], robot, out / "top_view.png")
         pair = scenario.pair
     else:  # the planar plots are VISHARD7's; the distance of the pair that came closest
-        pair = min(resolver.pair_names, key=lambda n: result.summary[f"min_distance_{n}"], default=None)
+        pair = closest_pair(result)
     if pair is not None:
         plots.plot_distances([result], pair, out / "distance.png", c.dist_min, config.damper.safety, c.dist_max)
     _print_summary(result.summary, None if arm.is_vishard7 else (config.robot.model, pair))

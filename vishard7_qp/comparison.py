@@ -73,13 +73,18 @@ def run_all(robot: Robot, scenarios: Iterable[Scenario], config: Config,
     return results
 
 
+def closest_pair(result: SimulationResult) -> str | None:
+    """The pair whose minimum distance in the run was the smallest (None: no pairs)."""
+    return min(result.pair_names, key=lambda n: result.summary[f"min_distance_{n}"], default=None)
+
+
 def arm_rows(results: Sequence[SimulationResult]) -> list[dict[str, Any]]:
     """Summaries with ``closest_pair`` and its ``min_distance`` [m] added (copies), for
     :data:`ARM_TABLE_COLUMNS`."""
     rows = []
     for r in results:
         s = dict(r.summary)
-        closest = min(r.pair_names, key=lambda n: s[f"min_distance_{n}"], default=None)
+        closest = closest_pair(r)
         s["closest_pair"] = closest
         s["min_distance"] = None if closest is None else s[f"min_distance_{closest}"]
         rows.append(s)
