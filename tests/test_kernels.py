@@ -162,3 +162,32 @@ def test_layout_views_do_not_overlap():
         idx = v.reshape(-1).astype(int)
         seen[idx] += 1
     assert np.all(seen == 1)  # every float belongs to exactly one array
+
+
+def test_a_changed_kernel_module_empties_the_cache_of_all_of_them(tmp_path):
+    """numba keys a cached function on its own file only, so a caller compiled with an
+    edited callee of another module would keep the old code: the whole folder's cache
+    goes when any module of it changes (and only then), other files stay."""
+    from vishard7_qp.kernels.common import CACHE_STAMP, drop_stale_cache
+
+    src, cache = tmp_path / "src", tmp_path / "cache"
+    src.mkdir()
+    cache.mkdir()
+    (src / "ticks.py").write_text("a = 1\n")
+    (src / "constraints.py").write_text("b = 2\n")
+
+    def fill():
+        for name in ("ticks.run_tick-10.py311.nbi", "ticks.run_tick-10.py311.1.nbc",
+                     "constraints.damper_rows-5.py311.nbi", "other.f-1.py311.nbi"):
+            (cache / name).write_text("x")
+
+    fill()
+    assert drop_stale_cache(src, cache)  # no stamp yet: built from unknown sources
+    assert sorted(p.name for p in cache.iterdir()) == sorted(["other.f-1.py311.nbi", CACHE_STAMP])
+    fill()
+    assert not drop_stale_cache(src, cache)  # same sources: the cache is kept
+    assert len(list(cache.glob("ticks.*"))) == 2
+    (src / "constraints.py").write_text("b = 3\n")  # a callee's module edited
+    assert drop_stale_cache(src, cache)
+    assert not list(cache.glob("ticks.*")) and not list(cache.glob("constraints.*"))
+    assert (cache / "other.f-1.py311.nbi").exists()

@@ -21,9 +21,9 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-K = "vishard7_qp/kernels/__init__.py"
+K = "vishard7_qp/kernels"  # a folder: the one module of it that holds the text
 
-#: name: (file, original text, mutated text, test files)
+#: name: (file or folder, original text, mutated text, test files)
 MUTATIONS = {
     "limit_gain_doubled": (K, "lb[k] = max(-vmax[k], min(gain * (low[k] - q[k]), 0.0))",
                            "lb[k] = max(-vmax[k], min(2.0 * gain * (low[k] - q[k]), 0.0))",
@@ -67,6 +67,14 @@ MUTATIONS = {
 }
 
 
+def _holder(where: Path, text: str) -> Path | None:
+    """The file ``where`` is, or the one file of the folder ``where`` that holds ``text``."""
+    if where.is_file():
+        return where
+    holders = [f for f in sorted(where.glob("*.py")) if text in f.read_text()]
+    return holders[0] if len(holders) == 1 else None
+
+
 def _run(tree: Path, tests: list[str]) -> tuple[list[str], str]:
     """The failed tests' names and pytest's last line."""
     proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-rf", "-p", "no:cacheprovider", *tests],
@@ -88,12 +96,13 @@ def main(names: list[str]) -> None:
                        capture_output=True)
         try:
             for name in chosen:
-                path, old, new, tests = MUTATIONS[name]
-                src = (tree / path).read_text()
+                where, old, new, tests = MUTATIONS[name]
+                path = _holder(tree / where, old)
+                src = path.read_text() if path else ""
                 if src.count(old) != 1:
                     rows.append((name, "text not found once", ""))
                     continue
-                (tree / path).write_text(src.replace(old, new))
+                path.write_text(src.replace(old, new))
                 t0 = time.perf_counter()
                 failed: list[str] = []
                 try:
@@ -102,7 +111,7 @@ def main(names: list[str]) -> None:
                                else f"caught by {len(failed)}")
                 except RuntimeError as exc:  # a mutant that does not compile is no evidence
                     verdict, last = "mutant broken", str(exc).splitlines()[-1][:80]
-                (tree / path).write_text(src)
+                path.write_text(src)
                 rows.append((name, verdict, f"{', '.join(failed) or '-'} [{last}, {time.perf_counter() - t0:.0f} s]"))
                 print(f"{name}: {rows[-1][1]}: {last}", flush=True)
         finally:

@@ -1,6 +1,11 @@
-"""What every compiled module of the tick shares: the decorator and the feature layout."""
+"""What every compiled module of the tick shares: the decorator, the feature layout, the
+pair kinds, the index families of the workspace arrays (``V``, ``prm``, ``info``) and
+the codes and tolerances a tick reports with."""
 
 from __future__ import annotations
+
+import hashlib
+from pathlib import Path
 
 from numba import njit
 
@@ -8,9 +13,85 @@ from numba import njit
 #: NaN, which the callers' checks catch, instead of raising inside the control loop).
 _kernel = njit(cache=True, error_model="numpy", nogil=True)
 
+#: The stamp, in numba's cache folder, of the kernel sources the cached code was built from.
+CACHE_STAMP = "vishard7_qp-kernels.sha256"
+
+
+def _cache_probe() -> None:
+    """A function of this folder, for numba to say where it caches its kernels."""
+
+
+def drop_stale_cache(sources: Path | None = None, folder: Path | None = None) -> bool:
+    """Delete the cached kernels when any module of this folder changed since they were
+    compiled; True when it did.
+
+    numba keys a cached function on its own file only: a caller in :mod:`.ticks` keeps
+    the code of a callee of :mod:`.constraints` it was compiled with, after that callee's
+    file changed (measured: an edited damper row did not reach ``run_tick`` until the
+    cache was emptied). So the cache is kept only for the exact sources of all the
+    kernel modules (a SHA-256 over them), and emptied otherwise. Called once, at import,
+    before any kernel is loaded. Where numba's cache folder cannot be found or written
+    nothing is dropped (numba then recompiles or reads what it has, as without this).
+
+    Args:
+        sources: the folder of the kernel modules (default: this one).
+        folder: numba's cache folder for them (default: where numba puts this one's).
+    """
+    files = sorted(Path(sources or Path(__file__).resolve().parent).glob("*.py"))
+    digest = hashlib.sha256(b"".join(f.name.encode() + f.read_bytes() for f in files)).hexdigest()
+    try:
+        if folder is None:
+            from numba.core.caching import FunctionCache
+
+            folder = Path(FunctionCache(_cache_probe)._cache_path)
+        stamp = folder / CACHE_STAMP
+        if stamp.is_file() and stamp.read_text().strip() == digest:
+            return False
+        stems = {f.stem for f in files}
+        for cached in list(folder.glob("*.nbi")) + list(folder.glob("*.nbc")):
+            if cached.name.split(".", 1)[0] in stems:
+                cached.unlink(missing_ok=True)
+        folder.mkdir(parents=True, exist_ok=True)
+        stamp.write_text(digest + "\n")
+        return True
+    except (ImportError, AttributeError, RuntimeError, OSError):
+        return False
+
+
+drop_stale_cache()
+
 #: Columns of ``feat``; F_K: obstacle factor k, F_DU: du/dr, F_DRIFT: ḋ_o [m/s].
 FEAT_COLS, F_K, F_DU, F_DRIFT = 10, 7, 8, 9
 
 #: Pair kinds of the compiled features: VISHARD7's closed-form pairs on link 4, and
 #: the primitive shapes of any serial arm against spheres (:mod:`.shapes`).
 PAIR_COLUMN, PAIR_ARM, PAIR_POINT, PAIR_ARM_POINT, PAIR_PRIMITIVE = 0, 1, 2, 3, 4
+
+
+# Index families: each is unpacked from one range, whose last name is the family's size
+# (a name added or dropped without changing the count raises at import).
+
+# rows of V
+(V_W, V_WINV, V_LOW, V_HIGH, V_VMAX, V_LASTQ, V_LASTQD, V_QDOT, V_QDOT0, V_QP0, V_SING, V_COLL, V_LB, V_UB,
+ V_GP, V_N, V_WORK, V_AVAIL, NV_ROWS) = range(19)
+
+# prm (constant parameters of a resolver; P_SAME_MOTION: the largest |Δq| of a joint
+# between two ticks of one motion [rad or m], beyond which the least-change term and the
+# per-tick bound do not apply)
+(P_SING_JOINT, P_K_SA, P_ESCAPE, P_RADIUS, P_K_CA, P_DMIN, P_DMAX, P_THRESH, P_LAMMAX, P_DGAIN, P_DSAFE,
+ P_SDAMP, P_SINF, P_SSAFE, P_SXI, P_LGAIN, P_RETURN, P_MAXCHANGE, P_SAME_MOTION, P_NULLSPACE, P_SOFT,
+ P_SHORTFALL, P_RATE_LIN, P_RATE_ANG, P_RECOVER, P_EXACT, P_DT, P_CHANGE, P_MANIP, N_PRM) = range(30)
+
+# info (outputs of a tick)
+(I_CSA, I_LAM, I_MANIP, I_CODE, I_EQ, I_INEQ, I_BND, I_RATEBOX, I_ACTIVE,
+ I_HAS_LAST, I_CHANGE, I_DROPPED, I_ALPHA_LIN, I_ALPHA_ANG, I_STILL, I_HARD, I_RHO, N_INFO) = range(18)
+
+# I_DROPPED values: which relaxation of the scaled task was needed (see :func:`_scaled`)
+LEVEL_AS_BUILT, LEVEL_SMOOTH, LEVEL_NO_RATEBOX, LEVEL_FOLLOW, LEVEL_RECOVER, LEVEL_HOLD, LEVEL_EASE = range(7)
+
+# I_CODE values
+(CODE_GP, CODE_SOLVED, CODE_DAMPED, CODE_NEED_SOFT, CODE_NEED_GENERAL, CODE_SINGULAR, CODE_RELAXED,
+ CODE_DAMPED_SOFT, CODE_BAD_INPUT) = range(9)
+
+#: A solution is accepted when the equality, damper and bound residuals are within this.
+ACCEPT_TOL = 1e-6

@@ -1,0 +1,97 @@
+"""The QP's rows and bounds (docs/formulation.md §5): velocity dampers on the features,
+the wrist-margin damper, joint-limit bounds, the return pull of a joint outside its
+range, the per-tick rate box and the clearance rows of the pairs' other features.
+
+Python side: :mod:`vishard7_qp.constraints`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .common import F_DRIFT, V_LASTQD, _kernel
+
+# --- rows of the QP (docs/formulation.md §5) ------------------------------------------
+
+@_kernel
+def damper_rows(FE, feat, gain, safety, recover, GH, start):
+    """The velocity dampers (Faverjon and Tournassoud) per feature into
+    GH[start:start + K]: ḋ = nᵀ(J_p − J_o) q̇ + ḋ_o ≥ −min(gain (d − d_s), ...) as
+    G = −rate row, h = max(gain (d − d_s), −recover) + ḋ_o, with ḋ_o = feat[:, F_DRIFT]
+    the obstacle's own rate [m/s] (−nᵀ v_o) and ``recover`` [m/s] the largest speed of
+    separation asked for inside d_s; an unused feature (d = +inf) gives G = 0, h = +inf."""
+    nv = GH.shape[1] - 1
+    for i in range(FE.shape[0]):
+        r = start + i
+        d = FE[i, 0]
+        if d < math.inf:
+            for k in range(nv):
+                GH[r, k] = -FE[i, 1 + nv + k]
+            GH[r, nv] = max(gain * (d - safety), -recover) + feat[i, F_DRIFT]
+        else:
+            GH[r, :nv] = 0.0
+            GH[r, nv] = math.inf
+
+
+@_kernel
+def singularity_row(q, joint, influence, safety, xi, GH, r):
+    """−ṁ ≤ ξ (m − m_s)/(m_inf − m_s), m = |q_j − nearest of 0, π| (kept on its side)."""
+    nv = GH.shape[1] - 1
+    x = q[joint]
+    nearest = 0.0 if x <= math.pi / 2 else math.pi
+    margin = abs(x - nearest)
+    sign = 1.0 if x >= nearest else -1.0
+    GH[r, :nv] = 0.0
+    GH[r, joint] = -sign
+    GH[r, nv] = xi * (margin - safety) / (influence - safety)
+
+
+@_kernel
+def limit_bounds(q, low, high, vmax, gain, lb, ub):
+    """lb = max(−v, min(0, −gain (q − low))), ub = min(v, max(0, gain (high − q)))."""
+    for k in range(q.shape[0]):
+        lb[k] = max(-vmax[k], min(gain * (low[k] - q[k]), 0.0))
+        ub[k] = min(vmax[k], max(gain * (high[k] - q[k]), 0.0))
+
+
+@_kernel
+def return_velocity(q, low, high, gain, rate, out):
+    """The pull back into range of joints outside it into ``out``; False (and ``out``
+    zero) when every joint is within its range."""
+    any_out = False
+    for k in range(q.shape[0]):
+        below = low[k] - q[k]
+        above = q[k] - high[k]
+        out[k] = min(gain * max(below, 0.0), rate) - min(gain * max(above, 0.0), rate)
+        if below > 0.0 or above > 0.0:
+            any_out = True
+    return any_out
+
+
+@_kernel
+def _rate_box(V, c, lb, ub):
+    """The per-tick bound: lb, ub narrowed to within c of the last tick's q̇."""
+    for k in range(lb.shape[0]):
+        lb[k] = max(lb[k], V[V_LASTQD, k] - c)
+        ub[k] = min(ub[k], V[V_LASTQD, k] + c)
+
+
+@_kernel
+def _pair_clearance_rows(FE, offsets, rows, dt):
+    """(closest, allow) per damper row: whether the row is its pair's clearance (its
+    closest feature; rows past the features, the wrist's, are their own), and for the
+    other features the approach they may make in one tick, (d_i − d_pair)/dt [m/s]."""
+    closest = np.ones(rows, dtype=np.bool_)
+    allow = np.full(rows, -math.inf)
+    for j in range(offsets.shape[0] - 1):
+        best, kb = math.inf, -1
+        for i in range(offsets[j], offsets[j + 1]):
+            if FE[i, 0] < best:
+                best, kb = FE[i, 0], i
+        for i in range(offsets[j], offsets[j + 1]):
+            if i != kb and FE[i, 0] < math.inf:
+                closest[i] = False
+                allow[i] = (FE[i, 0] - best) / dt if dt > 0.0 else math.inf
+    return closest, allow

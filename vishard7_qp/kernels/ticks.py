@@ -1,0 +1,440 @@
+"""The whole tick: the dispatch between gradient projection, the structural solve, the
+reduced QP and the scaled task; the resolver's workspace layout; input checks; the one
+compiled call per tick (:func:`run_tick`) and :func:`warm_up`.
+
+Python side: :mod:`vishard7_qp.resolvers`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from .common import (
+    ACCEPT_TOL, CODE_BAD_INPUT, CODE_DAMPED, CODE_DAMPED_SOFT, CODE_GP, CODE_NEED_GENERAL, CODE_NEED_SOFT,
+    CODE_RELAXED, CODE_SINGULAR, CODE_SOLVED, FEAT_COLS, I_ACTIVE, I_ALPHA_ANG, I_ALPHA_LIN, I_BND,
+    I_CHANGE, I_CODE, I_CSA, I_DROPPED, I_EQ, I_HARD, I_HAS_LAST, I_INEQ, I_LAM, I_MANIP, I_RATEBOX, I_RHO,
+    I_STILL, LEVEL_AS_BUILT, LEVEL_NO_RATEBOX, NV_ROWS, N_INFO, N_PRM, PAIR_ARM, PAIR_ARM_POINT,
+    PAIR_COLUMN, PAIR_POINT, PAIR_PRIMITIVE, P_CHANGE, P_DGAIN, P_DMAX, P_DMIN, P_DSAFE, P_DT, P_ESCAPE,
+    P_EXACT, P_K_CA, P_K_SA, P_LAMMAX, P_LGAIN, P_MAXCHANGE, P_NULLSPACE, P_RADIUS, P_RATE_ANG, P_RATE_LIN,
+    P_RECOVER, P_RETURN, P_SAME_MOTION, P_SDAMP, P_SHORTFALL, P_SINF, P_SING_JOINT, P_SOFT, P_SSAFE, P_SXI,
+    P_THRESH, V_AVAIL, V_GP, V_HIGH, V_LASTQ, V_LASTQD, V_LB, V_LOW, V_N, V_QDOT, V_QDOT0, V_QP0, V_SING,
+    V_UB, V_VMAX, V_W, V_WINV, V_WORK, _kernel,
+)
+from .shapes import primitive_features
+from .pairs import pair_features
+from .criteria import preferred_velocity
+from .constraints import _rate_box, damper_rows, limit_bounds, return_velocity, singularity_row
+from .projection import null_vector, project, residuals, structural_solve, task_point, task_residual
+from .reduced import reduced_problem, reduced_solve, scaled_reduced_solve
+from .relaxation import _scaled, _soft
+
+#: Largest |entry| of q or of a twist (as :data:`vishard7_qp.robot.MAX_INPUT`).
+MAX_INPUT = 1e6
+
+
+@_kernel
+def tick(qp, q, twist, jac, FE, feat, offsets, prm, V, GH, c_ca, info, Lf, scratch):
+    """One tick after the kinematics and the features: q̇₀, the task projection and,
+    for the QP (``qp`` True), its rows, bounds and the structural solve.
+
+    Writes V (rows V_QDOT0 .. V_N), GH, c_ca, Lf and info; info[I_CODE] says what is
+    left to the caller: CODE_GP (gradient projection done), CODE_SOLVED (the QP's
+    optimum in V[V_QDOT]), CODE_RELAXED and CODE_DAMPED_SOFT (the scaled or soft task
+    solved in the tick, q̇ in V[V_QDOT]; info[I_DROPPED] the LEVEL_* it needed),
+    CODE_DAMPED (no 1-D structure: the DLS q̇ meets every row, done), CODE_NEED_SOFT
+    (no solve in the tick succeeded, or another relaxed solver is configured: solve the
+    soft problem), CODE_NEED_GENERAL (no 1-D structure, or the general backend was asked
+    for: solve the hard problem), CODE_SINGULAR (even the damped system was singular),
+    CODE_BAD_INPUT (from :func:`run_tick`: q or the twist is non-finite or too large).
+    """
+    nv = V.shape[1]
+    c_sa = preferred_velocity(q, jac, FE, offsets, prm, V, c_ca)
+    info[I_CSA] = c_sa
+    info[I_ALPHA_LIN] = info[I_ALPHA_ANG] = info[I_STILL] = 1.0
+    info[I_HARD] = math.nan
+    qp0 = V[V_QP0]
+    qp0[:] = V[V_QDOT0]
+    if qp:
+        joint = int(prm[P_SING_JOINT])
+        if prm[P_SDAMP] != 0.0 and joint >= 0 and not (0.0 <= q[joint] <= math.pi):
+            # past a singular value H_SA's pull towards π/2 leads through it
+            for k in range(nv):
+                qp0[k] -= V[V_SING, k]
+        if return_velocity(q, V[V_LOW], V[V_HIGH], prm[P_LGAIN], prm[P_RETURN], V[V_WORK]):
+            for k in range(nv):
+                qp0[k] += V[V_WORK, k]
+    if qp:  # the limit bounds and the wrist margin's row: the availability reads them
+        limit_bounds(q, V[V_LOW], V[V_HIGH], V[V_VMAX], prm[P_LGAIN], V[V_LB], V[V_UB])
+        if prm[P_SDAMP] != 0.0:
+            singularity_row(q, int(prm[P_SING_JOINT]), prm[P_SINF], prm[P_SSAFE], prm[P_SXI], GH,
+                            FE.shape[0])
+    availability(qp, prm, V, GH, FE.shape[0])
+    lam, manip, rho = project(jac, twist, qp0, V[V_WINV], V[V_AVAIL], prm[P_THRESH], prm[P_LAMMAX], prm[P_RATE_LIN],
+                         prm[P_RATE_ANG], V[V_GP], Lf, scratch)
+    info[I_LAM] = lam
+    info[I_MANIP] = manip
+    info[I_RHO] = rho
+    V[V_QDOT] = V[V_GP]
+    if not qp:
+        info[I_CODE] = CODE_SINGULAR if math.isnan(lam) else CODE_GP
+        info[I_EQ] = task_residual(jac, twist, V[V_QDOT])
+        return
+    _qp_tick(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, lam, scratch)
+
+
+@_kernel
+def availability(qp, prm, V, GH, row):
+    """V[V_AVAIL]: the share a_k ∈ [0, 1] of its speed limit joint k may use both ways
+    under the QP's limit bounds (V_LB, V_UB) and the wrist margin's row (GH[row], when
+    on), continuous in q (see :func:`damping`); all 1 for gradient projection, which
+    has neither."""
+    a = V[V_AVAIL]
+    nv = a.shape[0]
+    if not qp:
+        a[:] = 1.0
+        return
+    lb, ub = V[V_LB], V[V_UB]
+    for k in range(nv):
+        a[k] = min(1.0, max(0.0, min(ub[k], -lb[k]) / V[V_VMAX, k]))
+    if prm[P_SDAMP] != 0.0:  # the row allows the joint h towards the singularity
+        joint = int(prm[P_SING_JOINT])
+        a[joint] = min(a[joint], max(0.0, GH[row, nv] / V[V_VMAX, joint]))
+
+
+@_kernel
+def remember(q, V, info):
+    """The step's q and q̇ kept for the next (the per-tick bound, the change of q̇):
+    info[I_CHANGE] = max |q̇ − previous q̇| (NaN after a reset)."""
+    info[I_CHANGE] = max_abs_diff(V[V_QDOT], V[V_LASTQD]) if info[I_HAS_LAST] != 0.0 else math.nan
+    V[V_LASTQ] = q
+    V[V_LASTQD] = V[V_QDOT]
+    info[I_HAS_LAST] = 1.0
+
+
+@_kernel
+def _qp_tick(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, lam, scratch):
+    """The QP part of :func:`tick`: damper rows, per-tick bound, structural solve (the
+    limit bounds and the wrist margin's row are already in V and GH)."""
+    nv = V.shape[1]
+    damper_rows(FE, feat, prm[P_DGAIN], prm[P_DSAFE], prm[P_RECOVER], GH, 0)
+    lb, ub = V[V_LB], V[V_UB]
+    # the per-tick bound: only within one motion (q moved at most two ticks of speed limit)
+    info[I_RATEBOX] = 0.0
+    c = prm[P_MAXCHANGE]
+    if info[I_HAS_LAST] != 0.0 and c > 0.0:
+        same = True
+        for k in range(nv):
+            if abs(q[k] - V[V_LASTQ, k]) > prm[P_SAME_MOTION]:
+                same = False
+        if same:
+            fits = True
+            for k in range(nv):
+                if max(lb[k], V[V_LASTQD, k] - c) > min(ub[k], V[V_LASTQD, k] + c):
+                    fits = False
+            if fits:
+                info[I_RATEBOX] = 1.0
+                _rate_box(V, c, lb, ub)
+    info[I_DROPPED] = 0.0
+    # may the handle stand still? every built row (not the per-tick bound) holds at q̇ = 0
+    still = 1.0
+    for r in range(GH.shape[0]):
+        if GH[r, nv] < 0.0:
+            still = 0.0
+    info[I_STILL] = still
+    info[I_ALPHA_LIN] = info[I_ALPHA_ANG] = 1.0
+    info[I_HARD] = math.nan  # whether the hard QP is feasible (NaN: not tried)
+    if math.isnan(lam):
+        info[I_CODE] = CODE_SINGULAR
+        return
+    structural = prm[P_NULLSPACE] != 0.0 and nv == jac.shape[0] + 1 and info[I_MANIP] > 0.0
+    if not structural:
+        if prm[P_NULLSPACE] != 0.0 and nv > jac.shape[0] + 1 and info[I_MANIP] > 0.0:
+            _reduced_tick(q, twist, jac, prm, V, GH, info, Lf, lam)
+            return
+        if lam != 0.0:  # DLS: the soft problem with ρ = 1/λ², whose free optimum is V_GP
+            eq, ineq, bnd = residuals(jac, twist, GH, lb, ub, V[V_QDOT])
+            info[I_EQ], info[I_INEQ], info[I_BND] = eq, ineq, bnd
+            if ineq <= 0.0 and bnd <= 0.0:
+                info[I_CODE] = CODE_DAMPED
+            else:
+                info[I_CODE] = CODE_NEED_SOFT
+                _soft(q, twist, jac, prm, V, GH, info, min(1.0 / (lam * lam), 1e12), CODE_DAMPED_SOFT)
+            return
+        info[I_CODE] = CODE_NEED_GENERAL
+        return
+    null_vector(jac, V[V_WINV], Lf, V[V_N], scratch)
+    # the scaled task's weight: qp.shortfall_weight, or on a damped tick the damping's
+    rho = min(info[I_RHO], prm[P_SHORTFALL])
+    info[I_RHO] = rho
+    if lam == 0.0 or prm[P_EXACT] != 0.0:
+        qgp = V[V_GP]
+        if lam != 0.0:  # V_GP is the damped q̇: the exact task-only optimum into V_WORK
+            qgp = V[V_WORK]
+            task_point(jac, twist, V[V_QP0], V[V_WINV], Lf, 1.0, 1.0, qgp)
+        accepted, feasible, active, eq, ineq, bnd = structural_solve(jac, twist, qgp, V[V_N], GH, lb, ub, V[V_QDOT])
+        info[I_ACTIVE] = active
+        info[I_HARD] = 1.0 if feasible else 0.0
+        info[I_EQ], info[I_INEQ], info[I_BND] = eq, ineq, bnd
+        if accepted:
+            info[I_CODE] = CODE_SOLVED  # feasible within tolerance: KKT holds on the line
+            return
+    # the task cannot be met exactly (or the numerics forbid it: λ > 0): scale it
+    if prm[P_SOFT] == 0.0:  # another relaxed solver was configured: the caller's soft task
+        info[I_CODE] = CODE_NEED_SOFT
+        return
+    _scaled(q, twist, jac, FE, offsets, prm, V, GH, info, Lf, rho, CODE_DAMPED_SOFT if lam != 0.0 else CODE_RELAXED)
+
+
+@_kernel
+def _reduced_tick(q, twist, jac, prm, V, GH, info, Lf, lam):
+    """The QP part of a tick whose null space has k > 1 dimensions (a position task, an
+    arm of more joints): the hard QP reduced to t ∈ R^k (:func:`reduced_solve`) unless
+    damped; else the scaled task in reduced form (:func:`scaled_reduced_solve`, with the
+    least-change term within a motion), under the per-tick bound, then without it; else
+    CODE_NEED_GENERAL for the caller."""
+    lb, ub = V[V_LB], V[V_UB]
+    if lam == 0.0:
+        feasible = reduced_solve(jac, V[V_GP], V[V_WINV], V[V_W], Lf, GH, lb, ub, V[V_QDOT])
+        info[I_HARD] = 1.0 if feasible else 0.0
+        if feasible:
+            eq, ineq, bnd = residuals(jac, twist, GH, lb, ub, V[V_QDOT])
+            info[I_EQ], info[I_INEQ], info[I_BND] = eq, ineq, bnd
+            if eq <= ACCEPT_TOL and ineq <= ACCEPT_TOL and bnd <= ACCEPT_TOL:
+                info[I_ACTIVE] = -1.0  # (which rows are active is not reported here)
+                info[I_CODE] = CODE_SOLVED
+                return
+    rho = min(info[I_RHO], prm[P_SHORTFALL])
+    info[I_RHO] = rho
+    code = CODE_DAMPED_SOFT if lam != 0.0 else CODE_RELAXED
+    # within one motion the least-change term ½μ|q̇ − q̇_last|²_W, as in :func:`_scaled`:
+    # q̇₀ → q̂ = (q̇₀ + μ q̇_last)/(1 + μ), ρ → ρ/(1 + μ) for the solve, restored after it
+    mu = prm[P_CHANGE]
+    blend = mu > 0.0 and info[I_RATEBOX] != 0.0
+    nv = V.shape[1]
+    keep = V[V_QP0].copy() if blend else V[V_QP0]
+    rho_solve = rho
+    if blend:
+        for k in range(nv):
+            V[V_QP0, k] = (keep[k] + mu * V[V_LASTQD, k]) / (1.0 + mu)
+        rho_solve = rho / (1.0 + mu)
+    for level in range(2):
+        if level == 1:
+            if info[I_RATEBOX] == 0.0:
+                break
+            limit_bounds(q, V[V_LOW], V[V_HIGH], V[V_VMAX], prm[P_LGAIN], lb, ub)
+        ok, s_lin, s_ang = scaled_reduced_solve(jac, twist, V, GH, lb, ub, Lf, rho_solve, V[V_WORK])
+        if ok:
+            if blend:
+                V[V_QP0] = keep
+            V[V_QDOT] = V[V_WORK]
+            eq, ineq, bnd = residuals(jac, twist, GH, lb, ub, V[V_QDOT])
+            info[I_EQ], info[I_INEQ], info[I_BND] = eq, ineq, bnd
+            info[I_ALPHA_LIN], info[I_ALPHA_ANG] = s_lin, s_ang
+            info[I_DROPPED] = LEVEL_AS_BUILT if level == 0 else LEVEL_NO_RATEBOX
+            info[I_CODE] = code
+            return
+    if blend:
+        V[V_QP0] = keep
+    V[V_QDOT] = V[V_GP]
+    info[I_CODE] = CODE_NEED_GENERAL  # neither: the caller's general and relaxed backends
+
+
+@_kernel
+def inputs_ok(q, twist, limit):
+    """True when every entry of q and twist is finite and within ±limit."""
+    for x in q:
+        if not abs(x) <= limit:
+            return False
+    for x in twist:
+        if not abs(x) <= limit:
+            return False
+    return True
+
+
+@_kernel
+def put_shoulder(pos, vel, params, rows, slots, keep_pos, keep_vel, limit):
+    """The operator's shoulder (position [m], velocity [m/s], 2 or 3 entries, z unused)
+    into the pair parameters ``params[rows[i], 5:7]`` and ``params[rows[i],
+    slots[i]:slots[i] + 2]``, and into the kept state; False (nothing written) unless
+    every entry is finite and within ±limit."""
+    for k in range(pos.shape[0]):
+        if not (abs(pos[k]) <= limit and abs(vel[k]) <= limit):
+            return False
+    for i in range(rows.shape[0]):
+        params[rows[i], 5] = pos[0]
+        params[rows[i], 6] = pos[1]
+        params[rows[i], slots[i]] = vel[0]
+        params[rows[i], slots[i] + 1] = vel[1]
+    if keep_pos.shape[0] == pos.shape[0]:
+        keep_pos[:] = pos
+        keep_vel[:] = vel
+    return True
+
+
+@_kernel
+def max_abs_diff(a, b):
+    """max |a − b| (the per-tick change of q̇)."""
+    m = 0.0
+    for k in range(a.shape[0]):
+        m = max(m, abs(a[k] - b[k]))
+    return m
+
+
+# layout of a resolver's workspace (``lay``, int64)
+(L_K, L_NPAIRS, L_NV, L_M, L_FE, L_FEAT, L_AUX, L_LINK4, L_V, L_CCA, L_INFO, L_GH, L_LF, L_SCRATCH, L_PRM,
+ L_END, L_OFFSETS) = range(17)
+#: Floats of work space of :func:`project` and :func:`null_vector` (6-D task, ≤ 9 joints).
+N_SCRATCH = 72
+
+
+def link_state_size(nv: int) -> int:
+    """Floats of the record's link state: VISHARD7's link 4 (10), or the posture q of
+    the primitive pairs (:mod:`~vishard7_qp.primitives`), whichever is larger."""
+    return max(10, nv)
+
+
+def layout(counts: list[int], nv: int, m: int) -> np.ndarray:
+    """The workspace layout for pairs of ``counts`` features, ``nv`` joints and ``m``
+    damper rows: offsets of each array in one float64 buffer; the record a step result
+    copies is ``ws[:lay[L_GH]]`` (features, V, C_CA, info)."""
+    k, npairs = sum(counts), len(counts)
+    sizes = [k * (1 + 2 * nv), FEAT_COLS * k, 4 * npairs, link_state_size(nv), NV_ROWS * nv, npairs, N_INFO, m * (nv + 1), 36,
+             max(N_SCRATCH, 6 * nv + 12), N_PRM]
+    offsets = np.concatenate(([0], np.cumsum(sizes)))
+    pair_offsets = np.concatenate(([0], np.cumsum(counts))).astype(np.int64)
+    return np.array([k, npairs, nv, m, *offsets, *pair_offsets], dtype=np.int64)
+
+
+class Views(NamedTuple):
+    """The arrays of a resolver's workspace (views of one float64 buffer, :func:`views`)."""
+
+    FE: np.ndarray  #: (K, 1 + 2 nv): per feature d, its row ∂d/∂q, the obstacle's part
+    feat: np.ndarray  #: (K, FEAT_COLS): witness points, normal, s, k, du, ḋ_o
+    aux: np.ndarray  #: (pairs, 4): per pair its arm direction and factors
+    link: np.ndarray  #: link state: link 4's (:func:`link4_state`) or the posture q
+    V: np.ndarray  #: (NV_ROWS, nv): the per-joint rows V_*
+    c_ca: np.ndarray  #: (pairs,): C_CA of each pair
+    info: np.ndarray  #: (N_INFO,): the tick's outputs I_*
+    GH: np.ndarray  #: (m, nv + 1): damper rows G and their h
+    Lf: np.ndarray  #: (6, 6): Cholesky factor of JW⁻¹Jᵀ
+    scratch: np.ndarray  #: work space
+    prm: np.ndarray  #: (N_PRM,): the resolver's parameters P_*
+    offsets: np.ndarray  #: (pairs + 1,) int64: first feature of each pair
+
+
+@_kernel
+def views(ws, lay):
+    """The arrays of a workspace (:class:`Views`)."""
+    k, npairs, nv, m = lay[L_K], lay[L_NPAIRS], lay[L_NV], lay[L_M]
+    FE = ws[lay[L_FE]:lay[L_FEAT]].reshape((k, 1 + 2 * nv))
+    feat = ws[lay[L_FEAT]:lay[L_AUX]].reshape((k, FEAT_COLS))
+    aux = ws[lay[L_AUX]:lay[L_LINK4]].reshape((npairs, 4))
+    L = ws[lay[L_LINK4]:lay[L_V]]
+    V = ws[lay[L_V]:lay[L_CCA]].reshape((NV_ROWS, nv))
+    c_ca = ws[lay[L_CCA]:lay[L_INFO]]
+    info = ws[lay[L_INFO]:lay[L_GH]]
+    GH = ws[lay[L_GH]:lay[L_LF]].reshape((m, nv + 1))
+    Lf = ws[lay[L_LF]:lay[L_SCRATCH]].reshape((6, 6))
+    scratch = ws[lay[L_SCRATCH]:lay[L_PRM]]
+    prm = ws[lay[L_PRM]:lay[L_END]]
+    offsets = lay[L_OFFSETS:L_OFFSETS + npairs + 1]
+    return Views(FE, feat, aux, L, V, c_ca, info, GH, Lf, scratch, prm, offsets)
+
+
+@_kernel
+def features(q, kinds, params, offsets, FE, feat, aux, L):
+    """The compiled pairs' features: VISHARD7's (:func:`pair_features`), or the
+    primitive shapes of any serial arm (kinds all PAIR_PRIMITIVE, params packed by
+    :class:`~vishard7_qp.primitives.PrimitiveSet`: :func:`.shapes.primitive_features`)."""
+    if kinds[0] == PAIR_PRIMITIVE:
+        primitive_features(q, params, FE, feat, aux, L)
+    else:
+        pair_features(q, kinds, params, offsets, FE, feat, aux, L)
+
+
+@_kernel
+def run_tick(qp, q, twist, jac, kinds, params, ws, lay):
+    """One whole tick after pinocchio's kinematics, in one call: the compiled pairs'
+    features (when ``kinds`` is not empty; else FE was filled by the caller),
+    :func:`tick`, and the q and q̇ kept for the next tick when it is settled here."""
+    FE, feat, aux, L, V, c_ca, info, GH, Lf, scratch, prm, offsets = views(ws, lay)
+    if not inputs_ok(q, twist, MAX_INPUT):
+        info[I_CODE] = CODE_BAD_INPUT  # the caller raises, naming the entries
+        return
+    if kinds.shape[0] > 0:
+        features(q, kinds, params, offsets, FE, feat, aux, L)
+    tick(qp, q, twist, jac, FE, feat, offsets, prm, V, GH, c_ca, info, Lf, scratch)
+    code = info[I_CODE]
+    if code == CODE_GP or code == CODE_SOLVED or code == CODE_DAMPED or code == CODE_RELAXED \
+            or code == CODE_DAMPED_SOFT:
+        remember(q, V, info)
+
+
+def warm_up() -> float:
+    """Compile (or load from numba's cache) every kernel once; returns the time [s]."""
+    import time
+
+    t0 = time.perf_counter()
+    nv = 7
+    kinds = np.array([PAIR_COLUMN, PAIR_ARM, PAIR_POINT, PAIR_ARM_POINT], dtype=np.int64)
+    offsets = np.array([0, 10, 18, 19, 20], dtype=np.int64)
+    params = np.zeros((4, 12))
+    params[:, 0] = params[:, 1] = 0.35
+    params[:, 2] = 0.33
+    params[:, 3], params[:, 4] = 0.02, 0.015
+    params[0, 5:12] = (-0.04, -0.04, 0.04, 0.04, 0.1, 0.0, 0.0)
+    params[1, 5:10] = (0.7, 0.0, 0.04, 0.2, 0.48)
+    params[3, 5:8] = (0.7, 0.0, 0.33)
+    FE = np.zeros((20, 1 + 2 * nv))
+    feat = np.zeros((20, FEAT_COLS))
+    aux = np.zeros((4, 4))
+    L = np.zeros(10)
+    q = np.array((0.0, -0.5, 1.5, 0.5, 0.0, 1.5, 0.0))
+    pair_features(q, kinds, params, offsets, FE, feat, aux, L)
+    prm = np.zeros(N_PRM)
+    prm[P_SING_JOINT], prm[P_K_SA], prm[P_ESCAPE], prm[P_RADIUS], prm[P_K_CA] = 5, -2.0, 1.0, 0.2, 20.0
+    prm[P_DMIN], prm[P_DMAX], prm[P_THRESH], prm[P_LAMMAX] = 0.05, 0.15, 5e-3, 0.05
+    prm[P_DGAIN], prm[P_DSAFE], prm[P_SDAMP], prm[P_SINF], prm[P_SSAFE], prm[P_SXI] = 1, 0.05, 1, 0.5, 0.1, 1
+    prm[P_LGAIN], prm[P_RETURN], prm[P_MAXCHANGE], prm[P_SAME_MOTION], prm[P_NULLSPACE] = 10, 0.5, 0.25, 1e-2, 1
+    prm[P_SOFT], prm[P_SHORTFALL], prm[P_RATE_LIN], prm[P_RATE_ANG] = 1.0, 400.0, 3.5e-4, 1e-3
+    prm[P_RECOVER], prm[P_EXACT], prm[P_DT] = 0.1, 1.0, 1e-3
+    V = np.zeros((NV_ROWS, nv))
+    V[V_W] = V[V_WINV] = 1.0
+    V[V_LOW], V[V_HIGH], V[V_VMAX] = -3.0, 3.0, 3.0
+    jac = np.eye(6, nv) + 0.1
+    GH = np.zeros((21, nv + 1))
+    info = np.zeros(N_INFO)
+    Lf = np.zeros((6, 6))
+    c_ca = np.zeros(4)
+    scratch = np.zeros(N_SCRATCH)
+    tick(True, q, np.zeros(6), jac, FE, feat, offsets, prm, V, GH, c_ca, info, Lf, scratch)
+    tick(False, q, np.zeros(6), jac, FE, feat, offsets, prm, V, GH, c_ca, info, Lf, scratch)
+    inputs_ok(q, np.zeros(6), 1e6)
+    max_abs_diff(q, q)
+    one = np.zeros(1, dtype=np.int64)
+    put_shoulder(np.zeros(2), np.zeros(2), params, one, one + 10, np.zeros(2), np.zeros(2), 1e6)
+    remember(q, V, info)
+    for qp in (True, False):
+        lay = layout([10, 8], nv, 19)
+        ws = np.zeros(int(lay[L_END]))
+        ws[lay[L_V] + V_W * nv:lay[L_V] + (V_WINV + 1) * nv] = 1.0
+        run_tick(qp, q, np.zeros(6), jac, kinds[:2], params[:2], ws, lay)
+        run_tick(qp, q, np.zeros(6), jac, kinds[:0], params[:0], ws, lay)
+    # what the Python side calls directly: features (FeatureSet.evaluate), the reduced
+    # problem for the general backends, a primitive pair's Jacobian (its proximity)
+    features(q, kinds, params, offsets, FE, feat, aux, L)
+    N = np.zeros((nv, 1))
+    Lf[:6, :6] = np.eye(6)
+    Gt = np.zeros((GH.shape[0] + 2 * nv, 1))
+    ht = np.zeros(GH.shape[0] + 2 * nv)
+    reduced_problem(jac, V, Lf, GH, N, Gt, ht)
+    from .shapes import chain_placements, point_jacobian
+
+    chain = np.zeros((2, 18))
+    R, p = np.zeros((2, 3, 3)), np.zeros((2, 3))
+    chain_placements(q, chain, R, p)
+    point_jacobian(chain, R, p, 1, np.zeros(3), np.zeros((3, nv)))
+    return time.perf_counter() - t0
