@@ -102,9 +102,7 @@ def test_compare_runs_the_arm_with_its_closest_pair(tmp_path, capsys):
     assert not list(out.glob("*_top_view.png"))  # the planar plots are VISHARD7's
 
 
-def test_commands_that_serve_or_draw_vishard7_refuse_another_arm(tmp_path, capsys):
-    assert main(["view", "man_machine_yaw", "--config", str(PANDA_TOML), "--duration", "1"]) == 2
-    assert "view runs VISHARD7 only" in capsys.readouterr().err
+def test_the_bridge_serves_vishard7_only(tmp_path, capsys):
     assert main(["serve", "--config", str(PANDA_TOML), "--port", "0"]) == 2
     assert "serve runs VISHARD7 only" in capsys.readouterr().err
     # and VISHARD7 does not take another arm's scenario

@@ -202,14 +202,15 @@ def _devtools_screenshot(url: str, path: Path, wait_s: float, width: int = 1280,
 
 
 def take_screenshot(path: Path, duration: float = 40.0, port: int | None = None, wait_s: float = 12.0,
-                    pause_at: float = 2.5) -> int:
+                    pause_at: float = 2.5, scenario: str = SCENARIO, options: list[str] | None = None) -> int:
     """Start ``vishard7-qp view`` paused at ``pause_at`` [s] (a fixed scene: while it
     plays, link 4 can pass under link 3 in the camera's view) and let headless Chromium
     save a screenshot of it after ``wait_s`` seconds. ``port``: default a free one (a fixed
-    port failed on a busy machine). Returns the number of notices over the page."""
+    port failed on a busy machine). ``options``: more of the view's options (e.g. a
+    ``--config``). Returns the number of notices over the page."""
     port = _free_port() if port is None else port
-    proc = subprocess.Popen([sys.executable, "-m", "vishard7_qp", "view", SCENARIO, "--port", str(port),
-                             "--duration", str(duration), "--pause-at", str(pause_at)],
+    proc = subprocess.Popen([sys.executable, "-m", "vishard7_qp", "view", scenario, "--port", str(port),
+                             "--duration", str(duration), "--pause-at", str(pause_at), *(options or [])],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         url = None
@@ -227,5 +228,50 @@ def take_screenshot(path: Path, duration: float = 40.0, port: int | None = None,
         proc.wait(timeout=30)
 
 
-if __name__ == "__main__":  # python tests/test_viewer.py OUT.png: the README's screenshot
-    take_screenshot(Path(sys.argv[1] if len(sys.argv) > 1 else "docs/view.png"))
+def test_another_arm_is_drawn_with_its_shapes_obstacle_and_closest_pair():
+    """The Panda of examples/panda.toml past its sphere: every collision shape and the
+    obstacle in the scene, the closest pair's line where coal puts it, the run's own
+    distance in the read-out; and the same arm interactive, starting at its q0."""
+    from vishard7_qp.arms import build_arm
+    from vishard7_qp.config import load_config
+
+    config = load_config(Path(__file__).resolve().parents[1] / "examples" / "panda.toml")
+    arm = build_arm(config.robot)
+    viewer = Viewer(v7.scenarios.get("panda_past_sphere"), ("qp",), config, port=0, pause_at=1.0, arm=arm)
+    try:
+        dev = viewer.devices[0]
+        shapes = len(arm.robot.geometry_model.geometryObjects)  # the Panda's 39 primitives and the sphere
+        assert dev.drawn == shapes and sum(k.startswith("shape") for k in dev.handles) == shapes
+        res = viewer.results[0]
+        i = int(round(1.0 / res.dt))
+        d = res.log["distance"][i]
+        closest = res.pair_names[int(np.argmin(d))]
+        assert f"closest: {closest} d {d.min():.3f} m" in dev.readout.content
+        sphere = np.asarray(config.robot.spheres[0][:3])
+        obstacle_end = np.asarray(dev.handles[f"point_{dev.pairs[0].obstacle_id}_obstacle"].position)
+        assert np.linalg.norm(obstacle_end - sphere) == pytest.approx(config.robot.spheres[0][3], abs=1e-6)
+        viewer.show_time(0.0)
+        start = np.array(dev.handles["handle_frame"].position)
+        viewer.show_time(viewer.duration_s)
+        assert np.linalg.norm(np.array(dev.handles["handle_frame"].position) - start) > 0.05  # it moved
+    finally:
+        viewer.close()
+    live = Viewer(v7.scenarios.get("panda_past_sphere"), ("qp",), config, port=0, interactive=True, arm=arm)
+    try:
+        assert np.array_equal(live.q, arm.q0)
+        goal = live.target.translation + np.array([0.0, 0.03, 0.0])
+        live.set_target(goal)
+        live.control_ticks(1500)
+        probe = arm.robot.fork()
+        probe.update(live.q)
+        assert np.linalg.norm(probe.position() - goal) < 1e-3
+        assert live.ticks >= 1500 and not live.last.fallback
+    finally:
+        live.close()
+
+
+if __name__ == "__main__":
+    # python tests/test_viewer.py [OUT.png [SCENARIO VIEW-OPTION ...]]: the README's screenshot,
+    # or e.g. docs/panda_view.png panda_past_sphere --config examples/panda.toml --resolver qp
+    take_screenshot(Path(sys.argv[1] if len(sys.argv) > 1 else "docs/view.png"),
+                    scenario=sys.argv[2] if len(sys.argv) > 2 else SCENARIO, options=sys.argv[3:])

@@ -165,11 +165,12 @@ def _scenario_for(config: Config, name: str):
 
 
 def _vishard7_only(config: Config, command: str) -> None:
-    """``view`` and ``serve`` draw or serve VISHARD7 (the browser view, the bridge's
-    7 + 6 layout): refuse another robot by name."""
+    """``serve`` serves VISHARD7 (the bridge's layout names its pairs and its 7 + 6
+    numbers): refuse another robot by name."""
     if config.robot.model != "vishard7":
         raise ConfigError("robot.model", f"{command} runs VISHARD7 only (got {config.robot.model!r})",
-                          "'vishard7' here; another arm runs with `vishard7-qp run SCENARIO --config FILE`")
+                          "'vishard7' here; another arm runs with `vishard7-qp run|compare|view SCENARIO "
+                          "--config FILE`")
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
@@ -210,7 +211,6 @@ def _cmd_view(args: argparse.Namespace) -> int:
     if not 0 <= args.port <= 65535:
         raise OptionError("--port", f"got {args.port!r}; allowed: 0..65535 (0: a free port)")
     config = _config(args)
-    _vishard7_only(config, "view")
     scenario = _scenario_for(config, args.scenario)
     if args.pause_at is not None and not 0.0 <= args.pause_at <= scenario.duration:
         raise OptionError("--pause-at", f"got {args.pause_at!r}; allowed: a time within the scenario, "
@@ -218,8 +218,10 @@ def _cmd_view(args: argparse.Namespace) -> int:
     if args.port != 0:
         _check_port_free(args.host, args.port)
     _compile_kernels()
+    from .arms import build_arm
+
     viewer = Viewer(scenario, kinds, config, host=args.host, port=args.port, interactive=args.interactive,
-                    pause_at=args.pause_at)
+                    pause_at=args.pause_at, arm=build_arm(config.robot))
     mode = "interactive: drag the handle's gizmo" if args.interactive else "playback"
     print(f"vishard7-qp view: {viewer.url} ({scenario.name}, {', '.join(viewer.kinds)}, {mode})", flush=True)
     try:

@@ -31,9 +31,12 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from .arms import Arm
 from .config import Config
 from .errors import InputError
 from .kernels import arm_ends
+from .proximity import DistancePair
+from .robot import Robot
 from .resolvers import config_pairs, make_resolver
 from .scenarios import Scenario
 from .simulation import SimulationResult, simulate
@@ -82,12 +85,22 @@ def _urdf_colors(path) -> dict[str, list[tuple[int, int, int]]]:
     return out
 
 
-def _mesh(geometry) -> tuple[np.ndarray, np.ndarray] | None:
-    """Vertices and faces of a coal Box or Cylinder (axis z), None for other shapes."""
+def _mesh(geometry, path: str = "", scale=None) -> tuple[np.ndarray, np.ndarray] | None:
+    """Vertices and faces of a coal Box, Cylinder or Capsule (axis z), a Sphere, or a
+    mesh geometry read from its file ``path`` (scaled by ``scale``); None for other shapes."""
     import trimesh
 
     name = type(geometry).__name__
-    if name == "Box":
+    if name.startswith("BVHModel") and path:
+        try:
+            m = trimesh.load(path, force="mesh")
+        except (OSError, ValueError):  # a missing or unreadable mesh file: not drawn
+            return None
+        v = np.asarray(m.vertices, dtype=float) * (np.asarray(scale, dtype=float) if scale is not None else 1.0)
+        return v.astype(np.float32), np.asarray(m.faces, dtype=np.uint32)
+    if name == "Capsule":
+        m = trimesh.creation.capsule(height=2.0 * geometry.halfLength, radius=geometry.radius, count=(16, 16))
+    elif name == "Box":
         m = trimesh.creation.box(extents=2.0 * np.asarray(geometry.halfSide))
     elif name == "Cylinder":
         m = trimesh.creation.cylinder(radius=geometry.radius, height=2.0 * geometry.halfLength, sections=24)
@@ -218,6 +231,80 @@ class _Device:
         return distances
 
 
+class _ArmDevice:
+    """Another arm (a config's ``[robot]``) under ``/{prefix}``, offset by ``offset`` [m]:
+    its collision shapes, the obstacles, and per obstacle the closest pair's points and
+    the line between them coloured by d (as VISHARD7's pairs)."""
+
+    _OBSTACLE = (200, 90, 60)
+    _LINK = (225, 225, 230)
+
+    def __init__(self, server, robot: Robot, pairs: Sequence[DistancePair], config: Config, prefix: str,
+                 offset: np.ndarray, title: str) -> None:
+        self.server, self.robot, self.config = server, robot, config
+        self.prefix, self.offset = prefix, np.asarray(offset, dtype=float)
+        self.pairs = list(pairs)
+        self.handles = {}
+        scene = server.scene
+        obstacles = {getattr(p, "obstacle_id", -1) for p in self.pairs}
+        self.drawn = 0
+        for i, obj in enumerate(robot.geometry_model.geometryObjects):
+            mesh = _mesh(obj.geometry, getattr(obj, "meshPath", ""), getattr(obj, "meshScale", None))
+            if mesh is None:
+                continue
+            color = self._OBSTACLE if i in obstacles else self._LINK
+            self.handles[f"shape{i}"] = scene.add_mesh_simple(f"/{prefix}/shapes/{obj.name}", mesh[0], mesh[1],
+                                                              color=color)
+            self.drawn += 1
+        self.handles["handle_frame"] = scene.add_frame(f"/{prefix}/handle_frame", axes_length=0.08,
+                                                       axes_radius=0.004)
+        self.handles["title"] = scene.add_label(f"/{prefix}/title", title, position=self._world((0.0, 0.0, 1.2)))
+        self.readout = server.gui.add_markdown(f"**{title}**")
+
+    def _world(self, p) -> np.ndarray:
+        return np.asarray(p, dtype=float) + self.offset
+
+    def show(self, q: np.ndarray, readout: _Readout, shoulder: np.ndarray | None = None) -> dict[str, float]:
+        """Place every shape at posture ``q`` and draw each obstacle's closest pair;
+        returns the pairs' distances [m] (``shoulder`` is VISHARD7's, unused here)."""
+        robot = self.robot
+        robot.update(q)  # frames and geometry placements
+        gd = robot.geometry_data
+        for i in range(len(robot.geometry_model.geometryObjects)):
+            h = self.handles.get(f"shape{i}")
+            if h is not None:
+                M = gd.oMg[i]
+                h.position = self._world(M.translation)
+                h.wxyz = _wxyz(M.rotation)
+        pose = robot.data.oMf[robot.frame_id]
+        self.handles["handle_frame"].position = self._world(pose.translation)
+        self.handles["handle_frame"].wxyz = _wxyz(pose.rotation)
+        distances, closest = {}, {}
+        for pair in self.pairs:
+            p = pair.compute(robot)
+            distances[p.name] = p.distance
+            key = getattr(pair, "obstacle_id", -1)
+            if key not in closest or p.distance < closest[key].distance:
+                closest[key] = p
+        d = self.config.damper
+        scene = self.server.scene
+        for key, p in closest.items():
+            color = _distance_color(p.distance, d.safety, d.influence)
+            a, b = self._world(p.point), self._world(p.obstacle_point)
+            self.handles[f"line_{key}"] = scene.add_line_segments(
+                f"/{self.prefix}/distance/{key}", np.array([[a, b]]), np.array([[color, color]], dtype=np.uint8),
+                thickness=6.0, thickness_units="screen")
+            for end, pt in (("link", a), ("obstacle", b)):
+                self.handles[f"point_{key}_{end}"] = scene.add_icosphere(
+                    f"/{self.prefix}/distance/{key}_{end}", radius=0.012, color=color, position=pt)
+        near = "  \n".join(f"closest: {p.name} d {p.distance:.3f} m" for p in closest.values())
+        c_ca = np.atleast_1d(readout.c_ca)
+        top = f"max C_CA {float(c_ca.max()):.2f}  \n" if c_ca.size else ""
+        self.readout.content = (f"**{self.prefix}** — {readout.status}  \n{near}  \n{top}"
+                                f"C_SA {readout.c_sa:.2f}")
+        return distances
+
+
 class Viewer:
     """The browser view: playback of ``scenario`` with ``kinds``, or interactive.
 
@@ -230,11 +317,14 @@ class Viewer:
         interactive: Drag the handle instead of playing back the scenario.
         pause_at: Playback only: start paused at this time of the runs [s] (default: play
             from 0); a fixed scene, e.g. for a screenshot.
+        arm: Another arm (:func:`~vishard7_qp.arms.build_arm` of a config's ``[robot]``):
+            its collision shapes, obstacles and closest pairs are drawn, the motion starts
+            at its q0 (default, or an arm that is VISHARD7: VISHARD7's own view).
     """
 
     def __init__(self, scenario: Scenario, kinds: Sequence[str] = ("gp", "qp"), config: Config | None = None,
                  *, host: str = "127.0.0.1", port: int = 8080, interactive: bool = False,
-                 pause_at: float | None = None) -> None:
+                 pause_at: float | None = None, arm: Arm | None = None) -> None:
         import viser
 
         if not kinds:
@@ -248,7 +338,9 @@ class Viewer:
         self.scenario = scenario
         self.kinds = tuple(kinds) if not interactive else tuple(kinds[:1])
         self.interactive = interactive
-        self.robot = Vishard7()
+        self.arm = arm if arm is not None and not arm.is_vishard7 else None
+        self.robot = Vishard7() if self.arm is None else self.arm.robot
+        self.pairs = None if self.arm is None else self.arm.pairs
         self.dt = self.config.simulation.dt
         if port == 0:
             import socket
@@ -261,12 +353,22 @@ class Viewer:
         self.server.scene.add_grid("/grid", width=4.0, height=2.0 + DEVICE_SPACING * len(self.kinds),
                                    position=(0.2, DEVICE_SPACING * (len(self.kinds) - 1) / 2, -0.02))
         mid = DEVICE_SPACING * (len(self.kinds) - 1) / 2
-        self.server.initial_camera.position = (1.1, mid - 0.4 - 0.6 * len(self.kinds), 2.1)
-        self.server.initial_camera.look_at = (0.25, mid, 0.55)
-        self.devices = [
-            _Device(self.server, self.robot.fork(), self.config, kind, np.array((0.0, DEVICE_SPACING * i, 0.0)),
-                    kind)
-            for i, kind in enumerate(self.kinds)]
+        if self.arm is None:
+            self.server.initial_camera.position = (1.1, mid - 0.4 - 0.6 * len(self.kinds), 2.1)
+            self.server.initial_camera.look_at = (0.25, mid, 0.55)
+        else:  # an upright arm on the floor: from the front, a little above its shoulder
+            self.server.initial_camera.position = (1.5 + 0.5 * len(self.kinds), mid - 0.5, 1.1)
+            self.server.initial_camera.look_at = (0.1, mid, 0.5)
+        if self.arm is None:
+            self.devices = [
+                _Device(self.server, self.robot.fork(), self.config, kind, np.array((0.0, DEVICE_SPACING * i, 0.0)),
+                        kind)
+                for i, kind in enumerate(self.kinds)]
+        else:
+            self.devices = [
+                _ArmDevice(self.server, self.robot.fork(), self.pairs, self.config, kind,
+                           np.array((0.0, DEVICE_SPACING * i, 0.0)), kind)
+                for i, kind in enumerate(self.kinds)]
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self.time_s = 0.0
@@ -279,8 +381,9 @@ class Viewer:
     def _setup_playback(self, pause_at: float | None) -> None:
         self.results: list[SimulationResult] = []
         for kind in self.kinds:
-            resolver = make_resolver(self.robot, self.config, kind=kind)
-            self.results.append(simulate(self.robot, resolver, self.scenario, config=self.config))
+            resolver = make_resolver(self.robot, self.config, kind=kind, pairs=self.pairs)
+            q0 = None if self.arm is None else self.arm.q0
+            self.results.append(simulate(self.robot, resolver, self.scenario, config=self.config, q0=q0))
         self.duration_s = self.scenario.duration
         gui = self.server.gui
         self.playing = True
@@ -321,8 +424,9 @@ class Viewer:
     # --------------------------------------------------------------- interactive
     def _setup_interactive(self) -> None:
         robot = self.robot
-        self.resolver = make_resolver(robot, self.config, kind=self.kinds[0])
-        self.q = robot.posture_from_handle(self.scenario.start_handle, self.scenario.start_heading)
+        self.resolver = make_resolver(robot, self.config, kind=self.kinds[0], pairs=self.pairs)
+        self.q = robot.posture_from_handle(self.scenario.start_handle, self.scenario.start_heading) \
+            if self.arm is None else self.arm.q0.copy()
         self.data = robot.model.createData()
         pin.framesForwardKinematics(robot.model, self.data, self.q)
         pose = self.data.oMf[robot.frame_id]
@@ -374,12 +478,11 @@ class Viewer:
     def _show_interactive(self) -> None:
         with self._lock:
             out, q = self.last, self.q.copy()
+        margin = float(self.robot.singularity_margin(q)) if self.arm is None else float("nan")
         if out is None:
-            readout = _Readout(np.zeros(len(self.devices[0].pairs)), 1.0, float(self.robot.singularity_margin(q)),
-                               "waiting for the target")
+            readout = _Readout(np.zeros(len(self.devices[0].pairs)), 1.0, margin, "waiting for the target")
         else:
-            readout = _Readout(out.preference.c_ca, float(out.preference.c_sa),
-                               float(self.robot.singularity_margin(q)),
+            readout = _Readout(out.preference.c_ca, float(out.preference.c_sa), margin,
                                _status(out.fallback, out.relaxed, out.damped))
         self.devices[0].show(q, readout)
 
