@@ -56,13 +56,23 @@ class Backend(ABC):
 
 def _proxqp_accuracy(eps: float) -> dict[str, Any]:
     """ProxQP settings that make its x as accurate as the active-set solvers'. Its
-    stopping test on the residuals alone left |x − x*| up to 7e-6 (eps_abs = 1e-9) on
+    stopping test on the residuals alone at eps_abs = 1e-9 left |x − x*| up to 7e-6 on
     near-limit states where the wrist damper is active, and its infeasibility test
-    (1e-4) called one of them PRIMAL_INFEASIBLE; with the duality gap checked at
-    1e-2 eps_abs and the infeasibility tolerances at 1e-8 the error is ~5e-10
-    (tests/test_qp.py::test_every_backend_gives_the_structural_solution)."""
-    return {"check_duality_gap": True, "eps_duality_gap_abs": 1e-2 * eps, "eps_duality_gap_rel": 0.0,
-            "eps_primal_inf": 1e-8, "eps_dual_inf": 1e-8}
+    (1e-4) called one of them PRIMAL_INFEASIBLE. Before: the duality gap checked at
+    1e-2 eps_abs, which made ~half the ticks of machine_machine_yaw take ~100 iterations
+    (~0.5 ms each, p99 1.3 ms over the paper's four scenarios); now: the residuals at
+    1e-2 eps_abs and no gap test, which leave |x − x*| ≤ 1.5e-9 (p99 1.4e-11) on those
+    ticks' reduced problems at ≤ 19 iterations (mean 23 µs, p99 93 µs; before 4.1e-9 at
+    up to 257 iterations) and keep the full problems within the test's 1e-8
+    (tests/test_qp.py::test_every_backend_gives_the_structural_solution). The
+    infeasibility tolerances at 1e-8."""
+    return {"eps_abs": 1e-2 * eps, "check_duality_gap": False, "eps_primal_inf": 1e-8, "eps_dual_inf": 1e-8}
+
+
+def _proxqp_gap(eps: float) -> dict[str, Any]:
+    """The duality-gap stop of qpsolvers' proxqp call (which takes no infeasibility
+    tolerances): the gap at 1e-2 eps_abs."""
+    return {"check_duality_gap": True, "eps_duality_gap_abs": 1e-2 * eps, "eps_duality_gap_rel": 0.0}
 
 
 def _solver_settings(name: str, cfg: QPConfig) -> dict[str, Any]:
@@ -78,7 +88,7 @@ def _solver_settings(name: str, cfg: QPConfig) -> dict[str, Any]:
                  "verbose": False},
         # (qpsolvers' proxqp call takes the duality-gap settings, not the infeasibility ones)
         "proxqp": {"eps_abs": eps, "eps_rel": 0.0, "max_iter": max(cfg.max_iter, 1000),
-                   **{k: v for k, v in _proxqp_accuracy(eps).items() if "duality" in k}},
+                   **_proxqp_gap(eps)},
         "piqp": {"eps_abs": ipm, "eps_rel": 0.0, "max_iter": max(cfg.max_iter, 250)},
         # clarabel's feasibility tolerance at 1e-12 ended in InsufficientProgress where a
         # joint-limit damper bound is weakly active; 0.1 x eps_abs keeps x within 1e-8
