@@ -239,7 +239,9 @@ def run_sweep(seed: int, runs: int, config: v7.Config,
 
 
 def _min_distance(summary: dict[str, Any]) -> float:
-    return min(v for k, v in summary.items() if k.startswith("min_distance_") and v is not None)
+    """The run's smallest distance [m]; NaN for a run that raised (no distances)."""
+    return min((v for k, v in summary.items() if k.startswith("min_distance_") and v is not None),
+               default=math.nan)
 
 
 def _histogram_percentile(counts: np.ndarray, q: float) -> float:
@@ -322,7 +324,7 @@ def plot_sweep(runs: list[list[dict[str, Any]]], safety: float, path: Path) -> N
     fig, ax = plt.subplots(figsize=(7, 4))
     for j in range(len(runs[0])):
         s0 = runs[0][j]
-        dmin = np.sort([_min_distance(case[j]) for case in runs])
+        dmin = np.sort([d for d in (_min_distance(case[j]) for case in runs) if not math.isnan(d)])
         frac = np.arange(1, dmin.size + 1) / dmin.size
         name = s0["resolver"] if s0["solver"] == "none" else f"{s0['resolver']} ({s0['solver']})"
         ax.step(dmin, frac, where="post", label=name)
