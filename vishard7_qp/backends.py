@@ -162,7 +162,7 @@ class ProxsuiteBackend(Backend):
         self._config = config or QPConfig()
         self._solvers: dict[tuple[int, int, int], Any] = {}
         self._last_p: dict[tuple[int, int, int], np.ndarray] = {}  # H left as is when unchanged
-        self._lower: dict[int, np.ndarray] = {}  # the rows' lower side, −∞ (as −_BIG), per row count
+        self._upper: dict[int, np.ndarray] = {}  # the rows' upper side (h, +∞ as _BIG), per row count
 
     def _new(self, n: int, n_eq: int, n_in: int) -> Any:
         qp = self._proxqp.dense.QP(n, n_eq, n_in, True)
@@ -193,21 +193,23 @@ class ProxsuiteBackend(Backend):
 
     def _solve(self, problem: QPProblem, key: tuple[int, int, int]) -> tuple[np.ndarray | None, str, int]:
         n, n_eq, n_in = key
-        u = np.minimum(problem.h, _BIG)
-        lower = self._lower.get(n_in)
-        if lower is None:
-            lower = self._lower[n_in] = np.full(n_in, -_BIG)
+        u = self._upper.get(n_in)
+        if u is None:
+            u = self._upper[n_in] = np.empty(n_in)
+        np.minimum(problem.h, _BIG, out=u)  # (ProxSuite copies it in)
         try:
             qp = self._solvers.get(key)
             if qp is None:
                 qp = self._new(n, n_eq, n_in)
-                qp.init(problem.P, problem.q, problem.A, problem.b, problem.G, lower, u,
+                qp.init(problem.P, problem.q, problem.A, problem.b, problem.G, np.full(n_in, -_BIG), u,
                         problem.lb, problem.ub)
                 self._solvers[key] = qp
                 self._last_p[key] = problem.P
             else:
+                # None: unchanged since the last solve of this shape (P when it is the same
+                # object, the rows' lower side −∞ always), which ProxSuite then skips
                 same_p = problem.P is self._last_p.get(key)
-                qp.update(None if same_p else problem.P, problem.q, problem.A, problem.b, problem.G, lower, u,
+                qp.update(None if same_p else problem.P, problem.q, problem.A, problem.b, problem.G, None, u,
                           problem.lb, problem.ub, False)
                 self._last_p[key] = problem.P
             qp.solve()
