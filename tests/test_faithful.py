@@ -91,12 +91,16 @@ def test_near_pure_rotation_at_the_wrist_margin_does_not_slide_the_handle(robot)
     assert worst_lin <= LIN_TOL and worst_ang <= ANG_TOL, (worst_lin, worst_ang)
 
 
-def test_relaxed_ticks_scale_the_command_on_random_states(robot):
+@pytest.mark.parametrize("solver", ["nullspace", "proxsuite", "daqp"])
+def test_relaxed_ticks_scale_the_command_on_random_states(robot, solver):
     """Random postures near the column and the arm, random twists up to 1 m/s and
     2 rad/s: wherever standing still is allowed, the handle's linear and angular
-    velocity each lie on the segment from 0 to the commanded one."""
+    velocity each lie on the segment from 0 to the commanded one — with the default
+    structural solve and with general backends, whose failed hard solves and damped
+    ticks go to the same scaled task (a slack on the whole twist moved ProxSuite's
+    handle up to 0.75 m/s sideways)."""
     rng = np.random.default_rng(5)
-    resolver = v7.make_resolver(robot, QP)
+    resolver = v7.make_resolver(robot, QP.with_overrides(resolver={"solver": solver}))
     scaled = 0
     for _ in range(400):
         heading = rng.uniform(-math.pi, math.pi)

@@ -77,10 +77,11 @@ PAIR_COLUMN, PAIR_ARM, PAIR_POINT, PAIR_ARM_POINT, PAIR_PRIMITIVE = 0, 1, 2, 3, 
 
 # prm (constant parameters of a resolver; P_SAME_MOTION: the largest |Δq| of a joint
 # between two ticks of one motion [rad or m], beyond which the least-change term and the
-# per-tick bound do not apply)
+# per-tick bound do not apply; P_DEFER: a general backend's tick, whose damped ticks are
+# left to the caller, which runs them again with the structural solve)
 (P_SING_JOINT, P_K_SA, P_ESCAPE, P_RADIUS, P_K_CA, P_DMIN, P_DMAX, P_THRESH, P_LAMMAX, P_DGAIN, P_DSAFE,
  P_SDAMP, P_SINF, P_SSAFE, P_SXI, P_LGAIN, P_RETURN, P_MAXCHANGE, P_SAME_MOTION, P_NULLSPACE, P_SOFT,
- P_SHORTFALL, P_RATE_LIN, P_RATE_ANG, P_RECOVER, P_EXACT, P_DT, P_CHANGE, P_MANIP, N_PRM) = range(30)
+ P_SHORTFALL, P_RATE_LIN, P_RATE_ANG, P_RECOVER, P_EXACT, P_DT, P_CHANGE, P_MANIP, P_DEFER, N_PRM) = range(31)
 
 # info (outputs of a tick)
 (I_CSA, I_LAM, I_MANIP, I_CODE, I_EQ, I_INEQ, I_BND, I_RATEBOX, I_ACTIVE,

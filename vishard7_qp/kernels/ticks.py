@@ -17,7 +17,7 @@ from .common import (
     CODE_RELAXED, CODE_SINGULAR, CODE_SOLVED, FEAT_COLS, I_ACTIVE, I_ALPHA_ANG, I_ALPHA_LIN, I_BND,
     I_CHANGE, I_CODE, I_CSA, I_DROPPED, I_EQ, I_HARD, I_HAS_LAST, I_INEQ, I_LAM, I_MANIP, I_RATEBOX, I_RHO,
     I_STILL, LEVEL_AS_BUILT, LEVEL_NO_RATEBOX, NV_ROWS, N_INFO, N_PRM, PAIR_ARM, PAIR_ARM_POINT,
-    PAIR_COLUMN, PAIR_POINT, PAIR_PRIMITIVE, P_CHANGE, P_DGAIN, P_DMAX, P_DMIN, P_DSAFE, P_DT, P_ESCAPE,
+    PAIR_COLUMN, PAIR_POINT, PAIR_PRIMITIVE, P_CHANGE, P_DEFER, P_DGAIN, P_DMAX, P_DMIN, P_DSAFE, P_DT, P_ESCAPE,
     P_EXACT, P_K_CA, P_K_SA, P_LAMMAX, P_LGAIN, P_MAXCHANGE, P_NULLSPACE, P_RADIUS, P_RATE_ANG, P_RATE_LIN,
     P_RECOVER, P_RETURN, P_SAME_MOTION, P_SDAMP, P_SHORTFALL, P_SINF, P_SING_JOINT, P_SOFT, P_SSAFE, P_SXI,
     P_THRESH, V_AVAIL, V_GP, V_HIGH, V_LASTQ, V_LASTQD, V_LB, V_LOW, V_N, V_QDOT, V_QDOT0, V_QP0, V_SING,
@@ -157,7 +157,9 @@ def _qp_tick(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, lam, scratc
         if lam != 0.0:  # DLS: the soft problem with ρ = 1/λ², whose free optimum is V_GP
             eq, ineq, bnd = residuals(jac, twist, GH, lb, ub, V[V_QDOT])
             info[I_EQ], info[I_INEQ], info[I_BND] = eq, ineq, bnd
-            if ineq <= 0.0 and bnd <= 0.0:
+            if prm[P_DEFER] != 0.0:  # nothing settled (nor remembered): the caller runs it again
+                info[I_CODE] = CODE_NEED_SOFT
+            elif ineq <= 0.0 and bnd <= 0.0:
                 info[I_CODE] = CODE_DAMPED
             else:
                 info[I_CODE] = CODE_NEED_SOFT

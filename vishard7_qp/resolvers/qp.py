@@ -146,6 +146,11 @@ class QPResolver(Resolver):
         prm[K.P_SAME_MOTION] = 2.0 * self.dt * float(np.max(robot.v_max)) + 1e-12
         prm[K.P_NULLSPACE] = 1.0 if self.structural else 0.0
         prm[K.P_SOFT] = 1.0 if self.builtin_soft else 0.0
+        # a general backend's tick leaves its damped ticks to Python (CODE_NEED_SOFT), which
+        # runs them again with the structural solve and the scaled task (_kernel_relaxation),
+        # as the default resolver does — not the DLS q̇ nor a soft problem with a slack on
+        # the whole twist
+        prm[K.P_DEFER] = 1.0 if self.builtin_soft and not self.structural else 0.0
         prm[K.P_SHORTFALL] = config.qp.shortfall_weight
         prm[K.P_RECOVER] = d.recovery_speed
         prm[K.P_EXACT] = 1.0 if config.qp.exact_when_feasible else 0.0
@@ -225,6 +230,13 @@ class QPResolver(Resolver):
             self._refuse_input(q, twist)
         info, V = self._info, self._V
         lam = float(info[K.I_LAM])
+        if code == K.CODE_NEED_SOFT and self.builtin_soft and not self.structural:
+            # a damped tick whose DLS q̇ breaks a row: the kernel's own path (the exact task
+            # where it is feasible, else the scaled task)
+            settled = self._kernel_relaxation(q, twist, jac, solve_time, "a damped tick's exact task")
+            if settled is not None:
+                return settled
+            code = int(info[K.I_CODE])
         if code == K.CODE_NEED_GENERAL and lam == 0.0 and info[K.I_MANIP] > 0.0:
             # the hard QP reduced to the null space (k variables, no equality): smaller and
             # better conditioned for every backend (formulation §5.1); checked on the
@@ -255,6 +267,17 @@ class QPResolver(Resolver):
                     return self._result(res.x, r.equality, False, 0.0, False, False, res.status,
                                       solve_time, max(r.inequality, r.bounds))
             first_status = res.status if not res.found else "inaccurate"
+            if self.builtin_soft and not self.structural:
+                # the backend found no hard optimum: the tick again in the kernel, with its
+                # structural solve and its faithful relaxation (the scaled task: the handle
+                # moves along the command, less), as the default resolver does — not a
+                # slack on the whole twist, which moved the handle up to 0.75 m/s sideways
+                # on ProxSuite's relaxed ticks (200-run sweep, seed 5)
+                settled = self._kernel_relaxation(q, twist, jac, solve_time,
+                                                  f"after {self.backend.name}: {first_status}")
+                if settled is not None:
+                    return settled
+                code = int(info[K.I_CODE])
         if damped:
             # DLS: ½|q̇ − q̇₀|²_W + ½ (1/λ²)|J q̇ − ω|², whose free optimum is gp's q̇
             # (ρ → ∞ as λ → 0 at the threshold: continuous with the hard task)
@@ -268,7 +291,7 @@ class QPResolver(Resolver):
             if r.inequality <= 0.0 and r.bounds <= 0.0:  # no active row: the least-squares q̇ itself
                 return self._result(qdot, float(np.abs(jac @ qdot - twist).max()), True, 0.0, False,
                                   False, "damped", solve_time, max(r.inequality, r.bounds))
-        if self.structural and self.builtin_soft and code == K.CODE_NEED_SOFT:
+        if self.builtin_soft and code == K.CODE_NEED_SOFT:
             # the compiled scaled solve gave up (its active set can stall on ill-scaled
             # damped ticks): the same scaled task posed whole, on DAQP — still faithful
             scaled = [problem] + ([self._problem(rate_box=False)] if info[K.I_RATEBOX] != 0.0 else [])
@@ -333,6 +356,32 @@ class QPResolver(Resolver):
         return self._result(qdot, r.equality, damped, lam if damped and math.isfinite(lam) else 0.0,
                           True, True, f"fallback ({first_status}; relaxed: {res.status})", solve_time,
                           max(r.inequality, r.bounds))
+
+    def _kernel_relaxation(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray, solve_time: float,
+                           failed: str) -> StepResult | None:
+        """For a general backend whose hard solve failed: the tick run again in the kernel
+        with the structural solve (``P_NULLSPACE``), which settles the exact optimum the
+        backend missed, or the scaled task where there is none. None when the kernel
+        leaves it to Python (``info[I_CODE]`` says how: CODE_NEED_SOFT, NEED_GENERAL, ...)."""
+        t0 = _clock()
+        prm, info = self._prm, self._info
+        prm[K.P_NULLSPACE], prm[K.P_DEFER] = 1.0, 0.0
+        try:
+            _run_tick(True, q, twist, jac, self._kinds, self._params, self._ws, self._lay)
+        finally:
+            prm[K.P_NULLSPACE], prm[K.P_DEFER] = 0.0, 1.0
+        solve_time += _clock() - t0
+        i = info.tolist()
+        code = i[_CODE]
+        if code == _SOLVED:  # the exact task: a damped tick's, or one the backend missed
+            return self._result(None, i[_EQ], False, 0.0, False, False, f"solved (nullspace, {failed})",
+                                solve_time, max(i[_INEQ], i[_BND]), i[_CHANGE])
+        settled = _SETTLED.get(code)
+        if settled is None:
+            return None
+        damped, relaxed, texts = settled
+        return self._result(None, i[_EQ], damped, i[_LAM] if damped else 0.0, relaxed, False,
+                            texts[int(i[_DROPPED])], solve_time, max(i[_INEQ], i[_BND]), i[_CHANGE])
 
     def _reduced(self, jac: np.ndarray) -> tuple[QPProblem, np.ndarray, np.ndarray]:
         """The tick's hard QP in t (q̇ = q̇_gp + N t, N W-orthonormal, so P_t = I and
