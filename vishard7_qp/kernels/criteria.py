@@ -15,7 +15,7 @@ from .common import (
     P_DMAX, P_DMIN, P_ESCAPE, P_K_CA, P_K_SA, P_MANIP, P_RADIUS, P_SING_JOINT, V_COLL, V_QDOT0, V_SING,
     V_WORK, _kernel,
 )
-from .projection import _chol_solve, _cholesky
+from .projection import _cholesky, _column_solve
 
 # --- criteria (paper eqs. 16-22) -------------------------------------------------
 
@@ -105,9 +105,7 @@ def manipulability_gradient(jac, out):
     col = np.empty(m)
     y = np.empty(m)
     for i in range(nv):
-        for r in range(m):
-            col[r] = jac[r, i]
-        _chol_solve(Lw, col, y)
+        _column_solve(Lw, jac, i, col, y)
         for r in range(m):
             Y[r, i] = y[r]
     for k in range(nv):  # tr(J⁺ ∂J/∂q_k) = Σ_i Y[:, i] · ∂J_i/∂q_k

@@ -64,6 +64,25 @@ def _chol_solve(Lf, b, x):
 
 
 @_kernel
+def _task_step(jac, y, qdot0, w_inv, out):
+    """out = q̇₀ + W⁻¹Jᵀ y: the last step of :func:`project` and :func:`task_point`."""
+    m, nv = jac.shape
+    for k in range(nv):
+        s = 0.0
+        for i in range(m):
+            s += jac[i, k] * y[i]
+        out[k] = qdot0[k] + w_inv[k] * s
+
+
+@_kernel
+def _column_solve(L, jac, i, rhs, y):
+    """y = (L Lᵀ)⁻¹ J[:, i] (L a Cholesky factor, ``rhs`` work space of m floats)."""
+    for r in range(jac.shape[0]):
+        rhs[r] = jac[r, i]
+    _chol_solve(L, rhs, y)
+
+
+@_kernel
 def _gram(jac, w, out):
     """out = J diag(w) Jᵀ (m x m)."""
     m, nv = jac.shape
@@ -198,11 +217,7 @@ def project(jac, twist, qdot0, w_inv, avail, threshold, lam_max, rate_lin, rate_
         _chol_solve(Ld, rhs, y)
     else:
         _chol_solve(Lf, rhs, y)
-    for k in range(nv):
-        s = 0.0
-        for i in range(m):
-            s += jac[i, k] * y[i]
-        out[k] = qdot0[k] + w_inv[k] * s
+    _task_step(jac, y, qdot0, w_inv, out)
     return lam, manip, rho
 
 
@@ -379,8 +394,4 @@ def task_point(jac, twist, qdot0, w_inv, Lf, s_lin, s_ang, out):
             s -= jac[i, k] * qdot0[k]
         rhs[i] = s
     _chol_solve(Lf, rhs, y)
-    for k in range(nv):
-        s = 0.0
-        for i in range(m):
-            s += jac[i, k] * y[i]
-        out[k] = qdot0[k] + w_inv[k] * s
+    _task_step(jac, y, qdot0, w_inv, out)

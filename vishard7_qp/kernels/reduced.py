@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from .common import ACCEPT_TOL, V_GP, V_LB, V_QP0, V_UB, V_W, V_WINV, _kernel
-from .projection import _chol_solve, residuals, task_point
+from .projection import _column_solve, residuals, task_point
 from .active_set import dual_active_set
 
 @_kernel
@@ -101,9 +101,7 @@ def null_basis(jac, w_inv, w, Lf, N):
     rhs = np.empty(m)
     y = np.empty(m)
     for i in range(nv):
-        for r in range(m):
-            rhs[r] = jac[r, i]
-        _chol_solve(Lf, rhs, y)
+        _column_solve(Lf, jac, i, rhs, y)
         for c in range(nv):
             s = 0.0
             for r in range(m):
