@@ -16,6 +16,7 @@ from conftest import coal_clearance
 import vishard7_qp.features as features_module
 from vishard7_qp.coal_pair import CoalDistancePair, add_sphere_obstacle
 from vishard7_qp.features import FeatureSet
+from vishard7_qp import kernels as K
 from vishard7_qp.kernels import shapes as S
 from vishard7_qp.panda import SPHERE_ON_PATH, panda_obstacle_demo
 from vishard7_qp.primitives import primitive_set
@@ -218,3 +219,58 @@ def test_panda_sphere_on_the_path_keeps_its_clearance_by_coal(panda):
     assert res.summary["relaxed_ticks"] > 0 and res.summary["fallback_ticks"] == 0
     worst = coal_clearance(robot, pairs, res.log["q"][::5])
     assert worst >= SAFETY - 1e-3, worst
+
+
+def test_the_broad_phase_skips_only_pairs_whose_damper_row_cannot_bind(panda):
+    """Random postures, sphere positions and sphere velocities: every pair the broad
+    phase skips has d ≥ d_max (C_CA = 0) and a true damper row that no q̇ within the
+    speed limits makes bind (Σ_k v_max,k |G_k| ≤ h); every pair it keeps has the same
+    features as without it; and it skips some."""
+    robot, pairs, _, _ = panda
+    config = v7.Config()
+    resolver = v7.make_resolver(robot, config, kind="qp", pairs=pairs)
+    on = resolver._features.primitive
+    off = primitive_set(robot, pairs)
+    assert on is not None and off is not None and on.packed[0, S.H_GAIN] > 0.0 == off.packed[0, S.H_GAIN]
+    gain, safety, d_max = resolver.damper.gain, resolver.damper.safety, 0.15
+    nv, k = robot.nv, len(pairs)
+    sphere = robot.geometry_model.getGeometryId("sphere")
+    rng = np.random.default_rng(3)
+    skipped = kept = 0
+    for _ in range(400):
+        q = rng.uniform(robot.q_min, robot.q_max)
+        centre, velocity = rng.uniform((-0.8, -0.8, 0.0), (0.8, 0.8, 1.2)), rng.uniform(-1.0, 1.0, 3)
+        out = []
+        for prim in (on, off):
+            prim.move(sphere, centre, velocity)
+            FE, feat = np.zeros((k, 1 + 2 * nv)), np.zeros((k, K.FEAT_COLS))
+            S.primitive_features(q, prim.packed, FE, feat, np.zeros((k, 4)), np.zeros(max(10, nv)))
+            out.append((FE, feat))
+        (fe_on, feat_on), (fe_off, feat_off) = out
+        np.testing.assert_array_equal(fe_on[:, 0], fe_off[:, 0])  # distances always
+        np.testing.assert_array_equal(feat_on, feat_off)
+        for j in range(k):
+            if np.any(fe_on[j, 1:] != 0.0):
+                np.testing.assert_array_equal(fe_on[j], fe_off[j])
+                kept += 1
+                continue
+            skipped += 1
+            d, rate = fe_off[j, 0], fe_off[j, 1 + nv:]
+            h = gain * (d - safety) + feat_off[j, K.F_DRIFT]  # the row −rate·q̇ ≤ h
+            assert d >= d_max and float(np.abs(rate) @ robot.v_max) <= h + 1e-12, (j, d, h)
+    assert skipped > 100 and kept > 100, (skipped, kept)
+
+
+def test_the_broad_phase_leaves_q_dot_as_it_was(panda):
+    """panda_obstacle_demo's run with the broad phase on (the default) and off: the same
+    q̇ to 1e-9 on every tick."""
+    robot, pairs, q0, scenario = panda
+    config = v7.Config()
+    fast = v7.make_resolver(robot, config, kind="qp", pairs=pairs)
+    full = v7.make_resolver(robot, config, kind="qp", pairs=pairs)
+    full._features.primitive.broad_phase(0.0, 0.0, 0.0)
+    a = v7.simulate(robot, fast, scenario, config=config, q0=q0)
+    b = v7.simulate(robot, full, scenario, config=config, q0=q0)
+    assert np.abs(a.log["qdot"] - b.log["qdot"]).max() <= 1e-9
+    with pytest.raises(v7.InputError, match="broad_phase"):
+        full._features.primitive.broad_phase(-1.0, 0.05, 0.15)

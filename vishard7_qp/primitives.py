@@ -31,6 +31,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from .errors import InputError
 from .kernels import shapes as S
 
 __all__ = ["PrimitiveSet", "primitive_set"]
@@ -58,6 +59,17 @@ class PrimitiveSet:
         self.packed = packed
         self.obstacle_rows = obstacle_rows
         self.nv = nv
+
+    def broad_phase(self, gain: float, safety: float, d_max: float) -> None:
+        """Skip the Jacobian of pairs whose damper row cannot bind: the damper's gain
+        ξ/(d_inf − d_s) [1/s], d_s [m] and C_CA's d_max [m] (gain 0: off, the default).
+        A pair is skipped on a tick where gain (d − d_s) − |v_o| ≥ its shape's largest
+        speed within the speed limits and d ≥ d_max (:func:`~vishard7_qp.kernels.shapes.
+        primitive_features`); q̇ is the same as without (tests/test_primitives.py)."""
+        if not (gain >= 0.0 and safety >= 0.0 and d_max >= 0.0):
+            raise InputError("broad_phase", f"got gain {gain!r}, safety {safety!r}, d_max {d_max!r}; "
+                                            "allowed: numbers >= 0 (gain 0: off)")
+        self.packed[0, S.H_GAIN], self.packed[0, S.H_SAFETY], self.packed[0, S.H_DMAX] = gain, safety, d_max
 
     def move(self, geometry_id: int, position: np.ndarray, velocity: np.ndarray) -> None:
         """Set an obstacle's centre [m] and velocity [m/s] (world frame)."""
@@ -97,6 +109,33 @@ def _shape(geometry) -> tuple[int, tuple[float, float, float]] | None:
     return None
 
 
+def _extent(kind: int, dim: tuple[float, float, float]) -> float:
+    """The largest distance [m] of a point of the shape from its centre."""
+    if kind == S.SHAPE_SPHERE:
+        return dim[0]
+    if kind == S.SHAPE_CAPSULE:
+        return dim[0] + dim[1]
+    if kind == S.SHAPE_CYLINDER:
+        return float(np.hypot(dim[0], dim[1]))
+    return float(np.linalg.norm(dim))
+
+
+def _speed_bound(model, v_max: np.ndarray, joint: int, centre: float) -> float:
+    """The largest speed [m/s] of a point within ``centre`` [m] of joint ``joint``'s origin
+    when every joint moves within its speed limit: Σ_k v_max,k · |x − o_k| over the joints
+    from it to the root, each |x − o_k| bounded by the link offsets between them (their
+    distances are constant in a chain of revolute joints); inf with a prismatic joint."""
+    speed, reach, i = 0.0, centre, joint
+    while i > 0:
+        kind, _ = _JOINTS.get(model.joints[i].shortname(), (S.JOINT_PRISMATIC, None))
+        if kind != S.JOINT_REVOLUTE:
+            return float("inf")
+        speed += float(v_max[model.joints[i].idx_v]) * reach
+        reach += float(np.linalg.norm(model.jointPlacements[i].translation))
+        i = model.parents[i]
+    return speed
+
+
 def _joint_axis(joint) -> tuple[float, float, float]:
     return tuple(float(a) for a in np.asarray(joint.extract().axis, dtype=float))  # type: ignore[return-value]
 
@@ -110,6 +149,7 @@ def primitive_set(robot, pairs: Sequence) -> PrimitiveSet | None:
                                       for pr in pairs):
         return None
     nj = model.njoints
+    v_max = np.asarray(getattr(robot, "v_max", model.velocityLimit), dtype=float)
     chain = np.zeros((nj, S.PACK_COLS))
     for i in range(1, nj):
         joint = model.joints[i]
@@ -137,6 +177,9 @@ def primitive_set(robot, pairs: Sequence) -> PrimitiveSet | None:
         shapes[j, S.S_KIND] = shape[0]
         shapes[j, S.S_DIM:S.S_DIM + 3] = shape[1]
         shapes[j, S.S_ROT:S.S_POS + 3] = _placement_row(link.placement)
+        shapes[j, S.S_SPEED] = _speed_bound(
+            model, v_max, link.parentJoint,
+            float(np.linalg.norm(link.placement.translation)) + _extent(shape[0], shape[1]))
         oid = int(pr.obstacle_id)
         if oid not in obstacle_index:
             obstacle_index[oid] = len(obstacles)

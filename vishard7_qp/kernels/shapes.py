@@ -17,14 +17,18 @@ from .common import F_DRIFT, _kernel
 SHAPE_SPHERE, SHAPE_CAPSULE, SHAPE_CYLINDER, SHAPE_BOX = 0, 1, 2, 3
 JOINT_REVOLUTE, JOINT_PRISMATIC = 0, 1
 
-#: Width of the packed array: a header row (joints, pairs, obstacles), then one row per
-#: joint of the model (row 0 the universe), per pair (its shape) and per obstacle.
-PACK_COLS = 18
+#: Width of the packed array: a header row (joints, pairs, obstacles, and the broad
+#: phase's damper gain, d_s and C_CA's d_max), then one row per joint of the model (row 0
+#: the universe), per pair (its shape) and per obstacle.
+PACK_COLS = 19
+# columns of the header row after the three counts (:func:`primitive_features`)
+H_GAIN, H_SAFETY, H_DMAX = 3, 4, 5
 # columns of a joint's row
 C_PARENT, C_KIND, C_IDX, C_AXIS, C_ROT, C_POS = 0, 1, 2, 3, 6, 15
 # columns of a pair's row (the link shape's joint, kind, sizes, placement in the joint
-# frame (rotation row-major, translation), obstacle row)
-S_JOINT, S_KIND, S_DIM, S_ROT, S_POS, S_OBST = 0, 1, 2, 5, 14, 17
+# frame (rotation row-major, translation), obstacle row, and the largest speed [m/s] a
+# point of the shape can have within the joints' speed limits, inf where not bounded)
+S_JOINT, S_KIND, S_DIM, S_ROT, S_POS, S_OBST, S_SPEED = 0, 1, 2, 5, 14, 17, 18
 # columns of an obstacle's row: centre [m], radius [m], velocity [m/s]
 O_POS, O_RADIUS, O_VEL = 0, 3, 4
 
@@ -170,9 +174,16 @@ def primitive_features(q, packed, FE, feat, aux, L):
     nᵀJ_p) (a world obstacle has J_o = 0), feat[j] = (witness on the link, witness on
     the obstacle, n, −nᵀv_o), aux[j, 3] = j (the pair's closest feature), L[:nv] = q
     (what :meth:`~vishard7_qp.primitives.PrimitiveSet.jacobian` recomputes a Jacobian
-    from). ``packed``: :func:`unpack`'s layout."""
+    from). ``packed``: :func:`unpack`'s layout.
+
+    The broad phase (header gain > 0): a pair whose damper row no q̇ within the speed
+    limits can make bind, gain (d − d_s) − |v_o| ≥ the shape's largest speed, and which
+    adds nothing to q̇₀ (d ≥ d_max: C_CA = 0), gets its distance, witness points and
+    normal but no Jacobian (rows of 0: the damper row 0 ≤ h, h > 0, holds as the true
+    one does for every q̇ within the bounds, so the optimum is the same)."""
     nv = q.shape[0]
     chain, shapes, obstacles = unpack(packed)
+    gain, safety, d_max = packed[0, H_GAIN], packed[0, H_SAFETY], packed[0, H_DMAX]
     nj = chain.shape[0]
     R = np.empty((nj, 3, 3))
     p = np.empty((nj, 3))
@@ -212,12 +223,17 @@ def primitive_features(q, packed, FE, feat, aux, L):
             feat[j, 6 + r] = nr
             drift -= nr * obstacles[o, O_VEL + r]
         feat[j, F_DRIFT] = drift
-        point_jacobian(chain, R, p, joint, x, jp)
         FE[j, 0] = d
+        aux[j, 3] = j
+        if gain > 0.0 and d >= d_max:
+            vo = math.sqrt(obstacles[o, O_VEL] ** 2 + obstacles[o, O_VEL + 1] ** 2 + obstacles[o, O_VEL + 2] ** 2)
+            if gain * (d - safety) - vo >= shapes[j, S_SPEED]:
+                FE[j, 1:] = 0.0
+                continue
+        point_jacobian(chain, R, p, joint, x, jp)
         for k in range(nv):
             s = feat[j, 6] * jp[0, k] + feat[j, 7] * jp[1, k] + feat[j, 8] * jp[2, k]
             FE[j, 1 + k] = s
             FE[j, 1 + nv + k] = s
-        aux[j, 3] = j
     for k in range(nv):
         L[k] = q[k]

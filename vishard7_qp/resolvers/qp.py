@@ -158,6 +158,10 @@ class QPResolver(Resolver):
         prm[K.P_CHANGE] = config.qp.change_weight
         V[K.V_LOW], V[K.V_HIGH] = self.limits.low, self.limits.high
         self._allocate_rows()
+        if self._features.primitive is not None:  # closed-form pairs: the Jacobians of those
+            # whose damper rows cannot bind, and which C_CA ignores, are skipped (docs/arms.md)
+            self._features.primitive.broad_phase(self.damper.gain, self.damper.safety,
+                                                 float(preferred.d_max))
 
     @property
     def slack_weight(self) -> float:
