@@ -108,3 +108,10 @@ def test_the_bridge_serves_vishard7_only(tmp_path, capsys):
     # and VISHARD7 does not take another arm's scenario
     assert main(["run", "panda_past_sphere", "--out", str(tmp_path / "r")]) == 2
     assert "a scenario for another arm" in capsys.readouterr().err
+
+
+def test_view_draws_another_arm_from_the_command_line(capsys):
+    pytest.importorskip("viser")
+    assert main(["view", "panda_past_sphere", "--config", str(PANDA_TOML), "--resolver", "qp",
+                 "--duration", "0.5", "--port", "0"]) == 0
+    assert "vishard7-qp view: http://127.0.0.1:" in capsys.readouterr().out
