@@ -236,10 +236,18 @@ def test_the_broad_phase_skips_only_pairs_whose_damper_row_cannot_bind(panda):
     nv, k = robot.nv, len(pairs)
     sphere = robot.geometry_model.getGeometryId("sphere")
     rng = np.random.default_rng(3)
+    links = [g for g, obj in enumerate(robot.geometry_model.geometryObjects) if obj.parentJoint > 0]
+    kin = robot.fork()
     skipped = kept = 0
-    for _ in range(400):
+    for n in range(400):
         q = rng.uniform(robot.q_min, robot.q_max)
-        centre, velocity = rng.uniform((-0.8, -0.8, 0.0), (0.8, 0.8, 1.2)), rng.uniform(-1.0, 1.0, 3)
+        velocity = rng.uniform(-1.0, 1.0, 3) * (0.1 if n % 2 else 1.0)
+        if n % 2:  # half of them within d_max of a link (the base's too) and slow
+            kin.update(q)
+            u = rng.normal(size=3)
+            centre = kin.geometry_data.oMg[int(rng.choice(links))].translation + rng.uniform(0.1, 0.25) * u / np.linalg.norm(u)
+        else:
+            centre = rng.uniform((-0.8, -0.8, 0.0), (0.8, 0.8, 1.2))
         out = []
         for prim in (on, off):
             prim.move(sphere, centre, velocity)
