@@ -282,3 +282,32 @@ def test_the_broad_phase_leaves_q_dot_as_it_was(panda):
     assert np.abs(a.log["qdot"] - b.log["qdot"]).max() <= 1e-9
     with pytest.raises(v7.InputError, match="broad_phase"):
         full._features.primitive.broad_phase(-1.0, 0.05, 0.15)
+
+
+def test_the_broad_phase_keeps_every_pair_c_ca_sees(panda):
+    """The rule's second half on its own: with every shape's speed bound set to 0 (shapes
+    that barely move, as near a base joint's axis) a pair is skipped exactly where
+    d ≥ d_max and gain (d − d_s) ≥ |v_o| — never inside d_max, where C_CA > 0 and its
+    Jacobian enters q̇₀."""
+    robot, pairs, _, _ = panda
+    prim = primitive_set(robot, pairs)
+    gain, safety, d_max = 5.0, 0.05, 0.15
+    prim.broad_phase(gain, safety, d_max)
+    first = 1 + int(prim.packed[0, 0])
+    prim.packed[first:first + len(pairs), S.S_SPEED] = 0.0
+    nv, k = robot.nv, len(pairs)
+    sphere = robot.geometry_model.getGeometryId("sphere")
+    rng = np.random.default_rng(4)
+    inside = 0
+    for _ in range(200):
+        q = rng.uniform(robot.q_min, robot.q_max)
+        velocity = rng.uniform(-0.3, 0.3, 3)
+        prim.move(sphere, rng.uniform((-0.6, -0.6, 0.1), (0.6, 0.6, 1.0)), velocity)
+        FE = np.zeros((k, 1 + 2 * nv))
+        S.primitive_features(q, prim.packed, FE, np.zeros((k, K.FEAT_COLS)), np.zeros((k, 4)), np.zeros(10))
+        d = FE[:, 0]
+        skipped = np.all(FE[:, 1:] == 0.0, axis=1)
+        expected = (d >= d_max) & (gain * (d - safety) >= np.linalg.norm(velocity))
+        np.testing.assert_array_equal(skipped, expected)
+        inside += int(((d < d_max) & (gain * (d - safety) >= np.linalg.norm(velocity))).sum())
+    assert inside > 20  # pairs the speed rule alone would have skipped
