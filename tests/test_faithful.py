@@ -387,20 +387,24 @@ def test_scaled_task_equals_daqp_on_the_whole_problem(robot):
     assert worst <= 1e-8, worst  # the other backends' agreement bound (test_qp.AGREE)
 
 
-def test_least_change_scaled_tick_equals_daqp_with_the_term(robot):
+@pytest.mark.parametrize("task", ["pose", "position"])
+def test_least_change_scaled_tick_equals_daqp_with_the_term(robot, task):
     """A scaled tick within a motion (the per-tick bound applied) adds ½μ|q̇ − q̇_last|²_W
     (μ = qp.change_weight): the compiled solve against DAQP on the scaled task posed
     whole with that term (``scale_task(..., change_weight, last)``), on random second
-    ticks; and the term changes the answer (the same problem without it is farther)."""
+    ticks; and the term changes the answer (the same problem without it is farther).
+    The pose task's null space has one dimension (the structural tick), the position
+    task's four (the reduced tick)."""
     from vishard7_qp.backends import make_backend
     from vishard7_qp.qp_problem import scale_task
 
     mu = v7.Config().qp.change_weight
     assert mu > 0.0
     daqp = make_backend("daqp", v7.Config().qp)
-    resolver = v7.make_resolver(robot, QP)
+    resolver = v7.make_resolver(robot, QP.with_overrides(resolver={"task": task}))
     compared, worst, moved = 0, 0.0, 0.0
     for q, twist in random_ticks(robot, 14, 600, 0.35):
+        twist = twist if task == "pose" else twist[:3]
         resolver.reset()
         first = resolver.step(q, twist)
         out = resolver.step(q + 0.001 * first.qdot, twist)
