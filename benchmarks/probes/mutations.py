@@ -54,7 +54,7 @@ MUTATIONS = {
     "least_change_off": (K, "    mu = prm[P_CHANGE]\n    if mu <= 0.0", "    mu = 0.0\n    if mu <= 0.0",
                          ["tests/test_faithful.py", "tests/test_benchmarks.py"]),
     "least_change_off_reduced": (K, "    blend = mu > 0.0 and info[I_RATEBOX] != 0.0", "    blend = False",
-                                 ["tests/test_reduced.py", "tests/test_panda.py"]),
+                                 ["tests/test_reduced.py", "tests/test_panda.py", "tests/test_faithful.py"]),
     "smooth_level_off": (K, "            if info[I_RATEBOX] == 0.0 or prm[P_SOFT] == 0.0 or info[I_STILL] == 0.0:",
                          "            if True:", ["tests/test_faithful.py"]),
     "fallback_unscaled": ("vishard7_qp/resolvers/qp.py", "        return alpha * candidate", "        return candidate",
