@@ -134,7 +134,35 @@ class _Readout:
     status: str
 
 
-class _Device:
+class _Scene:
+    """What a device drawn under ``/{prefix}``, offset by ``offset`` [m], shares: the
+    offset and a distance pair's marks (the line between its two points and the points,
+    coloured by d)."""
+
+    server: object
+    config: Config
+    prefix: str
+    offset: np.ndarray
+    handles: dict
+
+    def _world(self, p) -> np.ndarray:
+        return np.asarray(p, dtype=float) + self.offset
+
+    def _mark_pair(self, key, a: np.ndarray, b: np.ndarray, distance: float, radius: float) -> None:
+        """The marks of pair ``key`` from ``a`` (on the link) to ``b`` (on the obstacle) [m]."""
+        d = self.config.damper
+        color = _distance_color(distance, d.safety, d.influence)
+        a, b = self._world(a), self._world(b)
+        scene = self.server.scene
+        self.handles[f"line_{key}"] = scene.add_line_segments(
+            f"/{self.prefix}/distance/{key}", np.array([[a, b]]), np.array([[color, color]], dtype=np.uint8),
+            thickness=6.0, thickness_units="screen")
+        for end, pt in (("link", a), ("obstacle", b)):
+            self.handles[f"point_{key}_{end}"] = scene.add_icosphere(
+                f"/{self.prefix}/distance/{key}_{end}", radius=radius, color=color, position=pt)
+
+
+class _Device(_Scene):
     """One VISHARD7 in the scene under ``/{prefix}``, offset by ``offset`` [m]."""
 
     def __init__(self, server, robot: Vishard7, config: Config, prefix: str, offset: np.ndarray,
@@ -165,9 +193,6 @@ class _Device:
                                                 position=self._world((0.0, 0.0, 1.35)))
         self.readout = server.gui.add_markdown(f"**{title}**")
 
-    def _world(self, p) -> np.ndarray:
-        return np.asarray(p, dtype=float) + self.offset
-
     def show(self, q: np.ndarray, readout: _Readout, shoulder: np.ndarray | None = None) -> dict[str, float]:
         """Place every shape at posture ``q`` (the operator's shoulder at ``shoulder`` [m],
         default the robot's) and refresh the distance lines and the read-out; returns
@@ -194,19 +219,11 @@ class _Device:
             else float(pose.translation[2])
         z += 0.03  # the distance layer: just above link 4's top face
         distances = {}
-        d = self.config.damper
         scene = self.server.scene
         for pair in self.pairs:
             p = pair.compute(robot)
             distances[p.name] = p.distance
-            a, b = _lift(p.point, z), _lift(p.obstacle_point, z)
-            color = _distance_color(p.distance, d.safety, d.influence)
-            self.handles[f"line_{p.name}"] = scene.add_line_segments(
-                f"/{self.prefix}/distance/{p.name}", np.array([[self._world(a), self._world(b)]]),
-                np.array([[color, color]], dtype=np.uint8), thickness=6.0, thickness_units="screen")
-            for end, pt in (("link", a), ("obstacle", b)):
-                self.handles[f"point_{p.name}_{end}"] = scene.add_icosphere(
-                    f"/{self.prefix}/distance/{p.name}_{end}", radius=0.02, color=color, position=self._world(pt))
+            self._mark_pair(p.name, _lift(p.point, z), _lift(p.obstacle_point, z), p.distance, 0.02)
         # the operator's arm: hand to shoulder, and the capsule the clearance model measures
         hand = np.array((*pose.translation[:2], z))
         shoulder = np.array((*where, z))
@@ -231,7 +248,7 @@ class _Device:
         return distances
 
 
-class _ArmDevice:
+class _ArmDevice(_Scene):
     """Another arm (a config's ``[robot]``) under ``/{prefix}``, offset by ``offset`` [m]:
     its collision shapes, the obstacles, and per obstacle the closest pair's points and
     the line between them coloured by d (as VISHARD7's pairs)."""
@@ -261,9 +278,6 @@ class _ArmDevice:
         self.handles["title"] = scene.add_label(f"/{prefix}/title", title, position=self._world((0.0, 0.0, 1.2)))
         self.readout = server.gui.add_markdown(f"**{title}**")
 
-    def _world(self, p) -> np.ndarray:
-        return np.asarray(p, dtype=float) + self.offset
-
     def show(self, q: np.ndarray, readout: _Readout, shoulder: np.ndarray | None = None) -> dict[str, float]:
         """Place every shape at posture ``q`` and draw each obstacle's closest pair;
         returns the pairs' distances [m] (``shoulder`` is VISHARD7's, unused here)."""
@@ -286,17 +300,8 @@ class _ArmDevice:
             key = getattr(pair, "obstacle_id", -1)
             if key not in closest or p.distance < closest[key].distance:
                 closest[key] = p
-        d = self.config.damper
-        scene = self.server.scene
         for key, p in closest.items():
-            color = _distance_color(p.distance, d.safety, d.influence)
-            a, b = self._world(p.point), self._world(p.obstacle_point)
-            self.handles[f"line_{key}"] = scene.add_line_segments(
-                f"/{self.prefix}/distance/{key}", np.array([[a, b]]), np.array([[color, color]], dtype=np.uint8),
-                thickness=6.0, thickness_units="screen")
-            for end, pt in (("link", a), ("obstacle", b)):
-                self.handles[f"point_{key}_{end}"] = scene.add_icosphere(
-                    f"/{self.prefix}/distance/{key}_{end}", radius=0.012, color=color, position=pt)
+            self._mark_pair(key, p.point, p.obstacle_point, p.distance, 0.012)
         near = "  \n".join(f"closest: {p.name} d {p.distance:.3f} m" for p in closest.values())
         c_ca = np.atleast_1d(readout.c_ca)
         top = f"max C_CA {float(c_ca.max()):.2f}  \n" if c_ca.size else ""
@@ -353,22 +358,18 @@ class Viewer:
         self.server.scene.add_grid("/grid", width=4.0, height=2.0 + DEVICE_SPACING * len(self.kinds),
                                    position=(0.2, DEVICE_SPACING * (len(self.kinds) - 1) / 2, -0.02))
         mid = DEVICE_SPACING * (len(self.kinds) - 1) / 2
+        camera = self.server.initial_camera
+        offsets = [np.array((0.0, DEVICE_SPACING * i, 0.0)) for i in range(len(self.kinds))]
         if self.arm is None:
-            self.server.initial_camera.position = (1.1, mid - 0.4 - 0.6 * len(self.kinds), 2.1)
-            self.server.initial_camera.look_at = (0.25, mid, 0.55)
+            camera.position = (1.1, mid - 0.4 - 0.6 * len(self.kinds), 2.1)
+            camera.look_at = (0.25, mid, 0.55)
+            self.devices = [_Device(self.server, self.robot.fork(), self.config, kind, at, kind)
+                            for kind, at in zip(self.kinds, offsets)]
         else:  # an upright arm on the floor: from the front, a little above its shoulder
-            self.server.initial_camera.position = (1.5 + 0.5 * len(self.kinds), mid - 0.5, 1.1)
-            self.server.initial_camera.look_at = (0.1, mid, 0.5)
-        if self.arm is None:
-            self.devices = [
-                _Device(self.server, self.robot.fork(), self.config, kind, np.array((0.0, DEVICE_SPACING * i, 0.0)),
-                        kind)
-                for i, kind in enumerate(self.kinds)]
-        else:
-            self.devices = [
-                _ArmDevice(self.server, self.robot.fork(), self.pairs, self.config, kind,
-                           np.array((0.0, DEVICE_SPACING * i, 0.0)), kind)
-                for i, kind in enumerate(self.kinds)]
+            camera.position = (1.5 + 0.5 * len(self.kinds), mid - 0.5, 1.1)
+            camera.look_at = (0.1, mid, 0.5)
+            self.devices = [_ArmDevice(self.server, self.robot.fork(), self.pairs, self.config, kind, at, kind)
+                            for kind, at in zip(self.kinds, offsets)]
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self.time_s = 0.0
