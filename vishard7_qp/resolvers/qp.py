@@ -150,7 +150,10 @@ class QPResolver(Resolver):
         # runs them again with the structural solve and the scaled task (_kernel_relaxation),
         # as the default resolver does — not the DLS q̇ nor a soft problem with a slack on
         # the whole twist
-        prm[K.P_DEFER] = 1.0 if self.builtin_soft and not self.structural else 0.0
+        #: True when the kernel's structural solve and scaled task take over the ticks a
+        #: general backend cannot settle (:meth:`_kernel_relaxation`).
+        self.kernel_relaxes = self.builtin_soft and not self.structural
+        prm[K.P_DEFER] = 1.0 if self.kernel_relaxes else 0.0
         prm[K.P_SHORTFALL] = config.qp.shortfall_weight
         prm[K.P_RECOVER] = d.recovery_speed
         prm[K.P_EXACT] = 1.0 if config.qp.exact_when_feasible else 0.0
@@ -219,12 +222,20 @@ class QPResolver(Resolver):
         if code == _SOLVED:
             return self._result(None, i[_EQ], False, 0.0, False, False, self._solved[int(i[_ACTIVE]) + 1],
                                 _clock() - t0, max(i[_INEQ], i[_BND]), i[_CHANGE])
-        settled = _SETTLED.get(code)
+        settled = self._settled(i, _clock() - t0)
         if settled is not None:
-            damped, relaxed, texts = settled
-            return self._result(None, i[_EQ], damped, i[_LAM] if damped else 0.0, relaxed, False,
-                                texts[int(i[_DROPPED])], _clock() - t0, max(i[_INEQ], i[_BND]), i[_CHANGE])
+            return settled
         return self._resolve_hard_case(int(code), q, twist, jac, _clock() - t0)
+
+    def _settled(self, i: list[float], solve_time: float) -> StepResult | None:
+        """The result of a tick the kernel settled relaxed or damped (``i``: its info as a
+        list; :data:`_SETTLED`), or None for any other code."""
+        settled = _SETTLED.get(i[_CODE])
+        if settled is None:
+            return None
+        damped, relaxed, texts = settled
+        return self._result(None, i[_EQ], damped, i[_LAM] if damped else 0.0, relaxed, False,
+                            texts[int(i[_DROPPED])], solve_time, max(i[_INEQ], i[_BND]), i[_CHANGE])
 
     def _resolve_hard_case(self, code: int, q: np.ndarray, twist: np.ndarray, jac: np.ndarray,
                            solve_time: float) -> StepResult:
@@ -234,7 +245,7 @@ class QPResolver(Resolver):
             self._refuse_input(q, twist)
         info, V = self._info, self._V
         lam = float(info[K.I_LAM])
-        if code == K.CODE_NEED_SOFT and self.builtin_soft and not self.structural:
+        if code == K.CODE_NEED_SOFT and self.kernel_relaxes:
             # a damped tick whose DLS q̇ breaks a row: the kernel's own path (the exact task
             # where it is feasible, else the scaled task)
             settled = self._kernel_relaxation(q, twist, jac, solve_time, "a damped tick's exact task")
@@ -271,7 +282,7 @@ class QPResolver(Resolver):
                     return self._result(res.x, r.equality, False, 0.0, False, False, res.status,
                                       solve_time, max(r.inequality, r.bounds))
             first_status = res.status if not res.found else "inaccurate"
-            if self.builtin_soft and not self.structural:
+            if self.kernel_relaxes:
                 # the backend found no hard optimum: the tick again in the kernel, with its
                 # structural solve and its faithful relaxation (the scaled task: the handle
                 # moves along the command, less), as the default resolver does — not a
@@ -380,12 +391,7 @@ class QPResolver(Resolver):
         if code == _SOLVED:  # the exact task: a damped tick's, or one the backend missed
             return self._result(None, i[_EQ], False, 0.0, False, False, f"solved (nullspace, {failed})",
                                 solve_time, max(i[_INEQ], i[_BND]), i[_CHANGE])
-        settled = _SETTLED.get(code)
-        if settled is None:
-            return None
-        damped, relaxed, texts = settled
-        return self._result(None, i[_EQ], damped, i[_LAM] if damped else 0.0, relaxed, False,
-                            texts[int(i[_DROPPED])], solve_time, max(i[_INEQ], i[_BND]), i[_CHANGE])
+        return self._settled(i, solve_time)
 
     def _reduced(self, jac: np.ndarray) -> tuple[QPProblem, np.ndarray, np.ndarray]:
         """The tick's hard QP in t (q̇ = q̇_gp + N t, N W-orthonormal, so P_t = I and
