@@ -120,19 +120,19 @@ def _extent(kind: int, dim: tuple[float, float, float]) -> float:
     return float(np.linalg.norm(dim))
 
 
-def _speed_bound(model, v_max: np.ndarray, joint: int, centre: float) -> float:
+def _speed_bound(chain: np.ndarray, v_max: np.ndarray, joint: int, centre: float) -> float:
     """The largest speed [m/s] of a point within ``centre`` [m] of joint ``joint``'s origin
     when every joint moves within its speed limit: Σ_k v_max,k · |x − o_k| over the joints
     from it to the root, each |x − o_k| bounded by the link offsets between them (their
-    distances are constant in a chain of revolute joints); inf with a prismatic joint."""
+    distances are constant in a chain of revolute joints); inf with a prismatic joint.
+    ``chain``: the packed joint rows (:mod:`~vishard7_qp.kernels.shapes`)."""
     speed, reach, i = 0.0, centre, joint
     while i > 0:
-        kind, _ = _JOINTS.get(model.joints[i].shortname(), (S.JOINT_PRISMATIC, None))
-        if kind != S.JOINT_REVOLUTE:
+        if int(chain[i, S.C_KIND]) != S.JOINT_REVOLUTE:
             return float("inf")
-        speed += float(v_max[model.joints[i].idx_v]) * reach
-        reach += float(np.linalg.norm(model.jointPlacements[i].translation))
-        i = model.parents[i]
+        speed += float(v_max[int(chain[i, S.C_IDX])]) * reach
+        reach += float(np.linalg.norm(chain[i, S.C_POS:S.C_POS + 3]))
+        i = int(chain[i, S.C_PARENT])
     return speed
 
 
@@ -178,7 +178,7 @@ def primitive_set(robot, pairs: Sequence) -> PrimitiveSet | None:
         shapes[j, S.S_DIM:S.S_DIM + 3] = shape[1]
         shapes[j, S.S_ROT:S.S_POS + 3] = _placement_row(link.placement)
         shapes[j, S.S_SPEED] = _speed_bound(
-            model, v_max, link.parentJoint,
+            chain, v_max, link.parentJoint,
             float(np.linalg.norm(link.placement.translation)) + _extent(shape[0], shape[1]))
         oid = int(pr.obstacle_id)
         if oid not in obstacle_index:
