@@ -111,11 +111,12 @@ def reference_qp(robot: v7.Vishard7, config: v7.Config, results: Sequence[Simula
     backend (DAQP, quadprog where DAQP gives up; the other way round for DAQP): ``last_problem`` on a hard tick, its
     scaled form (:func:`~vishard7_qp.qp_problem.scale_task`) or soft form
     (:func:`~vishard7_qp.qp_problem.relax`), ρ = 1/λ² on a damped tick,
-    ``qp.slack_weight`` on a relaxed one. Skipped: ticks whose per-tick bound was dropped
-    (their problem is ``last_problem`` without it) and fallbacks. The replay must give
+    ``qp.slack_weight`` on a relaxed one. Skipped: ticks where a level of the priority
+    order above the hand gave way (their problem is ``last_problem`` with the rows or
+    bounds that level kept) and fallbacks. The replay must give
     the logged q̇ (the resolver is deterministic) and the reference the same."""
     from vishard7_qp.backends import make_backend
-    from vishard7_qp.qp_problem import give_way, relax, scale_task
+    from vishard7_qp.qp_problem import relax, scale_task
 
     names = available_solvers()
     # DAQP first: quadprog loses up to 0.05 rad/s on the scaled task at its weight 1e6
@@ -134,20 +135,20 @@ def reference_qp(robot: v7.Vishard7, config: v7.Config, results: Sequence[Simula
             obstacles = {"shoulder": (lg["shoulder"][k], lg["shoulder_velocity"][k])} if moving else None
             out = resolver.step(lg["q"][k], lg["twist"][k], obstacles)
             last, previous = previous, out.qdot
-            # within one motion (the per-tick bound applied) a scaled tick adds the
-            # least-change term ½μ|q̇ − q̇_last|²_W
-            mu = config.qp.change_weight if last is not None and resolver._info[K.I_RATEBOX] != 0.0 else 0.0
-            # skipped: rows changed for this tick (bound dropped; inside d_s: following a
-            # command, held) and fallbacks
-            if k % every or out.fallback or any(w in out.status for w in ("dropped", "following", "held")):
+            # within one motion a scaled tick adds the least-change term ½μ|q̇ − q̇_last|²_W
+            motion = last is not None and resolver._info[K.I_MOTION] != 0.0
+            mu = config.qp.change_weight if motion else 0.0
+            # skipped: ticks where a level above the hand gave way or the per-tick bound did
+            # not fit the limits (their problem is last_problem with other rows or bounds:
+            # tests/test_faithful.py checks them level by level) and fallbacks
+            if k % every or out.fallback or "gave way" in out.status or (
+                    motion and resolver._info[K.I_RATEBOX] == 0.0 and "scaled task" in out.status):
                 continue
             problem = resolver.last_problem
             scaled = (out.relaxed or out.damped) and "scaled task" in out.status
             # the scaled task's weight of the tick; the soft task's 1/λ² or slack weight
             rho = out.task_weight if scaled else (1.0 / out.damping**2 if out.damped else config.qp.slack_weight)
-            if scaled and "giving way" in out.status:  # with the give-way term
-                problem = give_way(problem, rho, (1.0 + mu) * K.GIVEWAY_RHO, change_weight=mu, last=last)
-            elif scaled:  # the scaled task, posed whole in (q̇, s)
+            if scaled:  # the scaled task, posed whole in (q̇, s)
                 problem = scale_task(problem, rho, mu, last)
             elif out.relaxed or out.damped:  # the soft task
                 problem = relax(problem, rho)

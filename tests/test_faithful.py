@@ -201,9 +201,9 @@ def test_per_tick_bound_holds_while_the_hand_crosses_arm_start(robot):
     crossed = False
     for _ in range(1000):
         out = resolver.step(q, twist, obstacles={"shoulder": (shoulder, (0.0, 0.0))})
-        assert "per-tick bound dropped" not in out.status
+        assert "smoothness" not in out.status
         if last is not None:
-            assert np.abs(out.qdot - last).max() <= 0.25 + 1e-9
+            assert np.abs(out.qdot - last).max() <= v7.Config().qp.max_qdot_change + 1e-9
         last = out.qdot.copy()
         q = q + 0.001 * out.qdot
         r = float(np.hypot(*(robot.closed_form_handle_position(q)[:2] - shoulder)))
@@ -314,7 +314,11 @@ def test_panda_sphere_moving_towards_the_forearm(robot):
 def test_handle_at_the_shoulder_follows_a_pull_away(robot, gap):
     """The shoulder at (or 1 mm, 10 mm from) the handle, the operator pulls the handle
     away at 0.1 m/s: it moves away at half that speed or more within 0.2 s, and never
-    faster than commanded."""
+    faster than commanded except where the violated clearance rows (safety, above the
+    hand) ask for more separation than the command gives: then the status says the hand
+    gave way and every clearance row as built holds (the deviation is what they demand),
+    or the LP finds no q̇ within the speed limits that meets them all (the safety level
+    gave way too: the overlapping start, shoulder at the handle)."""
     resolver = v7.make_resolver(robot, QP)
     q = robot.posture_from_handle((0.30, 0.0), -math.pi / 2)
     hand = robot.closed_form_handle_position(q)[:2]
@@ -326,7 +330,20 @@ def test_handle_at_the_shoulder_follows_a_pull_away(robot, gap):
         out = resolver.step(q, twist, obstacles={"shoulder": (shoulder, (0.0, 0.0))})
         assert not out.fallback, out.status
         v = handle_twist(robot, q, out.qdot)[:2]
-        assert float(np.linalg.norm(v)) <= 0.1 + 1e-6
+        if "hand" not in out.status:
+            assert float(np.linalg.norm(v)) <= 0.1 + 1e-6
+        else:  # pushed aside by the safety level: every clearance row holds, or none can
+            problem = resolver.last_problem
+            rows = sum(p.witness_count for p in resolver.pairs)
+            if "safety" in out.status:
+                from scipy.optimize import linprog
+
+                G, h = problem.G[:rows], problem.h[:rows]
+                lp = linprog(np.zeros(7), A_ub=G[np.isfinite(h)], b_ub=h[np.isfinite(h)],
+                             bounds=list(zip(*resolver.limits.bounds(q))), method="highs")
+                assert lp.status == 2, lp.status
+            else:
+                assert (problem.G[:rows] @ out.qdot - problem.h[:rows]).max() <= 1e-6
         speeds.append(float(v @ away))
         q = q + 0.001 * out.qdot
     assert max(speeds[:200]) >= 0.05
@@ -375,8 +392,8 @@ def test_scaled_task_equals_daqp_on_the_whole_problem(robot):
     for q, twist in random_ticks(robot, 12, 400, 0.35):
         resolver.reset()
         out = resolver.step(q, twist)
-        if not (out.relaxed or out.damped) or not out.status.endswith("(scaled task)"):
-            continue
+        if not (out.relaxed or out.damped) or not out.status.endswith("(scaled task)") or not out.standstill_allowed:
+            continue  # (where standing still breaks a row, safety's handle box joins the rows: level by level below)
         rho = out.task_weight
         ref = quadprog.solve(scale_task(resolver.last_problem, rho))
         assert ref.found, ref.status
@@ -422,35 +439,50 @@ def test_least_change_scaled_tick_equals_daqp_with_the_term(robot, task):
     assert moved > 1e-3, moved
 
 
-def test_give_way_solve_equals_daqp_on_the_whole_problem(robot):
-    """The compiled give-way solve (kernels.giveway_solve: the scaled task plus a
-    deviation weighted by GIVEWAY_RHO, LEVEL_SMOOTH and LEVEL_RECOVER) against quadprog
-    DAQP on the same problem posed whole in (q̇, s) (``give_way``), on random ticks'
-    own rows and bounds."""
-    from vishard7_qp import kernels as K
-    from vishard7_qp.backends import make_backend
-    from vishard7_qp.qp_problem import give_way
+def _gave_way(status):
+    """The bits of the priority levels a status names (kernels.PRIORITY_ORDER)."""
+    named = status.split("gave way: ")[1].rstrip(")").split(", ") if "gave way: " in status else []
+    return sum(1 << i for i, (level, _k, _g) in enumerate(K.PRIORITY_ORDER) if level in named)
 
-    daqp = make_backend("daqp", v7.Config().qp)  # (quadprog loses accuracy at ρ_way = 1e6)
+
+@pytest.mark.parametrize("moving", [False, True])
+def test_priority_order_equals_daqp_level_by_level(robot, moving):
+    """The compiled priority order (kernels.prioritized) against the same levels posed
+    whole and solved one by one by DAQP (tests/lexicographic.py), on random second ticks
+    of a motion with the shoulder beside link 4, still or approaching at 0.3 m/s: the same
+    levels give way (the status says which), the same kept rows and bounds, the same q̇."""
+    from lexicographic import priority_order
+
     resolver = v7.make_resolver(robot, QP)
-    compared, worst = 0, 0.0
-    for q, twist in random_ticks(robot, 21, 200, 0.35):
+    compared = worst = 0.0
+    gave = set()
+    for q, twist in random_ticks(robot, 27, 800, 0.3):
+        twist = 0.5 * twist
+        hand = robot.closed_form_handle_position(q)[:2]
+        shoulder = (float(hand[0]) + 0.2, float(hand[1]) + 0.05)
+        velocity = (-0.3, 0.0) if moving else (0.0, 0.0)
         resolver.reset()
-        resolver.step(q, twist)
-        problem = resolver.last_problem
-        for rho in (v7.Config().qp.shortfall_weight, 400.0, 3.0):
-            x = np.empty(7)
-            ok, _eq, _ineq, _bnd, s_lin, s_ang = K.giveway_solve(
-                problem.A, problem.b, resolver._V, resolver._GH, problem.lb, problem.ub, rho, K.GIVEWAY_RHO, math.inf, x)
-            ref = daqp.solve(give_way(problem, rho, K.GIVEWAY_RHO))
-            assert ok == ref.found, (ok, ref.status)
-            if not ok:
-                continue
-            worst = max(worst, float(np.abs(ref.x[:7] - x).max()))
-            assert abs(ref.x[7] - s_lin) < 1e-6 and abs(ref.x[8] - s_ang) < 1e-6
-            compared += 1
-    assert compared > 100
-    assert worst <= 1e-7, worst
+        first = resolver.step(q, twist, obstacles={"shoulder": (shoulder, velocity)})
+        q2 = q + 0.001 * first.qdot
+        out = resolver.step(q2, twist, obstacles={"shoulder": (shoulder, velocity)})
+        if not (out.relaxed or out.damped) or out.fallback:
+            continue
+        last = first.qdot if resolver._info[K.I_MOTION] else None
+        G, hk, lb, ub, qdot, bits = priority_order(resolver, q2, last, out.task_weight)
+        assert bits == _gave_way(out.status) & 7, (out.status, bits)
+        gave.add(bits)
+        # what the levels above keep holds for the q-dot the tick returns
+        finite = np.isfinite(hk)
+        assert (G[finite] @ out.qdot - hk[finite]).max() <= 1e-6
+        assert (lb - out.qdot).max() <= 1e-6 and (out.qdot - ub).max() <= 1e-6
+        if qdot is None:
+            assert "hand" in out.status
+            continue
+        worst = max(worst, float(np.abs(qdot - out.qdot).max()))
+        compared += 1
+    assert compared > 30, compared
+    assert worst <= 1e-6, worst
+    assert len(gave) > 1, gave  # some ticks where a level above the hand gave way
 
 
 def _damping(sigmas, twist, rate_lin, rate_ang):

@@ -11,7 +11,7 @@ import pytest
 import vishard7_qp as v7
 from vishard7_qp import kernels as K
 from vishard7_qp.backends import DaqpBackend, NullspaceBackend, make_backend
-from vishard7_qp.qp_problem import QPProblem, give_way, relax
+from vishard7_qp.qp_problem import QPProblem, relax
 
 
 def _solve(H, f, G, h, lb, ub):
@@ -102,10 +102,13 @@ def test_dual_active_set_reports_an_infeasible_row_and_a_bad_hessian():
 @pytest.mark.parametrize("model, x, heading", [("paper", 0.03, 0.0), ("clearance", 0.09, math.pi)])
 def test_builtin_relaxed_solve_equals_daqp(robot, model, x, heading):
     """An infeasible hard task (the handle pushed into the column, standing still
-    breaks its damper): the compiled tick recovers the clearance with the give-way
-    solve; DAQP, called on the same problem posed whole (with its cap: the largest
-    separation speed a violated row asks for), finds the same q̇. A resolver whose
-    relaxed solver is DAQP recovers it by the soft task."""
+    breaks its damper): the compiled priority order gives the q̇ of the same levels
+    solved one by one by DAQP (tests/lexicographic.py), meets every clearance row (the
+    safety level does not give way: some q̇ meets them) and moves the handle off its
+    command only where the rows demand it. A resolver whose relaxed solver is DAQP
+    recovers it by the soft task."""
+    from lexicographic import priority_order
+
     q = robot.posture_from_handle((x, 0.0), heading)
     twist = np.array([-0.2, 0.0, 0.0, 0.0, 0.0, 0.0])
     config = v7.Config().with_overrides(geometry={"model": model})
@@ -113,17 +116,14 @@ def test_builtin_relaxed_solve_equals_daqp(robot, model, x, heading):
     daqp = v7.make_resolver(robot, config.with_overrides(qp={"relaxed_solver": "daqp"}), kind="qp")
     a, b = builtin.step(q, twist), daqp.step(q, twist)
     assert a.relaxed and b.relaxed and not a.fallback and not b.fallback
-    assert b.status.startswith("relaxed")
-    if a.status != "relaxed (scaled task, giving way), recovering":
-        # the point model: pushing along link 4's axis does not lower its distance, so the
-        # command is followed (scaled), not given way to
-        assert a.status == "relaxed (scaled task), following a command that clears"
-        return
+    assert b.status.startswith("relaxed") and "safety" not in a.status
     problem = builtin.last_problem
-    cap = float(-problem.h[problem.h < 0.0].min())
-    ref = DaqpBackend().solve(give_way(problem, a.task_weight, K.GIVEWAY_RHO, cap))
-    assert ref.found
-    np.testing.assert_allclose(a.qdot, ref.x[:7], atol=1e-7)
+    assert (problem.G @ a.qdot - problem.h).max() <= 1e-6  # every row as built holds
+    _G, _hk, _lb, _ub, ref, _bits = priority_order(builtin, q, None, a.task_weight)
+    if ref is None:  # the rows push the handle aside: by no more than they demand
+        assert a.status == "relaxed (scaled task; gave way: hand)"
+    else:
+        np.testing.assert_allclose(a.qdot, ref, atol=1e-7)
     soft = relax(daqp.last_problem, daqp.slack_weight)
     np.testing.assert_allclose(b.qdot, DaqpBackend().solve(soft).x, atol=1e-8)
 

@@ -241,11 +241,17 @@ def test_property_constraints_or_relaxed(robot, data):
         assert out.relaxed or out.status.startswith("damped")
         if out.fallback:
             return
-        if "held" in out.status or "following" in out.status:  # inside d_s: no clearance worse
-            assert r.bounds <= ACCEPT_TOL
-            assert_no_clearance_worse(problem, out.qdot)
+        assert r.bounds <= ACCEPT_TOL
+        if "safety" in out.status or "wrist margin" in out.status:
+            # a row gave way (priority order): only where no q̇ within the bounds meets them all
+            from scipy.optimize import linprog
+
+            rows = np.isfinite(problem.h)
+            lp = linprog(np.zeros(7), A_ub=problem.G[rows], b_ub=problem.h[rows],
+                         bounds=list(zip(problem.lb, problem.ub)), method="highs")
+            assert lp.status == 2, (out.status, lp.status)
         else:
-            assert max(r.inequality, r.bounds) <= ACCEPT_TOL
+            assert r.inequality <= ACCEPT_TOL
 
 
 @pytest.mark.parametrize("model, x, heading", [("paper", 0.03, 0.0), ("clearance", 0.09, math.pi)])
@@ -261,12 +267,12 @@ def test_infeasible_twist_into_the_column_is_relaxed(robot, model, x, heading):
     assert out.status.startswith("relaxed")
     assert np.all(np.isfinite(out.qdot))
     p = resolver.last_problem
-    if "recovering" in out.status:  # the give-way met every damper and bound as built
-        assert out.task_residual > 1e-3  # the task had to give
-        assert max(p.residuals(out.qdot)[1:]) <= ACCEPT_TOL
-    else:  # a command that clears, followed: no pair's clearance gets worse
-        assert out.status.startswith("relaxed (scaled task), following"), out.status
-        assert_no_clearance_worse(p, out.qdot)
+    # some q̇ meets every clearance row (safety does not give way): the rows and bounds as
+    # built hold, and the handle leaves its command only because they push it aside
+    assert "safety" not in out.status
+    assert max(p.residuals(out.qdot)[1:]) <= ACCEPT_TOL
+    assert out.task_residual > 1e-3  # the task had to give
+    assert out.status == "relaxed (scaled task; gave way: hand)", out.status
 
 
 @pytest.mark.parametrize("solver", BACKENDS)

@@ -44,7 +44,7 @@ qp.change_weight              3.0            weight μ of ½μ|q̇ − q̇_last|
 qp.eps_abs                    1e-9           absolute solver tolerance
 qp.max_iter                   200            iteration cap of iterative backends
 qp.relaxed_solver             "builtin"      solver of the relaxed (soft-task) problem ("builtin": compiled dual active set)
-qp.max_qdot_change            0.25           bound on the per-tick change of q̇ [rad/s per tick]
+qp.max_qdot_change            0.05           bound on the per-tick change of q̇ [rad/s per tick]
 qp.exact_when_feasible        true           damped ticks: the exact task first when the hard QP is feasible
 simulation.dt                 0.001          control period [s]
 simulation.pose_gain          20.0           pose-error feedback [1/s]
@@ -277,9 +277,10 @@ class QPConfig:
     #: gives the same q̇ on those runs; see resolver.damping_length.)
     relaxed_solver: str = "builtin"
     #: Largest change of any joint's q̇ from one tick to the next within one motion
-    #: [rad/s or m/s per tick] (250 rad/s² at 1 kHz), a bound of the QP dropped only when
-    #: it conflicts with a damper or a limit; 0 turns it off.
-    max_qdot_change: float = 0.25
+    #: [rad/s or m/s per tick] (50 rad/s² at 1 kHz): the smoothness level of the priority
+    #: order, given way to only where the safety level needs more (then by the least
+    #: excess); 0 turns it off.
+    max_qdot_change: float = 0.05
     #: On a tick that the damping rule marks (λ > 0), solve the exact task first and keep
     #: it when the hard QP is feasible; false: damp every such tick (the scaled task).
     exact_when_feasible: bool = True

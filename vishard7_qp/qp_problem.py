@@ -18,7 +18,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["QPProblem", "Residuals", "bound_row_names", "give_way", "reduce_to_nullspace", "relax", "scale_task"]
+__all__ = ["QPProblem", "Residuals", "bound_row_names", "reduce_to_nullspace", "relax", "scale_task"]
 
 
 class Residuals(NamedTuple):
@@ -172,24 +172,3 @@ def scale_task(problem: QPProblem, slack_weight: float, change_weight: float = 0
     return QPProblem(P, q, np.hstack((A, -S)), np.zeros(m), G, problem.h.copy(),
                      np.concatenate((problem.lb, np.zeros(p))), np.concatenate((problem.ub, np.ones(p))),
                      problem.names, relaxed=True)
-
-
-def give_way(problem: QPProblem, slack_weight: float, way_weight: float, cap: float = math.inf,
-             change_weight: float = 0.0, last: np.ndarray | None = None) -> QPProblem:
-    """The scaled task with a give-way term (docs/formulation.md §6), in the variables
-    (q̇, s): cost ½ q̇ᵀPq̇ + qᵀq̇ + ½ρ_way|A q̇ − S s|² + ½ρ Σ (1 − s_i)²|part_i|², no
-    equality, the same rows, 0 ≤ s ≤ 1 (S as in :func:`scale_task`), and with a finite
-    ``cap`` [m/s] each linear component of the deviation A q̇ − S s within ±cap. The
-    problem the compiled tick's :func:`~vishard7_qp.kernels.giveway_solve` solves,
-    posed for an independent solver (x[:nv] is q̇); ``change_weight`` and ``last`` add
-    the least-change term as in :func:`scale_task` (the tick then weighs the deviation
-    by (1 + μ)·GIVEWAY_RHO: pass that as ``way_weight``)."""
-    whole = scale_task(problem, slack_weight, change_weight, last)
-    _check_weight(way_weight)
-    E = whole.A  # [A, −S]: the handle's deviation from the shortened command
-    out = whole._replace(P=whole.P + way_weight * (E.T @ E), A=None, b=None)
-    if math.isfinite(cap):
-        lin = E[:min(3, E.shape[0])]
-        out = out._replace(G=np.vstack((out.G, lin, -lin)), h=np.concatenate((out.h, np.full(2 * len(lin), cap))),
-                           names=out.names + tuple(f"give-way {s}{i}" for s in "+-" for i in "xyz"[:len(lin)]))
-    return out

@@ -16,7 +16,7 @@ import numpy as np
 from .errors import InputError, UnknownNameError
 
 __all__ = ["Profile", "Scenario", "Reference", "get", "names", "arm_names", "all_scenarios", "paper_scenarios", "random_scenario",
-           "random_shoulder_motion"]
+           "random_shoulder_motion", "random_moving_operator", "MOVING_TARGETS"]
 
 
 @dataclass(frozen=True)
@@ -104,6 +104,10 @@ class Scenario:
         shoulder_direction, shoulder_profile: The operator's shoulder moves by
             ``shoulder_profile.at(t)[0] * shoulder_direction`` [m] from where it starts
             (VISHARD7's P_op); :meth:`obstacles` gives its state for ``Resolver.step``.
+        shoulder_offset: Where the shoulder starts relative to the robot's P_op [m].
+        shoulder_waves: A smooth wandering of the shoulder on top of the above: terms
+            (axis 0 = x or 1 = y, amplitude [m], angular frequency [rad/s], phase [rad]),
+            each adding amplitude (sin(ω t + φ) − sin φ) to that axis (0 at t = 0).
     """
 
     name: str
@@ -119,6 +123,8 @@ class Scenario:
     shoulder_direction: tuple[float, float] = (0.0, 0.0)
     shoulder_profile: Profile = field(default_factory=lambda: Profile(0.0))
     rotation_axis: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    shoulder_offset: tuple[float, float] = (0.0, 0.0)
+    shoulder_waves: tuple[tuple[int, float, float, float], ...] = ()
 
     def __post_init__(self) -> None:
         direction = tuple(float(v) for v in self.translation_direction)
@@ -135,15 +141,20 @@ class Scenario:
     @property
     def moves_shoulder(self) -> bool:
         """True when the operator's shoulder moves in this scenario."""
-        return self.shoulder_profile.amount != 0.0 and any(self.shoulder_direction)
+        return bool(self.shoulder_waves) or any(self.shoulder_offset) or (
+            self.shoulder_profile.amount != 0.0 and any(self.shoulder_direction))
 
     def obstacles(self, t: float, shoulder: tuple[float, float]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """{"shoulder": (position [m], velocity [m/s])} at time t [s], the shoulder starting
         at ``shoulder`` (the form ``Resolver.step(obstacles=...)`` takes)."""
         dist, rate = self.shoulder_profile.at(t)
         ux, uy = self.shoulder_direction
-        return {"shoulder": (np.array((shoulder[0] + ux * dist, shoulder[1] + uy * dist)),
-                             np.array((ux * rate, uy * rate)))}
+        pos = [shoulder[0] + self.shoulder_offset[0] + ux * dist, shoulder[1] + self.shoulder_offset[1] + uy * dist]
+        vel = [ux * rate, uy * rate]
+        for axis, amplitude, omega, phase in self.shoulder_waves:
+            pos[axis] += amplitude * (math.sin(omega * t + phase) - math.sin(phase))
+            vel[axis] += amplitude * omega * math.cos(omega * t + phase)
+        return {"shoulder": (np.array(pos), np.array(vel))}
 
     def reference(self, t: float, start_position: np.ndarray, start_rotation: np.ndarray) -> Reference:
         """The reference pose and twist at time t [s] relative to the start pose."""
@@ -288,3 +299,74 @@ def random_shoulder_motion(rng: np.random.Generator, scenario: Scenario) -> Scen
     return dataclasses.replace(scenario, shoulder_direction=(math.cos(angle), math.sin(angle)),
                                shoulder_profile=Profile(amount, 1.875 * amount / speed, "quintic",
                                                         start=float(rng.uniform(0.0, 2.0))))
+
+
+#: Where :func:`random_moving_operator` sends the handle.
+MOVING_TARGETS = ("shoulder", "column", "out_of_reach")
+
+
+def random_moving_operator(rng: np.random.Generator, index: int = 0, *, max_speed: float = 0.3,
+                           robot: object | None = None, start_within: float = 0.15,
+                           safety: float = 0.05) -> tuple[Scenario, np.ndarray]:
+    """A moving operator next to link 4: (scenario, start posture).
+
+    The shoulder starts within ±5 cm (x) / ±10 cm (y) of P_op and wanders on a smooth
+    path, two sinusoids per horizontal axis of 0.3-1.5 Hz whose peak speed is drawn up to
+    ``max_speed`` [m/s] per axis; link 4 starts with a clearance to the forearm (coal's,
+    on the URDF's shapes) between ``safety`` + 5 mm and ``start_within`` [m], and to the
+    column above ``safety``; the handle is commanded, quintic over 1.5-3 s then held for
+    the rest of the 4 s, towards the shoulder, the column or out of reach (0.3-0.6 m
+    radially outwards), with a yaw of ±0.5-2 rad in half of the cases.
+
+    ``robot``: a :class:`~vishard7_qp.vishard7.Vishard7` (made when None); draws are
+    reproducible for a given generator state."""
+    from .clearance import CoalClearance
+
+    if robot is None:
+        from .vishard7 import Vishard7
+
+        robot = Vishard7()
+    checker = CoalClearance(robot)
+    base = robot.geometry.shoulder  # type: ignore[attr-defined]
+    for _ in range(1000):
+        offset = (float(rng.uniform(-0.05, 0.05)), float(rng.uniform(-0.10, 0.10)))
+        shoulder = (base[0] + offset[0], base[1] + offset[1])
+        start = (float(rng.uniform(0.18, 0.45)), float(rng.uniform(-0.22, 0.22)))
+        heading = float(rng.uniform(-math.pi, math.pi))
+        try:
+            q0 = robot.posture_from_handle(start, heading)  # type: ignore[attr-defined]
+        except InputError:
+            continue
+        machine, human = checker.distances(q0, shoulder)
+        if safety + 0.005 <= human <= start_within and machine > safety + 0.005:
+            break
+    else:  # pragma: no cover - the region above always has such postures
+        raise InputError("random_moving_operator", "found no start posture near the forearm")
+    target = MOVING_TARGETS[int(rng.integers(len(MOVING_TARGETS)))]
+    if target == "shoulder":
+        direction = np.array(shoulder) - np.array(start)
+        amount = float(rng.uniform(0.1, 0.3))
+    elif target == "column":
+        direction = -np.array(start)
+        amount = float(rng.uniform(0.5, 1.0)) * float(np.linalg.norm(start))
+    else:
+        direction = np.array(start)
+        amount = float(rng.uniform(0.3, 0.6))
+    direction = direction / float(np.linalg.norm(direction))
+    move = float(rng.uniform(1.5, 3.0))
+    yaw = float(rng.choice((-1.0, 1.0)) * rng.uniform(0.5, 2.0)) if rng.random() < 0.5 else 0.0
+    waves = []
+    for axis in (0, 1):
+        peak = float(rng.uniform(0.3, 1.0)) * max_speed
+        share = float(rng.uniform(0.2, 0.8))
+        for part in (share, 1.0 - share):
+            omega = 2.0 * math.pi * float(rng.uniform(0.3, 1.5))
+            waves.append((axis, part * peak / omega, omega, float(rng.uniform(-math.pi, math.pi))))
+    scenario = Scenario(
+        f"moving_{index:04d}_{target}",
+        f"moving operator (up to {max_speed:g} m/s per axis), handle towards the {target.replace('_', ' ')}"
+        f"{f', yaw {math.degrees(yaw):.0f} deg' if yaw else ''}",
+        start, heading, 4.0, yaw=Profile(yaw, move), translation_direction=(float(direction[0]), float(direction[1])),
+        translation_profile=Profile(amount, move), pair="human", shoulder_offset=offset,
+        shoulder_waves=tuple(waves))
+    return scenario, q0

@@ -22,10 +22,12 @@ serves in brackets):
   feasible set is the line q̇ = q̇_gp + t·n and the optimum of ½|q̇ − q̇₀|²_W on it is
   q̇_gp + clamp(0, t_lo, t_hi)·n, exactly.
 * :mod:`.reduced`: the QP in the task's null space, q̇ = q̇_gp + N t, t ∈ R^k (any k).
-* :mod:`.active_set`: the compiled dual active-set solver and the soft / give-way solves.
-* :mod:`.relaxation`: the scaled task, where the hard task is infeasible or damped: J q̇ =
-  (s_v v, s_w w), s ∈ [0, 1] (:func:`scaled_task_solve`): the handle moves less, never
-  elsewhere (docs/formulation.md §6).
+* :mod:`.active_set`: the compiled dual active-set solver and the soft-task solve.
+* :mod:`.relaxation`: where the hard task is infeasible or damped, one strict priority
+  order (:data:`PRIORITY_ORDER`: safety, smoothness, the wrist margin, the hand, the
+  criteria), each level a small QP whose optimum binds the levels below; the hand's level
+  is the scaled task J q̇ = (s_v v, s_w w), s ∈ [0, 1] (:func:`scaled_task_solve`): the
+  handle moves less, never elsewhere (docs/formulation.md §6).
 * :mod:`.ticks`: the whole tick and its workspace (:func:`run_tick`, :func:`warm_up`).
 
 This package re-exports their names, so ``kernels.NAME`` works for any of them.
@@ -55,8 +57,7 @@ from .common import (
     P_THRESH, P_LAMMAX, P_DGAIN, P_DSAFE, P_SDAMP, P_SINF, P_SSAFE, P_SXI, P_LGAIN, P_RETURN, P_MAXCHANGE,
     P_SAME_MOTION, P_NULLSPACE, P_SOFT, P_SHORTFALL, P_RATE_LIN, P_RATE_ANG, P_RECOVER, P_EXACT, P_DT,
     P_CHANGE, P_DEFER, P_MANIP, N_PRM, I_CSA, I_LAM, I_MANIP, I_CODE, I_EQ, I_INEQ, I_BND, I_RATEBOX, I_ACTIVE,
-    I_HAS_LAST, I_CHANGE, I_DROPPED, I_ALPHA_LIN, I_ALPHA_ANG, I_STILL, I_HARD, I_RHO, N_INFO,
-    LEVEL_AS_BUILT, LEVEL_SMOOTH, LEVEL_NO_RATEBOX, LEVEL_FOLLOW, LEVEL_RECOVER, LEVEL_HOLD, LEVEL_EASE,
+    I_HAS_LAST, I_CHANGE, I_DROPPED, I_ALPHA_LIN, I_ALPHA_ANG, I_STILL, I_HARD, I_RHO, I_MOTION, N_INFO,
     CODE_GP, CODE_SOLVED, CODE_DAMPED, CODE_NEED_SOFT, CODE_NEED_GENERAL, CODE_SINGULAR, CODE_RELAXED,
     CODE_DAMPED_SOFT, CODE_BAD_INPUT, ACCEPT_TOL,
 )
@@ -77,13 +78,14 @@ from .projection import (
     structural_solve, task_point,
 )
 from .active_set import (
-    dual_active_set, soft_solve, giveway_solve,
+    FEAS_MARGIN, dual_active_set, soft_solve,
 )
 from .reduced import (
     scaled_reduced_solve, null_basis, reduced_rows, reduced_problem, reduced_box, reduced_solve,
 )
 from .relaxation import (
-    EASE_SHARES, SMOOTH_TOL_LIN, SMOOTH_TOL_ANG, GIVEWAY_RHO, FEAS_MARGIN, scaled_task_solve,
+    PRIORITY_ORDER, GAVE_SAFETY, GAVE_SMOOTH, GAVE_WRIST, GAVE_HAND, GAVE_TOL, FIX_TOL, EPS, prioritized,
+    scaled_task_solve,
 )
 from .ticks import (
     MAX_INPUT, tick, availability, remember, inputs_ok, put_shoulder, max_abs_diff, L_K, L_NPAIRS, L_NV,
@@ -93,24 +95,23 @@ from .ticks import (
 
 __all__ = [
    "ACCEPT_TOL", "ARM_BLEND", "CODE_BAD_INPUT", "CODE_DAMPED", "CODE_DAMPED_SOFT", "CODE_GP",
-    "CODE_NEED_GENERAL", "CODE_NEED_SOFT", "CODE_RELAXED", "CODE_SINGULAR", "CODE_SOLVED", "EASE_SHARES",
-    "FEAS_MARGIN", "FEAT_COLS", "F_DRIFT", "F_DU", "F_K", "GIVEWAY_RHO", "I_ACTIVE", "I_ALPHA_ANG",
+    "CODE_NEED_GENERAL", "CODE_NEED_SOFT", "CODE_RELAXED", "CODE_SINGULAR", "CODE_SOLVED", "EPS",
+    "FEAS_MARGIN", "FEAT_COLS", "FIX_TOL", "GAVE_TOL", "F_DRIFT", "F_DU", "F_K", "GAVE_HAND", "GAVE_SAFETY", "GAVE_SMOOTH", "GAVE_WRIST", "I_ACTIVE", "I_ALPHA_ANG",
     "I_ALPHA_LIN", "I_BND", "I_CHANGE", "I_CODE", "I_CSA", "I_DROPPED", "I_EQ", "I_HARD", "I_HAS_LAST",
-    "I_INEQ", "I_LAM", "I_MANIP", "I_RATEBOX", "I_RHO", "I_STILL", "LAMBDA_MIN", "LEVEL_AS_BUILT",
-    "LEVEL_EASE", "LEVEL_FOLLOW", "LEVEL_HOLD", "LEVEL_NO_RATEBOX", "LEVEL_RECOVER", "LEVEL_SMOOTH",
+    "I_INEQ", "I_LAM", "I_MANIP", "I_MOTION", "I_RATEBOX", "I_RHO", "I_STILL", "LAMBDA_MIN",
     "L_AUX", "L_CCA", "L_END", "L_FE", "L_FEAT", "L_GH", "L_INFO", "L_K", "L_LF", "L_LINK4", "L_M",
     "L_NPAIRS", "L_NV", "L_OFFSETS", "L_PRM", "L_SCRATCH", "L_V", "MAX_INPUT", "NV_ROWS", "N_INFO", "N_PRM",
     "N_SCRATCH", "PAIR_ARM", "PAIR_ARM_POINT", "PAIR_COLUMN", "PAIR_POINT", "PAIR_PRIMITIVE", "P_CHANGE", "P_DEFER",
     "P_DGAIN", "P_DMAX", "P_DMIN", "P_DSAFE", "P_DT", "P_ESCAPE", "P_EXACT", "P_K_CA", "P_K_SA", "P_LAMMAX",
     "P_LGAIN", "P_MANIP", "P_MAXCHANGE", "P_NULLSPACE", "P_RADIUS", "P_RATE_ANG", "P_RATE_LIN", "P_RECOVER",
     "P_RETURN", "P_SAME_MOTION", "P_SDAMP", "P_SHORTFALL", "P_SINF", "P_SING_JOINT", "P_SOFT", "P_SSAFE",
-    "P_SXI", "P_THRESH", "RHO_MIN", "SMOOTH_TOL_ANG", "SMOOTH_TOL_LIN", "V_AVAIL", "V_COLL", "V_GP",
+    "PRIORITY_ORDER", "P_SXI", "P_THRESH", "RHO_MIN", "V_AVAIL", "V_COLL", "V_GP",
     "V_HIGH", "V_LASTQ", "V_LASTQD", "V_LB", "V_LOW", "V_N", "V_QDOT", "V_QDOT0", "V_QP0", "V_SING", "V_UB",
     "V_VMAX", "V_W", "V_WINV", "V_WORK", "Views", "arm_ends", "availability", "chain_placements",
-    "collision_weight", "damper_rows", "damping", "dual_active_set", "features", "giveway_solve",
+    "collision_weight", "damper_rows", "damping", "dual_active_set", "features",
     "inputs_ok", "layout", "limit_bounds", "link4_state", "link_state_size", "manipulability_gradient",
     "max_abs_diff", "null_basis", "null_vector", "nullspace_solve", "pair_features", "point_jacobian",
-    "preferred_velocity", "primitive_features", "project", "put_shoulder", "reduced_box", "reduced_problem",
+    "preferred_velocity", "primitive_features", "prioritized", "project", "put_shoulder", "reduced_box", "reduced_problem",
     "reduced_rows", "reduced_solve", "remember", "residuals", "return_velocity", "run_tick",
     "scaled_reduced_solve", "scaled_task_solve", "shape_closest", "singularity_row", "smooth_clip",
     "soft_solve", "structural_solve", "task_point", "task_residual", "tick", "unpack", "views", "warm_up",

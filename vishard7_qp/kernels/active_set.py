@@ -1,5 +1,5 @@
 """A compiled dual active-set solver (Goldfarb-Idnani) for the small QPs of a tick, and
-the soft-task and give-way solves built on it.
+the soft-task solve built on it.
 """
 
 from __future__ import annotations
@@ -10,6 +10,9 @@ import numpy as np
 
 from .common import ACCEPT_TOL, V_QP0, V_W, _kernel
 from .projection import _cholesky, residuals
+
+#: How far [in the rows' own units, after scaling] a retried solve may step over a row.
+FEAS_MARGIN = 1e-9
 
 # --- the soft-task problem: a compiled dual active-set solver ----------------------
 
@@ -253,80 +256,41 @@ def soft_solve(jac, twist, V, GH, lb, ub, rho, out):
 
 
 @_kernel
-def giveway_solve(jac, twist, V, GH, lb, ub, rho, rho_way, cap, out):
-    """The scaled task with a give-way term: the handle's velocity is the shortened
-    command plus a deviation δ that the rows may need,
-
-        J q̇ = S ω + δ,   S = diag(s_v I₃, s_w I₃), s ∈ [0, 1]²,
-        min ½|q̇ − q̇₀|²_W + ½ρ((1 − s_v)²|v|² + (1 − s_w)²|w|²) + ½ρ_way|δ|²
-
-    under G q̇ ≤ h, lb ≤ q̇ ≤ ub and |δ_i| ≤ ``cap`` [m/s] for each linear component
-    (+inf: none; the handle then moves at most |v| + √3 cap), a QP in (q̇, s) (δ
-    eliminated) by
-    :func:`dual_active_set`. With ρ_way ≫ ρ the handle gives way only as far as a row
-    or bound demands, so δ → 0 continuously where the demand ends (as the clearance
-    reaches d_s): the soft task ½ρ|Jq̇ − ω|² would instead let q̇₀ leak into the
-    handle. Returns (solved, |Jq̇ − ω|∞, max(Gq̇ − h), max(lb − q̇, q̇ − ub), s_v,
-    s_w); ``out`` gets q̇."""
-    m, nv = jac.shape
-    parts = 2 if m == 6 else 1
-    nx = nv + parts
-    norms = np.zeros(2)
-    for i in range(m):
-        norms[0 if (m != 6 or i < 3) else 1] += twist[i] * twist[i]
-    H = np.zeros((nx, nx))
-    f = np.zeros(nx)
-    _task_block(jac, V, rho_way, H, f)
-    for i in range(nv):
-        for p in range(parts):  # −ρ_way (J_pᵀ ω_p) s_p
-            lo, hi = (3 * p, 3 * p + 3) if m == 6 else (0, m)
-            acc = 0.0
-            for k in range(lo, hi):
-                acc += jac[k, i] * twist[k]
-            H[i, nv + p] = -rho_way * acc
-            H[nv + p, i] = -rho_way * acc
-    for p in range(parts):
-        if norms[p] > 1e-24:
-            H[nv + p, nv + p] = (rho_way + rho) * norms[p]
-            f[nv + p] = -rho * norms[p]
-        else:  # no command in this part: its factor is moot, pinned at 1
-            for i in range(nv):
-                H[i, nv + p] = H[nv + p, i] = 0.0
-            H[nv + p, nv + p] = 1.0
-            f[nv + p] = -1.0
-    rows = GH.shape[0]
-    C = np.zeros((rows + 2 * nv + 2 * parts + 6, nx))
-    b = np.empty(rows + 2 * nv + 2 * parts + 6)
-    nc = _put_rows(GH, C, b, 0)
-    if cap < math.inf:  # −cap ≤ J_i q̇ − s_v v_i ≤ cap
-        for i in range(min(3, m)):
-            for k in range(nv):
-                C[nc, k] = jac[i, k]
-                C[nc + 1, k] = -jac[i, k]
-            if norms[0] > 1e-24:
-                C[nc, nv] = -twist[i]
-                C[nc + 1, nv] = twist[i]
-            b[nc] = -cap
-            b[nc + 1] = -cap
-            nc += 2
-    nc = _put_bounds(lb, ub, C, b, nc)
-    for p in range(parts):
-        C[nc, nv + p] = 1.0
-        b[nc] = 0.0
-        C[nc + 1, nv + p] = -1.0
-        b[nc + 1] = -1.0
-        nc += 2
-    x = np.empty(nx)
-    u = np.zeros(nx + 1)
-    active = np.zeros(nx + 1, dtype=np.int64)
-    work = np.empty(nx)
+def _scaled_qp(H, f, C, b, nc, x):
+    """min ½xᵀHx + fᵀx s.t. C[:nc] x ≥ b[:nc] by :func:`dual_active_set`, with Jacobi
+    scaling (d_i = √H_ii) and unit rows — near a singular posture H spans many decades,
+    which otherwise reads as infeasible — and once more with FEAS_MARGIN where it does
+    (two bounds leaving one point). H, f, C, b are overwritten. Returns the status."""
+    n = x.shape[0]
+    d = np.empty(n)
+    for i in range(n):
+        d[i] = math.sqrt(H[i, i]) if H[i, i] > 0.0 else 1.0
+    for i in range(n):
+        f[i] /= d[i]
+        for j in range(n):
+            H[i, j] /= d[i] * d[j]
+    for r in range(nc):
+        norm = 0.0
+        for i in range(n):
+            C[r, i] /= d[i]
+            norm += C[r, i] * C[r, i]
+        if norm > 0.0:
+            norm = math.sqrt(norm)
+            for i in range(n):
+                C[r, i] /= norm
+            b[r] /= norm
+    H0 = H.copy()
+    u = np.zeros(n + 1)
+    active = np.zeros(n + 1, dtype=np.int64)
+    work = np.empty(n)
     status, _ = dual_active_set(H, f, C, b, nc, x, u, active, work)
-    for k in range(nv):
-        out[k] = x[k]
-    eq, ineq, bnd = residuals(jac, twist, GH, lb, ub, out)
-    ok = status == 0 and ineq <= ACCEPT_TOL and bnd <= ACCEPT_TOL
-    for k in range(nv):
-        ok = ok and math.isfinite(out[k])
-    s_lin = min(1.0, max(0.0, x[nv]))
-    s_ang = min(1.0, max(0.0, x[nv + 1])) if parts == 2 else 1.0
-    return ok, eq, ineq, bnd, s_lin, s_ang
+    if status == 1:
+        for r in range(nc):
+            b[r] -= FEAS_MARGIN
+        H[:, :] = H0
+        u[:] = 0.0
+        active[:] = 0
+        status, _ = dual_active_set(H, f, C, b, nc, x, u, active, work)
+    for i in range(n):
+        x[i] /= d[i]
+    return status

@@ -84,11 +84,11 @@ PAIR_COLUMN, PAIR_ARM, PAIR_POINT, PAIR_ARM_POINT, PAIR_PRIMITIVE = 0, 1, 2, 3, 
  P_SHORTFALL, P_RATE_LIN, P_RATE_ANG, P_RECOVER, P_EXACT, P_DT, P_CHANGE, P_MANIP, P_DEFER, N_PRM) = range(31)
 
 # info (outputs of a tick)
+# (I_MOTION: within one motion, where the least-change term and the per-tick bound apply;
+# I_RATEBOX: the per-tick bound is in V_LB/V_UB; I_DROPPED: the bits of the priority
+# levels that gave way, :data:`.relaxation.PRIORITY_ORDER`)
 (I_CSA, I_LAM, I_MANIP, I_CODE, I_EQ, I_INEQ, I_BND, I_RATEBOX, I_ACTIVE,
- I_HAS_LAST, I_CHANGE, I_DROPPED, I_ALPHA_LIN, I_ALPHA_ANG, I_STILL, I_HARD, I_RHO, N_INFO) = range(18)
-
-# I_DROPPED values: which relaxation of the scaled task was needed (see :func:`_scaled`)
-LEVEL_AS_BUILT, LEVEL_SMOOTH, LEVEL_NO_RATEBOX, LEVEL_FOLLOW, LEVEL_RECOVER, LEVEL_HOLD, LEVEL_EASE = range(7)
+ I_HAS_LAST, I_CHANGE, I_DROPPED, I_ALPHA_LIN, I_ALPHA_ANG, I_STILL, I_HARD, I_RHO, I_MOTION, N_INFO) = range(19)
 
 # I_CODE values
 (CODE_GP, CODE_SOLVED, CODE_DAMPED, CODE_NEED_SOFT, CODE_NEED_GENERAL, CODE_SINGULAR, CODE_RELAXED,

@@ -1,6 +1,6 @@
 """The QP's rows and bounds (docs/formulation.md §5): velocity dampers on the features,
 the wrist-margin damper, joint-limit bounds, the return pull of a joint outside its
-range, the per-tick rate box and the clearance rows of the pairs' other features.
+range, and the per-tick rate box.
 
 Python side: :mod:`vishard7_qp.constraints`.
 """
@@ -76,22 +76,3 @@ def _rate_box(V, c, lb, ub):
     for k in range(lb.shape[0]):
         lb[k] = max(lb[k], V[V_LASTQD, k] - c)
         ub[k] = min(ub[k], V[V_LASTQD, k] + c)
-
-
-@_kernel
-def _pair_clearance_rows(FE, offsets, rows, dt):
-    """(closest, allow) per damper row: whether the row is its pair's clearance (its
-    closest feature; rows past the features, the wrist's, are their own), and for the
-    other features the approach they may make in one tick, (d_i − d_pair)/dt [m/s]."""
-    closest = np.ones(rows, dtype=np.bool_)
-    allow = np.full(rows, -math.inf)
-    for j in range(offsets.shape[0] - 1):
-        best, kb = math.inf, -1
-        for i in range(offsets[j], offsets[j + 1]):
-            if FE[i, 0] < best:
-                best, kb = FE[i, 0], i
-        for i in range(offsets[j], offsets[j + 1]):
-            if i != kb and FE[i, 0] < math.inf:
-                closest[i] = False
-                allow[i] = (FE[i, 0] - best) / dt if dt > 0.0 else math.inf
-    return closest, allow

@@ -16,7 +16,7 @@ from .common import (
     ACCEPT_TOL, CODE_BAD_INPUT, CODE_DAMPED, CODE_DAMPED_SOFT, CODE_GP, CODE_NEED_GENERAL, CODE_NEED_SOFT,
     CODE_RELAXED, CODE_SINGULAR, CODE_SOLVED, FEAT_COLS, I_ACTIVE, I_ALPHA_ANG, I_ALPHA_LIN, I_BND,
     I_CHANGE, I_CODE, I_CSA, I_DROPPED, I_EQ, I_HARD, I_HAS_LAST, I_INEQ, I_LAM, I_MANIP, I_RATEBOX, I_RHO,
-    I_STILL, LEVEL_AS_BUILT, LEVEL_NO_RATEBOX, NV_ROWS, N_INFO, N_PRM, PAIR_ARM, PAIR_ARM_POINT,
+    I_MOTION, I_STILL, NV_ROWS, N_INFO, N_PRM, PAIR_ARM, PAIR_ARM_POINT,
     PAIR_COLUMN, PAIR_POINT, PAIR_PRIMITIVE, P_CHANGE, P_DEFER, P_DGAIN, P_DMAX, P_DMIN, P_DSAFE, P_DT, P_ESCAPE,
     P_EXACT, P_K_CA, P_K_SA, P_LAMMAX, P_LGAIN, P_MAXCHANGE, P_NULLSPACE, P_RADIUS, P_RATE_ANG, P_RATE_LIN,
     P_RECOVER, P_RETURN, P_SAME_MOTION, P_SDAMP, P_SHORTFALL, P_SINF, P_SING_JOINT, P_SOFT, P_SSAFE, P_SXI,
@@ -29,7 +29,7 @@ from .criteria import preferred_velocity
 from .constraints import _rate_box, damper_rows, limit_bounds, return_velocity, singularity_row
 from .projection import null_vector, project, residuals, structural_solve, task_point, task_residual
 from .reduced import reduced_problem, reduced_solve, scaled_reduced_solve
-from .relaxation import _scaled, _soft
+from .relaxation import _soft, prioritized
 
 #: Largest |entry| of q or of a twist (as :data:`vishard7_qp.robot.MAX_INPUT`).
 MAX_INPUT = 1e6
@@ -43,7 +43,8 @@ def tick(qp, q, twist, jac, FE, feat, offsets, prm, V, GH, c_ca, info, Lf, scrat
     Writes V (rows V_QDOT0 .. V_N), GH, c_ca, Lf and info; info[I_CODE] says what is
     left to the caller: CODE_GP (gradient projection done), CODE_SOLVED (the QP's
     optimum in V[V_QDOT]), CODE_RELAXED and CODE_DAMPED_SOFT (the scaled or soft task
-    solved in the tick, q̇ in V[V_QDOT]; info[I_DROPPED] the LEVEL_* it needed),
+    solved in the tick, q̇ in V[V_QDOT]; info[I_DROPPED] the bits of the priority
+    levels that gave way),
     CODE_DAMPED (no 1-D structure: the DLS q̇ meets every row, done), CODE_NEED_SOFT
     (no solve in the tick succeeded, or another relaxed solver is configured: solve the
     soft problem), CODE_NEED_GENERAL (no 1-D structure, or the general backend was asked
@@ -122,14 +123,15 @@ def _qp_tick(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, lam, scratc
     damper_rows(FE, feat, prm[P_DGAIN], prm[P_DSAFE], prm[P_RECOVER], GH, 0)
     lb, ub = V[V_LB], V[V_UB]
     # the per-tick bound: only within one motion (q moved at most two ticks of speed limit)
-    info[I_RATEBOX] = 0.0
+    info[I_RATEBOX] = info[I_MOTION] = 0.0
     c = prm[P_MAXCHANGE]
-    if info[I_HAS_LAST] != 0.0 and c > 0.0:
+    if info[I_HAS_LAST] != 0.0:
         same = True
         for k in range(nv):
             if abs(q[k] - V[V_LASTQ, k]) > prm[P_SAME_MOTION]:
                 same = False
-        if same:
+        info[I_MOTION] = 1.0 if same else 0.0
+        if same and c > 0.0:
             fits = True
             for k in range(nv):
                 if max(lb[k], V[V_LASTQD, k] - c) > min(ub[k], V[V_LASTQD, k] + c):
@@ -152,7 +154,7 @@ def _qp_tick(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, lam, scratc
     structural = prm[P_NULLSPACE] != 0.0 and nv == jac.shape[0] + 1 and info[I_MANIP] > 0.0
     if not structural:
         if prm[P_NULLSPACE] != 0.0 and nv > jac.shape[0] + 1 and info[I_MANIP] > 0.0:
-            _reduced_tick(q, twist, jac, prm, V, GH, info, Lf, lam)
+            _reduced_tick(q, twist, jac, offsets, prm, V, GH, info, Lf, lam)
             return
         if lam != 0.0:  # DLS: the soft problem with ρ = 1/λ², whose free optimum is V_GP
             eq, ineq, bnd = residuals(jac, twist, GH, lb, ub, V[V_QDOT])
@@ -187,16 +189,16 @@ def _qp_tick(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, lam, scratc
     if prm[P_SOFT] == 0.0:  # another relaxed solver was configured: the caller's soft task
         info[I_CODE] = CODE_NEED_SOFT
         return
-    _scaled(q, twist, jac, FE, offsets, prm, V, GH, info, Lf, rho, CODE_DAMPED_SOFT if lam != 0.0 else CODE_RELAXED)
+    prioritized(q, twist, jac, offsets, prm, V, GH, info, Lf, rho, CODE_DAMPED_SOFT if lam != 0.0 else CODE_RELAXED,
+                False)
 
 
 @_kernel
-def _reduced_tick(q, twist, jac, prm, V, GH, info, Lf, lam):
+def _reduced_tick(q, twist, jac, offsets, prm, V, GH, info, Lf, lam):
     """The QP part of a tick whose null space has k > 1 dimensions (a position task, an
     arm of more joints): the hard QP reduced to t ∈ R^k (:func:`reduced_solve`) unless
-    damped; else the scaled task in reduced form (:func:`scaled_reduced_solve`, with the
-    least-change term within a motion), under the per-tick bound, then without it; else
-    CODE_NEED_GENERAL for the caller."""
+    damped; else the priority order with the scaled task in reduced form
+    (:func:`.relaxation.prioritized`)."""
     lb, ub = V[V_LB], V[V_UB]
     if lam == 0.0:
         feasible = reduced_solve(jac, V[V_GP], V[V_WINV], V[V_W], Lf, GH, lb, ub, V[V_QDOT])
@@ -210,38 +212,8 @@ def _reduced_tick(q, twist, jac, prm, V, GH, info, Lf, lam):
                 return
     rho = min(info[I_RHO], prm[P_SHORTFALL])
     info[I_RHO] = rho
-    code = CODE_DAMPED_SOFT if lam != 0.0 else CODE_RELAXED
-    # within one motion the least-change term ½μ|q̇ − q̇_last|²_W, as in :func:`_scaled`:
-    # q̇₀ → q̂ = (q̇₀ + μ q̇_last)/(1 + μ), ρ → ρ/(1 + μ) for the solve, restored after it
-    mu = prm[P_CHANGE]
-    blend = mu > 0.0 and info[I_RATEBOX] != 0.0
-    nv = V.shape[1]
-    keep = V[V_QP0].copy() if blend else V[V_QP0]
-    rho_solve = rho
-    if blend:
-        for k in range(nv):
-            V[V_QP0, k] = (keep[k] + mu * V[V_LASTQD, k]) / (1.0 + mu)
-        rho_solve = rho / (1.0 + mu)
-    for level in range(2):
-        if level == 1:
-            if info[I_RATEBOX] == 0.0:
-                break
-            limit_bounds(q, V[V_LOW], V[V_HIGH], V[V_VMAX], prm[P_LGAIN], lb, ub)
-        ok, s_lin, s_ang = scaled_reduced_solve(jac, twist, V, GH, lb, ub, Lf, rho_solve, V[V_WORK])
-        if ok:
-            if blend:
-                V[V_QP0] = keep
-            V[V_QDOT] = V[V_WORK]
-            eq, ineq, bnd = residuals(jac, twist, GH, lb, ub, V[V_QDOT])
-            info[I_EQ], info[I_INEQ], info[I_BND] = eq, ineq, bnd
-            info[I_ALPHA_LIN], info[I_ALPHA_ANG] = s_lin, s_ang
-            info[I_DROPPED] = LEVEL_AS_BUILT if level == 0 else LEVEL_NO_RATEBOX
-            info[I_CODE] = code
-            return
-    if blend:
-        V[V_QP0] = keep
-    V[V_QDOT] = V[V_GP]
-    info[I_CODE] = CODE_NEED_GENERAL  # neither: the caller's general and relaxed backends
+    prioritized(q, twist, jac, offsets, prm, V, GH, info, Lf, rho, CODE_DAMPED_SOFT if lam != 0.0 else CODE_RELAXED,
+                True)
 
 
 @_kernel

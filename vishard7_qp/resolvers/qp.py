@@ -20,18 +20,15 @@ Degradation, never an exception or a NaN inside the loop (docs/formulation.md §
 
 1. Exact first: a tick whose hard QP is feasible is solved exactly, also where the
    damping rule marks it (λ > 0; ``qp.exact_when_feasible``).
-2. The scaled task: otherwise the command's linear and angular parts are shortened,
-   never turned, J q̇ = (s_v v, s_w w) with s ∈ [0, 1], the shortfall weighted by
-   ρ = ``qp.slack_weight`` (``relaxed``) or the discrete-time bound's weight (≤ 1/λ²,
-   ``damped``; ``StepResult.task_weight``), solved in the compiled tick
-   (:func:`vishard7_qp.kernels.scaled_task_solve`), first with the per-tick bound on the
-   change of q̇; then the same with a give-way term under that bound, kept if the handle
-   stays within 1 mm/s and 4 mrad/s of the command
-   (:func:`vishard7_qp.kernels.giveway_solve`); then without the bound.
-3. Where standing still breaks a row (inside d_s, the wrist inside its margin): a
-   command that increases every violated clearance is followed; else the give-way
-   solve recovers them (the handle deviates only as the rows demand, at most at
-   ``damper.recovery_speed`` beyond the command); else each pair's clearance is held.
+2. Otherwise one strict priority order, a lexicographic QP in the compiled tick
+   (:func:`vishard7_qp.kernels.prioritized`, :data:`vishard7_qp.kernels.PRIORITY_ORDER`):
+   safety (every clearance row, with the obstacle's own velocity, and the joint limits),
+   smoothness (the per-tick bound on the change of q̇), the wrist margin, the hand (the
+   scaled task J q̇ = (s_v v, s_w w), s ∈ [0, 1]: the handle moves along its command,
+   less), the criteria; each level met where it can be, else its least-squares shortfall
+   kept for every level below. The status names the levels that gave way.
+3. The scaled task's shortfall is weighted by ρ = ``qp.shortfall_weight`` (``relaxed``)
+   or the discrete-time bound's weight (≤ 1/λ², ``damped``; ``StepResult.task_weight``).
 4. A task without a one-dimensional null space keeps the soft task ½ρ|J q̇ − ω|²
    (``qp.relaxed_solver``: the compiled dual active set, or a backend).
 5. If every solve fails, the returned q̇ is the damped gradient-projection q̇ scaled down
@@ -53,7 +50,7 @@ from ..config import Config
 from ..constraints import JointLimits, SingularityDamper, VelocityDamper
 from ..criteria import PreferredVelocity
 from ..proximity import DistancePair
-from ..qp_problem import QPProblem, bound_row_names, relax, scale_task
+from ..qp_problem import QPProblem, bound_row_names, relax
 from ..robot import Robot
 from .base import Resolver, StepResult
 from .gradient_projection import discrete_time_rates, least_squares
@@ -69,21 +66,24 @@ _run_tick = K.run_tick
 _CODE, _SOLVED, _EQ, _INEQ, _BND, _ACTIVE, _CHANGE = (K.I_CODE, K.CODE_SOLVED, K.I_EQ, K.I_INEQ, K.I_BND,
                                                       K.I_ACTIVE, K.I_CHANGE)
 _DROPPED, _LAM = K.I_DROPPED, K.I_LAM
-#: status texts of relaxed and damped ticks by I_DROPPED (kernels.LEVEL_*)
-_RELAXED_STATUS = ("relaxed (scaled task)", "relaxed (scaled task, giving way within the tolerance)",
-                   "relaxed (scaled task), per-tick bound dropped",
-                   "relaxed (scaled task), following a command that clears", "relaxed (scaled task, giving way), recovering",
-                   "relaxed (scaled task), violated rows held",
-                   "relaxed (scaled task), recovering slower within the per-tick bound")
-_DAMPED_STATUS = ("damped (scaled task)", "damped (scaled task, giving way within the tolerance)",
-                  "damped (scaled task), per-tick bound dropped",
-                  "damped (scaled task), following a command that clears", "damped (scaled task, giving way), recovering",
-                  "damped (scaled task), violated rows held",
-                  "damped (scaled task), recovering slower within the per-tick bound")
+
+
+def _gave_way_texts(kind: str) -> tuple[str, ...]:
+    """The status of a tick settled by the priority order, by info[I_DROPPED]'s bits:
+    which levels of :data:`~vishard7_qp.kernels.PRIORITY_ORDER` gave way."""
+    names = [level for level, _keeps, _gives in K.PRIORITY_ORDER[:4]]
+    texts = []
+    for mask in range(16):
+        gave = [name for bit, name in enumerate(names) if mask >> bit & 1]
+        texts.append(f"{kind} (scaled task" + (f"; gave way: {', '.join(gave)})" if gave else ")"))
+    return tuple(texts)
+
+
 #: The one table from a kernel result code settled in the tick to (damped, relaxed, status
 #: texts by I_DROPPED); CODE_SOLVED's texts name the active row (``_solved``).
-_SETTLED = {K.CODE_RELAXED: (False, True, _RELAXED_STATUS), K.CODE_DAMPED_SOFT: (True, False, _DAMPED_STATUS),
-            K.CODE_DAMPED: (True, False, ("damped",) * len(_DAMPED_STATUS))}  # (DLS met every row: a general backend's)
+_SETTLED = {K.CODE_RELAXED: (False, True, _gave_way_texts("relaxed")),
+            K.CODE_DAMPED_SOFT: (True, False, _gave_way_texts("damped")),
+            K.CODE_DAMPED: (True, False, ("damped",) * 16)}  # (DLS met every row: a general backend's)
 
 
 class QPResolver(Resolver):
@@ -239,23 +239,37 @@ class QPResolver(Resolver):
 
     def _resolve_hard_case(self, code: int, q: np.ndarray, twist: np.ndarray, jac: np.ndarray,
                            solve_time: float) -> StepResult:
-        """Every tick the structural solve does not settle: a general backend, the
-        damped or relaxed soft problem, the fallback."""
+        """Every tick the compiled tick does not settle: a general backend's hard solve,
+        the damped or relaxed soft problem (a configured relaxed backend, or where the task
+        has no null-space structure), the fallback."""
         if code == K.CODE_BAD_INPUT:
             self._refuse_input(q, twist)
-        info, V = self._info, self._V
+        info = self._info
         lam = float(info[K.I_LAM])
         if code == K.CODE_NEED_SOFT and self.kernel_relaxes:
             # a damped tick whose DLS q̇ breaks a row: the kernel's own path (the exact task
-            # where it is feasible, else the scaled task)
+            # where it is feasible, else the priority order)
             settled = self._kernel_relaxation(q, twist, jac, solve_time, "a damped tick's exact task")
             if settled is not None:
                 return settled
             code = int(info[K.I_CODE])
-        if code == K.CODE_NEED_GENERAL and lam == 0.0 and info[K.I_MANIP] > 0.0:
+        first_status = "infeasible"
+        if code == K.CODE_NEED_GENERAL:
+            settled, first_status, solve_time = self._general_solve(q, twist, jac, lam, solve_time)
+            if settled is not None:
+                return settled
+            code = int(info[K.I_CODE])
+        return self._soft_task(code, twist, jac, lam, first_status, solve_time)
+
+    def _general_solve(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray, lam: float,
+                       solve_time: float) -> tuple[StepResult | None, str, float]:
+        """The hard QP by the general backend (reduced to the null space where it has one,
+        else whole), then, where it finds no optimum, the tick again in the kernel
+        (:meth:`_kernel_relaxation`). Returns (result or None, why not, solve time)."""
+        info, V = self._info, self._V
+        if lam == 0.0 and info[K.I_MANIP] > 0.0:
             # the hard QP reduced to the null space (k variables, no equality): smaller and
-            # better conditioned for every backend (formulation §5.1); checked on the
-            # tick's own arrays (last_problem is made only when read)
+            # better conditioned for every backend (formulation §5.1)
             t0 = _clock()
             reduced, basis, particular = self._reduced(jac)
             res = self.general_backend.solve(reduced)
@@ -264,113 +278,73 @@ class QPResolver(Resolver):
                 eq, ineq, bnd = K.residuals(jac, twist, self._GH, V[K.V_LB], V[K.V_UB], x)
                 if eq <= ACCEPT_TOL and ineq <= ACCEPT_TOL and bnd <= ACCEPT_TOL:
                     return self._result(x, eq, False, 0.0, False, False, res.status,
-                                        solve_time + _clock() - t0, max(ineq, bnd))
+                                        solve_time + _clock() - t0, max(ineq, bnd)), "", solve_time
             solve_time += _clock() - t0
         problem = self._problem(rate_box=True)
         self._problem_cache = problem
-        qdot = V[K.V_GP].copy()
+        res = self.general_backend.solve(problem)  # (the whole problem: the reduced one failed)
+        solve_time += res.solve_time_s
+        if res.found:
+            r = problem.residuals(res.x)
+            if r.ok(ACCEPT_TOL):
+                return self._result(res.x, r.equality, False, 0.0, False, False, res.status,
+                                    solve_time, max(r.inequality, r.bounds)), "", solve_time
+        first_status = res.status if not res.found else "inaccurate"
+        if self.kernel_relaxes:
+            # no hard optimum: the tick again in the kernel, with its structural solve and
+            # its priority order, as the default resolver does — not a slack on the whole
+            # twist, which moved the handle up to 0.75 m/s sideways on ProxSuite's relaxed
+            # ticks (200-run sweep, seed 5)
+            settled = self._kernel_relaxation(q, twist, jac, solve_time, f"after {self.backend.name}: {first_status}")
+            if settled is not None:
+                return settled, first_status, solve_time
+        return None, first_status, solve_time
+
+    def _soft_task(self, code: int, twist: np.ndarray, jac: np.ndarray, lam: float, first_status: str,
+                   solve_time: float) -> StepResult:
+        """The soft problem ½|q̇ − q̇₀|²_W + ½ρ|J q̇ − ω|² (ρ = 1/λ² on a damped tick, else
+        ``qp.slack_weight``) with the per-tick bound, then without it; else the fallback."""
+        info, V = self._info, self._V
+        problem = self._problem(rate_box=True)
+        self._problem_cache = problem
         damped = lam != 0.0  # NaN too: even the damped matrix was singular
-        first_status = "infeasible"
+        lam_out = lam if damped and math.isfinite(lam) else 0.0
+        qdot = V[K.V_GP].copy()
+        if damped:  # DLS, whose free optimum is gp's q̇ (ρ → ∞ as λ → 0: continuous with the hard task)
+            first_status = "damped"
+        rho = min(1.0 / (lam * lam), 1e12) if damped and lam > 0.0 else self.config.qp.slack_weight
+        soft = relax(problem, rho)
         if code == K.CODE_SINGULAR:
             qdot = least_squares(jac, twist, V[K.V_QP0], V[K.V_WINV])
-        if code == K.CODE_NEED_GENERAL:
-            res = self.general_backend.solve(problem)  # (the whole problem: the reduced one failed)
-            solve_time += res.solve_time_s
-            if res.found:
-                r = problem.residuals(res.x)
-                if r.ok(ACCEPT_TOL):
-                    return self._result(res.x, r.equality, False, 0.0, False, False, res.status,
-                                      solve_time, max(r.inequality, r.bounds))
-            first_status = res.status if not res.found else "inaccurate"
-            if self.kernel_relaxes:
-                # the backend found no hard optimum: the tick again in the kernel, with its
-                # structural solve and its faithful relaxation (the scaled task: the handle
-                # moves along the command, less), as the default resolver does — not a
-                # slack on the whole twist, which moved the handle up to 0.75 m/s sideways
-                # on ProxSuite's relaxed ticks (200-run sweep, seed 5)
-                settled = self._kernel_relaxation(q, twist, jac, solve_time,
-                                                  f"after {self.backend.name}: {first_status}")
-                if settled is not None:
-                    return settled
-                code = int(info[K.I_CODE])
-        if damped:
-            # DLS: ½|q̇ − q̇₀|²_W + ½ (1/λ²)|J q̇ − ω|², whose free optimum is gp's q̇
-            # (ρ → ∞ as λ → 0 at the threshold: continuous with the hard task)
-            first_status = "damped"
-            rho = min(1.0 / (lam * lam), 1e12) if lam > 0.0 else self.config.qp.slack_weight
-        else:
-            rho = self.config.qp.slack_weight
-        soft = relax(problem, rho)
-        if code == K.CODE_SINGULAR and math.isfinite(float(qdot.sum())):
             r = soft.residuals(qdot)
-            if r.inequality <= 0.0 and r.bounds <= 0.0:  # no active row: the least-squares q̇ itself
+            if math.isfinite(float(qdot.sum())) and r.inequality <= 0.0 and r.bounds <= 0.0:
                 return self._result(qdot, float(np.abs(jac @ qdot - twist).max()), True, 0.0, False,
-                                  False, "damped", solve_time, max(r.inequality, r.bounds))
-        if self.builtin_soft and code == K.CODE_NEED_SOFT:
-            # the compiled scaled solve gave up (its active set can stall on ill-scaled
-            # damped ticks): the same scaled task posed whole, on DAQP — still faithful
-            scaled = [problem] + ([self._problem(rate_box=False)] if info[K.I_RATEBOX] != 0.0 else [])
-            weight = float(info[K.I_RHO])  # the scaled task's ρ of this tick (set by the kernel)
-            # within one motion the kernel's least-change term too (V_LASTQD: the last
-            # tick's q̇, not yet replaced on this path)
-            same_motion = info[K.I_RATEBOX] != 0.0
-            mu = self.config.qp.change_weight if same_motion else 0.0
-            last = V[K.V_LASTQD].copy() if same_motion else None
-            for i, attempt in enumerate(scaled):
-                whole = scale_task(attempt, weight, mu, last)
-                res = self.relaxed_backend.solve(whole)
-                solve_time += res.solve_time_s
-                if res.found and whole.residuals(res.x).ok(ACCEPT_TOL):
-                    x = res.x[:self._nv]
-                    r = attempt.residuals(x)
-                    kind = "damped" if damped else "relaxed"
-                    status = f"{kind} (scaled task, {self.relaxed_backend.name})" + (
-                        ", per-tick bound dropped" if i else "")
-                    return self._result(x, r.equality, damped, lam if damped and math.isfinite(lam) else 0.0,
-                                        not damped, False, status, solve_time, max(r.inequality, r.bounds))
-            if info[K.I_STILL] != 0.0 and info[K.I_MANIP] > 0.0:  # (the tick's factor of JW⁻¹Jᵀ exists)
-                # no solve succeeded where standing still is allowed: the exact command's q̇
-                # scaled down until it meets every row and bound — the handle moves along
-                # the command, less (a fallback: no optimum was found)
-                full = self._problem(rate_box=False)
-                exact = np.empty(self._nv)  # the task-only optimum, from the tick's factor of JW⁻¹Jᵀ
-                K.task_point(jac, twist, V[K.V_QP0], V[K.V_WINV], self._Lf, 1.0, 1.0, exact)
-                x = self.safe_velocity(full, exact)
-                r = full.residuals(x)
-                return self._result(x, r.equality, damped, lam if damped and math.isfinite(lam) else 0.0, True, True,
-                                    "fallback (scaled command)", solve_time, max(r.inequality, r.bounds))
-        attempts = [soft]
-        if info[K.I_RATEBOX] != 0.0:  # with the per-tick bound, then without it: dampers and limits first
-            attempts.append(relax(self._problem(rate_box=False), rho))
+                                    False, "damped", solve_time, max(r.inequality, r.bounds))
+        attempts = [soft] + ([relax(self._problem(rate_box=False), rho)] if info[K.I_RATEBOX] != 0.0 else [])
         for attempt in attempts:
+            tail = "; gave way: smoothness" if attempt is not soft else ""
             if self.builtin_soft and code == K.CODE_NEED_GENERAL:  # not yet tried in the tick
                 t0 = _clock()
                 x = np.empty(self._nv)
                 ok, eq, ineq, bnd = K.soft_solve(jac, twist, V, self._GH, attempt.lb, attempt.ub, rho, x)
                 solve_time += _clock() - t0
                 if ok:
-                    status = "damped (active set)" if damped else f"relaxed ({first_status})"
-                    if attempt is not soft:
-                        status += ", per-tick bound dropped"
-                    return self._result(x, eq, damped, lam if damped and math.isfinite(lam) else 0.0, not damped,
-                                        False, status, solve_time, max(ineq, bnd))
+                    status = ("damped (active set)" if damped else f"relaxed ({first_status})") + tail
+                    return self._result(x, eq, damped, lam_out, not damped, False, status, solve_time, max(ineq, bnd))
             res = self.relaxed_backend.solve(attempt)
             solve_time += res.solve_time_s
             if res.found:
                 r = attempt.residuals(res.x)
                 if r.ok(ACCEPT_TOL):
-                    status = f"damped ({res.status})" if damped else f"relaxed ({first_status})"
-                    if attempt is not soft:
-                        status += ", per-tick bound dropped"
-                    return self._result(res.x, float(np.abs(jac @ res.x - twist).max()), damped,
-                                      lam if damped and math.isfinite(lam) else 0.0, not damped, False, status,
-                                      solve_time, max(r.inequality, r.bounds))
+                    status = (f"damped ({res.status})" if damped else f"relaxed ({first_status})") + tail
+                    return self._result(res.x, float(np.abs(jac @ res.x - twist).max()), damped, lam_out,
+                                        not damped, False, status, solve_time, max(r.inequality, r.bounds))
         full = self._problem(rate_box=False)
         qdot = self.safe_velocity(full, qdot)
         r = full.residuals(qdot)
-        return self._result(qdot, r.equality, damped, lam if damped and math.isfinite(lam) else 0.0,
-                          True, True, f"fallback ({first_status}; relaxed: {res.status})", solve_time,
-                          max(r.inequality, r.bounds))
+        return self._result(qdot, r.equality, damped, lam_out, True, True,
+                            f"fallback ({first_status}; relaxed: {res.status})", solve_time,
+                            max(r.inequality, r.bounds))
 
     def _kernel_relaxation(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray, solve_time: float,
                            failed: str) -> StepResult | None:

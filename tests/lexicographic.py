@@ -1,0 +1,79 @@
+"""A reference for the priority order of the compiled tick (kernels.prioritized): the
+same levels, each posed whole in (q̇, slack) and solved by DAQP, so that a test can say
+whether the kernel's small QPs solve what they claim to."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vishard7_qp import kernels as K
+from vishard7_qp.backends import make_backend
+from vishard7_qp.config import Config
+from vishard7_qp.qp_problem import QPProblem, scale_task
+
+_DAQP = make_backend("daqp", Config().qp)
+#: The levels' slack QPs (ε spans ten decades: DAQP gives up on some; quadprog, an
+#: independent Goldfarb-Idnani code, solves them in the scaled variables)
+_LEVELS = make_backend("quadprog", Config().qp)
+_FREE = 1e9  # a slack's bound that never binds
+
+
+def slack_level(G, h, lb, ub, SG, sh, W, ref):
+    """min ½|y|² + ½ε|q̇ − ref|²_W s.t. SG q̇ ≤ sh + y, G q̇ ≤ h (finite h), lb ≤ q̇ ≤ ub,
+    by DAQP; returns (q̇, y)."""
+    nv, ns = lb.size, SG.shape[0]
+    P = np.diag(np.concatenate((K.EPS * W, np.ones(ns))))
+    q = np.concatenate((-K.EPS * W * ref, np.zeros(ns)))
+    Gx = np.vstack((np.hstack((G, np.zeros((G.shape[0], ns)))), np.hstack((SG, -np.eye(ns)))))
+    hx = np.concatenate((h, sh))
+    keep = np.isfinite(hx)
+    d = np.sqrt(np.diag(P))  # in z = d x, where P is the identity (ε spans ten decades)
+    lo, hi = np.concatenate((lb, np.full(ns, -_FREE))), np.concatenate((ub, np.full(ns, _FREE)))
+    res = _LEVELS.solve(QPProblem(np.eye(nv + ns), q / d, None, None, Gx[keep] / d, hx[keep], lo * d, hi * d, ()))
+    assert res.found, res.status
+    x = res.x / d
+    return x[:nv], x[nv:]
+
+
+def priority_order(resolver, q, last, rho):
+    """The levels for the resolver's last tick (``last``: the previous q̇ of the same
+    motion, or None): (the rows G, their kept h, kept lb, kept ub, the final level's q̇ or None where the handle must leave its
+    segment, the bits of the levels that gave way)."""
+    problem = resolver.last_problem
+    nfeat = sum(p.witness_count for p in resolver.pairs)
+    G, h = problem.G, problem.h
+    W = np.diag(problem.P).copy()
+    lb, ub = resolver.limits.bounds(q)
+    lb, ub = lb.copy(), ub.copy()
+    ref = np.zeros(lb.size) if last is None else last
+    hk = np.full(h.size, np.inf)  # +inf: a row no level has reached
+    hk[:nfeat] = h[:nfeat]
+    viol = np.flatnonzero(h[:nfeat] < 0.0)
+    gave = 0
+    w = np.zeros(lb.size)
+    if viol.size:
+        hk[viol] = np.inf
+        w, _ = slack_level(G, hk, lb, ub, G[viol], h[viol], W, ref)
+        g = G[viol] @ w
+        hk[viol] = np.where(g <= h[viol], h[viol], g + K.FIX_TOL)
+        gave |= K.GAVE_SAFETY if (g - h[viol]).max() > K.GAVE_TOL else 0
+    c = resolver.config.qp.max_qdot_change
+    if last is not None and c > 0.0:
+        nv = lb.size
+        SG = np.vstack((np.eye(nv), -np.eye(nv)))
+        w, _ = slack_level(G, hk, lb, ub, SG, np.concatenate((last + c, c - last)), W, last)
+        lo, hi = last - c, last + c
+        gave |= K.GAVE_SMOOTH if ((w < lo - K.GAVE_TOL) | (w > hi + K.GAVE_TOL)).any() else 0
+        lb = np.maximum(lb, np.where(w >= lo, lo, w - K.FIX_TOL))
+        ub = np.minimum(ub, np.where(w <= hi, hi, w + K.FIX_TOL))
+    if resolver.singularity_damper is not None:
+        r = nfeat
+        if G[r] @ w > h[r]:
+            w, _ = slack_level(G, hk, lb, ub, G[r:r + 1], h[r:r + 1], W, ref)
+        hk[r] = h[r] if G[r] @ w <= h[r] else G[r] @ w + K.FIX_TOL
+        gave |= K.GAVE_WRIST if G[r] @ w - h[r] > K.GAVE_TOL else 0
+    mu = resolver.config.qp.change_weight if last is not None else 0.0
+    kept = QPProblem(problem.P, problem.q, problem.A, problem.b, G, hk, lb, ub, problem.names)
+    res = _DAQP.solve(scale_task(kept, rho, mu, last))
+    qdot = res.x[:lb.size] if res.found else None
+    return G, hk, lb, ub, qdot, gave
