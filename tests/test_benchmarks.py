@@ -243,3 +243,21 @@ def test_wrist_inside_its_margin_on_a_stretched_arm_recovers_without_jumps(bench
     assert margin[0] < 0.05 and margin[-1] >= 0.09, (margin[0], margin[-1])  # never stuck inside it
     assert np.all(np.diff(margin) >= -1e-9), np.diff(margin).min()  # never worse on the way
     assert result.summary["fallback_ticks"] == 0 and result.summary["max_uncommanded_linear"] <= 5e-3
+
+
+@pytest.mark.parametrize("index", [209, 261, 265])
+def test_worst_moving_operator_runs_keep_clear_and_smooth(index):
+    """Regression cases of benchmarks/bench_moving.py (seed 1), the shoulder wandering at
+    up to 0.3 m/s beside link 4: with the ladder of relaxation levels, runs 261 and 265
+    came to 32.8 and 31.7 mm of link 4 by coal (d_s 50 mm) where a safe q̇ existed, and
+    run 209 changed q̇ by 3 rad/s in one tick. In the priority order each keeps d_s − 1 mm
+    by coal on its checked ticks, changes q̇ by at most 0.5 rad/s per tick, and no tick
+    sits below d_s − 1 mm with a safe q̇ (the LP)."""
+    bench = _load("bench_moving")
+    row = bench.run_case((1, index, False, {"resolver": {"kind": "qp"}}))
+    assert row["exception"] is None, row["exception"]
+    assert not row["nan"]
+    assert row["min_clearance_coal"] >= 0.05 - bench.SAFETY_TOLERANCE, row["min_clearance_coal"]
+    assert row["ticks_below_safety_feasible"] == 0
+    assert row["max_qdot_change"] <= bench.JUMP_LIMIT, row["max_qdot_change"]
+    assert row["q6_crossings"] == 0
