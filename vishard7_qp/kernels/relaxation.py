@@ -20,7 +20,7 @@ from .common import (
 )
 from .constraints import limit_bounds
 from .projection import _gram, residuals, task_point
-from .active_set import _put_bounds, _put_rows, _scaled_qp, soft_solve
+from .active_set import _put_bounds, _put_rows, _scaled_qp, _task_block, soft_solve
 from .reduced import reduced_rows, scaled_reduced_solve
 
 #: The strict priority order, highest first: (level, what it keeps, how it gives way).
@@ -277,14 +277,8 @@ def _deviation_solve(jac, twist, V, GK, lb, ub, out):
     n = nv + parts
     H = np.zeros((n, n))
     f = np.zeros(n)
-    for i in range(nv):
-        for j in range(nv):
-            s = 0.0
-            for r in range(m):
-                s += jac[r, i] * jac[r, j]
-            H[i, j] = s
-        H[i, i] += EPS_TAIL * V[V_W, i]
-        f[i] = -EPS_TAIL * V[V_W, i] * V[V_QP0, i]
+    big = 1.0 / EPS_TAIL  # the cost divided by ε: (1/ε)½|J q̇ − S ω|² + ½|q̇ − q̇₀|²_W + …
+    _task_block(jac, V, big, H, f)
     for p in range(parts):
         lo, hi = (3 * p, 3 * p + 3) if m == 6 else (0, m)
         norm = 0.0
@@ -295,9 +289,9 @@ def _deviation_solve(jac, twist, V, GK, lb, ub, out):
                 s = 0.0
                 for r in range(lo, hi):
                     s -= jac[r, i] * twist[r]
-                H[i, nv + p] = H[nv + p, i] = s
-            H[nv + p, nv + p] = norm * (1.0 + EPS_TAIL)
-            f[nv + p] = -EPS_TAIL * norm
+                H[i, nv + p] = H[nv + p, i] = big * s
+            H[nv + p, nv + p] = norm * (big + 1.0)
+            f[nv + p] = -norm
         else:  # no command in this part: its factor is moot, pinned at 1
             H[nv + p, nv + p] = 1.0
             f[nv + p] = -1.0
