@@ -1,6 +1,6 @@
 """The moving operator: random runs with the operator's shoulder wandering next to link 4.
 
-    python benchmarks/bench_moving.py --runs 3000 --jobs 2          # ~12 min on 2 cores
+    python benchmarks/bench_moving.py --runs 3000 --jobs 2          # ~45 min on 2 cores
     python benchmarks/bench_moving.py --runs 50 --seed 3 --still    # the same starts, shoulder still
 
 Each run (:func:`vishard7_qp.scenarios.random_moving_operator`): link 4 starts within
@@ -19,13 +19,15 @@ run, independently of the resolver's own numbers:
   it did not: pushed aside as far as the safety level needs), whether the hard problem
   was feasible and solved exactly, q6 crossings, NaN and exceptions, and the statuses.
 
-Writes ``moving.json`` / ``moving.md`` (``--out``; default ``results/bench/``).
+Writes ``moving.json.gz`` / ``moving.md`` (``--out``; default ``results/bench/``).
 """
 
 from __future__ import annotations
 
 import argparse
 import collections
+import gzip
+import json
 import math
 import sys
 from concurrent.futures import ProcessPoolExecutor
@@ -245,7 +247,9 @@ def main(argv: list[str] | None = None) -> int:
     env = common.environment()
     stats = statistics(rows, config.damper.safety)
     args.out.mkdir(parents=True, exist_ok=True)
-    common.write_json(args.out / f"{args.name}.json", {"environment": env, "statistics": stats, "runs": rows})
+    # gzipped: every run's tail of changes makes the file large (p99.9 is re-computable from it)
+    with gzip.open(args.out / f"{args.name}.json.gz", "wt") as f:
+        json.dump({"environment": env, "statistics": stats, "runs": rows}, f, default=float)
     (args.out / f"{args.name}.md").write_text(markdown(stats, args, env))
     print(markdown(stats, args, env))
     return 0

@@ -275,6 +275,61 @@ def test_shoulder_stepping_towards_the_device_keeps_the_clearance(robot):
     assert worst >= SAFETY - 1e-3, worst
 
 
+def _clearance_rate(coal, q, qdot, shoulder, velocity, eps=1e-6) -> float:
+    """d/dt of coal's forearm clearance when the device moves at ``qdot`` and the shoulder
+    at ``velocity`` [m/s] (a central difference)."""
+    ahead = coal.distances(q + eps * qdot, tuple(shoulder + eps * velocity))[1]
+    behind = coal.distances(q - eps * qdot, tuple(shoulder - eps * velocity))[1]
+    return (ahead - behind) / (2 * eps)
+
+
+def test_arm_approaching_faster_than_the_command_separates_does_not_shrink_the_clearance(robot):
+    """Random states with the forearm inside d_s (35-50 mm by coal), the shoulder coming at
+    link 4 at 0.3 m/s along coal's gradient, random handle commands (some out of reach of
+    the hard problem): wherever the LP finds a q̇ within the speed limits that meets every
+    clearance row, coal's clearance does not shrink under the resolver's q̇ and the arm's
+    motion together. The same ticks solved blind to the arm's velocity shrink it on some
+    states, so a level that ignores an obstacle's velocity fails here."""
+    from scipy.optimize import linprog
+
+    coal = CoalClearance(robot)
+    rng = np.random.default_rng(5)
+    samples = blind_shrinks = relaxed = 0
+    while samples < 40:
+        try:
+            q = robot.posture_from_handle((rng.uniform(0.18, 0.45), rng.uniform(-0.22, 0.22)),
+                                          rng.uniform(-math.pi, math.pi))
+        except v7.InputError:
+            continue
+        shoulder = np.array((rng.uniform(0.5, 0.75), rng.uniform(-0.3, 0.3)))
+        machine, human = coal.distances(q, tuple(shoulder))
+        if not (0.035 <= human <= SAFETY and machine > SAFETY + 0.005):
+            continue
+        grad = np.array([(coal.distances(q, tuple(shoulder + 1e-6 * e))[1]
+                          - coal.distances(q, tuple(shoulder - 1e-6 * e))[1]) / 2e-6 for e in np.eye(2)])
+        if np.linalg.norm(grad) < 0.3:  # the arm's motion barely moves the clearance
+            continue
+        velocity = -0.3 * grad / np.linalg.norm(grad)
+        linear = rng.normal(size=2)
+        linear *= rng.uniform(0.05, 0.3) / np.linalg.norm(linear)
+        twist = np.array([linear[0], linear[1], 0.0, 0.0, 0.0, rng.choice([0.0, rng.uniform(-1.0, 1.0)])])
+        samples += 1
+        resolver = v7.make_resolver(robot, QP)
+        out = resolver.step(q, twist, obstacles={"shoulder": (tuple(shoulder), tuple(velocity))})
+        assert not out.fallback and np.all(np.isfinite(out.qdot))
+        relaxed += not out.status.startswith("solved")
+        rows = sum(p.witness_count for p in resolver.pairs)
+        G, h = resolver.last_problem.G[:rows], resolver.last_problem.h[:rows]
+        lp = linprog(np.zeros(7), A_ub=G[np.isfinite(h)], b_ub=h[np.isfinite(h)] + 1e-9,
+                     bounds=list(zip(*resolver.limits.bounds(q))), method="highs")
+        if lp.status == 0:  # a safe q̇ exists: the clearance must not shrink
+            assert _clearance_rate(coal, q, out.qdot, shoulder, velocity) >= -1e-6, out.status
+        blind = v7.make_resolver(robot, QP).step(q, twist, obstacles={"shoulder": (tuple(shoulder), (0.0, 0.0))})
+        blind_shrinks += _clearance_rate(coal, q, blind.qdot, shoulder, velocity) < -1e-3
+    assert relaxed >= 5  # the relaxation's levels are reached, not only the hard problem
+    assert blind_shrinks >= 5  # the states do tell a resolver blind to the arm's motion
+
+
 def _panda_coal_min(robot, q, sphere_at) -> float:
     model, gm = robot.model, robot.geometry_model
     data, gd = model.createData(), gm.createData()
