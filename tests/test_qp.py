@@ -354,3 +354,22 @@ def test_failed_warm_start_is_retried_cold(robot, rng):
     assert out.status == "solved (cold retry)"
     assert out.task_residual <= 1e-6
     assert backend._solvers and next(iter(backend._solvers.values())) is not warm
+
+
+def test_no_backend_writes_to_the_process_stdout(capfd):
+    """osqp 1.1 prints "Polishing not needed ..." from C despite verbose=False where no
+    row is active: every backend's solve leaves file descriptors 1 and 2 untouched, and
+    what the caller printed before stays."""
+    from vishard7_qp.backends import make_backend
+    from vishard7_qp.qp_problem import QPProblem
+
+    problem = QPProblem(np.eye(3), np.ones(3), None, None, np.ones((1, 3)), np.array([10.0]),
+                        -5 * np.ones(3), 5 * np.ones(3), ("r",))
+    for name in v7.available_solvers():
+        print(f"before {name}")
+        result = make_backend(name, v7.Config().qp).solve(problem)
+        assert result.found, (name, result.status)
+        np.testing.assert_allclose(result.x, -np.ones(3), atol=1e-6)
+    captured = capfd.readouterr()
+    assert captured.out == "".join(f"before {n}\n" for n in v7.available_solvers())
+    assert captured.err == ""

@@ -10,7 +10,10 @@ to 1e-6 with every backend; OSQP's own defaults (1e-3) would not.
 
 from __future__ import annotations
 
+import contextlib
 import math
+import sys
+import threading
 import time
 import warnings
 from abc import ABC, abstractmethod
@@ -26,6 +29,40 @@ __all__ = ["BackendResult", "Backend", "QpsolversBackend", "ProxsuiteBackend", "
            "make_backend"]
 
 _BIG = 1e20  # what ProxSuite and the others take as infinity
+
+#: Solvers that print although told not to: osqp 1.1 writes "Polishing not needed - no
+#: active set detected at optimal point" to Python's ``sys.stdout`` with ``verbose=False``
+#: whenever polishing is on (once per tick in a control loop).
+_PRINTS_ANYWAY = frozenset({"osqp"})
+_QUIET_LOCK = threading.Lock()
+
+
+class _DropFromThread:
+    """``sys.stdout`` for the duration of a solve: what the solving thread writes is
+    dropped, what any other thread writes goes where it went before."""
+
+    def __init__(self, target: Any) -> None:
+        self._target, self._ident = target, threading.get_ident()
+
+    def write(self, text: str) -> int:
+        if threading.get_ident() == self._ident:
+            return len(text)
+        return self._target.write(text)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._target, name)
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """The solving thread's writes to ``sys.stdout`` dropped while the block runs."""
+    with _QUIET_LOCK:
+        saved = sys.stdout
+        sys.stdout = _DropFromThread(saved)
+        try:
+            yield
+        finally:
+            sys.stdout = saved
 
 
 class BackendResult(NamedTuple):
@@ -133,8 +170,9 @@ class QpsolversBackend(Backend):
         qp = self._qpsolvers.Problem(P, problem.q.copy(), G, h if G is not None else None, A,
                                      None if problem.b is None else problem.b.copy(),
                                      problem.lb.copy(), problem.ub.copy())
+        quiet = _quiet_stdout() if self.name in _PRINTS_ANYWAY else contextlib.nullcontext()
         try:
-            with warnings.catch_warnings():
+            with warnings.catch_warnings(), quiet:
                 warnings.simplefilter("ignore")
                 sol = self._qpsolvers.solve_problem(qp, solver=self.name, **self._settings)
         except Exception as exc:  # solver internals must not leak into the control loop
