@@ -165,6 +165,48 @@ def test_view_refuses_a_taken_port_and_a_pause_outside_the_scenario(capsys):
     assert "option --pause-at: got 99.0; allowed: a time within the scenario" in err and "config key" not in err
 
 
+def test_ctrl_c_in_view_closes_the_server_and_exits_130(capsys, monkeypatch):
+    import vishard7_qp.viewer as viewer
+
+    closed = []
+
+    def interrupted(self, duration=None):
+        raise KeyboardInterrupt
+
+    close = viewer.Viewer.close
+    monkeypatch.setattr(viewer.Viewer, "run", interrupted)
+    monkeypatch.setattr(viewer.Viewer, "close", lambda self: (closed.append(True), close(self)))
+    assert main(["view", "man_machine_yaw", "--port", "0"]) == 130
+    captured = capsys.readouterr()
+    assert captured.err.strip().splitlines()[-1] == "vishard7-qp: interrupted" and closed == [True]
+    assert "vishard7-qp view: http://" in captured.out
+
+
+def test_a_port_in_time_wait_is_free_a_listening_one_taken():
+    """After a browser's connection the server's side lingers in TIME_WAIT; the port is
+    free for the next view (the web server binds with SO_REUSEADDR too)."""
+    import socket
+
+    from vishard7_qp.cli import OptionError, _check_port_free
+
+    with socket.socket() as server:
+        server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as asyncio's servers (viser's)
+        server.bind(("127.0.0.1", 0))
+        server.listen()
+        port = server.getsockname()[1]
+        client = socket.create_connection(("127.0.0.1", port))
+        accepted, _ = server.accept()
+        accepted.close()  # the server closes first: its side of the connection in TIME_WAIT
+        client.recv(1)
+        client.close()
+        with pytest.raises(OptionError, match="is taken"):
+            _check_port_free("127.0.0.1", port)  # still listening
+    _check_port_free("127.0.0.1", port)  # TIME_WAIT only: free
+    with socket.socket() as plain:  # what the check used to do: refused
+        with pytest.raises(OSError):
+            plain.bind(("127.0.0.1", port))
+
+
 def test_ctrl_c_exits_130_in_one_line(capsys, monkeypatch, tmp_path):
     import vishard7_qp.comparison as comparison
 

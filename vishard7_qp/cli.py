@@ -224,10 +224,8 @@ def _cmd_view(args: argparse.Namespace) -> int:
                     pause_at=args.pause_at, arm=build_arm(config.robot))
     mode = "interactive: drag the handle's gizmo" if args.interactive else "playback"
     print(f"vishard7-qp view: {viewer.url} ({scenario.name}, {', '.join(viewer.kinds)}, {mode})", flush=True)
-    try:
+    try:  # Ctrl-C: the server closed here, the line and exit code 130 from main()
         viewer.run(args.duration)
-    except KeyboardInterrupt:
-        pass
     finally:
         viewer.close()
     return 0
@@ -285,10 +283,14 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 
 def _check_port_free(host: str, port: int) -> None:
     """Refuse a --port that another program holds (the web server would otherwise move
-    to another port while this command printed the taken one)."""
+    to another port while this command printed the taken one). Bound as the web server
+    binds, with SO_REUSEADDR: a port whose last connection is in TIME_WAIT (for about a
+    minute after a browser loaded the page) is free; only one something listens on is
+    taken."""
     import socket
 
     with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             sock.bind((host, port))
         except OSError as exc:
