@@ -15,7 +15,7 @@ def write(tmp_path, text):
 
 def test_defaults_are_valid_and_documented():
     c = v7.Config()
-    assert c.resolver.kind == "gp" and c.resolver.solver == "nullspace"
+    assert c.resolver.kind == "qp" and c.resolver.solver == "nullspace"  # the QP by default (SPEC)
     assert c.criteria.dist_min == 0.05 and c.criteria.dist_max == 0.15
     doc = v7.config.__doc__
     for section, values in c.to_dict().items():

@@ -10,7 +10,7 @@ Defaults (docs/formulation.md §3-6; the gains are this project's tuned values, 
 ============================  =============  ==========================================
 key                           default        meaning
 ============================  =============  ==========================================
-resolver.kind                 "gp"           "gp-sa" | "gp" | "qp"
+resolver.kind                 "qp"           "gp-sa" | "gp" | "qp"
 resolver.solver               "nullspace"    QP backend ("nullspace" = exact structural solve)
 resolver.joint_weights        [] (= ones)    diagonal of W, one positive value per joint
 resolver.damping_threshold    5e-3           manipulability sqrt(det JW⁻¹Jᵀ) below which DLS damps
@@ -131,7 +131,7 @@ def _positive(key: str, value: float, unit: str = "") -> None:
 class ResolverConfig:
     """[resolver]: which scheme, which QP backend, the metric W and the DLS damping."""
 
-    kind: str = "gp"
+    kind: str = "qp"
     #: "nullspace": the QP's exact structural solve (a 6-D task on 7 joints leaves a
     #: one-dimensional null space; other shapes go to qp.relaxed_solver). Any other
     #: name calls that backend on every tick's QP.
