@@ -242,6 +242,20 @@ def test_first_compile_is_announced(tmp_path):
     assert took < 15.0, took
 
 
+def test_a_cached_load_is_not_announced_however_slow():
+    """The notice waits for numba's compile event, not for the clock: with the notice's
+    delay at 0 s, loading the cached kernels prints nothing (the first call fills the
+    cache where this test runs first)."""
+    import subprocess
+    import sys
+
+    code = ("import vishard7_qp.cli as c; c.COMPILE_NOTICE_AFTER_S = 0.0; c._compile_kernels(); "
+            "import time; time.sleep(0.3)")
+    subprocess.run([sys.executable, "-c", code], capture_output=True, check=True, timeout=600)
+    again = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=600)
+    assert again.stderr == "" and again.stdout == ""
+
+
 def test_table_columns_have_one_number_format():
     from vishard7_qp.comparison import markdown_table
 

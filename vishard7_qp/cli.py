@@ -43,37 +43,56 @@ def _out_option(value: str | None, default: str) -> Path:
     return _output_dir(Path(value))
 
 
-#: Seconds after which a compile still running is announced (a cached load takes < 1 s).
+#: Seconds after which a compile still running is announced (short compiles stay quiet).
 COMPILE_NOTICE_AFTER_S = 1.0
 
 
 def _compile_kernels() -> None:
-    """Load the compiled kernels, announcing a first-time compile on stderr: numba
-    compiles them once per installation (about a minute on 2 cores) and caches them beside the
-    package; later runs load them in about a second."""
+    """Load the compiled kernels, announcing a compile on stderr only when one happens:
+    numba compiles them once per installation (about a minute on 2 cores) and caches them
+    beside the package; a cached load, however slow on a busy machine, prints nothing.
+    numba's ``numba:compile`` event fires on a compile, never on a load from its cache."""
     import threading
     import time
+
+    from numba.core import event
 
     from .resolvers.base import _warm_kernels
 
     t0 = time.perf_counter()
-    done = threading.Event()
+    done, compiling = threading.Event(), threading.Event()
+
+    class _Compiles(event.Listener):
+        def on_start(self, ev: event.Event) -> None:
+            compiling.set()
+
+        def on_end(self, ev: event.Event) -> None:
+            pass
 
     def notice() -> None:
-        if not done.wait(COMPILE_NOTICE_AFTER_S):
-            print("vishard7-qp: compiling the kernels (numba, once per installation; about a minute on "
-                  "2 cores, cached afterwards) ...", file=sys.stderr, flush=True)
-            while not done.wait(10.0):
-                print(f"vishard7-qp: still compiling ({time.perf_counter() - t0:.0f} s)", file=sys.stderr,
-                      flush=True)
-            print(f"vishard7-qp: compiled in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+        if done.wait(COMPILE_NOTICE_AFTER_S):
+            return
+        while not compiling.wait(0.1):
+            if done.is_set():
+                return
+        if done.is_set():
+            return
+        print("vishard7-qp: compiling the kernels (numba, once per installation; about a minute on "
+              "2 cores, cached afterwards) ...", file=sys.stderr, flush=True)
+        while not done.wait(10.0):
+            print(f"vishard7-qp: still compiling ({time.perf_counter() - t0:.0f} s)", file=sys.stderr,
+                  flush=True)
+        print(f"vishard7-qp: compiled in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
 
+    listener = _Compiles()
+    event.register("numba:compile", listener)
     thread = threading.Thread(target=notice, daemon=True)
     thread.start()
     try:
         _warm_kernels()
     finally:
         done.set()
+        event.unregister("numba:compile", listener)
         thread.join(1.0)
 
 
@@ -320,7 +339,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="simulate one scenario with one resolver")
     p.add_argument("scenario", help="scenario name (see 'vishard7-qp scenarios')")
-    p.add_argument("--resolver", choices=RESOLVER_KINDS, help="resolver kind (default: from config)")
+    p.add_argument("--resolver", choices=RESOLVER_KINDS, help="resolver kind (default: the config's [resolver] kind, qp unless set)")
     solvers = available_solvers()
     p.add_argument("--solver", choices=solvers, metavar="SOLVER",
                    help="QP backend of the qp resolver: " + ", ".join(solvers) +
@@ -359,7 +378,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_view)
 
     p = sub.add_parser("serve", help="the resolver as a UDP service for a device loop (docs/bridge.md)")
-    p.add_argument("--resolver", choices=RESOLVER_KINDS, help="resolver kind (default: from config)")
+    p.add_argument("--resolver", choices=RESOLVER_KINDS, help="resolver kind (default: the config's [resolver] kind, qp unless set)")
     p.add_argument("--solver", choices=solvers, metavar="SOLVER", help="QP backend (default: from config)")
     p.add_argument("--config", help="TOML configuration file")
     p.add_argument("--geometry", choices=GEOMETRY_MODELS, help="distance model (default: from config)")
