@@ -32,3 +32,30 @@ def test_identical_curves_are_drawn_once(robot, tmp_path):
     assert [[r.solver for r in g] for g in groups] == [["none"], ["nullspace", "daqp"]]
     plots.plot_distances(runs, "machine", tmp_path / "d.png", dist_max=0.15)
     assert (tmp_path / "d.png").stat().st_size > 10_000
+
+
+def _extents(monkeypatch, draw):
+    """Draw, keep the figure that would be closed, and return (figure, renderer)."""
+    import matplotlib.pyplot as plt
+
+    kept = []
+    monkeypatch.setattr(plt, "close", lambda fig=None: kept.append(fig))
+    draw()
+    fig = kept[-1]
+    fig.canvas.draw()
+    return fig, fig.canvas.get_renderer()
+
+
+def test_top_view_title_and_legend_inside_the_figure_and_off_the_data(robot, tmp_path, monkeypatch):
+    """One panel (a single run) and three: the title and the legend lie inside the saved
+    figure, and the legend covers no panel."""
+    res = _run(robot, "qp")
+    for runs in ([res], [res, res, res]):
+        fig, renderer = _extents(monkeypatch, lambda: plots.plot_top_view(runs, robot, tmp_path / "t.png"))
+        page = fig.bbox
+        title, legend = fig._suptitle.get_window_extent(renderer), fig.legends[0].get_window_extent(renderer)
+        for box in (title, legend):
+            assert page.x0 - 1 <= box.x0 and box.x1 <= page.x1 + 1 and page.y0 - 1 <= box.y0 and box.y1 <= page.y1 + 1
+        for ax in fig.axes:
+            assert not legend.overlaps(ax.get_window_extent(renderer))
+            assert not title.overlaps(ax.get_window_extent(renderer))

@@ -114,7 +114,9 @@ def _arm_points(robot, q: np.ndarray) -> np.ndarray:
 
 def plot_top_view(results: Sequence[SimulationResult], robot, path: str | Path, instants: int = 6) -> None:
     """Top view at several instants: column, links 2-4, operator arm and P_h."""
-    fig, axes = plt.subplots(1, len(results), figsize=(4.4 * len(results), 4.9), squeeze=False,
+    # width: the panels and, beside them, the legend (2 in), so neither the title nor the
+    # legend is clipped or drawn over the data with a single panel
+    fig, axes = plt.subplots(1, len(results), figsize=(4.4 * len(results) + 2.0, 5.1), squeeze=False,
                              layout="constrained")
     geom = robot.geometry
     for ax, res in zip(axes[0], results):
@@ -144,8 +146,8 @@ def plot_top_view(results: Sequence[SimulationResult], robot, path: str | Path, 
     axes[0][0].set_ylabel("y [m]")
     handles, labels = axes[0][0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside right upper", fontsize=7)  # beside the panels, never over the data
-    fig.suptitle(f"{results[0].scenario}: top view\nthick: link 4, thin: links 2-3, dotted: operator arm "
-                 "(hand to shoulder)", fontsize=10)
+    fig.suptitle(f"{results[0].scenario}: top view\nthick: link 4, thin: links 2-3,\n"
+                 "dotted: operator arm (hand to shoulder)", fontsize=10)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
