@@ -10,6 +10,7 @@ nav:
   - Formulation: formulation.md
   - Configuration: configuration.md
   - summary.json: summary.md
+  - Command line: cli.md
   - Design: design.md
   - Another arm: arms.md
   - UDP bridge: bridge.md
@@ -17,11 +18,15 @@ nav:
   - API reference: api.md
 theme:
   name: mkdocs
+# files of the repository the pages link to (benchmarks/results/*.png, examples/*.c) are
+# copied into the site by docs/hooks.py; a link that leads nowhere fails --strict
+hooks:
+  - docs/hooks.py
+exclude_docs: |
+  hooks.py
 validation:
-  # links to files outside docs/ (benchmarks/results/*.png, examples/*.c) are checked by
-  # tests/test_api.py against the repository instead
   links:
-    not_found: info
+    not_found: warn
 plugins:
   - search
   - mkdocstrings:

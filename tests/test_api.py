@@ -88,3 +88,31 @@ def test_readme_is_a_front_door():
     assert len(text) <= 16_000, len(text)
     for page in ("formulation", "configuration", "summary", "design", "results"):
         assert f"](docs/{page}.md)" in text, page
+
+
+def test_the_built_site_shows_every_image_and_link(tmp_path):
+    """mkdocs builds the site (strict: a link to nothing fails) and every relative image
+    and link of its pages resolves to a file of the site (the plots of
+    benchmarks/results/ are copied in by docs/hooks.py)."""
+    import re
+    from pathlib import Path
+    from urllib.parse import urlparse
+
+    import pytest
+
+    pytest.importorskip("mkdocs")
+    root = Path(__file__).resolve().parent.parent
+    site = tmp_path / "site"
+    subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--quiet", "--site-dir", str(site)],
+                   cwd=root, check=True, capture_output=True, timeout=300)
+    pages = list(site.rglob("index.html"))
+    checked = 0
+    for page in pages:
+        html = page.read_text(encoding="utf-8")
+        for ref in re.findall(r'(?:src|href)="([^"#?]+)', html):
+            if urlparse(ref).scheme or ref.startswith(("//", "mailto:")):
+                continue
+            target = (page.parent / ref).resolve()
+            assert target.exists() and (target.is_file() or (target / "index.html").is_file()), (page, ref)
+            checked += 1
+    assert checked > 50 and (site / "repo" / "benchmarks" / "results" / "gains.png").is_file()
