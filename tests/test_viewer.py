@@ -258,7 +258,10 @@ def test_another_arm_is_drawn_with_its_shapes_obstacle_and_closest_pair():
         viewer.close()
     live = Viewer(v7.scenarios.get("panda_past_sphere"), ("qp",), config, port=0, interactive=True, arm=arm)
     try:
-        assert np.array_equal(live.q, arm.q0)
+        with live._lock:  # it starts at q0 (its control thread may have ticked since)
+            moved = np.abs(live.q - arm.q0) if live.ticks else None
+            assert moved is None or np.all(moved <= live.ticks * live.dt * arm.robot.v_max + 1e-12)
+            assert live.ticks or np.array_equal(live.q, arm.q0)
         goal = live.target.translation + np.array([0.0, 0.03, 0.0])
         live.set_target(goal)
         live.control_ticks(1500)
