@@ -23,7 +23,8 @@ def test_the_panda_runs_past_its_sphere_from_the_command_line(tmp_path, capsys):
     (the compiled distances equal coal's where the bodies are apart: test_primitives)."""
     out = tmp_path / "panda"
     assert main(["run", "panda_past_sphere", "--config", str(PANDA_TOML), "--out", str(out)]) == 0
-    assert "on panda" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "on panda" in printed and f"written to {out}/ (summary.json, log.csv, distance.png)" in printed
     summary = json.loads((out / "summary.json").read_text())
     distances = {k: v for k, v in summary.items() if k.startswith("min_distance_panda_")}
     gm = v7.panda.load_panda(capsules=True).geometry_model
@@ -32,6 +33,41 @@ def test_the_panda_runs_past_its_sphere_from_the_command_line(tmp_path, capsys):
     assert min(distances.values()) >= 0.05 - 1e-3
     assert summary["max_position_error"] < 1e-3 and summary["fallback_ticks"] == 0
     assert (out / "distance.png").is_file() and not (out / "top_view.png").exists()  # no VISHARD7 plots
+
+
+def test_a_vishard7_scenario_is_refused_for_another_arm_and_the_reverse(tmp_path, capsys):
+    assert main(["run", "man_machine_yaw", "--config", str(PANDA_TOML), "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "'man_machine_yaw' is a VISHARD7 scenario" in err and "panda_past_sphere" in err
+    assert err.count("\n") == 1
+    assert main(["run", "panda_past_sphere", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "is a scenario for another arm" in err and "man_machine_yaw" in err and "panda_past_sphere" not in \
+        err.split("VISHARD7's:")[1]
+
+
+def test_the_examples_are_installed_with_the_package_and_named_when_missing(tmp_path):
+    assert (v7.examples_dir() / "panda.toml").is_file() and (v7.examples_dir() / "bridge_client.c").is_file()
+    assert v7.load_config(v7.examples_dir() / "panda.toml").robot.model == "panda"
+    with pytest.raises(v7.ConfigError, match="installed with the package: .*panda.toml"):
+        v7.load_config(tmp_path / "examples" / "panda.toml")  # e.g. run outside the checkout
+
+
+def test_the_readme_own_urdf_block_runs_on_a_urdf():
+    """The README's block for your own arm, on the Panda's URDF file (9 joints with its
+    fingers, so 9 start values): it builds, pairs, steps."""
+    from vishard7_qp.panda import panda_urdf
+
+    readme = (ROOT / "README.md").read_text()
+    (code,) = [c for c in (b.split("```", 1)[0] for b in readme.split("```python\n")[1:]) if "build_arm" in c]
+    urdf, frame = panda_urdf(), "panda_hand"
+    code = code.replace('"my_arm.urdf"', repr(str(urdf))).replace('"tool0"', repr(frame))
+    code = code.replace("q0=(0.0, -0.8, 0.0, -2.4, 0.0, 1.6, 0.8)", "q0=(0.0, -0.8, 0.0, -2.4, 0.0, 1.6, 0.8, 0.01, 0.01)")
+    assert "0.01, 0.01" in code
+    namespace = {"np": np, "v7": v7}
+    exec(compile(code, "README.md", "exec"), namespace)
+    out = namespace["out"]
+    assert np.all(np.isfinite(out.qdot)) and len(out.distances) == len(namespace["arm"].pairs) > 0
 
 
 def test_build_arm_pairs_every_moving_geometry_with_every_sphere():

@@ -14,7 +14,9 @@ Quick start::
 from __future__ import annotations
 
 from . import constraints, scenarios
-from .config import Config, available_solvers, load_config
+from .arms import Arm, build_arm
+from .coal_pair import CoalDistancePair, add_sphere_obstacle
+from .config import Config, RobotConfig, available_solvers, examples_dir, load_config
 from .criteria import EscapeVelocity, Preference, PreferredVelocity, SingularityCriterion, collision_weight
 from .errors import (
     ConcurrentUseError,
@@ -62,6 +64,12 @@ __all__ = [
     "collision_weight",
     "constraints",
     "load_config",
+    "examples_dir",
+    "RobotConfig",
+    "Arm",
+    "build_arm",
+    "CoalDistancePair",
+    "add_sphere_obstacle",
     "make_resolver",
     "scenarios",
     "simulate",

@@ -159,27 +159,35 @@ def _cmd_run(args: argparse.Namespace) -> int:
     result.write_summary(out / "summary.json")
     result.write_csv(out / "log.csv")
     c = config.criteria
+    written = ["summary.json", "log.csv"]
     if arm.is_vishard7:
         plots.plot_criteria(result, out / "criteria.png", c.dist_min, c.dist_max, robot)
         plots.plot_yaw_split([result], out / "yaw_split.png")
         plots.plot_top_view([result], robot, out / "top_view.png")
+        written += ["criteria.png", "yaw_split.png", "top_view.png"]
         pair = scenario.pair
-    else:  # the planar plots are VISHARD7's; the distance of the pair that came closest
+    else:  # the criteria, yaw-split and top-view plots are VISHARD7's: the distance of the closest pair
         pair = closest_pair(result)
     if pair is not None:
         plots.plot_distances([result], pair, out / "distance.png", c.dist_min, config.damper.safety, c.dist_max)
+        written.append("distance.png")
     _print_summary(result.summary, None if arm.is_vishard7 else (config.robot.model, pair))
-    print(f"  written to {out}/ (summary.json, log.csv, *.png)")
+    print(f"  written to {out}/ ({', '.join(written)})")
     return 0
 
 
 def _scenario_for(config: Config, name: str):
     """The scenario ``name`` for the config's robot: VISHARD7 runs its own, another arm
-    those of ``scenarios.arm_names()`` or VISHARD7's as motions relative to its q0."""
+    those of ``scenarios.arm_names()`` (VISHARD7's are about its column and its operator,
+    and are refused for another arm as the other arms' are for VISHARD7)."""
     scenario = scenario_registry.get(name)
-    if config.robot.model == "vishard7" and name in scenario_registry.arm_names():
+    arm_scenarios = scenario_registry.arm_names()
+    if config.robot.model == "vishard7" and name in arm_scenarios:
         raise OptionError("SCENARIO", f"{name!r} is a scenario for another arm (robot.model in the config); "
-                                      f"VISHARD7's: {', '.join(scenario_registry.names())}")
+                                      f"VISHARD7's: {', '.join(n for n in scenario_registry.names() if n not in arm_scenarios)}")
+    if config.robot.model != "vishard7" and name not in arm_scenarios:
+        raise OptionError("SCENARIO", f"{name!r} is a VISHARD7 scenario (its column and operator); for "
+                                      f"robot.model {config.robot.model!r}: {', '.join(arm_scenarios)}")
     return scenario
 
 

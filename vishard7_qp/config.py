@@ -75,6 +75,7 @@ else:  # pragma: no cover - Python 3.10
 
 __all__ = [
     "RESOLVER_KINDS",
+    "examples_dir",
     "Config",
     "ResolverConfig",
     "CriteriaConfig",
@@ -564,6 +565,16 @@ def _section_from_mapping(name: str, cls: type, values: Mapping[str, Any]) -> An
     return replace(defaults, **kwargs)
 
 
+def examples_dir() -> Path:
+    """The folder of the example files (``panda.toml``, ``bridge_client.c``), installed
+    with the package as ``vishard7_qp/examples`` (``examples/`` of a source checkout)."""
+    here = Path(__file__).resolve().parent
+    for candidate in (here / "examples", here.parent / "examples"):
+        if (candidate / "panda.toml").is_file():
+            return candidate
+    return here / "examples"  # (not found: the caller's error names it)
+
+
 def load_config(path: str | Path) -> Config:
     """Read and validate a TOML configuration file.
 
@@ -576,7 +587,11 @@ def load_config(path: str | Path) -> Config:
     try:
         raw = path.read_bytes()
     except FileNotFoundError:
-        raise ConfigFileError(path, "no such file") from None
+        hint = ""
+        packaged = examples_dir() / path.name
+        if packaged.is_file() and packaged.resolve() != path.resolve():
+            hint = f" (the example of that name is installed with the package: {packaged})"
+        raise ConfigFileError(path, "no such file" + hint) from None
     except IsADirectoryError:
         raise ConfigFileError(path, "is a directory, not a TOML file") from None
     except OSError as exc:
