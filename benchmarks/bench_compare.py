@@ -21,6 +21,10 @@ Writes under ``benchmarks/results/`` (``--out``):
   and qp as k_CA varies (the paper's point model).
 * ``panda.json`` / ``panda.md``  the Panda of example-robot-data past a sphere (coal
   distances): no avoidance, gp, qp.
+* ``moving.json`` / ``moving.md``  the moving operator (``bench_moving.py``'s runs, the
+  shoulder wandering at up to 0.3 m/s per axis next to link 4), one row per resolver of
+  ``--sweep-resolvers``: clearance, jumps of q̇, the handle off its command, the levels
+  of the QP's priority order that gave way.
 
 Every file records package versions, CPU, Python and date. Distances in m.
 """
@@ -476,12 +480,72 @@ def run_panda(config: v7.Config) -> list[dict[str, Any]]:
 # ---------------------------------------------------------------------------
 
 
+#: The moving operator's table: (key of bench_moving's statistics, header).
+MOVING_COLUMNS = (
+    ("runs", "runs"), ("exceptions", "exceptions"), ("nan_runs", "NaN runs"),
+    ("min_clearance_coal", "min clearance by coal [m]"),
+    ("runs_below_safety", "runs below d_s - 1 mm"),
+    ("runs_below_safety_where_feasible", "of them with a safe q̇ (LP)"),
+    ("ticks_no_safe_velocity", "ticks with no safe q̇ (LP)"),
+    ("max_qdot_change", "max Δq̇ per tick [rad/s]"), ("runs_with_jump", "runs with Δq̇ > 0.5"),
+    ("p999_qdot_change", "Δq̇ p99.9 [rad/s]"),
+    ("max_uncommanded_linear_hand_kept", "off command, hand kept [m/s]"),
+    ("max_uncommanded_linear", "off command, standing still allowed [m/s]"),
+    ("max_pushed_linear", "pushed aside by safety [m/s]"), ("q6_crossings", "q6 crossings"),
+)
+
+
+def _moving_levels(statuses: dict[str, int]) -> dict[str, int]:
+    """Ticks on which each level of the priority order gave way, read off the statuses."""
+    levels: dict[str, int] = {}
+    for text, ticks in statuses.items():
+        if "gave way: " in text:
+            for level in text.split("gave way: ", 1)[1].rstrip(")").split(", "):
+                levels[level] = levels.get(level, 0) + ticks
+    return levels
+
+
+def run_moving(seed: int, runs: int, config: v7.Config, resolvers: Sequence[str], jobs: int = 1,
+               progress: bool = True, executor: Executor | None = None) -> list[dict[str, Any]]:
+    """bench_moving's figures per resolver on the same ``runs`` moving-operator runs."""
+    import bench_moving
+
+    out = []
+    for kind in resolvers:
+        settings = config.with_overrides(resolver={"kind": kind}).to_dict()
+        bar = common.Progress(runs, f"moving {kind}", progress)
+        rows = _map(bench_moving.run_case, [(seed, i, False, settings) for i in range(runs)], jobs, bar, executor)
+        stats = bench_moving.statistics(rows, config.damper.safety)
+        out.append({"resolver": kind, **stats, "levels_gave_way": _moving_levels(stats["statuses"])})
+    return out
+
+
+def moving_markdown(rows: list[dict[str, Any]]) -> str:
+    levels = [name for name, _keeps, _gives in v7.kernels.PRIORITY_ORDER[:4]]
+    lines = ["| resolver | " + " | ".join(h for _, h in MOVING_COLUMNS) + " |",
+             "|---|" + "|".join("---" for _ in MOVING_COLUMNS) + "|"]
+    for r in rows:
+        cells = [f"{r[k]:.4g}" if isinstance(r[k], float) else str(r[k]) for k, _ in MOVING_COLUMNS]
+        if r["p999_qdot_change_is_bound"]:
+            cells[[k for k, _ in MOVING_COLUMNS].index("p999_qdot_change")] = f"≤ {r['p999_qdot_change']:g}"
+        lines.append(f"| {r['resolver']} | " + " | ".join(cells) + " |")
+    lines += ["", "Levels of the priority order that gave way (ticks; the QP only):", "",
+              "| resolver | ticks | " + " | ".join(levels) + " |", "|---|---|" + "---|" * len(levels)]
+    for r in rows:
+        if r["resolver"] == "qp":
+            lines.append(f"| qp | {r['ticks']} | " + " | ".join(
+                str(r["levels_gave_way"].get(k, 0)) for k in levels) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--parts", nargs="+", choices=("paper", "sweep", "gains", "panda"),
-                        default=["paper", "sweep", "gains", "panda"], help="what to run (default: all)")
+    parser.add_argument("--parts", nargs="+", choices=("paper", "sweep", "gains", "panda", "moving"),
+                        default=["paper", "sweep", "gains", "panda", "moving"], help="what to run (default: all)")
     parser.add_argument("--runs", type=int, default=200, help="random runs in the sweep (default 200)")
     parser.add_argument("--seed", type=int, default=7, help="seed of the sweep (default 7)")
+    parser.add_argument("--moving-runs", type=int, default=100,
+                        help="moving-operator runs per resolver (default 100; seed 1 as bench_moving.py)")
     parser.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1),
                         help="worker processes for the sweep and gain study (default: 2)")
     parser.add_argument("--sweep-resolvers", nargs="+", choices=("gp-sa", "gp", "qp"), default=["gp-sa", "gp", "qp"],
@@ -497,6 +561,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.runs < 1:
         parser.error("--runs must be at least 1")
+    if args.moving_runs < 1:
+        parser.error("--moving-runs must be at least 1")
     if args.jobs < 1:
         parser.error("--jobs must be at least 1")
     config = v7.load_config(args.config) if args.config else v7.Config()
@@ -556,6 +622,23 @@ def _run_parts(args: argparse.Namespace, config: v7.Config, out: Path, env: dict
             + common.environment_markdown(env) + f"\nd_s = {safety} m, d_m = {config.criteria.dist_min} m.\n\n"
             + table)
         plot_gains(rows, safety, config.criteria.dist_min, out / "gains.png")
+        print(table)
+
+    if "moving" in args.parts:
+        rows = run_moving(1, args.moving_runs, config, [k for k in ("qp", "gp", "gp-sa") if k in args.sweep_resolvers],
+                          jobs=args.jobs, progress=progress, executor=executor)
+        common.write_json(out / "moving.json", {"environment": env, "seed": 1, "rows": rows})
+        table = moving_markdown(rows)
+        (out / "moving.md").write_text(
+            f"# The moving operator: {args.moving_runs} runs, seed 1\n\n" + common.environment_markdown(env)
+            + f"\nd_s = {safety} m. The runs of benchmarks/bench_moving.py: link 4 starts within 15 cm of the "
+            "forearm, the shoulder wanders at up to 0.3 m/s per axis, the handle is commanded towards the "
+            "shoulder, the column or out of reach (half with a yaw), 4 s at 1 kHz in closed loop. Clearance by "
+            "coal on the URDF's shapes; 'with a safe q̇': an LP finds a q̇ within the speed limits meeting "
+            "every clearance row on a tick that ends below d_s - 1 mm. Off command: the handle's motion off "
+            "the segment from 0 to its command, where standing still met every row (gp, gp-sa: every tick); "
+            "'hand kept': on those of them where the hand's level did not give way (not braking within the "
+            "per-tick bound).\n\n" + table)
         print(table)
 
     if "panda" in args.parts:

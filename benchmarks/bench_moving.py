@@ -16,7 +16,9 @@ run, independently of the resolver's own numbers:
   safety level gave way, and on every tick that ends below d_s − 1 mm;
 * the per-tick change of q̇ (p99.9 exact, from every change above 0.01 kept per run), the
   handle's motion off its command where standing still met every row (and, apart, where
-  it did not: pushed aside as far as the safety level needs), whether the hard problem
+  it did not: pushed aside as far as the safety level needs; and apart again the ticks
+  where standing still met every row but the per-tick bound, above the hand, left no q̇ on
+  the command's segment: braking after a push), whether the hard problem
   was feasible and solved exactly, q6 crossings, NaN and exceptions, and the statuses.
 
 Writes ``moving.json.gz`` / ``moving.md`` (``--out``; default ``results/bench/``).
@@ -83,6 +85,9 @@ def run_case(args: tuple[int, int, bool, dict]) -> dict[str, Any]:
     row = {"name": scenario.name, "exception": None}
     try:
         resolver = v7.make_resolver(robot, config)
+        qp_kind = config.resolver.kind == "qp"
+        # the rows the LP reads: the QP's own; for gradient projection a QP built beside it
+        rows_of = resolver if qp_kind else v7.make_resolver(robot, config.with_overrides(resolver={"kind": "qp"}))
         checker = CoalClearance(robot)
         model, data, fid = robot.model, robot.model.createData(), robot.frame_id
         pin.framesForwardKinematics(model, data, q)
@@ -101,6 +106,8 @@ def run_case(args: tuple[int, int, bool, dict]) -> dict[str, Any]:
         pushed = 0.0
         unverified = 0
         off_lin = off_ang = 0.0
+        kept_lin = kept_ang = 0.0  # the same where the hand's level kept the segment
+        braking = 0
         inexact_feasible = 0
         nan = False
         q6 = [q[5]]
@@ -126,15 +133,19 @@ def run_case(args: tuple[int, int, bool, dict]) -> dict[str, Any]:
                 changes[k] = float(np.abs(qd - last).max())
             last = qd.copy()
             handle = pin.computeFrameJacobian(model, data, q, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED) @ qd
-            if out.standstill_allowed:
-                off_lin = max(off_lin, off_segment(handle[:3], twist[:3]))
-                off_ang = max(off_ang, off_segment(handle[3:], twist[3:]))
+            if out.standstill_allowed or not qp_kind:  # gradient projection: every tick
+                lin, ang = off_segment(handle[:3], twist[:3]), off_segment(handle[3:], twist[3:])
+                off_lin, off_ang = max(off_lin, lin), max(off_ang, ang)
+                if "hand" in out.status:  # no q̇ on the segment within the per-tick bound
+                    braking += 1
+                else:
+                    kept_lin, kept_ang = max(kept_lin, lin), max(kept_ang, ang)
             else:  # a violated row: the handle pushed aside as far as the safety level needs
                 pushed = max(pushed, off_segment(handle[:3], twist[:3]))
             if out.hard_feasible and not out.status.startswith("solved"):
                 inexact_feasible += 1
             level1 = "safety" in out.status
-            q = q + dt * qd
+            q_tick, q = q, q + dt * qd
             q6.append(q[5])
             # the clearance reached after the step, at the shoulder of the next tick
             shoulder = tuple(scenario.obstacles(t + dt, base)["shoulder"][0]) if not still else \
@@ -146,7 +157,9 @@ def run_case(args: tuple[int, int, bool, dict]) -> dict[str, Any]:
             below = d < safety - SAFETY_TOLERANCE
             if level1 or below:
                 # the tick's rows with the limit bounds only (no per-tick bound)
-                none = no_safe_velocity(resolver._problem(rate_box=False), clearance_rows)
+                if not qp_kind:
+                    rows_of.step(q_tick, twist, obstacles)  # the rows at the tick's state
+                none = no_safe_velocity(rows_of._problem(rate_box=False), clearance_rows)
                 infeasible_ticks += int(none)
                 gave_way += int(level1)
                 if below:
@@ -162,6 +175,8 @@ def run_case(args: tuple[int, int, bool, dict]) -> dict[str, Any]:
             "max_qdot_change": float(changes.max()), "qdot_changes_over_limit": int((changes > CHANGE_LIMIT).sum()),
             "qdot_changes": ticks - 1, "qdot_change_tail": sorted(changes[changes > TAIL].tolist()),
             "max_uncommanded_linear": off_lin, "max_uncommanded_angular": off_ang,
+            "max_uncommanded_linear_hand_kept": kept_lin, "max_uncommanded_angular_hand_kept": kept_ang,
+            "standstill_ticks_hand_gave_way": braking,
             "inexact_feasible_ticks": inexact_feasible, "q6_crossings": crossings, "nan": nan,
             "statuses": dict(statuses),
         })
@@ -192,10 +207,15 @@ def statistics(rows: list[dict[str, Any]], safety: float) -> dict[str, Any]:
         "max_qdot_change": max(r["max_qdot_change"] for r in ok),
         "runs_with_jump": sum(r["max_qdot_change"] > JUMP_LIMIT for r in ok),
         "p999_qdot_change": p999,
+        "p999_qdot_change_is_bound": not tail.size > above,  # then p99.9 <= TAIL, not = TAIL
         "share_changes_over_limit": sum(r["qdot_changes_over_limit"] for r in ok) / max(1, sum(
             r["qdot_changes"] for r in ok)),
         "max_uncommanded_linear": max(r["max_uncommanded_linear"] for r in ok),
         "max_uncommanded_angular": max(r["max_uncommanded_angular"] for r in ok),
+        "max_uncommanded_linear_hand_kept": max(r["max_uncommanded_linear_hand_kept"] for r in ok),
+        "max_uncommanded_angular_hand_kept": max(r["max_uncommanded_angular_hand_kept"] for r in ok),
+        "standstill_ticks_hand_gave_way": sum(r["standstill_ticks_hand_gave_way"] for r in ok),
+        "runs_standstill_hand_gave_way": sum(r["standstill_ticks_hand_gave_way"] > 0 for r in ok),
         "inexact_feasible_ticks": sum(r["inexact_feasible_ticks"] for r in ok),
         "ticks": sum(r["qdot_changes"] + 1 for r in ok),
         "q6_crossings": sum(r["q6_crossings"] for r in ok),

@@ -14,6 +14,9 @@ import pytest
 import vishard7_qp as v7
 from vishard7_qp.comparison import markdown_table, run_all
 
+#: closed-loop benchmark runs, a Dask cluster: `pytest -m "not slow"` leaves them out
+pytestmark = pytest.mark.slow
+
 BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
 
 
@@ -261,3 +264,14 @@ def test_worst_moving_operator_runs_keep_clear_and_smooth(index):
     assert row["ticks_below_safety_feasible"] == 0
     assert row["max_qdot_change"] <= bench.JUMP_LIMIT, row["max_qdot_change"]
     assert row["q6_crossings"] == 0
+
+
+def test_moving_table_counts_each_level_that_gave_way(bench_compare):
+    levels = bench_compare._moving_levels({"solved": 10, "relaxed (scaled task; gave way: safety, hand)": 3,
+                                           "damped (scaled task; gave way: hand)": 2,
+                                           "relaxed (scaled task; gave way: smoothness, hand)": 1})
+    assert levels == {"safety": 3, "hand": 6, "smoothness": 1}
+    row = {"resolver": "qp", "ticks": 16, "levels_gave_way": levels, "p999_qdot_change_is_bound": True,
+           **{k: 0 for k, _ in bench_compare.MOVING_COLUMNS}, "p999_qdot_change": 0.01}
+    table = bench_compare.moving_markdown([row])
+    assert "| qp | 16 | 3 | 1 | 0 | 6 |" in table and "≤ 0.01" in table
