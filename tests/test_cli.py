@@ -47,6 +47,24 @@ def test_compare_writes_table(tmp_path, capsys):
     assert "gp-sa" in capsys.readouterr().out
 
 
+def test_compare_prints_one_screen_one_qp_row_per_scenario(tmp_path, capsys):
+    """stdout: the table (gp-sa, gp and the first QP backend per scenario) and the file
+    list, nothing else; comparison.md keeps every backend's row; stderr a line per
+    scenario when it is not a terminal."""
+    config = tmp_path / "c.toml"
+    config.write_text("[compare]\nsolvers = ['nullspace', 'daqp', 'osqp']\n")
+    out = tmp_path / "cmp"
+    assert main(["compare", "man_machine_yaw", "machine_machine_yaw", "--config", str(config), "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    lines = captured.out.splitlines()
+    assert all(line.startswith("|") or line == "" or line.startswith("written to ") for line in lines), lines
+    rows = [line for line in lines if line.startswith("| m")]
+    assert [r.split(" | ")[1:3] for r in rows] == [["gp-sa", "none"], ["gp", "none"], ["qp", "nullspace"]] * 2
+    assert lines[-1] == f"written to {out}/ (comparison.json, comparison.md, with qp on each of its 3 backends, *.png)"
+    assert (out / "comparison.md").read_text().count("| qp |") == 6
+    assert captured.err.splitlines() == ["running man_machine_yaw", "running machine_machine_yaw"]
+
+
 @pytest.mark.parametrize("argv, fragment", [
     (["run", "nowhere"], "unknown scenario 'nowhere'"),
 ])
@@ -219,6 +237,7 @@ def test_ctrl_c_exits_130_in_one_line(capsys, monkeypatch, tmp_path):
     assert err.startswith("vishard7-qp: interrupted") and "Traceback" not in err and err.count("\n") == 1
 
 
+@pytest.mark.slow
 def test_first_compile_is_announced(tmp_path):
     """With an empty numba cache the kernels compile: the notice comes on stderr within a
     few seconds, long before the compile ends (the process is stopped then)."""
@@ -242,6 +261,7 @@ def test_first_compile_is_announced(tmp_path):
     assert took < 15.0, took
 
 
+@pytest.mark.slow
 def test_a_cached_load_is_not_announced_however_slow():
     """The notice waits for numba's compile event, not for the clock: with the notice's
     delay at 0 s, loading the cached kernels prints nothing (the first call fills the

@@ -214,15 +214,48 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     out = _out_option(args.out, "results/compare")
     arm = build_arm(config.robot)
     _compile_kernels()
-    results = run_all(arm.robot, chosen, config, progress=lambda m: print(f"running {m}", file=sys.stderr),
-                      pairs=arm.pairs, q0=arm.q0)
+    progress = _Progress()
+    results = run_all(arm.robot, chosen, config, progress=progress, pairs=arm.pairs, q0=arm.q0)
+    progress.done()
     write_outputs(results, arm.robot, config, out)
+    # one screen: per scenario gp-sa, gp and the first QP backend; every backend's row is
+    # in comparison.md
+    shown, seen = [], set()
+    for r in results:
+        if r.resolver == "qp" and r.scenario in seen:
+            continue
+        seen.update([r.scenario] if r.resolver == "qp" else [])
+        shown.append(r)
+    backends = len({r.solver for r in results if r.resolver == "qp"})
     if arm.is_vishard7:
-        print(markdown_table([r.summary for r in results]))
+        print(markdown_table([r.summary for r in shown]))
     else:
-        print(markdown_table(arm_rows(results), ARM_TABLE_COLUMNS))
-    print(f"written to {out}/ (comparison.json, comparison.md, *.png)")
+        print(markdown_table(arm_rows(shown), ARM_TABLE_COLUMNS))
+    more = f", with qp on each of its {backends} backends" if backends > 1 else ""
+    print(f"written to {out}/ (comparison.json, comparison.md{more}, *.png)")
     return 0
+
+
+class _Progress:
+    """compare's progress on stderr: one line redrawn on a terminal, else a line per
+    scenario (a log stays short)."""
+
+    def __init__(self) -> None:
+        self.tty = sys.stderr.isatty()
+        self.last = None
+
+    def __call__(self, note: str) -> None:
+        if self.tty:
+            print(f"\r\033[Krunning {note}", end="", file=sys.stderr, flush=True)
+            return
+        scenario = note.split(" / ", 1)[0]
+        if scenario != self.last:
+            self.last = scenario
+            print(f"running {scenario}", file=sys.stderr, flush=True)
+
+    def done(self) -> None:
+        if self.tty:
+            print("\r\033[K", end="", file=sys.stderr, flush=True)
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
