@@ -5,6 +5,8 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
+
 import vishard7_qp as v7
 
 
@@ -90,6 +92,7 @@ def test_readme_is_a_front_door():
         assert f"](docs/{page}.md)" in text, page
 
 
+@pytest.mark.slow
 def test_the_built_site_shows_every_image_and_link(tmp_path):
     """mkdocs builds the site (strict: a link to nothing fails) and every relative image
     and link of its pages resolves to a file of the site (the plots of
@@ -97,8 +100,6 @@ def test_the_built_site_shows_every_image_and_link(tmp_path):
     import re
     from pathlib import Path
     from urllib.parse import urlparse
-
-    import pytest
 
     pytest.importorskip("mkdocs")
     root = Path(__file__).resolve().parent.parent

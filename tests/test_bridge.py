@@ -19,6 +19,9 @@ import pytest
 import vishard7_qp as v7
 from vishard7_qp import bridge
 
+#: UDP servers, a compiled C client: `pytest -m "not slow"` leaves them out
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parent.parent
 
 

@@ -96,6 +96,7 @@ def _oracle_distance(kind, dim, c, u):
     return top
 
 
+@pytest.mark.slow
 def test_signed_distance_of_each_shape_against_its_support_function():
     """The closed form against an oracle that shares nothing with it: the support
     function of each shape (:func:`_oracle_distance`; its own error is below 1e-6 m at

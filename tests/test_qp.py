@@ -87,6 +87,7 @@ def test_rebuilt_rows_hold_for_the_returned_velocity(robot, qp_runs, name):
         np.testing.assert_allclose(robot.jacobian() @ qdot, lg["twist"][k], atol=1e-6)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("solver", [b for b in BACKENDS if b != "proxsuite"])
 def test_every_backend_keeps_the_constraints_in_the_translation(robot, solver):
     res = v7.simulate(robot, qp_resolver(robot, solver),
@@ -153,6 +154,7 @@ def _near_limit_states(robot, translation_states, rng):
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("solver", [b for b in BACKENDS if b != "nullspace"])
 def test_every_backend_gives_the_structural_solution(robot, qp_runs, translation_states, solver):
     """Every general backend, handed the tick's QP (``last_problem``), returns the

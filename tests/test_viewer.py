@@ -19,6 +19,9 @@ import vishard7_qp as v7
 viser = pytest.importorskip("viser")
 from vishard7_qp.viewer import Viewer, _distance_color  # noqa: E402
 
+#: web servers and a headless browser: `pytest -m "not slow"` leaves them out
+pytestmark = pytest.mark.slow
+
 SCENARIO = "man_machine_yaw"
 
 
