@@ -197,7 +197,8 @@ def test_ctrl_c_in_view_closes_the_server_and_exits_130(capsys, monkeypatch):
     assert main(["view", "man_machine_yaw", "--port", "0"]) == 130
     captured = capsys.readouterr()
     assert captured.err.strip().splitlines()[-1] == "vishard7-qp: interrupted" and closed == [True]
-    assert "vishard7-qp view: http://" in captured.out
+    lines = captured.out.strip().splitlines()  # our line alone: viser's banner and "Server stopped" silenced
+    assert len(lines) == 1 and lines[0].startswith("vishard7-qp view: http://"), lines
 
 
 def test_a_port_in_time_wait_is_free_a_listening_one_taken():

@@ -280,6 +280,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
     _compile_kernels()
     from .arms import build_arm
 
+    _quiet_viser()
     viewer = Viewer(scenario, kinds, config, host=args.host, port=args.port, interactive=args.interactive,
                     pause_at=args.pause_at, arm=build_arm(config.robot))
     mode = "interactive: drag the handle's gizmo" if args.interactive else "playback"
@@ -289,6 +290,17 @@ def _cmd_view(args: argparse.Namespace) -> int:
     finally:
         viewer.close()
     return 0
+
+
+def _quiet_viser() -> None:
+    """viser prints a banner with the URL and "(viser) Server stopped" through rich's
+    global console, whatever its ``verbose``; view prints the URL itself, so in this
+    process (the command line's own) that console is silenced."""
+    try:
+        import rich
+    except ImportError:  # pragma: no cover - viser depends on rich
+        return
+    rich.get_console().quiet = True
 
 
 def _cmd_serve(args: argparse.Namespace) -> int:
