@@ -144,8 +144,10 @@ def candidates(seed: int, robot: v7.Vishard7 | None = None,
 #: p99.9 over all ticks comes from merged histograms (within one bin, a factor 1.13).
 CHANGE_BINS = np.concatenate(([0.0], np.logspace(-9, 2, 201)))
 #: The per-tick change of q̇ [rad/s] whose exceedances a sweep counts exactly (the
-#: p99.9 target: at most 0.1 % of the ticks above it).
-CHANGE_LIMIT = 0.05
+#: p99.9 target: at most 0.1 % of the ticks above it). A change at the default per-tick
+#: bound (0.05) to rounding (0.05 + 1.5e-15) is not above it: with the bound at 0.05 the
+#: QP's ticks that brake or speed up at the bound counted as 0.104 % "above" otherwise.
+CHANGE_LIMIT = 0.05 * (1.0 + 1e-9)
 
 
 def _coal_min_clearance(checker: Any, log: dict[str, np.ndarray], influence: float) -> float:
