@@ -565,14 +565,22 @@ def _section_from_mapping(name: str, cls: type, values: Mapping[str, Any]) -> An
     return replace(defaults, **kwargs)
 
 
+def packaged_file(folder: str, name: str) -> Path | None:
+    """``folder/name`` as installed inside the package (``vishard7_qp/<folder>``) or, in a
+    source checkout, beside it (``<folder>/`` of the repository); None where neither is."""
+    here = Path(__file__).resolve().parent
+    for candidate in (here / folder / name, here.parent / folder / name):
+        if candidate.is_file():
+            return candidate
+    return None
+
+
 def examples_dir() -> Path:
     """The folder of the example files (``panda.toml``, ``bridge_client.c``), installed
     with the package as ``vishard7_qp/examples`` (``examples/`` of a source checkout)."""
-    here = Path(__file__).resolve().parent
-    for candidate in (here / "examples", here.parent / "examples"):
-        if (candidate / "panda.toml").is_file():
-            return candidate
-    return here / "examples"  # (not found: the caller's error names it)
+    found = packaged_file("examples", "panda.toml")
+    # (not found: the package's own folder, which a caller's error then names)
+    return found.parent if found else Path(__file__).resolve().parent / "examples"
 
 
 def load_config(path: str | Path) -> Config:

@@ -16,7 +16,7 @@ import pinocchio as pin
 
 from . import kernels as K
 from .clearance import ArmClearancePair, ClearanceShapes, ColumnClearancePair, shapes_from_geometry
-from .config import GEOMETRY_MODELS
+from .config import GEOMETRY_MODELS, packaged_file
 from .errors import InputError, UnknownNameError
 from .proximity import DistancePair, OperatorArmPair, PlanarSegment, PointObstaclePair, Segment
 from .robot import Robot, check_vector
@@ -29,13 +29,11 @@ Q6 = 5
 
 def urdf_path() -> Path:
     """Path of the packaged ``vishard7.urdf`` (installed wheel or source checkout)."""
-    here = Path(__file__).resolve().parent
-    for candidate in (here / "urdf" / "vishard7.urdf", here.parent / "urdf" / "vishard7.urdf"):
-        if candidate.is_file():
-            return candidate
-    raise FileNotFoundError(  # pragma: no cover - packaging error
-        f"vishard7.urdf not found next to {here}; reinstall vishard7-qp"
-    )
+    found = packaged_file("urdf", "vishard7.urdf")
+    if found is None:  # pragma: no cover - packaging error
+        raise FileNotFoundError(f"vishard7.urdf not found next to {Path(__file__).resolve().parent}; "
+                                "reinstall vishard7-qp")
+    return found
 
 
 @dataclass(frozen=True)
