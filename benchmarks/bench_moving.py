@@ -1,6 +1,6 @@
 """The moving operator: random runs with the operator's shoulder wandering next to link 4.
 
-    python benchmarks/bench_moving.py --runs 3000 --jobs 2          # ~45 min on 2 cores
+    python benchmarks/bench_moving.py --runs 3000 --jobs 2          # ~20 min on 2 cores
     python benchmarks/bench_moving.py --runs 50 --seed 3 --still    # the same starts, shoulder still
 
 Each run (:func:`vishard7_qp.scenarios.random_moving_operator`): link 4 starts within

@@ -183,8 +183,9 @@ def _scenario_for(config: Config, name: str):
     scenario = scenario_registry.get(name)
     arm_scenarios = scenario_registry.arm_names()
     if config.robot.model == "vishard7" and name in arm_scenarios:
+        own = [n for n in scenario_registry.names() if n not in arm_scenarios]
         raise OptionError("SCENARIO", f"{name!r} is a scenario for another arm (robot.model in the config); "
-                                      f"VISHARD7's: {', '.join(n for n in scenario_registry.names() if n not in arm_scenarios)}")
+                                      f"VISHARD7's: {', '.join(own)}")
     if config.robot.model != "vishard7" and name not in arm_scenarios:
         raise OptionError("SCENARIO", f"{name!r} is a VISHARD7 scenario (its column and operator); for "
                                       f"robot.model {config.robot.model!r}: {', '.join(arm_scenarios)}")
@@ -220,12 +221,11 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     write_outputs(results, arm.robot, config, out)
     # one screen: per scenario gp-sa, gp and the first QP backend; every backend's row is
     # in comparison.md
-    shown, seen = [], set()
+    first_qp: dict[str, object] = {}
     for r in results:
-        if r.resolver == "qp" and r.scenario in seen:
-            continue
-        seen.update([r.scenario] if r.resolver == "qp" else [])
-        shown.append(r)
+        if r.resolver == "qp":
+            first_qp.setdefault(r.scenario, r)
+    shown = [r for r in results if r.resolver != "qp" or first_qp[r.scenario] is r]
     backends = len({r.solver for r in results if r.resolver == "qp"})
     if arm.is_vishard7:
         print(markdown_table([r.summary for r in shown]))
@@ -379,6 +379,9 @@ def _version() -> str:
             f"QP backends: {', '.join(available_solvers())}")
 
 
+_RESOLVER_HELP = "resolver kind (default: the config's [resolver] kind, qp unless set)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``vishard7-qp``."""
     parser = argparse.ArgumentParser(
@@ -392,7 +395,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="simulate one scenario with one resolver")
     p.add_argument("scenario", help="scenario name (see 'vishard7-qp scenarios')")
-    p.add_argument("--resolver", choices=RESOLVER_KINDS, help="resolver kind (default: the config's [resolver] kind, qp unless set)")
+    p.add_argument("--resolver", choices=RESOLVER_KINDS, help=_RESOLVER_HELP)
     solvers = available_solvers()
     p.add_argument("--solver", choices=solvers, metavar="SOLVER",
                    help="QP backend of the qp resolver: " + ", ".join(solvers) +
@@ -431,7 +434,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_view)
 
     p = sub.add_parser("serve", help="the resolver as a UDP service for a device loop (docs/bridge.md)")
-    p.add_argument("--resolver", choices=RESOLVER_KINDS, help="resolver kind (default: the config's [resolver] kind, qp unless set)")
+    p.add_argument("--resolver", choices=RESOLVER_KINDS, help=_RESOLVER_HELP)
     p.add_argument("--solver", choices=solvers, metavar="SOLVER", help="QP backend (default: from config)")
     p.add_argument("--config", help="TOML configuration file")
     p.add_argument("--geometry", choices=GEOMETRY_MODELS, help="distance model (default: from config)")
