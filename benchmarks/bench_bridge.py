@@ -29,9 +29,9 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+import common
 import numpy as np
 
-import common
 import vishard7_qp as v7
 from vishard7_qp.bridge import Client
 

@@ -52,7 +52,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import common  # noqa: E402
 
 import vishard7_qp as v7  # noqa: E402
-from vishard7_qp.comparison import markdown_table, run_all, write_outputs  # noqa: E402
+from vishard7_qp.apps.comparison import markdown_table, run_all, write_outputs  # noqa: E402
 from vishard7_qp.errors import InputError  # noqa: E402
 from vishard7_qp.scenarios import Scenario, random_scenario, random_shoulder_motion  # noqa: E402
 from vishard7_qp.simulation import DAMPER_TOLERANCE  # noqa: E402
@@ -163,7 +163,7 @@ def _coal_min_clearance(checker: Any, log: dict[str, np.ndarray], influence: flo
 def _run_case(args: tuple[Scenario, np.ndarray, Sequence[tuple[str, str | None]], dict]) -> list[dict] | None:
     """Every variant on one case, or None when the case is not relevant: without
     collision avoidance (gp-sa, the screening run) link 4 stays outside d_inf."""
-    from vishard7_qp.clearance import CoalClearance
+    from vishard7_qp.vishard7.clearance import CoalClearance
 
     scenario, q0, variants, config_dict = args
     robot = v7.Vishard7()
@@ -462,7 +462,7 @@ PANDA_COLUMNS = ("variant", "min_distance", "damper_violations", "max_task_resid
 
 def run_panda(config: v7.Config) -> list[dict[str, Any]]:
     """The Panda demo (coal distances to a sphere) without avoidance, with gp, with qp."""
-    from vishard7_qp.panda import panda_obstacle_demo
+    from vishard7_qp.arms.panda import panda_obstacle_demo
 
     rows = []
     for label, kind, k_ca in (("gp, k_CA = 0 (no avoidance)", "gp", 0.0),

@@ -72,9 +72,9 @@ def run_case(args: tuple[int, int, bool, dict]) -> dict[str, Any]:
     """One random run (seed, index): its figures (see the module's docstring)."""
     import pinocchio as pin
 
-    from vishard7_qp.clearance import CoalClearance
     from vishard7_qp.scenarios import random_moving_operator
     from vishard7_qp.simulation import off_segment
+    from vishard7_qp.vishard7.clearance import CoalClearance
 
     seed, index, still, config_dict = args
     robot = v7.Vishard7()
@@ -128,7 +128,7 @@ def run_case(args: tuple[int, int, bool, dict]) -> dict[str, Any]:
             if not np.all(np.isfinite(qd)):
                 nan = True
                 break
-            statuses[out.status.split(" (")[0] if out.status.startswith("solved") else out.status] += 1
+            statuses[out.detail.split(" (")[0] if out.detail.startswith("solved") else out.detail] += 1
             if last is not None:
                 changes[k] = float(np.abs(qd - last).max())
             last = qd.copy()
@@ -136,15 +136,15 @@ def run_case(args: tuple[int, int, bool, dict]) -> dict[str, Any]:
             if out.standstill_allowed or not qp_kind:  # gradient projection: every tick
                 lin, ang = off_segment(handle[:3], twist[:3]), off_segment(handle[3:], twist[3:])
                 off_lin, off_ang = max(off_lin, lin), max(off_ang, ang)
-                if "hand" in out.status:  # no q̇ on the segment within the per-tick bound
+                if "hand" in out.detail:  # no q̇ on the segment within the per-tick bound
                     braking += 1
                 else:
                     kept_lin, kept_ang = max(kept_lin, lin), max(kept_ang, ang)
             else:  # a violated row: the handle pushed aside as far as the safety level needs
                 pushed = max(pushed, off_segment(handle[:3], twist[:3]))
-            if out.hard_feasible and not out.status.startswith("solved"):
+            if out.hard_feasible and not out.detail.startswith("solved"):
                 inexact_feasible += 1
-            level1 = "safety" in out.status
+            level1 = "safety" in out.detail
             q_tick, q = q, q + dt * qd
             q6.append(q[5])
             # the clearance reached after the step, at the shoulder of the next tick

@@ -40,7 +40,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import common  # noqa: E402
 
 import vishard7_qp as v7  # noqa: E402
-from vishard7_qp.panda import panda_obstacle_demo  # noqa: E402
+from vishard7_qp.arms.panda import panda_obstacle_demo  # noqa: E402
 
 _GAIN = 20.0  # pose feedback [1/s]
 
@@ -172,7 +172,7 @@ def run(seconds: float, with_mink: bool, task: str = "pose") -> dict:
         t0 = time.perf_counter()
         out = resolver.step(q, command)
         ours[k] = time.perf_counter() - t0
-        statuses[out.status.split(" (")[0]] = statuses.get(out.status.split(" (")[0], 0) + 1
+        statuses[out.detail.split(" (")[0]] = statuses.get(out.detail.split(" (")[0], 0) + 1
         q = q + dt * out.qdot
         if with_mink:
             target = mink.lie.SE3.from_rotation_and_translation(mink.lie.SO3.from_matrix(R0), p_ref)

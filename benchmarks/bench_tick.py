@@ -109,14 +109,14 @@ def reference_qp(robot: v7.Vishard7, config: v7.Config, results: Sequence[Simula
     ``solver``): each run is replayed in order by a fresh resolver of the same kind, and
     on every ``every``-th tick the problem it solved is solved by an independent exact
     backend (DAQP, quadprog where DAQP gives up; the other way round for DAQP): ``last_problem`` on a hard tick, its
-    scaled form (:func:`~vishard7_qp.qp_problem.scale_task`) or soft form
-    (:func:`~vishard7_qp.qp_problem.relax`), ρ = 1/λ² on a damped tick,
+    scaled form (:func:`~vishard7_qp.qp.problem.scale_task`) or soft form
+    (:func:`~vishard7_qp.qp.problem.relax`), ρ = 1/λ² on a damped tick,
     ``qp.slack_weight`` on a relaxed one. Skipped: ticks where a level of the priority
     order above the hand gave way (their problem is ``last_problem`` with the rows or
     bounds that level kept) and fallbacks. The replay must give
     the logged q̇ (the resolver is deterministic) and the reference the same."""
-    from vishard7_qp.backends import make_backend
-    from vishard7_qp.qp_problem import relax, scale_task
+    from vishard7_qp.qp.backends import make_backend
+    from vishard7_qp.qp.problem import relax, scale_task
 
     names = available_solvers()
     # DAQP first: quadprog loses up to 0.05 rad/s on the scaled task at its weight 1e6
@@ -141,11 +141,11 @@ def reference_qp(robot: v7.Vishard7, config: v7.Config, results: Sequence[Simula
             # skipped: ticks where a level above the hand gave way or the per-tick bound did
             # not fit the limits (their problem is last_problem with other rows or bounds:
             # tests/test_faithful.py checks them level by level) and fallbacks
-            if k % every or out.fallback or "gave way" in out.status or (
-                    motion and resolver._info[K.I_RATEBOX] == 0.0 and "scaled task" in out.status):
+            if k % every or out.fallback or "gave way" in out.detail or (
+                    motion and resolver._info[K.I_RATEBOX] == 0.0 and "scaled task" in out.detail):
                 continue
             problem = resolver.last_problem
-            scaled = (out.relaxed or out.damped) and "scaled task" in out.status
+            scaled = (out.relaxed or out.damped) and "scaled task" in out.detail
             # the scaled task's weight of the tick; the soft task's 1/λ² or slack weight
             rho = out.task_weight if scaled else (1.0 / out.damping**2 if out.damped else config.qp.slack_weight)
             if scaled:  # the scaled task, posed whole in (q̇, s)

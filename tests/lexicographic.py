@@ -7,9 +7,9 @@ from __future__ import annotations
 import numpy as np
 
 from vishard7_qp import kernels as K
-from vishard7_qp.backends import make_backend
 from vishard7_qp.config import Config
-from vishard7_qp.qp_problem import QPProblem, scale_task
+from vishard7_qp.qp.backends import make_backend
+from vishard7_qp.qp.problem import QPProblem, scale_task
 
 _DAQP = make_backend("daqp", Config().qp)
 #: The levels' slack QPs (ε spans ten decades: DAQP gives up on some; quadprog, an

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 import vishard7_qp as v7
-from vishard7_qp.arms import build_arm
-from vishard7_qp.cli import main
+from vishard7_qp.apps.cli import main
+from vishard7_qp.arms import panda
+from vishard7_qp.arms.build import build_arm
 from vishard7_qp.config import RobotConfig
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -27,7 +28,7 @@ def test_the_panda_runs_past_its_sphere_from_the_command_line(tmp_path, capsys):
     assert "on panda" in printed and f"written to {out}/ (summary.json, log.csv, distance.png)" in printed
     summary = json.loads((out / "summary.json").read_text())
     distances = {k: v for k, v in summary.items() if k.startswith("min_distance_panda_")}
-    gm = v7.panda.load_panda(capsules=True).geometry_model
+    gm = panda.load_panda(capsules=True).geometry_model
     moving = {g.name for g in gm.geometryObjects if g.parentJoint != 0}
     assert {k[len("min_distance_"):] for k in distances} == moving  # one pair per moving part
     assert min(distances.values()) >= 0.05 - 1e-3
@@ -56,7 +57,7 @@ def test_the_examples_are_installed_with_the_package_and_named_when_missing(tmp_
 def test_the_readme_own_urdf_block_runs_on_a_urdf():
     """The README's block for your own arm, on the Panda's URDF file (9 joints with its
     fingers, so 9 start values): it builds, pairs, steps."""
-    from vishard7_qp.panda import panda_urdf
+    from vishard7_qp.arms.panda import panda_urdf
 
     readme = (ROOT / "README.md").read_text()
     (code,) = [c for c in (b.split("```", 1)[0] for b in readme.split("```python\n")[1:]) if "build_arm" in c]
@@ -75,7 +76,7 @@ def test_build_arm_pairs_every_moving_geometry_with_every_sphere():
     arm = build_arm(config)
     links = [g.name for g in arm.robot.geometry_model.geometryObjects if g.parentJoint != 0]
     assert [p.name for p in arm.pairs] == [f"{g}/sphere{k}" for k in (0, 1) for g in links]
-    np.testing.assert_allclose(arm.q0, v7.panda.PANDA_READY)
+    np.testing.assert_allclose(arm.q0, panda.PANDA_READY)
     resolver = v7.make_resolver(arm.robot, v7.Config().with_overrides(resolver={"kind": "qp"}), pairs=arm.pairs)
     out = resolver.step(arm.q0, np.zeros(6))
     assert len(out.distances) == 2 * len(links) and np.all(np.isfinite(out.qdot))
@@ -84,8 +85,8 @@ def test_build_arm_pairs_every_moving_geometry_with_every_sphere():
 def test_a_urdf_robot_with_more_joints_runs_from_a_config(tmp_path):
     """Any URDF: here the Panda's own file with its two finger joints (9 joints, a
     3-D null space: the reduced QP)."""
-    urdf = v7.panda.panda_urdf().with_name("panda_collision.urdf")
-    q0 = [float(v) for v in v7.panda.PANDA_READY] + [0.01, 0.01]
+    urdf = panda.panda_urdf().with_name("panda_collision.urdf")
+    q0 = [float(v) for v in panda.PANDA_READY] + [0.01, 0.01]
     cfg = tmp_path / "urdf.toml"
     cfg.write_text(f'[robot]\nmodel = "{urdf}"\nframe = "panda_hand"\nq0 = {q0}\n'
                    'spheres = [[0.05, 0.20, 0.80, 0.05]]\n[resolver]\nkind = "qp"\n')

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import importlib
 import json
-import math
 import sys
 from pathlib import Path
 
@@ -12,7 +11,7 @@ import numpy as np
 import pytest
 
 import vishard7_qp as v7
-from vishard7_qp.comparison import markdown_table, run_all
+from vishard7_qp.apps.comparison import markdown_table, run_all
 
 #: closed-loop benchmark runs, a Dask cluster: `pytest -m "not slow"` leaves them out
 pytestmark = pytest.mark.slow

@@ -148,7 +148,7 @@ def test_binds_loopback_by_default(robot):
         assert server.sock.getsockname()[0] == "127.0.0.1"
     finally:
         server.close()
-    from vishard7_qp.cli import build_parser
+    from vishard7_qp.apps.cli import build_parser
 
     assert build_parser().parse_args(["serve"]).host == "127.0.0.1"
 
@@ -166,7 +166,7 @@ def test_serve_stops_cleanly(robot, how):
     proc, port = _start_cli_server()
     try:
         with bridge.Client(port=port, timeout=5.0) as client:
-            assert client.step(robot.posture_from_handle((0.3, 0.0), -1.0), np.zeros(6)).status == "ok"
+            assert client.step(robot.posture_from_handle((0.3, 0.0), -1.0), np.zeros(6)).status is v7.Status.SOLVED
         proc.send_signal(how)
         out, err = proc.communicate(timeout=10)
     finally:

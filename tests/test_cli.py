@@ -8,7 +8,7 @@ import json
 import pytest
 
 import vishard7_qp as v7
-from vishard7_qp.cli import main
+from vishard7_qp.apps.cli import main
 
 
 def test_scenarios_lists_all(capsys):
@@ -129,7 +129,7 @@ def test_unreadable_config_files_are_one_line_errors(tmp_path, capsys, kind):
 
 
 def test_bad_out_is_refused_before_any_simulation(tmp_path, capsys, monkeypatch):
-    import vishard7_qp.comparison as comparison
+    import vishard7_qp.apps.comparison as comparison
 
     def never(*args, **kwargs):
         raise AssertionError("a simulation ran before --out was checked")
@@ -184,7 +184,7 @@ def test_view_refuses_a_taken_port_and_a_pause_outside_the_scenario(capsys):
 
 
 def test_ctrl_c_in_view_closes_the_server_and_exits_130(capsys, monkeypatch):
-    import vishard7_qp.viewer as viewer
+    import vishard7_qp.apps.viewer as viewer
 
     closed = []
 
@@ -206,7 +206,7 @@ def test_a_port_in_time_wait_is_free_a_listening_one_taken():
     free for the next view (the web server binds with SO_REUSEADDR too)."""
     import socket
 
-    from vishard7_qp.cli import OptionError, _check_port_free
+    from vishard7_qp.apps.cli import OptionError, _check_port_free
 
     with socket.socket() as server:
         server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as asyncio's servers (viser's)
@@ -227,7 +227,7 @@ def test_a_port_in_time_wait_is_free_a_listening_one_taken():
 
 
 def test_ctrl_c_exits_130_in_one_line(capsys, monkeypatch, tmp_path):
-    import vishard7_qp.comparison as comparison
+    import vishard7_qp.apps.comparison as comparison
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
@@ -270,7 +270,7 @@ def test_a_cached_load_is_not_announced_however_slow():
     import subprocess
     import sys
 
-    code = ("import vishard7_qp.cli as c; c.COMPILE_NOTICE_AFTER_S = 0.0; c._compile_kernels(); "
+    code = ("import vishard7_qp.apps.cli as c; c.COMPILE_NOTICE_AFTER_S = 0.0; c._compile_kernels(); "
             "import time; time.sleep(0.3)")
     subprocess.run([sys.executable, "-c", code], capture_output=True, check=True, timeout=600)
     again = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=600)
@@ -278,7 +278,7 @@ def test_a_cached_load_is_not_announced_however_slow():
 
 
 def test_table_columns_have_one_number_format():
-    from vishard7_qp.comparison import markdown_table
+    from vishard7_qp.apps.comparison import markdown_table
 
     rows = [{"scenario": "a", "tick_us_median": 10.2925, "max_task_residual": 1e-12, "min_distance_human": 0.05},
             {"scenario": "b", "tick_us_median": 1750.0, "max_task_residual": 0.3, "min_distance_human": 0.1234}]

@@ -9,6 +9,7 @@ import pytest
 
 import vishard7_qp as v7
 from vishard7_qp.resolvers import make_preference
+from vishard7_qp.resolvers.criteria import collision_weight
 
 D_M, D_m = 0.15, 0.05
 
@@ -16,19 +17,19 @@ D_M, D_m = 0.15, 0.05
 @pytest.mark.parametrize("d, expected", [(0.0, 1.0), (0.03, 1.0), (0.05, 1.0), (0.1, 0.5), (0.125, 0.25),
                                          (0.15, 0.0), (0.3, 0.0)])
 def test_collision_weight_pieces(d, expected):
-    assert v7.collision_weight(d, D_m, D_M) == pytest.approx(expected)
+    assert collision_weight(d, D_m, D_M) == pytest.approx(expected)
 
 
 @pytest.mark.parametrize("edge", [D_m, D_M])
 def test_collision_weight_is_continuous(edge):
     for eps in (1e-6, 1e-9):
-        assert v7.collision_weight(edge - eps, D_m, D_M) == pytest.approx(
-            v7.collision_weight(edge + eps, D_m, D_M), abs=2 * eps / (D_M - D_m))
+        assert collision_weight(edge - eps, D_m, D_M) == pytest.approx(
+            collision_weight(edge + eps, D_m, D_M), abs=2 * eps / (D_M - D_m))
 
 
 def test_collision_weight_is_linear_between():
     ds = np.linspace(D_m, D_M, 11)
-    c = [v7.collision_weight(d, D_m, D_M) for d in ds]
+    c = [collision_weight(d, D_m, D_M) for d in ds]
     np.testing.assert_allclose(np.diff(c), -0.1, atol=1e-12)
 
 
@@ -78,7 +79,7 @@ def test_preferred_velocity_blends_with_weights(robot):
     robot.update(q)
     prox = tuple(p.compute(robot) for p in robot.distance_pairs(model="paper"))
     gp = make_preference(robot, config, "gp").compute(q, prox)
-    c_expected = tuple(v7.collision_weight(p.distance, D_m, D_M) for p in prox)
+    c_expected = tuple(collision_weight(p.distance, D_m, D_M) for p in prox)
     assert gp.c_ca == pytest.approx(c_expected)
     assert gp.c_sa == pytest.approx(1.0 - max(c_expected))
     grad = (2 * 1.2 - math.pi) / math.pi

@@ -16,7 +16,7 @@ import pytest
 
 import vishard7_qp as v7
 from vishard7_qp import kernels as K
-from vishard7_qp.clearance import CoalClearance
+from vishard7_qp.vishard7.clearance import CoalClearance
 
 SAFETY = v7.Config().damper.safety
 QP = v7.Config().with_overrides(resolver={"kind": "qp"})
@@ -115,7 +115,7 @@ def test_relaxed_ticks_scale_the_command_on_random_states(robot, solver):
         if not out.standstill_allowed or out.fallback:
             continue
         lin, ang = uncommanded(robot, q, out.qdot, twist)
-        assert lin <= 1e-6 and ang <= 1e-6, (out.status, lin, ang)
+        assert lin <= 1e-6 and ang <= 1e-6, (out.detail, lin, ang)
         if out.relaxed or out.damped:
             scaled += 1
             s_v, s_w = out.task_scale
@@ -142,7 +142,7 @@ def test_inexact_ticks_have_an_infeasible_hard_problem(robot):
         fin = np.isfinite(prob.h)
         lp = linprog(np.zeros(7), A_ub=prob.G[fin], b_ub=prob.h[fin], A_eq=prob.A, b_eq=prob.b,
                      bounds=list(zip(prob.lb, prob.ub)), method="highs")
-        assert lp.status == 2, (out.status, lp.message)  # 2: infeasible
+        assert lp.status == 2, (out.detail, lp.message)  # 2: infeasible
         checked += 1
     assert checked > 20
 
@@ -201,7 +201,7 @@ def test_per_tick_bound_holds_while_the_hand_crosses_arm_start(robot):
     crossed = False
     for _ in range(1000):
         out = resolver.step(q, twist, obstacles={"shoulder": (shoulder, (0.0, 0.0))})
-        assert "smoothness" not in out.status
+        assert "smoothness" not in out.detail
         if last is not None:
             assert np.abs(out.qdot - last).max() <= v7.Config().qp.max_qdot_change + 1e-9
         last = out.qdot.copy()
@@ -317,13 +317,13 @@ def test_arm_approaching_faster_than_the_command_separates_does_not_shrink_the_c
         resolver = v7.make_resolver(robot, QP)
         out = resolver.step(q, twist, obstacles={"shoulder": (tuple(shoulder), tuple(velocity))})
         assert not out.fallback and np.all(np.isfinite(out.qdot))
-        relaxed += not out.status.startswith("solved")
+        relaxed += not out.detail.startswith("solved")
         rows = sum(p.witness_count for p in resolver.pairs)
         G, h = resolver.last_problem.G[:rows], resolver.last_problem.h[:rows]
         lp = linprog(np.zeros(7), A_ub=G[np.isfinite(h)], b_ub=h[np.isfinite(h)] + 1e-9,
                      bounds=list(zip(*resolver.limits.bounds(q))), method="highs")
         if lp.status == 0:  # a safe q̇ exists: the clearance must not shrink
-            assert _clearance_rate(coal, q, out.qdot, shoulder, velocity) >= -1e-6, out.status
+            assert _clearance_rate(coal, q, out.qdot, shoulder, velocity) >= -1e-6, out.detail
         blind = v7.make_resolver(robot, QP).step(q, twist, obstacles={"shoulder": (tuple(shoulder), (0.0, 0.0))})
         blind_shrinks += _clearance_rate(coal, q, blind.qdot, shoulder, velocity) < -1e-3
     assert relaxed >= 5  # the relaxation's levels are reached, not only the hard problem
@@ -343,7 +343,7 @@ def _panda_coal_min(robot, q, sphere_at) -> float:
 def test_panda_sphere_moving_towards_the_forearm(robot):
     """A 5 cm sphere moving at 0.2 m/s towards the Panda's forearm (its velocity given
     through ``obstacles``), the hand held still: coal's clearance ≥ d_s − 1 mm."""
-    from vishard7_qp.panda import panda_obstacle_demo
+    from vishard7_qp.arms.panda import panda_obstacle_demo
 
     panda, pairs, q0, _ = panda_obstacle_demo(capsules=True)
     resolver = v7.make_resolver(panda, QP, pairs=pairs)
@@ -383,14 +383,14 @@ def test_handle_at_the_shoulder_follows_a_pull_away(robot, gap):
     speeds = []
     for _ in range(400):
         out = resolver.step(q, twist, obstacles={"shoulder": (shoulder, (0.0, 0.0))})
-        assert not out.fallback, out.status
+        assert not out.fallback, out.detail
         v = handle_twist(robot, q, out.qdot)[:2]
-        if "hand" not in out.status:
+        if "hand" not in out.detail:
             assert float(np.linalg.norm(v)) <= 0.1 + 1e-6
         else:  # pushed aside by the safety level: every clearance row holds, or none can
             problem = resolver.last_problem
             rows = sum(p.witness_count for p in resolver.pairs)
-            if "safety" in out.status:
+            if "safety" in out.detail:
                 from scipy.optimize import linprog
 
                 G, h = problem.G[:rows], problem.h[:rows]
@@ -438,8 +438,8 @@ def test_scaled_task_equals_daqp_on_the_whole_problem(robot):
     loses up to 0.05 rad/s on it at ρ = 1e6 (the shortfall weight before 1e4), with a worse
     objective than the compiled solve's; DAQP, Clarabel, PIQP and ProxSuite agree with
     it to 2e-6 or better.)"""
-    from vishard7_qp.backends import make_backend
-    from vishard7_qp.qp_problem import scale_task
+    from vishard7_qp.qp.backends import make_backend
+    from vishard7_qp.qp.problem import scale_task
 
     quadprog = make_backend("daqp", v7.Config().qp)
     resolver = v7.make_resolver(robot, QP)
@@ -447,7 +447,7 @@ def test_scaled_task_equals_daqp_on_the_whole_problem(robot):
     for q, twist in random_ticks(robot, 12, 400, 0.35):
         resolver.reset()
         out = resolver.step(q, twist)
-        if not (out.relaxed or out.damped) or not out.status.endswith("(scaled task)") or not out.standstill_allowed:
+        if not (out.relaxed or out.damped) or not out.detail.endswith("(scaled task)") or not out.standstill_allowed:
             continue  # (where standing still breaks a row, safety's handle box joins the rows: level by level below)
         rho = out.task_weight
         ref = quadprog.solve(scale_task(resolver.last_problem, rho))
@@ -467,8 +467,8 @@ def test_least_change_scaled_tick_equals_daqp_with_the_term(robot, task):
     ticks; and the term changes the answer (the same problem without it is farther).
     The pose task's null space has one dimension (the structural tick), the position
     task's four (the reduced tick)."""
-    from vishard7_qp.backends import make_backend
-    from vishard7_qp.qp_problem import scale_task
+    from vishard7_qp.qp.backends import make_backend
+    from vishard7_qp.qp.problem import scale_task
 
     mu = v7.Config().qp.change_weight
     assert mu > 0.0
@@ -480,7 +480,7 @@ def test_least_change_scaled_tick_equals_daqp_with_the_term(robot, task):
         resolver.reset()
         first = resolver.step(q, twist)
         out = resolver.step(q + 0.001 * first.qdot, twist)
-        if not out.status.endswith("(scaled task)") or resolver._info[K.I_RATEBOX] != 1.0:
+        if not out.detail.endswith("(scaled task)") or resolver._info[K.I_RATEBOX] != 1.0:
             continue
         ref = daqp.solve(scale_task(resolver.last_problem, out.task_weight, mu, first.qdot))
         assert ref.found, ref.status
@@ -524,14 +524,14 @@ def test_priority_order_equals_daqp_level_by_level(robot, moving):
             continue
         last = first.qdot if resolver._info[K.I_MOTION] else None
         G, hk, lb, ub, qdot, bits = priority_order(resolver, q2, last, out.task_weight)
-        assert bits == _gave_way(out.status) & 7, (out.status, bits)
+        assert bits == _gave_way(out.detail) & 7, (out.detail, bits)
         gave.add(bits)
         # what the levels above keep holds for the q-dot the tick returns
         finite = np.isfinite(hk)
         assert (G[finite] @ out.qdot - hk[finite]).max() <= 1e-6
         assert (lb - out.qdot).max() <= 1e-6 and (out.qdot - ub).max() <= 1e-6
         if qdot is None:
-            assert "hand" in out.status
+            assert "hand" in out.detail
             continue
         worst = max(worst, float(np.abs(qdot - out.qdot).max()))
         compared += 1
@@ -582,7 +582,7 @@ def test_joint_outside_its_range_with_the_task_fixing_its_velocity_keeps_the_per
     worst_change = worst_lin = 0.0
     for k in range(300):
         out = resolver.step(q, twist)
-        assert "dropped" not in out.status and not out.fallback, (k, out.status)
+        assert "dropped" not in out.detail and not out.fallback, (k, out.detail)
         if last is not None:
             worst_change = max(worst_change, float(np.abs(out.qdot - last).max()))
         lin, _ = uncommanded(robot, q, out.qdot, twist)

@@ -65,14 +65,14 @@ def test_damped_near_the_wrist_singularity(robot, q6):
     assert out.damped and out.damping > 0.0
     assert np.all(np.isfinite(out.qdot))
     assert np.abs(out.qdot).max() < 100.0
-    assert out.status == "damped"
+    assert out.status is v7.Status.DAMPED
 
 
 def test_not_damped_far_from_singularities(robot, rng):
     resolver = v7.make_resolver(robot, kind="gp")
     q = robot.posture_from_handle((0.3, 0.1), -1.2)
     out = resolver.step(q, rng.normal(size=6))
-    assert not out.damped and out.status == "ok"
+    assert not out.damped and out.status is v7.Status.SOLVED
     assert out.task_residual < 1e-10
 
 

@@ -87,7 +87,7 @@ def test_handle_on_the_shoulder_gives_finite_velocities(robot, kind, model):
     rng = np.random.default_rng(3)
     for twist in [np.zeros(6)] + [0.2 * rng.normal(size=6) for _ in range(5)]:
         out = resolver.step(q, twist)
-        assert np.all(np.isfinite(out.qdot)), out.status
+        assert np.all(np.isfinite(out.qdot)), out.detail
         assert all(np.isfinite(out.distances))
 
 
@@ -118,8 +118,8 @@ def test_bad_parameters_of_helpers_are_library_errors(robot):
 
     with pytest.raises(v7.InputError, match="duration: must be > 0 s"):
         Profile(amount=0.1, duration=0.0)
-    from vishard7_qp.coal_pair import add_sphere_obstacle
-    from vishard7_qp.panda import load_panda
+    from vishard7_qp.arms.panda import load_panda
+    from vishard7_qp.distances.coal import add_sphere_obstacle
 
     panda = load_panda()
 

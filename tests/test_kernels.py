@@ -10,8 +10,8 @@ import pytest
 
 import vishard7_qp as v7
 from vishard7_qp import kernels as K
-from vishard7_qp.backends import DaqpBackend, NullspaceBackend, make_backend
-from vishard7_qp.qp_problem import QPProblem, relax
+from vishard7_qp.qp.backends import DaqpBackend, NullspaceBackend, make_backend
+from vishard7_qp.qp.problem import QPProblem, relax
 
 
 def _solve(H, f, G, h, lb, ub):
@@ -116,12 +116,12 @@ def test_builtin_relaxed_solve_equals_daqp(robot, model, x, heading):
     daqp = v7.make_resolver(robot, config.with_overrides(qp={"relaxed_solver": "daqp"}), kind="qp")
     a, b = builtin.step(q, twist), daqp.step(q, twist)
     assert a.relaxed and b.relaxed and not a.fallback and not b.fallback
-    assert b.status.startswith("relaxed") and "safety" not in a.status
+    assert b.detail.startswith("relaxed") and "safety" not in a.detail
     problem = builtin.last_problem
     assert (problem.G @ a.qdot - problem.h).max() <= 1e-6  # every row as built holds
     _G, _hk, _lb, _ub, ref, _bits = priority_order(builtin, q, None, a.task_weight)
     if ref is None:  # the rows push the handle aside: by no more than they demand
-        assert a.status == "relaxed (scaled task; gave way: hand)"
+        assert a.detail == "relaxed (scaled task; gave way: hand)"
     else:
         np.testing.assert_allclose(a.qdot, ref, atol=1e-7)
     soft = relax(daqp.last_problem, daqp.slack_weight)
@@ -139,7 +139,7 @@ def test_nullspace_backend_solves_a_structured_problem_and_hands_on_the_rest(rob
     for _ in range(40):
         out = resolver.step(random_posture(robot, rng), 0.2 * rng.normal(size=6))
         problem = resolver.last_problem
-        if not out.status.startswith("solved (nullspace"):
+        if not out.detail.startswith("solved (nullspace"):
             continue
         res, ref = backend.solve(problem), quadprog.solve(problem)
         assert res.found and res.status == "solved (nullspace)"

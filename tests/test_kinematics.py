@@ -9,7 +9,7 @@ import pinocchio as pin
 import pytest
 from conftest import random_posture
 
-from vishard7_qp.vishard7 import link4_point_jacobian
+from vishard7_qp.vishard7.model import link4_point_jacobian
 
 
 def test_forward_kinematics_matches_closed_form(robot, rng):

@@ -10,8 +10,8 @@ import pytest
 
 import vishard7_qp as v7
 from vishard7_qp import kernels as K
+from vishard7_qp.arms.panda import load_panda, panda_obstacle_demo
 from vishard7_qp.errors import ConfigError
-from vishard7_qp.panda import load_panda, panda_obstacle_demo
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -38,7 +38,7 @@ def test_manipulability_criterion_raises_w_on_the_panda():
     """Standing still (zero twist), the self-motion of the criterion climbs w (no
     obstacle: C_SA = 1; away from the symmetric "ready" posture, where the elbow's
     self-motion is at a stationary point of w)."""
-    from vishard7_qp.panda import PANDA_READY
+    from vishard7_qp.arms.panda import PANDA_READY
 
     robot, pairs = load_panda(), ()
     q0 = PANDA_READY + np.array((0.3, 0.2, -0.4, 0.3, 0.2, -0.2, 0.1))

@@ -7,7 +7,8 @@ import pinocchio as pin
 import pytest
 
 import vishard7_qp as v7
-from vishard7_qp.panda import panda_obstacle_demo
+from vishard7_qp.arms import panda
+from vishard7_qp.arms.panda import panda_obstacle_demo
 
 SAFETY = v7.Config().damper.safety
 
@@ -38,7 +39,7 @@ def test_coal_distance_against_sphere_geometry(demo):
     robot, pairs, q0, _ = demo
     robot.update(q0)
     p = pairs[1].compute(robot)
-    center = np.array(v7.panda.SPHERE_CENTER)
+    center = np.array(panda.SPHERE_CENTER)
     # the obstacle witness point lies on the sphere, and the link point radius + d from its centre
     assert np.linalg.norm(p.obstacle_point - center) == pytest.approx(0.05, abs=1e-6)
     assert np.linalg.norm(p.point - center) == pytest.approx(0.05 + p.distance, abs=1e-6)
@@ -64,7 +65,7 @@ def test_qp_damper_keeps_the_distance_while_the_hand_tracks():
     assert s["max_task_residual"] <= 1e-6
     assert s["max_position_error"] < 1e-3 and s["max_orientation_error"] < 0.01
     # the hand really moved the 0.3 m of the scenario
-    robot = v7.panda.load_panda()
+    robot = panda.load_panda()
     data = robot.model.createData()
     ends = []
     for q in (res.log["q"][0], res.log["q"][-1]):
@@ -82,8 +83,8 @@ def test_pairs_added_after_the_resolver_are_computed():
     """A resolver computes on its own fork of the robot, made when the resolver is:
     distance pairs added to the robot afterwards must still work there."""
     import vishard7_qp as v7
-    from vishard7_qp.coal_pair import CoalDistancePair, add_sphere_obstacle
-    from vishard7_qp.panda import PANDA_READY, load_panda
+    from vishard7_qp.arms.panda import PANDA_READY, load_panda
+    from vishard7_qp.distances.coal import CoalDistancePair, add_sphere_obstacle
 
     robot = load_panda()
     pairs: list = []

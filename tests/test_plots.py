@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 
 import vishard7_qp as v7
-from vishard7_qp import plots
+from vishard7_qp.apps import plots
 
 
 def _run(robot, kind, solver=None):

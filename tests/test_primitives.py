@@ -1,4 +1,4 @@
-"""The compiled closed form of primitive shapes against spheres (vishard7_qp.primitives),
+"""The compiled closed form of primitive shapes against spheres (vishard7_qp.distances.primitives),
 checked against independent answers: coal's distances and witness points, pinocchio's
 Jacobians, and the support function of each shape."""
 
@@ -10,16 +10,16 @@ import coal
 import numpy as np
 import pinocchio as pin
 import pytest
+from conftest import coal_clearance
 
 import vishard7_qp as v7
-from conftest import coal_clearance
-import vishard7_qp.features as features_module
-from vishard7_qp.coal_pair import CoalDistancePair, add_sphere_obstacle
-from vishard7_qp.features import FeatureSet
+import vishard7_qp.distances.features as features_module
 from vishard7_qp import kernels as K
+from vishard7_qp.arms.panda import SPHERE_ON_PATH, panda_obstacle_demo
+from vishard7_qp.distances.coal import CoalDistancePair, add_sphere_obstacle
+from vishard7_qp.distances.features import FeatureSet
+from vishard7_qp.distances.primitives import primitive_set
 from vishard7_qp.kernels import shapes as S
-from vishard7_qp.panda import SPHERE_ON_PATH, panda_obstacle_demo
-from vishard7_qp.primitives import primitive_set
 from vishard7_qp.robot import Robot
 
 SAFETY = v7.Config().damper.safety
@@ -204,7 +204,7 @@ def test_a_moving_sphere_gives_the_same_steps_as_coal(panda, monkeypatch):
         obstacles = {"sphere": (start + k * dt * velocity, velocity)}
         a, b = fast.step(q, twist, obstacles), slow.step(q, twist, obstacles)
         np.testing.assert_allclose(a.qdot, b.qdot, atol=1e-8)
-        assert a.status == b.status
+        assert a.detail == b.detail
         q = q + dt * a.qdot
     assert min(a.distances) < 0.12  # the sphere came close
 

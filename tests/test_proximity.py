@@ -10,7 +10,7 @@ from conftest import random_posture
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from vishard7_qp.proximity import closest_point_on_segment
+from vishard7_qp.vishard7.pairs import closest_point_on_segment
 
 SAMPLES = np.linspace(0.0, 1.0, 200001)
 

@@ -11,7 +11,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import vishard7_qp as v7
-from vishard7_qp.qp_problem import relax
+from vishard7_qp.qp import constraints
+from vishard7_qp.qp.problem import relax
 from vishard7_qp.resolvers.qp import ACCEPT_TOL
 
 BACKENDS = v7.available_solvers()
@@ -40,8 +41,8 @@ def test_equals_gradient_projection_when_no_inequality_is_active(robot, solver):
         r = problem.residuals(ref.qdot)
         if r.inequality > -1e-3 or r.bounds > -1e-3:
             continue  # a constraint would bind: the two need not agree
-        assert not out.relaxed, out.status
-        assert out.status in ("solved", "solved (nullspace)"), out.status
+        assert not out.relaxed, out.detail
+        assert out.detail in ("solved", "solved (nullspace)"), out.detail
         np.testing.assert_allclose(out.qdot, ref.qdot, atol=1e-6)
         np.testing.assert_allclose(out.qdot0, ref.qdot0, atol=0)
         compared += 1
@@ -75,8 +76,8 @@ def test_rebuilt_rows_hold_for_the_returned_velocity(robot, qp_runs, name):
     lg = qp_runs[name].log
     config = v7.Config()
     d, lim = config.damper, config.limits
-    damper = v7.constraints.VelocityDamper(d.influence, d.safety, d.xi)
-    limits = v7.constraints.JointLimits(robot, lim.gain, lim.margin, lim.return_rate)
+    damper = constraints.VelocityDamper(d.influence, d.safety, d.xi)
+    limits = constraints.JointLimits(robot, lim.gain, lim.margin, lim.return_rate)
     pairs = robot.distance_pairs()
     for k in range(0, len(lg["t"]), 7):
         q, qdot = lg["q"][k], lg["qdot"][k]
@@ -160,7 +161,7 @@ def test_every_backend_gives_the_structural_solution(robot, qp_runs, translation
     """Every general backend, handed the tick's QP (``last_problem``), returns the
     structural solve's q̇ to 1e-8: on every 25th tick of the three scenarios and on
     perturbed near-limit states (W = I and a non-uniform W)."""
-    from vishard7_qp.backends import make_backend
+    from vishard7_qp.qp.backends import make_backend
 
     rng = np.random.default_rng(11)
     backend = make_backend(solver, v7.Config().qp)
@@ -179,14 +180,14 @@ def test_every_backend_gives_the_structural_solution(robot, qp_runs, translation
             # compared where the task is well conditioned: near a rank loss (λ > 0) the
             # exact solve is the kernel's own choice, which iterative backends' feasibility
             # tolerances (qpsolvers' proxqp: 1e-4) are not made for
-            if not out.status.startswith("solved (nullspace") or marker.step(q, twist).damped:
+            if not out.detail.startswith("solved (nullspace") or marker.step(q, twist).damped:
                 continue
             res = backend.solve(structural.last_problem)
             if not res.found:
                 missed.append(res.status)
                 continue
             worst = max(worst, float(np.abs(res.x - out.qdot).max()))
-            active += out.status != "solved (nullspace)"
+            active += out.detail != "solved (nullspace)"
             compared += 1
     assert compared > 300 and active > 50, (compared, active)
     assert worst <= AGREE, f"{solver}: max |dq| = {worst:.3g}"
@@ -239,19 +240,19 @@ def test_property_constraints_or_relaxed(robot, data):
         assert r.ok(ACCEPT_TOL)
         assert out.task_residual <= ACCEPT_TOL
     else:  # the task gives way (scaled); no bound does, and no row but where standing still breaks it
-        assert out.status.startswith(("damped", "relaxed", "fallback"))
-        assert out.relaxed or out.status.startswith("damped")
+        assert out.detail.startswith(("damped", "relaxed", "fallback"))
+        assert out.relaxed or out.detail.startswith("damped")
         if out.fallback:
             return
         assert r.bounds <= ACCEPT_TOL
-        if "safety" in out.status or "wrist margin" in out.status:
+        if "safety" in out.detail or "wrist margin" in out.detail:
             # a row gave way (priority order): only where no q̇ within the bounds meets them all
             from scipy.optimize import linprog
 
             rows = np.isfinite(problem.h)
             lp = linprog(np.zeros(7), A_ub=problem.G[rows], b_ub=problem.h[rows],
                          bounds=list(zip(problem.lb, problem.ub)), method="highs")
-            assert lp.status == 2, (out.status, lp.status)
+            assert lp.status == 2, (out.detail, lp.status)
         else:
             assert r.inequality <= ACCEPT_TOL
 
@@ -266,15 +267,15 @@ def test_infeasible_twist_into_the_column_is_relaxed(robot, model, x, heading):
     resolver = qp_resolver(robot, config=v7.Config().with_overrides(geometry={"model": model}))
     out = resolver.step(q, np.array([-0.2, 0.0, 0.0, 0.0, 0.0, 0.0]))
     assert out.relaxed and not out.fallback
-    assert out.status.startswith("relaxed")
+    assert out.detail.startswith("relaxed")
     assert np.all(np.isfinite(out.qdot))
     p = resolver.last_problem
     # some q̇ meets every clearance row (safety does not give way): the rows and bounds as
     # built hold, and the handle leaves its command only because they push it aside
-    assert "safety" not in out.status
+    assert "safety" not in out.detail
     assert max(p.residuals(out.qdot)[1:]) <= ACCEPT_TOL
     assert out.task_residual > 1e-3  # the task had to give
-    assert out.status == "relaxed (scaled task; gave way: hand)", out.status
+    assert out.detail == "relaxed (scaled task; gave way: hand)", out.detail
 
 
 @pytest.mark.parametrize("solver", BACKENDS)
@@ -283,7 +284,7 @@ def test_wrist_singularity_is_damped_not_nan(robot, solver):
     resolver = qp_resolver(robot, solver)
     out = resolver.step(q, np.array([0.0, 0.0, 0.0, 0.0, 0.5, 0.0]))  # about the lost axis
     assert np.all(np.isfinite(out.qdot))
-    assert out.damped and out.damping > 0.0 and not out.fallback, out.status
+    assert out.damped and out.damping > 0.0 and not out.fallback, out.detail
     assert out.task_residual > 0.1
     # as gradient projection damps it, with every damper row and bound kept
     assert max(resolver.last_problem.residuals(out.qdot)[1:]) <= ACCEPT_TOL
@@ -343,7 +344,7 @@ def test_constant_problem_size(robot, rng, model):
 
 
 def test_failed_warm_start_is_retried_cold(robot, rng):
-    from vishard7_qp.backends import ProxsuiteBackend
+    from vishard7_qp.qp.backends import ProxsuiteBackend
 
     resolver = qp_resolver(robot, "proxsuite")
     backend = resolver.backend
@@ -353,7 +354,7 @@ def test_failed_warm_start_is_retried_cold(robot, rng):
     warm.settings.max_iter = 1  # make the warm object fail, as a stale iterate did in the sweep
     out = resolver.step(random_posture(robot, rng), 0.3 * rng.normal(size=6))
     assert not out.relaxed and not out.fallback
-    assert out.status == "solved (cold retry)"
+    assert out.detail == "solved (cold retry)"
     assert out.task_residual <= 1e-6
     assert backend._solvers and next(iter(backend._solvers.values())) is not warm
 
@@ -362,8 +363,8 @@ def test_no_backend_writes_to_the_process_stdout(capfd):
     """osqp 1.1 prints "Polishing not needed ..." from C despite verbose=False where no
     row is active: every backend's solve leaves file descriptors 1 and 2 untouched, and
     what the caller printed before stays."""
-    from vishard7_qp.backends import make_backend
-    from vishard7_qp.qp_problem import QPProblem
+    from vishard7_qp.qp.backends import make_backend
+    from vishard7_qp.qp.problem import QPProblem
 
     problem = QPProblem(np.eye(3), np.ones(3), None, None, np.ones((1, 3)), np.array([10.0]),
                         -5 * np.ones(3), 5 * np.ones(3), ("r",))

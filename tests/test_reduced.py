@@ -3,16 +3,15 @@ full problem, and the position task (``resolver.task = "position"``) that uses i
 
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 import quadprog
+from conftest import coal_clearance
 
 import vishard7_qp as v7
-from conftest import coal_clearance
 from vishard7_qp import kernels as K
+from vishard7_qp.arms.panda import SPHERE_ON_PATH, panda_obstacle_demo
 from vishard7_qp.errors import ConfigError, InputError
-from vishard7_qp.panda import SPHERE_ON_PATH, panda_obstacle_demo
 
 SAFETY = v7.Config().damper.safety
 
@@ -85,7 +84,7 @@ def test_position_task_is_configured_and_checked():
     with pytest.raises(InputError, match="twist"):
         resolver.step(q0, np.zeros(6))
     out = resolver.step(q0, np.array((0.0, 0.05, 0.0)))
-    assert out.status.startswith("solved")
+    assert out.detail.startswith("solved")
     robot.update(q0)
     np.testing.assert_allclose(robot.jacobian()[:3] @ out.qdot, (0.0, 0.05, 0.0), atol=1e-10)
 
@@ -109,8 +108,8 @@ def test_relaxed_position_task_is_the_scaled_task_and_moves_along_the_command():
     """Where the sphere on the hand's path makes the hard problem infeasible, the compiled
     tick's scaled task in reduced form (s, t ∈ R^4) against DAQP on the scaled task posed
     whole in (q̇, s) (``scale_task``), tick by tick; the hand moves along its command, less."""
-    from vishard7_qp.backends import make_backend
-    from vishard7_qp.qp_problem import scale_task
+    from vishard7_qp.qp.backends import make_backend
+    from vishard7_qp.qp.problem import scale_task
 
     daqp = make_backend("daqp", v7.Config().qp)
     robot, pairs, q0, scenario = panda_obstacle_demo(center=SPHERE_ON_PATH, capsules=True)
@@ -148,7 +147,7 @@ def test_general_backends_get_the_reduced_problem_and_return_the_structural_opti
     (q̇ = q̇_gp + N t). The resolver's reduced problem equals ``reduce_to_nullspace`` of
     ``last_problem`` (written apart, in numpy), and each backend's q̇ equals the
     structural solve's."""
-    from vishard7_qp.qp_problem import reduce_to_nullspace
+    from vishard7_qp.qp.problem import reduce_to_nullspace
 
     rng = np.random.default_rng(4)
     structural = v7.make_resolver(robot, v7.Config.from_dict({"resolver": {"kind": "qp"}}))
@@ -161,7 +160,7 @@ def test_general_backends_get_the_reduced_problem_and_return_the_structural_opti
             structural.reset()
             resolver.reset()
             want = structural.step(q, twist)
-            if not want.status.startswith("solved") or structural._info[K.I_LAM] != 0.0:
+            if not want.detail.startswith("solved") or structural._info[K.I_LAM] != 0.0:
                 continue  # (near rank loss a general backend gets the damped problem instead)
             got = resolver.step(q, twist)
             np.testing.assert_allclose(got.qdot, want.qdot, atol=1e-7)

@@ -11,8 +11,8 @@ import pytest
 from conftest import random_posture
 
 import vishard7_qp as v7
-from vishard7_qp.clearance import CoalClearance
-from vishard7_qp.qp_problem import QPProblem
+from vishard7_qp.qp.problem import QPProblem
+from vishard7_qp.vishard7.clearance import CoalClearance
 
 SAFETY = v7.Config().damper.safety
 RETURN_RATE = v7.Config().limits.return_rate
@@ -114,9 +114,9 @@ def test_start_outside_a_limit_returns_gently(robot, q, joint, returns, solver):
     statuses = set()
     for _ in range(1000):  # 1 s at zero twist
         out = resolver.step(q, np.zeros(6))
-        statuses.add(out.status)
+        statuses.add(out.detail)
         assert np.all(np.isfinite(out.qdot))
-        assert np.abs(out.qdot).max() <= RETURN_RATE + 1e-9, out.status
+        assert np.abs(out.qdot).max() <= RETURN_RATE + 1e-9, out.detail
         assert not out.fallback
         excess = max(robot.q_min[joint] - q[joint], q[joint] - robot.q_max[joint])
         q = q + resolver.dt * out.qdot
@@ -238,7 +238,7 @@ def test_safe_velocity_keeps_what_standing_still_keeps():
 
 
 def test_failed_solves_fall_back_to_a_velocity_that_keeps_the_dampers(robot, monkeypatch):
-    from vishard7_qp.backends import BackendResult
+    from vishard7_qp.qp.backends import BackendResult
 
     # the relaxed problem on a backend (the in-kernel scaled task is then not used)
     config = v7.Config().with_overrides(qp={"relaxed_solver": "daqp"})
@@ -260,7 +260,7 @@ def test_failed_solves_fall_back_to_a_velocity_that_keeps_the_dampers(robot, mon
 
 
 def test_panda_sphere_on_the_hands_path_with_the_default_backend():
-    from vishard7_qp.panda import SPHERE_ON_PATH, panda_obstacle_demo
+    from vishard7_qp.arms.panda import SPHERE_ON_PATH, panda_obstacle_demo
 
     robot, pairs, q0, scenario = panda_obstacle_demo(center=SPHERE_ON_PATH, capsules=True)
     assert len(pairs) == 33

@@ -130,7 +130,7 @@ def test_a_scenario_in_se3_moves_another_robot_along_it():
     final pose is the start pose moved by them (pinocchio's exp3 as the reference)."""
     import pinocchio as pin
 
-    from vishard7_qp.panda import panda_obstacle_demo
+    from vishard7_qp.arms.panda import panda_obstacle_demo
     from vishard7_qp.scenarios import Profile, Scenario
 
     robot, pairs, q0, _ = panda_obstacle_demo(capsules=True)

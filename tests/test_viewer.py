@@ -15,9 +15,10 @@ import numpy as np
 import pytest
 
 import vishard7_qp as v7
+from vishard7_qp.apps import viewer
 
 viser = pytest.importorskip("viser")
-from vishard7_qp.viewer import Viewer, _distance_color  # noqa: E402
+from vishard7_qp.apps.viewer import Viewer, _distance_color  # noqa: E402
 
 #: web servers and a headless browser: `pytest -m "not slow"` leaves them out
 pytestmark = pytest.mark.slow
@@ -45,7 +46,7 @@ def test_playback_scene_holds_both_devices_and_their_distances(playback):
     # the second device stands DEVICE_SPACING along y from the first
     a = playback.devices[0].handles["shoulder"].position
     b = playback.devices[1].handles["shoulder"].position
-    assert b[1] - a[1] == pytest.approx(v7.viewer.DEVICE_SPACING)
+    assert b[1] - a[1] == pytest.approx(viewer.DEVICE_SPACING)
 
 
 def test_scrubbing_moves_the_device(playback):
@@ -235,7 +236,7 @@ def test_another_arm_is_drawn_with_its_shapes_obstacle_and_closest_pair():
     """The Panda of examples/panda.toml past its sphere: every collision shape and the
     obstacle in the scene, the closest pair's line where coal puts it, the run's own
     distance in the read-out; and the same arm interactive, starting at its q0."""
-    from vishard7_qp.arms import build_arm
+    from vishard7_qp.arms.build import build_arm
     from vishard7_qp.config import load_config
 
     config = load_config(Path(__file__).resolve().parents[1] / "examples" / "panda.toml")

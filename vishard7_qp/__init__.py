@@ -13,11 +13,10 @@ Quick start::
 
 from __future__ import annotations
 
-from . import constraints, scenarios
+from . import scenarios  # noqa: F401 (the registry: v7.scenarios.get)
 from .arms import Arm, build_arm
-from .coal_pair import CoalDistancePair, add_sphere_obstacle
 from .config import Config, RobotConfig, available_solvers, examples_dir, load_config
-from .criteria import EscapeVelocity, Preference, PreferredVelocity, SingularityCriterion, collision_weight
+from .distances import CoalDistancePair, DistancePair, Proximity, add_sphere_obstacle
 from .errors import (
     ConcurrentUseError,
     ConfigError,
@@ -28,49 +27,35 @@ from .errors import (
     UnknownSolverError,
     Vishard7QPError,
 )
-from .proximity import DistancePair, Proximity, Witnesses
-from .resolvers import GradientProjectionResolver, QPResolver, Resolver, StepResult, make_resolver
+from .resolvers import (
+    GradientProjectionResolver,
+    QPResolver,
+    Resolver,
+    Status,
+    StepResult,
+    make_resolver,
+)
+from .resolvers.criteria import EscapeVelocity, Preference, PreferredVelocity, SingularityCriterion
 from .robot import Robot
 from .simulation import SimulationResult, simulate
 from .vishard7 import Vishard7
 
 __version__ = "0.1.0"
 
+#: The public face: what a user of VISHARD7 or of another arm builds with. The
+#: subpackages (``distances``, ``vishard7``, ``qp``, ``kernels``, ``resolvers``,
+#: ``apps``) hold the rest; ``scenarios`` is the scenario registry (``v7.scenarios.get``).
 __all__ = [
-    "ConcurrentUseError",
-    "Config",
-    "ConfigError",
-    "ConfigFileError",
-    "DistancePair",
-    "EscapeVelocity",
-    "GradientProjectionResolver",
-    "InputError",
-    "ModelError",
-    "Preference",
-    "PreferredVelocity",
-    "Proximity",
-    "QPResolver",
-    "Resolver",
-    "Robot",
-    "SimulationResult",
-    "SingularityCriterion",
-    "StepResult",
-    "UnknownNameError",
-    "UnknownSolverError",
-    "Vishard7",
-    "Vishard7QPError",
-    "Witnesses",
-    "available_solvers",
-    "collision_weight",
-    "constraints",
-    "load_config",
-    "examples_dir",
-    "RobotConfig",
-    "Arm",
-    "build_arm",
-    "CoalDistancePair",
-    "add_sphere_obstacle",
-    "make_resolver",
-    "scenarios",
-    "simulate",
+    # building
+    "Config", "RobotConfig", "load_config", "available_solvers", "examples_dir",
+    "Robot", "Vishard7", "Arm", "build_arm",
+    "DistancePair", "Proximity", "CoalDistancePair", "add_sphere_obstacle",
+    # resolving
+    "Resolver", "QPResolver", "GradientProjectionResolver", "make_resolver", "StepResult", "Status",
+    "PreferredVelocity", "Preference", "EscapeVelocity", "SingularityCriterion",
+    # running
+    "simulate", "SimulationResult",
+    # errors
+    "Vishard7QPError", "ConfigError", "ConfigFileError", "InputError", "ModelError", "UnknownNameError",
+    "UnknownSolverError", "ConcurrentUseError",
 ]

@@ -50,6 +50,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .errors import InputError, Vishard7QPError
+from .resolvers.status import Status, status_of
 
 if TYPE_CHECKING:  # (the bridge imports no resolver at run time)
     from .resolvers import Resolver
@@ -105,9 +106,10 @@ class Reply:
     qdot_change: float
 
     @property
-    def status(self) -> str:
-        """"ok", "damped", "relaxed" or "fallback" (the most severe flag)."""
-        return "fallback" if self.fallback else "relaxed" if self.relaxed else "damped" if self.damped else "ok"
+    def status(self) -> Status:
+        """The most severe flag, as :class:`~vishard7_qp.Status` (SOLVED, DAMPED, RELAXED,
+        FALLBACK): the same as the server's ``StepResult.status``."""
+        return status_of(self.damped, self.relaxed, self.fallback)
 
 
 @dataclass
@@ -220,7 +222,8 @@ class Server:
             f = flags | (R_DAMPED if out.damped else 0) | (R_RELAXED if out.relaxed else 0) | \
                 (R_FALLBACK if out.fallback else 0)
             REPLY.pack_into(self._out, 0, MAGIC, PROTOCOL_VERSION, f, seq, code, *out.qdot.tolist(), dist[0], dist[1],
-                            float(out.task_residual), compute_us, float(out.qdot_change))
+                            float(out.task_residual), compute_us,
+                            math.nan if out.qdot_change is None else out.qdot_change)
         try:
             self.sock.sendto(self._out, addr)
             self.counters.replies += 1

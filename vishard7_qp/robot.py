@@ -14,6 +14,7 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import InputError, ModelError, UnknownNameError
+
 # the largest magnitude accepted for an entry of q or of a twist: one constant, kept in
 # the kernel module because numba freezes globals at compile time
 from .kernels import MAX_INPUT

@@ -318,12 +318,12 @@ def random_moving_operator(rng: np.random.Generator, index: int = 0, *, max_spee
     the rest of the 4 s, towards the shoulder, the column or out of reach (0.3-0.6 m
     radially outwards), with a yaw of ±0.5-2 rad in half of the cases.
 
-    ``robot``: a :class:`~vishard7_qp.vishard7.Vishard7` (made when None); draws are
+    ``robot``: a :class:`~vishard7_qp.vishard7.model.Vishard7` (made when None); draws are
     reproducible for a given generator state."""
-    from .clearance import CoalClearance
+    from .vishard7.clearance import CoalClearance
 
     if robot is None:
-        from .vishard7 import Vishard7
+        from .vishard7.model import Vishard7
 
         robot = Vishard7()
     checker = CoalClearance(robot)

@@ -291,8 +291,9 @@ def simulate(robot: Robot, resolver: Resolver, scenario: Scenario, *, config: Co
         lg["damped"][k] = out.damped
         lg["relaxed"][k] = out.relaxed
         lg["fallback"][k] = out.fallback
-        lg["constraint_violation"][k] = out.constraint_violation
-        lg["solve_us"][k] = out.solve_time_s * 1e6
+        violation, solve = out.constraint_violation, out.solve_time_s  # None: not applicable (gp)
+        lg["constraint_violation"][k] = math.nan if violation is None else violation
+        lg["solve_us"][k] = math.nan if solve is None else solve * 1e6
         q = q + dt * out.qdot
     result = SimulationResult(
         scenario=scenario.name, resolver=resolver.kind,

@@ -67,7 +67,7 @@ def main(seed: int = 31, runs: int = 60) -> None:
             out = resolver.step(q, twist, obstacles)
             handle = pin.computeFrameJacobian(model, data, q, fid, lwa) @ out.qdot
             lin, ang = off_segment(handle[:3], twist[:3]), off_segment(handle[3:], twist[3:])
-            group = out.status.split(" (")[0].split(",")[0] + ("" if out.standstill_allowed else "*")
+            group = out.detail.split(" (")[0].split(",")[0] + ("" if out.standstill_allowed else "*")
             s = stats[group]
             s[0] += 1
             s[1], s[2] = max(s[1], lin), max(s[2], ang)

@@ -1,8 +1,8 @@
 """The compiled numerics of one tick (numba, cached on disk, warmed at construction).
 
 This module is the *one* implementation of the per-tick mathematics; the Python
-classes (:mod:`~vishard7_qp.clearance`, :mod:`~vishard7_qp.criteria`,
-:mod:`~vishard7_qp.constraints`, the resolvers) call these functions, so what a
+classes (:mod:`~vishard7_qp.vishard7.clearance`, :mod:`~vishard7_qp.resolvers.criteria`,
+:mod:`~vishard7_qp.qp.constraints`, the resolvers) call these functions, so what a
 test checks through a class is what the control loop runs.
 
 One module per concern, each the one implementation of its maths (the Python side it
@@ -10,13 +10,13 @@ serves in brackets):
 
 * :mod:`.common`: the decorator, the index families of the arrays below, shared tolerances.
 * :mod:`.pairs`: VISHARD7's link 4 in closed form and the features of its distance pairs
-  (paper eqs. 3-8, 17; :mod:`~vishard7_qp.clearance`, :mod:`~vishard7_qp.features`).
+  (paper eqs. 3-8, 17; :mod:`~vishard7_qp.vishard7.clearance`, :mod:`~vishard7_qp.distances.features`).
 * :mod:`.shapes`: forward kinematics of a serial chain and the features of primitive
-  shapes against spheres, for any arm (:mod:`~vishard7_qp.primitives`).
+  shapes against spheres, for any arm (:mod:`~vishard7_qp.distances.primitives`).
 * :mod:`.criteria`: the preferred velocity q̇₀ (paper eqs. 16-22) and the manipulability
-  gradient (:mod:`~vishard7_qp.criteria`).
+  gradient (:mod:`~vishard7_qp.resolvers.criteria`).
 * :mod:`.constraints`: the QP's rows and bounds: velocity dampers, the wrist-margin damper,
-  joint-limit bounds (:mod:`~vishard7_qp.constraints`).
+  joint-limit bounds (:mod:`~vishard7_qp.qp.constraints`).
 * :mod:`.projection`: the task projection q̇ = q̇₀ + W⁻¹Jᵀ(JW⁻¹Jᵀ + λ²I)⁻¹(ω − Jq̇₀) (paper
   eqs. 1, 19), its damping, and the structural solve: for a 6-D task on 7 joints the
   feasible set is the line q̇ = q̇_gp + t·n and the optimum of ½|q̇ − q̇₀|²_W on it is
@@ -51,46 +51,172 @@ Array layouts (float64, C order) shared with the Python side:
 from __future__ import annotations
 
 from .common import (
-    FEAT_COLS, F_K, F_DU, F_DRIFT, PAIR_COLUMN, PAIR_ARM, PAIR_POINT, PAIR_ARM_POINT, PAIR_PRIMITIVE, V_W,
-    V_WINV, V_LOW, V_HIGH, V_VMAX, V_LASTQ, V_LASTQD, V_QDOT, V_QDOT0, V_QP0, V_SING, V_COLL, V_LB, V_UB,
-    V_GP, V_N, V_WORK, V_AVAIL, NV_ROWS, P_SING_JOINT, P_K_SA, P_ESCAPE, P_RADIUS, P_K_CA, P_DMIN, P_DMAX,
-    P_THRESH, P_LAMMAX, P_DGAIN, P_DSAFE, P_SDAMP, P_SINF, P_SSAFE, P_SXI, P_LGAIN, P_RETURN, P_MAXCHANGE,
-    P_SAME_MOTION, P_NULLSPACE, P_SOFT, P_SHORTFALL, P_RATE_LIN, P_RATE_ANG, P_RECOVER, P_EXACT, P_DT,
-    P_CHANGE, P_DEFER, P_MANIP, N_PRM, I_CSA, I_LAM, I_MANIP, I_CODE, I_EQ, I_INEQ, I_BND, I_RATEBOX, I_ACTIVE,
-    I_HAS_LAST, I_CHANGE, I_DROPPED, I_ALPHA_LIN, I_ALPHA_ANG, I_STILL, I_HARD, I_RHO, I_MOTION, N_INFO,
-    CODE_GP, CODE_SOLVED, CODE_DAMPED, CODE_NEED_SOFT, CODE_NEED_GENERAL, CODE_SINGULAR, CODE_RELAXED,
-    CODE_DAMPED_SOFT, CODE_BAD_INPUT, ACCEPT_TOL,
+    FEAT_COLS,
+    F_K,
+    F_DU,
+    F_DRIFT,
+    PAIR_COLUMN,
+    PAIR_ARM,
+    PAIR_POINT,
+    PAIR_ARM_POINT,
+    PAIR_PRIMITIVE,
+    V_W,
+    V_WINV,
+    V_LOW,
+    V_HIGH,
+    V_VMAX,
+    V_LASTQ,
+    V_LASTQD,
+    V_QDOT,
+    V_QDOT0,
+    V_QP0,
+    V_SING,
+    V_COLL,
+    V_LB,
+    V_UB,
+    V_GP,
+    V_N,
+    V_WORK,
+    V_AVAIL,
+    NV_ROWS,
+    P_SING_JOINT,
+    P_K_SA,
+    P_ESCAPE,
+    P_RADIUS,
+    P_K_CA,
+    P_DMIN,
+    P_DMAX,
+    P_THRESH,
+    P_LAMMAX,
+    P_DGAIN,
+    P_DSAFE,
+    P_SDAMP,
+    P_SINF,
+    P_SSAFE,
+    P_SXI,
+    P_LGAIN,
+    P_RETURN,
+    P_MAXCHANGE,
+    P_SAME_MOTION,
+    P_NULLSPACE,
+    P_SOFT,
+    P_SHORTFALL,
+    P_RATE_LIN,
+    P_RATE_ANG,
+    P_RECOVER,
+    P_EXACT,
+    P_DT,
+    P_CHANGE,
+    P_DEFER,
+    P_MANIP,
+    N_PRM,
+    I_CSA,
+    I_LAM,
+    I_MANIP,
+    I_CODE,
+    I_EQ,
+    I_INEQ,
+    I_BND,
+    I_RATEBOX,
+    I_ACTIVE,
+    I_HAS_LAST,
+    I_CHANGE,
+    I_DROPPED,
+    I_ALPHA_LIN,
+    I_ALPHA_ANG,
+    I_STILL,
+    I_HARD,
+    I_RHO,
+    I_MOTION,
+    N_INFO,
+    CODE_GP,
+    CODE_SOLVED,
+    CODE_DAMPED,
+    CODE_NEED_SOFT,
+    CODE_NEED_GENERAL,
+    CODE_SINGULAR,
+    CODE_RELAXED,
+    CODE_DAMPED_SOFT,
+    CODE_BAD_INPUT,
+    ACCEPT_TOL,
 )
-from .shapes import (
-    unpack, chain_placements, point_jacobian, shape_closest, primitive_features,
-)
+from .shapes import unpack, chain_placements, point_jacobian, shape_closest, primitive_features
 from .pairs import (
-    ARM_BLEND, link4_state, _body_row as _body_row, smooth_clip, arm_ends, pair_features,
+    ARM_BLEND,
+    link4_state,
+    _body_row as _body_row,
+    smooth_clip,
+    arm_ends,
+    pair_features,
 )
-from .criteria import (
-    collision_weight, preferred_velocity, manipulability_gradient,
-)
-from .constraints import (
-    damper_rows, singularity_row, limit_bounds, return_velocity,
-)
+from .criteria import collision_weight, preferred_velocity, manipulability_gradient
+from .constraints import damper_rows, singularity_row, limit_bounds, return_velocity
 from .projection import (
-    LAMBDA_MIN, RHO_MIN, damping, project, null_vector, task_residual, residuals, nullspace_solve,
-    structural_solve, task_point,
+    LAMBDA_MIN,
+    RHO_MIN,
+    damping,
+    project,
+    null_vector,
+    task_residual,
+    residuals,
+    nullspace_solve,
+    structural_solve,
+    task_point,
 )
-from .active_set import (
-    FEAS_MARGIN, dual_active_set, soft_solve,
-)
+from .active_set import FEAS_MARGIN, dual_active_set, soft_solve
 from .reduced import (
-    scaled_reduced_solve, null_basis, reduced_rows, reduced_problem, reduced_box, reduced_solve,
+    scaled_reduced_solve,
+    null_basis,
+    reduced_rows,
+    reduced_problem,
+    reduced_box,
+    reduced_solve,
 )
 from .relaxation import (
-    PRIORITY_ORDER, GAVE_SAFETY, GAVE_SMOOTH, GAVE_WRIST, GAVE_HAND, GAVE_TOL, FIX_TOL, EPS, prioritized,
+    PRIORITY_ORDER,
+    GAVE_SAFETY,
+    GAVE_SMOOTH,
+    GAVE_WRIST,
+    GAVE_HAND,
+    GAVE_TOL,
+    FIX_TOL,
+    EPS,
+    prioritized,
     scaled_task_solve,
 )
 from .ticks import (
-    MAX_INPUT, tick, availability, remember, inputs_ok, put_shoulder, max_abs_diff, L_K, L_NPAIRS, L_NV,
-    L_M, L_FE, L_FEAT, L_AUX, L_LINK4, L_V, L_CCA, L_INFO, L_GH, L_LF, L_SCRATCH, L_PRM, L_END, L_OFFSETS,
-    N_SCRATCH, link_state_size, layout, Views, views, features, run_tick, warm_up,
+    MAX_INPUT,
+    tick,
+    availability,
+    remember,
+    inputs_ok,
+    put_shoulder,
+    max_abs_diff,
+    L_K,
+    L_NPAIRS,
+    L_NV,
+    L_M,
+    L_FE,
+    L_FEAT,
+    L_AUX,
+    L_LINK4,
+    L_V,
+    L_CCA,
+    L_INFO,
+    L_GH,
+    L_LF,
+    L_SCRATCH,
+    L_PRM,
+    L_END,
+    L_OFFSETS,
+    N_SCRATCH,
+    link_state_size,
+    layout,
+    Views,
+    views,
+    features,
+    run_tick,
+    warm_up,
 )
 
 __all__ = [

@@ -2,14 +2,13 @@
 the wrist-margin damper, joint-limit bounds, the return pull of a joint outside its
 range, and the per-tick rate box.
 
-Python side: :mod:`vishard7_qp.constraints`.
+Python side: :mod:`vishard7_qp.qp.constraints`.
 """
 
 from __future__ import annotations
 
 import math
 
-import numpy as np
 
 from .common import F_DRIFT, V_LASTQD, _kernel
 

@@ -2,7 +2,7 @@
 with C_SA = 1 − max C_CA, and Yoshikawa's manipulability gradient for arms without a
 named singular joint.
 
-Python side: :mod:`vishard7_qp.criteria`.
+Python side: :mod:`vishard7_qp.resolvers.criteria`.
 """
 
 from __future__ import annotations
@@ -12,8 +12,19 @@ import math
 import numpy as np
 
 from .common import (
-    P_DMAX, P_DMIN, P_ESCAPE, P_K_CA, P_K_SA, P_MANIP, P_RADIUS, P_SING_JOINT, V_COLL, V_QDOT0, V_SING,
-    V_WORK, _kernel,
+    P_DMAX,
+    P_DMIN,
+    P_ESCAPE,
+    P_K_CA,
+    P_K_SA,
+    P_MANIP,
+    P_RADIUS,
+    P_SING_JOINT,
+    V_COLL,
+    V_QDOT0,
+    V_SING,
+    V_WORK,
+    _kernel,
 )
 from .projection import _cholesky, _column_solve
 

@@ -2,7 +2,7 @@
 and 17; the clearance model of ``docs/formulation.md``). The primitive shapes of any other
 arm are in :mod:`.shapes`.
 
-Python side: :mod:`vishard7_qp.clearance`, :mod:`vishard7_qp.features`.
+Python side: :mod:`vishard7_qp.vishard7.clearance`, :mod:`vishard7_qp.distances.features`.
 """
 
 from __future__ import annotations

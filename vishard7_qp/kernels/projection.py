@@ -2,7 +2,7 @@
 its damping λ, the null vector of a 6-D task on 7 joints and the structural solve on
 the line q̇_gp + t·n, the residuals every solve is checked with.
 
-Python side: :mod:`vishard7_qp.resolvers.gradient_projection`, :class:`~vishard7_qp.backends.NullspaceBackend`.
+Python side: :mod:`vishard7_qp.resolvers.gradient_projection`, :class:`~vishard7_qp.qp.backends.NullspaceBackend`.
 """
 
 from __future__ import annotations
@@ -372,7 +372,7 @@ def structural_solve(jac, twist, qgp, n, GH, lb, ub, out):
     """The hard QP of a 6-D task on 7 joints (formulation §5) on its solution line
     q̇ = q̇_gp + t n (q̇_gp from :func:`project`, n from :func:`null_vector`):
     :func:`nullspace_solve`, then the residuals of its q̇ (into ``out``). The one
-    structural path of the tick and of :class:`~vishard7_qp.backends.NullspaceBackend`.
+    structural path of the tick and of :class:`~vishard7_qp.qp.backends.NullspaceBackend`.
 
     Returns (accepted: every residual ≤ ACCEPT_TOL, feasible, active, eq, ineq, bnd)."""
     feasible, _t, _t_lo, _t_hi, active = nullspace_solve(qgp, n, GH, lb, ub, out)

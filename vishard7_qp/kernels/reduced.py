@@ -2,7 +2,7 @@
 variables with no equality (solved here by :mod:`.active_set` for k > 1, handed to the
 general backends as it is), and its scaled form.
 
-Python side: :mod:`vishard7_qp.qp_problem`, :mod:`vishard7_qp.backends`.
+Python side: :mod:`vishard7_qp.qp.problem`, :mod:`vishard7_qp.qp.backends`.
 """
 
 from __future__ import annotations

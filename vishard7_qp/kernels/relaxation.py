@@ -14,9 +14,34 @@ import math
 import numpy as np
 
 from .common import (
-    ACCEPT_TOL, I_ALPHA_ANG, I_ALPHA_LIN, I_BND, I_CODE, I_DROPPED, I_EQ, I_INEQ, I_MOTION,
-    I_RATEBOX, P_CHANGE, P_LGAIN, P_MAXCHANGE, P_SDAMP, P_SOFT, V_HIGH, V_LASTQD, V_LB, V_LOW, V_N, V_QDOT,
-    V_QP0, V_UB, V_VMAX, V_W, V_WINV, V_WORK, _kernel,
+    ACCEPT_TOL,
+    I_ALPHA_ANG,
+    I_ALPHA_LIN,
+    I_BND,
+    I_CODE,
+    I_DROPPED,
+    I_EQ,
+    I_INEQ,
+    I_MOTION,
+    I_RATEBOX,
+    P_CHANGE,
+    P_LGAIN,
+    P_MAXCHANGE,
+    P_SDAMP,
+    P_SOFT,
+    V_HIGH,
+    V_LASTQD,
+    V_LB,
+    V_LOW,
+    V_N,
+    V_QDOT,
+    V_QP0,
+    V_UB,
+    V_VMAX,
+    V_W,
+    V_WINV,
+    V_WORK,
+    _kernel,
 )
 from .constraints import limit_bounds
 from .projection import _gram, residuals, task_point

@@ -1,6 +1,6 @@
 """Compiled closed-form distances of primitive shapes against spheres, for any serial arm.
 
-The kernels of :mod:`~vishard7_qp.primitives` (which packs the model into their one
+The kernels of :mod:`~vishard7_qp.distances.primitives` (which packs the model into their one
 array): forward kinematics of a chain of one-coordinate joints, the signed distance
 of a point to a sphere, capsule, cylinder or box, and every pair's feature and
 damper row of a tick in one call (:func:`primitive_features`).
@@ -173,7 +173,7 @@ def primitive_features(q, packed, FE, feat, aux, L):
     """Every pair's feature of one tick (one feature per pair): FE[j] = (d, nᵀJ_p,
     nᵀJ_p) (a world obstacle has J_o = 0), feat[j] = (witness on the link, witness on
     the obstacle, n, −nᵀv_o), aux[j, 3] = j (the pair's closest feature), L[:nv] = q
-    (what :meth:`~vishard7_qp.primitives.PrimitiveSet.jacobian` recomputes a Jacobian
+    (what :meth:`~vishard7_qp.distances.primitives.PrimitiveSet.jacobian` recomputes a Jacobian
     from). ``packed``: :func:`unpack`'s layout.
 
     The broad phase (header gain > 0): a pair whose damper row no q̇ within the speed

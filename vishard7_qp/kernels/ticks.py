@@ -13,22 +13,96 @@ from typing import NamedTuple
 import numpy as np
 
 from .common import (
-    ACCEPT_TOL, CODE_BAD_INPUT, CODE_DAMPED, CODE_DAMPED_SOFT, CODE_GP, CODE_NEED_GENERAL, CODE_NEED_SOFT,
-    CODE_RELAXED, CODE_SINGULAR, CODE_SOLVED, FEAT_COLS, I_ACTIVE, I_ALPHA_ANG, I_ALPHA_LIN, I_BND,
-    I_CHANGE, I_CODE, I_CSA, I_DROPPED, I_EQ, I_HARD, I_HAS_LAST, I_INEQ, I_LAM, I_MANIP, I_RATEBOX, I_RHO,
-    I_MOTION, I_STILL, NV_ROWS, N_INFO, N_PRM, PAIR_ARM, PAIR_ARM_POINT,
-    PAIR_COLUMN, PAIR_POINT, PAIR_PRIMITIVE, P_CHANGE, P_DEFER, P_DGAIN, P_DMAX, P_DMIN, P_DSAFE, P_DT, P_ESCAPE,
-    P_EXACT, P_K_CA, P_K_SA, P_LAMMAX, P_LGAIN, P_MAXCHANGE, P_NULLSPACE, P_RADIUS, P_RATE_ANG, P_RATE_LIN,
-    P_RECOVER, P_RETURN, P_SAME_MOTION, P_SDAMP, P_SHORTFALL, P_SINF, P_SING_JOINT, P_SOFT, P_SSAFE, P_SXI,
-    P_THRESH, V_AVAIL, V_GP, V_HIGH, V_LASTQ, V_LASTQD, V_LB, V_LOW, V_N, V_QDOT, V_QDOT0, V_QP0, V_SING,
-    V_UB, V_VMAX, V_W, V_WINV, V_WORK, _kernel,
+    ACCEPT_TOL,
+    CODE_BAD_INPUT,
+    CODE_DAMPED,
+    CODE_DAMPED_SOFT,
+    CODE_GP,
+    CODE_NEED_GENERAL,
+    CODE_NEED_SOFT,
+    CODE_RELAXED,
+    CODE_SINGULAR,
+    CODE_SOLVED,
+    FEAT_COLS,
+    I_ACTIVE,
+    I_ALPHA_ANG,
+    I_ALPHA_LIN,
+    I_BND,
+    I_CHANGE,
+    I_CODE,
+    I_CSA,
+    I_DROPPED,
+    I_EQ,
+    I_HARD,
+    I_HAS_LAST,
+    I_INEQ,
+    I_LAM,
+    I_MANIP,
+    I_RATEBOX,
+    I_RHO,
+    I_MOTION,
+    I_STILL,
+    NV_ROWS,
+    N_INFO,
+    N_PRM,
+    PAIR_ARM,
+    PAIR_ARM_POINT,
+    PAIR_COLUMN,
+    PAIR_POINT,
+    PAIR_PRIMITIVE,
+    P_DEFER,
+    P_DGAIN,
+    P_DMAX,
+    P_DMIN,
+    P_DSAFE,
+    P_DT,
+    P_ESCAPE,
+    P_EXACT,
+    P_K_CA,
+    P_K_SA,
+    P_LAMMAX,
+    P_LGAIN,
+    P_MAXCHANGE,
+    P_NULLSPACE,
+    P_RADIUS,
+    P_RATE_ANG,
+    P_RATE_LIN,
+    P_RECOVER,
+    P_RETURN,
+    P_SAME_MOTION,
+    P_SDAMP,
+    P_SHORTFALL,
+    P_SINF,
+    P_SING_JOINT,
+    P_SOFT,
+    P_SSAFE,
+    P_SXI,
+    P_THRESH,
+    V_AVAIL,
+    V_GP,
+    V_HIGH,
+    V_LASTQ,
+    V_LASTQD,
+    V_LB,
+    V_LOW,
+    V_N,
+    V_QDOT,
+    V_QDOT0,
+    V_QP0,
+    V_SING,
+    V_UB,
+    V_VMAX,
+    V_W,
+    V_WINV,
+    V_WORK,
+    _kernel,
 )
 from .shapes import primitive_features
 from .pairs import pair_features
 from .criteria import preferred_velocity
 from .constraints import _rate_box, damper_rows, limit_bounds, return_velocity, singularity_row
 from .projection import null_vector, project, residuals, structural_solve, task_point, task_residual
-from .reduced import reduced_problem, reduced_solve, scaled_reduced_solve
+from .reduced import reduced_problem, reduced_solve
 from .relaxation import _soft, prioritized
 
 #: Largest |entry| of q or of a twist (as :data:`vishard7_qp.robot.MAX_INPUT`).
@@ -266,7 +340,7 @@ N_SCRATCH = 72
 
 def link_state_size(nv: int) -> int:
     """Floats of the record's link state: VISHARD7's link 4 (10), or the posture q of
-    the primitive pairs (:mod:`~vishard7_qp.primitives`), whichever is larger."""
+    the primitive pairs (:mod:`~vishard7_qp.distances.primitives`), whichever is larger."""
     return max(10, nv)
 
 
@@ -322,7 +396,7 @@ def views(ws, lay):
 def features(q, kinds, params, offsets, FE, feat, aux, L):
     """The compiled pairs' features: VISHARD7's (:func:`pair_features`), or the
     primitive shapes of any serial arm (kinds all PAIR_PRIMITIVE, params packed by
-    :class:`~vishard7_qp.primitives.PrimitiveSet`: :func:`.shapes.primitive_features`)."""
+    :class:`~vishard7_qp.distances.primitives.PrimitiveSet`: :func:`.shapes.primitive_features`)."""
     if kinds[0] == PAIR_PRIMITIVE:
         primitive_features(q, params, FE, feat, aux, L)
     else:

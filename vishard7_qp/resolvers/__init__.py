@@ -5,15 +5,16 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from ..config import Config
-from ..criteria import EscapeVelocity, PreferredVelocity, SingularityCriterion
+from ..distances.pair import DistancePair
 from ..errors import ConfigError, UnknownNameError
-from ..proximity import DistancePair
 from ..robot import Robot
 from .base import Resolver, StepResult
+from .criteria import EscapeVelocity, PreferredVelocity, SingularityCriterion
 from .gradient_projection import GradientProjectionResolver, TaskProjector
 from .qp import QPResolver
+from .status import Status
 
-__all__ = ["Resolver", "StepResult", "GradientProjectionResolver", "QPResolver", "TaskProjector",
+__all__ = ["Resolver", "StepResult", "Status", "GradientProjectionResolver", "QPResolver", "TaskProjector",
            "make_resolver", "make_preference", "config_pairs"]
 
 

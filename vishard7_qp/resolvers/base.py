@@ -7,18 +7,20 @@ import math
 import threading
 from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
-from typing import NamedTuple, NoReturn
+from dataclasses import dataclass, field
+from typing import NoReturn
 
 import numpy as np
 import pinocchio as pin
 
 from .. import kernels as K
 from ..config import TASKS, Config
-from ..criteria import Preference, PreferredVelocity
+from ..distances.features import FeatureSet, Snapshot
+from ..distances.pair import DistancePair, Proximity
 from ..errors import ConcurrentUseError, ConfigError, InputError
-from ..features import FeatureSet, Snapshot
-from ..proximity import DistancePair, Proximity
 from ..robot import MAX_INPUT, Robot, check_vector
+from .criteria import Preference, PreferredVelocity
+from .status import Status
 
 __all__ = ["StepResult", "Resolver", "MAX_WEIGHT_RATIO"]
 
@@ -26,54 +28,92 @@ __all__ = ["StepResult", "Resolver", "MAX_WEIGHT_RATIO"]
 MAX_WEIGHT_RATIO = 1e12
 
 
-# Slots of StepResult.lazy (a list, the cheapest container to build on every tick): the
+# Slots of StepResult._lazy (a list, the cheapest container to build on every tick): the
 # record (a copy of the tick's arrays), its feature set, the layout, and the preference
 # and the feature snapshot, made when first read.
-_REC, _FSET, _LAY, _PREF, _SNAP = range(5)
+_REC, _FSET, _LAY, _PREF, _SNAP, _EXTRA = range(6)
 
 
-class StepResult(NamedTuple):
-    """The output of one resolver tick.
+@dataclass(frozen=True, slots=True, eq=False)
+class StepResult:
+    """The output of one resolver tick (frozen).
 
     Attributes:
         qdot: Joint velocities q̇ (nv,) [rad/s or m/s], always finite.
+        status: How the tick was settled (:class:`~vishard7_qp.resolvers.status.Status`).
+        detail: The same in words: the solve, the active row, the levels that gave way
+            ("solved (nullspace, active: damper:human)", "relaxed (scaled task; gave way:
+            hand)", ...).
         task_residual: |J q̇ − ω|∞ [m/s or rad/s].
-        damped: True when the pseudoinverse was damped near a rank loss (DLS).
-        damping: The damping factor λ used (0 when not damped).
-        relaxed: True when the QP's task equality had to be relaxed (soft task).
-        fallback: True when the QP failed and a safe fallback q̇ was returned.
-        status: Short status text ("ok", "damped", "solved (nullspace)", ...).
-        solve_time_s: Wall time of the QP's part of the tick [s]: the compiled tick for
-            the structural solve, the backend calls for the others (NaN for gradient
-            projection).
-        constraint_violation: Largest violation of the QP's built damper rows and
-            bounds by q̇ (≤ 0: all hold; NaN for gradient projection, which has none).
         qdot_change: max |q̇ − q̇ of the previous step| [rad/s or m/s], the per-tick
-            change (NaN on a resolver's first step, or after :meth:`Resolver.reset`).
+            change; None on a resolver's first step, or after :meth:`Resolver.reset`.
+        damped, relaxed, fallback: (properties) the status as flags: DLS near a rank
+            loss; the task relaxed (scaled or soft, the fallback too); the fallback q̇.
+        damping: (property) The damping factor λ used (0 when not damped).
+        gave_way: (property) The levels of the priority order that gave way, in order
+            (``()`` when none did).
+        solve_time_s: (property) Wall time of the QP's part of the tick [s]: the compiled
+            tick for the structural solve, the backend calls for the others; None for
+            gradient projection.
+        constraint_violation: (property) Largest violation of the QP's built damper rows
+            and bounds by q̇ (≤ 0: all hold); None for gradient projection, which has none.
         preference: (property) q̇₀ and its parts (C weights, criteria terms).
         proximities: (property) the distance pairs' closest approaches at this posture.
 
     ``preference`` and ``proximities`` are made when first read, from the copy of the
     tick's arrays that the result keeps: a control loop that reads only ``qdot`` does not
-    pay for them.
+    pay for them. Two results are equal when their q̇ and every attribute above are.
     """
 
     qdot: np.ndarray
+    status: Status
+    detail: str
     task_residual: float
-    damped: bool = False
-    damping: float = 0.0
-    relaxed: bool = False
-    fallback: bool = False
-    status: str = "ok"
-    solve_time_s: float = math.nan
-    constraint_violation: float = math.nan
-    qdot_change: float = math.nan
-    lazy: list | None = None  #: internal (slots _REC, _FSET, _LAY, _PREF, _SNAP): what the properties are made from
+    qdot_change: float | None
+    #: internal: the record and what the properties are made from (slots _REC .. _EXTRA)
+    _lazy: list = field(repr=False)
+
+    @property
+    def damped(self) -> bool:
+        return self.status is Status.DAMPED
+
+    @property
+    def relaxed(self) -> bool:
+        return self.status is Status.RELAXED or self.status is Status.FALLBACK
+
+    @property
+    def fallback(self) -> bool:
+        return self.status is Status.FALLBACK
+
+    @property
+    def damping(self) -> float:
+        return self._lazy[_EXTRA][0]
+
+    @property
+    def solve_time_s(self) -> float | None:
+        return self._lazy[_EXTRA][1]
+
+    @property
+    def constraint_violation(self) -> float | None:
+        return self._lazy[_EXTRA][2]
+
+    @property
+    def gave_way(self) -> tuple[str, ...]:
+        return self._lazy[_EXTRA][3]
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, StepResult):
+            return NotImplemented
+        return (self.status is other.status and self.detail == other.detail
+                and np.array_equal(self.qdot, other.qdot) and self.task_residual == other.task_residual
+                and self.qdot_change == other.qdot_change and self._lazy[_EXTRA] == other._lazy[_EXTRA])
+
+    __hash__ = None  # type: ignore[assignment]
 
     @property
     def preference(self) -> Preference:
-        """q̇₀ and its parts (:class:`~vishard7_qp.criteria.Preference`)."""
-        lazy = self.lazy
+        """q̇₀ and its parts (:class:`~vishard7_qp.resolvers.criteria.Preference`)."""
+        lazy = self._lazy
         if lazy[_PREF] is None:  # type: ignore[index]
             lazy[_PREF] = _preference(lazy)  # type: ignore[index]
         return lazy[_PREF]  # type: ignore[index]
@@ -81,7 +121,7 @@ class StepResult(NamedTuple):
     @property
     def proximities(self) -> tuple[Proximity, ...]:
         """Each pair's closest approach, in pair order."""
-        return _features(self.lazy).proximities
+        return _features(self._lazy).proximities
 
     @property
     def task_scale(self) -> tuple[float, float]:
@@ -116,7 +156,7 @@ class StepResult(NamedTuple):
         return None if math.isnan(x) else x != 0.0
 
     def _info_row(self) -> np.ndarray:
-        record, lay = self.lazy[_REC], self.lazy[_LAY]  # type: ignore[index]
+        record, lay = self._lazy[_REC], self._lazy[_LAY]  # type: ignore[index]
         return record[lay[K.L_INFO]:lay[K.L_GH]]
 
     @property
@@ -127,11 +167,11 @@ class StepResult(NamedTuple):
     @property
     def distances(self) -> tuple[float, ...]:
         """Distance [m] of each pair, in pair order."""
-        return _features(self.lazy).distances
+        return _features(self._lazy).distances
 
     def __repr__(self) -> str:
-        return (f"StepResult(qdot={self.qdot!r}, status={self.status!r}, task_residual={self.task_residual:.3g}, "
-                f"damped={self.damped}, relaxed={self.relaxed}, fallback={self.fallback})")
+        return (f"StepResult(qdot={self.qdot!r}, status={self.status!r}, detail={self.detail!r}, "
+                f"task_residual={self.task_residual:.3g})")
 
 
 def _features(lazy: list) -> Snapshot:
@@ -149,7 +189,9 @@ def _preference(lazy: list) -> Preference:
     return Preference(V[K.V_QDOT0], V[K.V_SING], V[K.V_COLL], tuple(c_ca.tolist()), float(info[K.I_CSA]))
 
 
-_new_result = tuple.__new__
+_new_result = object.__new__
+_set_qdot, _set_status, _set_detail, _set_residual, _set_change, _set_lazy = (
+    StepResult.__dict__[name].__set__ for name in ("qdot", "status", "detail", "task_residual", "qdot_change", "_lazy"))
 _frame_jacobian = pin.computeFrameJacobian
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -464,9 +506,9 @@ class Resolver(ABC):
         self._check(q, twist)
         raise InputError("q, twist", f"refused by the compiled tick: an entry is non-finite or beyond ±{MAX_INPUT:g}")
 
-    def _result(self, qdot: np.ndarray | None, task_residual: float, damped: bool = False, damping: float = 0.0,
-                relaxed: bool = False, fallback: bool = False, status: str = "ok", solve_time_s: float = math.nan,
-                constraint_violation: float = math.nan, change: float | None = None) -> StepResult:
+    def _result(self, qdot: np.ndarray | None, task_residual: float, status: Status, detail: str,
+                damping: float = 0.0, solve_time_s: float | None = None, constraint_violation: float | None = None,
+                change: float | None = None, gave_way: tuple[str, ...] = ()) -> StepResult:
         """The step result of this tick. ``qdot`` None: the kernel's (already kept for
         the next tick, ``change`` its change when known); else it is put in the record
         and kept. The result holds a copy of the record (its q̇ a view of it)."""
@@ -478,9 +520,15 @@ class Resolver(ABC):
             change = self._info[K.I_CHANGE].item()
         record = self._ws[:self._record_size].copy()
         at = self._qdot_at
-        return _new_result(StepResult, (record[at:at + self._nv], task_residual, damped, damping, relaxed,
-                                        fallback, status, solve_time_s, constraint_violation, change,
-                                        [record, self._features, self._lay, None, None]))  # _REC .. _SNAP
+        out = _new_result(StepResult)
+        _set_qdot(out, record[at:at + self._nv])
+        _set_status(out, status)
+        _set_detail(out, detail)
+        _set_residual(out, task_residual)
+        _set_change(out, None if change != change else change)  # NaN (no previous step): None
+        _set_lazy(out, [record, self._features, self._lay, None, None,  # _REC .. _SNAP
+                        (damping, solve_time_s, constraint_violation, gave_way)])  # _EXTRA
+        return out
 
     @abstractmethod
     def _resolve(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray) -> StepResult:

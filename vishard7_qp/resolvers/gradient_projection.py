@@ -19,11 +19,12 @@ from collections.abc import Sequence
 import numpy as np
 
 from .. import kernels
-from ..criteria import PreferredVelocity
+from ..distances.pair import DistancePair
 from ..errors import ConfigError
-from ..proximity import DistancePair
 from ..robot import Robot
 from .base import Resolver, StepResult
+from .criteria import PreferredVelocity
+from .status import Status
 
 __all__ = ["GradientProjectionResolver", "TaskProjector"]
 
@@ -131,8 +132,8 @@ class GradientProjectionResolver(Resolver):
             self._refuse_input(q, twist)
         lam = i[_LAM]
         if lam == 0.0:
-            return self._result(None, i[_EQ], False, 0.0, False, False, "ok", math.nan, math.nan, i[_CHANGE])
+            return self._result(None, i[_EQ], Status.SOLVED, "solved", change=i[_CHANGE])
         if math.isnan(lam):  # even the damped matrix was singular (λ_max = 0): least squares
             qdot = least_squares(jac, twist, self._V[kernels.V_QDOT0], self._V[kernels.V_WINV])
-            return self._result(qdot, float(np.abs(jac @ qdot - twist).max()), True, 0.0, status="damped")
-        return self._result(None, i[_EQ], True, lam, False, False, "damped", math.nan, math.nan, i[_CHANGE])
+            return self._result(qdot, float(np.abs(jac @ qdot - twist).max()), Status.DAMPED, "damped (least squares)")
+        return self._result(None, i[_EQ], Status.DAMPED, "damped", lam, change=i[_CHANGE])

@@ -45,15 +45,16 @@ from collections.abc import Sequence
 import numpy as np
 
 from .. import kernels as K
-from ..backends import Backend, make_backend
 from ..config import Config
-from ..constraints import JointLimits, SingularityDamper, VelocityDamper
-from ..criteria import PreferredVelocity
-from ..proximity import DistancePair
-from ..qp_problem import QPProblem, bound_row_names, relax
+from ..distances.pair import DistancePair
+from ..qp.backends import Backend, make_backend
+from ..qp.constraints import JointLimits, SingularityDamper, VelocityDamper
+from ..qp.problem import QPProblem, bound_row_names, relax
 from ..robot import Robot
 from .base import Resolver, StepResult
+from .criteria import PreferredVelocity
 from .gradient_projection import discrete_time_rates, least_squares
+from .status import Status
 
 __all__ = ["QPResolver", "ACCEPT_TOL"]
 
@@ -68,22 +69,23 @@ _CODE, _SOLVED, _EQ, _INEQ, _BND, _ACTIVE, _CHANGE = (K.I_CODE, K.CODE_SOLVED, K
 _DROPPED, _LAM = K.I_DROPPED, K.I_LAM
 
 
+#: The levels of :data:`~vishard7_qp.kernels.PRIORITY_ORDER` that gave way, by
+#: info[I_DROPPED]'s bits (bit k: level k + 1).
+_GAVE_WAY = tuple(tuple(level for bit, (level, _keeps, _gives) in enumerate(K.PRIORITY_ORDER[:4]) if mask >> bit & 1)
+                  for mask in range(16))
+
+
 def _gave_way_texts(kind: str) -> tuple[str, ...]:
-    """The status of a tick settled by the priority order, by info[I_DROPPED]'s bits:
-    which levels of :data:`~vishard7_qp.kernels.PRIORITY_ORDER` gave way."""
-    names = [level for level, _keeps, _gives in K.PRIORITY_ORDER[:4]]
-    texts = []
-    for mask in range(16):
-        gave = [name for bit, name in enumerate(names) if mask >> bit & 1]
-        texts.append(f"{kind} (scaled task" + (f"; gave way: {', '.join(gave)})" if gave else ")"))
-    return tuple(texts)
+    """The detail of a tick settled by the priority order, by info[I_DROPPED]'s bits."""
+    return tuple(f"{kind} (scaled task" + (f"; gave way: {', '.join(gave)})" if gave else ")") for gave in _GAVE_WAY)
 
 
-#: The one table from a kernel result code settled in the tick to (damped, relaxed, status
-#: texts by I_DROPPED); CODE_SOLVED's texts name the active row (``_solved``).
-_SETTLED = {K.CODE_RELAXED: (False, True, _gave_way_texts("relaxed")),
-            K.CODE_DAMPED_SOFT: (True, False, _gave_way_texts("damped")),
-            K.CODE_DAMPED: (True, False, ("damped",) * 16)}  # (DLS met every row: a general backend's)
+#: The one table from a kernel result code settled in the tick to (status, detail texts
+#: by I_DROPPED); CODE_SOLVED's texts name the active row (``_solved``).
+_SETTLED = {K.CODE_RELAXED: (Status.RELAXED, _gave_way_texts("relaxed")),
+            K.CODE_DAMPED_SOFT: (Status.DAMPED, _gave_way_texts("damped")),
+            K.CODE_DAMPED: (Status.DAMPED, ("damped",) * 16)}  # (DLS met every row: a general backend's)
+_OK = Status.SOLVED
 
 
 class QPResolver(Resolver):
@@ -220,8 +222,8 @@ class QPResolver(Resolver):
         i = info.tolist()
         code = i[_CODE]
         if code == _SOLVED:
-            return self._result(None, i[_EQ], False, 0.0, False, False, self._solved[int(i[_ACTIVE]) + 1],
-                                _clock() - t0, max(i[_INEQ], i[_BND]), i[_CHANGE])
+            return self._result(None, i[_EQ], _OK, self._solved[int(i[_ACTIVE]) + 1], 0.0, _clock() - t0,
+                                max(i[_INEQ], i[_BND]), i[_CHANGE])
         settled = self._settled(i, _clock() - t0)
         if settled is not None:
             return settled
@@ -233,9 +235,10 @@ class QPResolver(Resolver):
         settled = _SETTLED.get(i[_CODE])
         if settled is None:
             return None
-        damped, relaxed, texts = settled
-        return self._result(None, i[_EQ], damped, i[_LAM] if damped else 0.0, relaxed, False,
-                            texts[int(i[_DROPPED])], solve_time, max(i[_INEQ], i[_BND]), i[_CHANGE])
+        status, texts = settled
+        mask = int(i[_DROPPED])
+        return self._result(None, i[_EQ], status, texts[mask], i[_LAM] if status is Status.DAMPED else 0.0,
+                            solve_time, max(i[_INEQ], i[_BND]), i[_CHANGE], _GAVE_WAY[mask])
 
     def _resolve_hard_case(self, code: int, q: np.ndarray, twist: np.ndarray, jac: np.ndarray,
                            solve_time: float) -> StepResult:
@@ -277,8 +280,8 @@ class QPResolver(Resolver):
                 x = particular + basis @ res.x
                 eq, ineq, bnd = K.residuals(jac, twist, self._GH, V[K.V_LB], V[K.V_UB], x)
                 if eq <= ACCEPT_TOL and ineq <= ACCEPT_TOL and bnd <= ACCEPT_TOL:
-                    return self._result(x, eq, False, 0.0, False, False, res.status,
-                                        solve_time + _clock() - t0, max(ineq, bnd)), "", solve_time
+                    return self._result(x, eq, _OK, res.status, 0.0, solve_time + _clock() - t0,
+                                        max(ineq, bnd)), "", solve_time
             solve_time += _clock() - t0
         problem = self._problem(rate_box=True)
         self._problem_cache = problem
@@ -287,8 +290,8 @@ class QPResolver(Resolver):
         if res.found:
             r = problem.residuals(res.x)
             if r.ok(ACCEPT_TOL):
-                return self._result(res.x, r.equality, False, 0.0, False, False, res.status,
-                                    solve_time, max(r.inequality, r.bounds)), "", solve_time
+                return self._result(res.x, r.equality, _OK, res.status, 0.0, solve_time,
+                                    max(r.inequality, r.bounds)), "", solve_time
         first_status = res.status if not res.found else "inaccurate"
         if self.kernel_relaxes:
             # no hard optimum: the tick again in the kernel, with its structural solve and
@@ -318,33 +321,34 @@ class QPResolver(Resolver):
             qdot = least_squares(jac, twist, V[K.V_QP0], V[K.V_WINV])
             r = soft.residuals(qdot)
             if math.isfinite(float(qdot.sum())) and r.inequality <= 0.0 and r.bounds <= 0.0:
-                return self._result(qdot, float(np.abs(jac @ qdot - twist).max()), True, 0.0, False,
-                                    False, "damped", solve_time, max(r.inequality, r.bounds))
+                return self._result(qdot, float(np.abs(jac @ qdot - twist).max()), Status.DAMPED,
+                                    "damped (least squares)", 0.0, solve_time, max(r.inequality, r.bounds))
         attempts = [soft] + ([relax(self._problem(rate_box=False), rho)] if info[K.I_RATEBOX] != 0.0 else [])
+        status = Status.DAMPED if damped else Status.RELAXED
         for attempt in attempts:
             tail = "; gave way: smoothness" if attempt is not soft else ""
+            gave = ("smoothness",) if attempt is not soft else ()
             if self.builtin_soft and code == K.CODE_NEED_GENERAL:  # not yet tried in the tick
                 t0 = _clock()
                 x = np.empty(self._nv)
                 ok, eq, ineq, bnd = K.soft_solve(jac, twist, V, self._GH, attempt.lb, attempt.ub, rho, x)
                 solve_time += _clock() - t0
                 if ok:
-                    status = ("damped (active set)" if damped else f"relaxed ({first_status})") + tail
-                    return self._result(x, eq, damped, lam_out, not damped, False, status, solve_time, max(ineq, bnd))
+                    detail = ("damped (active set)" if damped else f"relaxed ({first_status})") + tail
+                    return self._result(x, eq, status, detail, lam_out, solve_time, max(ineq, bnd), None, gave)
             res = self.relaxed_backend.solve(attempt)
             solve_time += res.solve_time_s
             if res.found:
                 r = attempt.residuals(res.x)
                 if r.ok(ACCEPT_TOL):
-                    status = (f"damped ({res.status})" if damped else f"relaxed ({first_status})") + tail
-                    return self._result(res.x, float(np.abs(jac @ res.x - twist).max()), damped, lam_out,
-                                        not damped, False, status, solve_time, max(r.inequality, r.bounds))
+                    detail = (f"damped ({res.status})" if damped else f"relaxed ({first_status})") + tail
+                    return self._result(res.x, float(np.abs(jac @ res.x - twist).max()), status, detail, lam_out,
+                                        solve_time, max(r.inequality, r.bounds), None, gave)
         full = self._problem(rate_box=False)
         qdot = self.safe_velocity(full, qdot)
         r = full.residuals(qdot)
-        return self._result(qdot, r.equality, damped, lam_out, True, True,
-                            f"fallback ({first_status}; relaxed: {res.status})", solve_time,
-                            max(r.inequality, r.bounds))
+        return self._result(qdot, r.equality, Status.FALLBACK, f"fallback ({first_status}; relaxed: {res.status})",
+                            lam_out, solve_time, max(r.inequality, r.bounds))
 
     def _kernel_relaxation(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray, solve_time: float,
                            failed: str) -> StepResult | None:
@@ -363,8 +367,8 @@ class QPResolver(Resolver):
         i = info.tolist()
         code = i[_CODE]
         if code == _SOLVED:  # the exact task: a damped tick's, or one the backend missed
-            return self._result(None, i[_EQ], False, 0.0, False, False, f"solved (nullspace, {failed})",
-                                solve_time, max(i[_INEQ], i[_BND]), i[_CHANGE])
+            return self._result(None, i[_EQ], _OK, f"solved (nullspace, {failed})", 0.0, solve_time,
+                                max(i[_INEQ], i[_BND]), i[_CHANGE])
         return self._settled(i, solve_time)
 
     def _reduced(self, jac: np.ndarray) -> tuple[QPProblem, np.ndarray, np.ndarray]:

@@ -14,9 +14,9 @@ from collections.abc import Sequence
 import numpy as np
 import pinocchio as pin
 
-from .errors import InputError, ModelError, UnknownNameError
-from .proximity import DistancePair, Proximity
-from .robot import Robot
+from ..errors import InputError, ModelError, UnknownNameError
+from ..robot import Robot
+from .pair import DistancePair, Proximity
 
 __all__ = ["CoalDistancePair", "add_sphere_obstacle"]
 

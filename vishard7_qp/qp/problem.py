@@ -16,7 +16,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 
 __all__ = ["QPProblem", "Residuals", "bound_row_names", "reduce_to_nullspace", "relax", "scale_task"]
 

@@ -1,6 +1,6 @@
 """The clearance model: distances between the bodies, not between axis and centreline.
 
-The paper's point model (``[geometry] model = "paper"``, :mod:`vishard7_qp.proximity`)
+The paper's point model (``[geometry] model = "paper"``, :mod:`vishard7_qp.distances.pair`)
 measures from the column's axis and from the arm point P_h to link 4's centreline: its
 d = 0.05 m lets link 4's 0.04 m wide box cut 10-27 mm into the 0.08 m column. The
 clearance model (the default) measures the air between collision shapes:
@@ -20,7 +20,7 @@ the paper), so the planar distance of their footprints is the 3-D distance; the 
 check it against coal on the URDF's shapes.
 
 Two convex bodies are as close as their closest *feature*: a vertex of one against
-the other body. Each pair reports every such feature (:class:`~vishard7_qp.proximity.
+the other body. Each pair reports every such feature (:class:`~vishard7_qp.distances.pair.
 Witnesses`): link 4's four corners against the other body, the other body's corners
 (or the capsule's two end points) against link 4, the handle's cylinder, and one
 penetration feature (separating-axis depth) that is unused while the bodies are apart.
@@ -36,9 +36,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import ConfigError, ModelError
-from .proximity import DistancePair, Proximity, Witnesses, arm_direction
-from .robot import Robot
+from ..distances.pair import DistancePair, Proximity, Witnesses
+from ..errors import ConfigError, ModelError
+from ..robot import Robot
+from .pairs import arm_direction
 
 __all__ = ["ClearanceShapes", "ColumnClearancePair", "ArmClearancePair", "CoalClearance", "arm_axis",
            "shapes_from_geometry"]
@@ -115,7 +116,7 @@ def arm_axis(hand_x: float, hand_y: float, shoulder: tuple[float, float],
     distance r, and where the forearm capsule's axis starts and ends, a and b metres
     from the hand along e: min(arm_start, r) and min(arm_end, r), rounded where r
     crosses them (:func:`vishard7_qp.kernels.arm_ends`, the kernel's own ends)."""
-    from .kernels import arm_ends
+    from ..kernels import arm_ends
 
     ex, ey, r = arm_direction(hand_x, hand_y, *shoulder)
     a, _, b, _ = arm_ends(r, shapes.arm_start, shapes.arm_end)
@@ -138,7 +139,7 @@ class _Link4Pair(DistancePair):
 
     def evaluate(self, robot: Robot) -> tuple[Proximity, Witnesses]:
         """The closest feature and every feature at the robot's posture (robot.q)."""
-        from .features import evaluate_one
+        from ..distances.features import evaluate_one
 
         return evaluate_one(self, robot)
 
@@ -160,7 +161,7 @@ class ColumnClearancePair(_Link4Pair):
 
     def kernel_spec(self) -> tuple[int, list[float]]:
         """(kind, parameters) of :func:`vishard7_qp.kernels.pair_features`."""
-        from . import kernels
+        from .. import kernels
 
         (cx, cy), (hx, hy) = self.shapes.column_center, self.shapes.column_half
         bound_radius = math.hypot(hx, hy) + self.shapes.link_half_width  # bounding circle + half width
@@ -186,7 +187,7 @@ class ArmClearancePair(_Link4Pair):
 
     def kernel_spec(self) -> tuple[int, list[float]]:
         """(kind, parameters) of :func:`vishard7_qp.kernels.pair_features`."""
-        from . import kernels
+        from .. import kernels
 
         sh = self.shapes
         return kernels.PAIR_ARM, self._common() + [*self.shoulder, sh.arm_radius, sh.arm_start, sh.arm_end,
@@ -202,7 +203,7 @@ class CoalClearance:
     ``arm_start`` to ``arm_end`` along the line from the hand to the shoulder.
 
     Args:
-        robot: A :class:`~vishard7_qp.vishard7.Vishard7`.
+        robot: A :class:`~vishard7_qp.vishard7.model.Vishard7`.
         shapes: The forearm's capsule (default: the robot's clearance shapes).
     """
 

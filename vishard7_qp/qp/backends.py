@@ -1,6 +1,6 @@
 """QP backends: the structural solve, any solver of qpsolvers, direct ProxSuite and DAQP paths.
 
-A backend solves a :class:`~vishard7_qp.qp_problem.QPProblem` and never raises: a
+A backend solves a :class:`~vishard7_qp.qp.problem.QPProblem` and never raises: a
 failure comes back as ``found=False`` with the solver's status text, so the resolver
 can relax or fall back inside the control loop.
 
@@ -21,9 +21,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from .config import QPConfig, available_solvers
-from .errors import UnknownSolverError
-from .qp_problem import QPProblem
+from ..config import QPConfig, available_solvers
+from ..errors import UnknownSolverError
+from .problem import QPProblem
 
 __all__ = ["BackendResult", "Backend", "QpsolversBackend", "ProxsuiteBackend", "DaqpBackend", "NullspaceBackend",
            "make_backend"]
@@ -331,7 +331,7 @@ class NullspaceBackend(Backend):
                 and bool(np.all(P == np.diag(np.diagonal(P)))) and bool(np.all(np.diagonal(P) > 0.0)))
 
     def solve(self, problem: QPProblem) -> BackendResult:
-        from . import kernels
+        from .. import kernels
 
         t0 = time.perf_counter()
         if not self.structured(problem):

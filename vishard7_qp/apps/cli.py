@@ -8,10 +8,10 @@ import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
-from . import scenarios as scenario_registry
-from .backends import available_solvers
-from .config import GEOMETRY_MODELS, RESOLVER_KINDS, Config, load_config
-from .errors import ConfigError, OptionError, Vishard7QPError
+from .. import scenarios as scenario_registry
+from ..config import GEOMETRY_MODELS, RESOLVER_KINDS, Config, load_config
+from ..errors import ConfigError, OptionError, Vishard7QPError
+from ..qp.backends import available_solvers
 
 __all__ = ["main"]
 
@@ -57,7 +57,7 @@ def _compile_kernels() -> None:
 
     from numba.core import event
 
-    from .resolvers.base import _warm_kernels
+    from ..resolvers.base import _warm_kernels
 
     t0 = time.perf_counter()
     done, compiling = threading.Event(), threading.Event()
@@ -142,11 +142,11 @@ def _print_summary(summary: dict, arm: tuple[str, str | None] | None = None) -> 
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    from ..arms.build import build_arm
+    from ..resolvers import make_resolver
+    from ..simulation import simulate
     from . import plots
-    from .arms import build_arm
     from .comparison import closest_pair
-    from .resolvers import make_resolver
-    from .simulation import simulate
 
     config = _config(args)
     scenario = _scenario_for(config, args.scenario)
@@ -202,7 +202,7 @@ def _vishard7_only(config: Config, command: str) -> None:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from .arms import build_arm
+    from ..arms.build import build_arm
     from .comparison import ARM_TABLE_COLUMNS, arm_rows, markdown_table, run_all, write_outputs
 
     config = _config(args)
@@ -278,7 +278,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
     if args.port != 0:
         _check_port_free(args.host, args.port)
     _compile_kernels()
-    from .arms import build_arm
+    from ..arms.build import build_arm
 
     _quiet_viser()
     viewer = Viewer(scenario, kinds, config, host=args.host, port=args.port, interactive=args.interactive,
@@ -307,9 +307,9 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     import os
     import signal
 
-    from .bridge import Server
-    from .resolvers import make_resolver
-    from .vishard7 import Vishard7
+    from ..bridge import Server
+    from ..resolvers import make_resolver
+    from ..vishard7.model import Vishard7
 
     if not 0 <= args.port <= 65535:
         raise OptionError("--port", f"got {args.port!r}; allowed: 0..65535 (0: a free port)")
@@ -371,7 +371,7 @@ def _check_port_free(host: str, port: int) -> None:
 
 
 def _version() -> str:
-    from .simulation import library_versions
+    from ..simulation import library_versions
 
     v = library_versions()
     libs = ", ".join(f"{k} {v[k]}" for k in ("pin", "numpy", "qpsolvers") if k in v)

@@ -16,11 +16,11 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
-from .coal_pair import CoalDistancePair, add_sphere_obstacle
-from .config import RobotConfig
-from .errors import ConfigError
-from .proximity import DistancePair
-from .robot import Robot
+from ..config import RobotConfig
+from ..distances.coal import CoalDistancePair, add_sphere_obstacle
+from ..distances.pair import DistancePair
+from ..errors import ConfigError
+from ..robot import Robot
 
 __all__ = ["Arm", "build_arm"]
 
@@ -46,7 +46,7 @@ def build_arm(config: RobotConfig) -> Arm:
             outside the joint limits, or the URDF cannot be read.
     """
     if config.model == "vishard7":
-        from .vishard7 import Vishard7
+        from ..vishard7.model import Vishard7
 
         return Arm(Vishard7(), None, None)
     if config.model == "panda":

@@ -14,11 +14,11 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .coal_pair import CoalDistancePair, add_sphere_obstacle
-from .errors import ModelError
-from .robot import Robot
-from . import scenarios
-from .scenarios import Scenario
+from .. import scenarios
+from ..distances.coal import CoalDistancePair, add_sphere_obstacle
+from ..errors import ModelError
+from ..robot import Robot
+from ..scenarios import Scenario
 
 __all__ = ["panda_urdf", "panda_models", "load_panda", "panda_obstacle_demo", "PANDA_READY", "SPHERE_CENTER", "SPHERE_ON_PATH"]
 

@@ -17,9 +17,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import kernels as _kernels
-from .errors import ConfigError, InputError
-from .proximity import Proximity, Witnesses, as_witnesses
+from .. import kernels as _kernels
+from ..distances.features import feature_array
+from ..distances.pair import Proximity, Witnesses, as_witnesses
+from ..errors import ConfigError, InputError
 
 __all__ = [
     "SingularityCriterion",
@@ -27,7 +28,6 @@ __all__ = [
     "collision_weight",
     "Preference",
     "PreferredVelocity",
-    "feature_array",
 ]
 
 
@@ -159,7 +159,7 @@ class PreferredVelocity:
     def fill_params(self, prm: np.ndarray) -> None:
         """Write the criteria's constants into a kernel parameter vector
         (:mod:`vishard7_qp.kernels`, ``P_*`` indices)."""
-        from . import kernels as K
+        from .. import kernels as K
 
         prm[K.P_SING_JOINT] = -1 if self.singularity is None else self.singularity.joint
         prm[K.P_K_SA] = self.k_sa
@@ -173,7 +173,7 @@ class PreferredVelocity:
     def compute(self, q: np.ndarray, witnesses: Sequence[Witnesses | Proximity],
                 jacobian: np.ndarray | None = None) -> Preference:
         """Preferred velocity at posture q from each pair's features (a
-        :class:`~vishard7_qp.proximity.Proximity` counts as one feature).
+        :class:`~vishard7_qp.distances.pair.Proximity` counts as one feature).
 
         Every feature i of every pair adds k_CA C_CA(d_i) H_CA,i with
         H_CA,i = J_cp,iᵀ n_i (d_f − d_i)/d_f (eqs. 16-18, 21); a pair's C_CA is that of
@@ -181,8 +181,7 @@ class PreferredVelocity:
         (the paper's point model) this is the paper's sum over pairs. Computed by
         :func:`vishard7_qp.kernels.preferred_velocity`, as in the resolvers' tick.
         """
-        from . import kernels as K
-
+        K = _kernels
         if self.manipulability and jacobian is None:
             raise InputError("jacobian", "the manipulability criterion needs the 6 x nv task Jacobian at q")
         jac = np.zeros((6, self.nv)) if jacobian is None else np.ascontiguousarray(jacobian, dtype=float)
@@ -196,16 +195,3 @@ class PreferredVelocity:
         c_sa = K.preferred_velocity(np.asarray(q, dtype=float), jac, FE, offsets, prm, V, c_ca)
         return Preference(V[K.V_QDOT0].copy(), V[K.V_SING].copy(), V[K.V_COLL].copy(), tuple(c_ca.tolist()),
                           float(c_sa))
-
-
-def feature_array(blocks: Sequence[Witnesses], nv: int) -> tuple[np.ndarray, np.ndarray]:
-    """(FE, offsets): the kernels' feature layout (distance, link row, rate row per
-    feature; first row of each pair) of the pairs' witnesses."""
-    offsets = np.zeros(len(blocks) + 1, dtype=np.int64)
-    offsets[1:] = np.cumsum([b.distance.shape[0] for b in blocks])
-    FE = np.empty((int(offsets[-1]), 1 + 2 * nv))
-    for b, o, e in zip(blocks, offsets[:-1], offsets[1:]):
-        FE[o:e, 0] = b.distance
-        FE[o:e, 1:1 + nv] = b.link_row
-        FE[o:e, 1 + nv:] = b.rate_row
-    return FE, offsets

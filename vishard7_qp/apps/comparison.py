@@ -11,12 +11,12 @@ from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from . import scenarios as scenario_registry
-from .config import Config
-from .resolvers import make_resolver
-from .robot import Robot
-from .scenarios import Scenario
-from .simulation import SimulationResult, simulate
+from .. import scenarios as scenario_registry
+from ..config import Config
+from ..resolvers import make_resolver
+from ..robot import Robot
+from ..scenarios import Scenario
+from ..simulation import SimulationResult, simulate
 
 __all__ = ["TABLE_COLUMNS", "ARM_TABLE_COLUMNS", "COLUMN_LABELS", "variants", "run_all", "arm_rows", "markdown_table",
            "write_outputs"]
@@ -60,7 +60,7 @@ def run_all(robot: Robot, scenarios: Iterable[Scenario], config: Config,
             progress: Callable[[str], None] | None = None, pairs: Sequence | None = None,
             q0: Any = None) -> list[SimulationResult]:
     """Every scenario with every (kind, solver) variant; one fresh resolver per run.
-    ``pairs``, ``q0``: an arm's distance pairs and start posture (:func:`~vishard7_qp.arms.build_arm`;
+    ``pairs``, ``q0``: an arm's distance pairs and start posture (:func:`~vishard7_qp.arms.build.build_arm`;
     None: VISHARD7's own pairs and each scenario's start)."""
     kinds = variants(config) if kinds is None else kinds
     results = []
@@ -131,9 +131,8 @@ _GEOMETRY_TEXT = {
 
 def write_outputs(results: Sequence[SimulationResult], robot: Robot, config: Config, out: Path) -> None:
     """comparison.json, comparison.md and per-scenario plots under ``out``."""
+    from ..vishard7.model import Vishard7
     from . import plots
-
-    from .vishard7 import Vishard7
 
     out.mkdir(parents=True, exist_ok=True)
     summaries = [r.summary for r in results]

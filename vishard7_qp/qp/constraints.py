@@ -19,10 +19,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import kernels
-from .errors import ConfigError
-from .proximity import Proximity, Witnesses, as_witnesses
-from .robot import Robot
+from .. import kernels
+from ..distances.features import feature_array
+from ..distances.pair import Proximity, Witnesses, as_witnesses
+from ..errors import ConfigError
+from ..robot import Robot
 
 __all__ = ["Constraint", "Bounds", "VelocityDamper", "SingularityDamper", "JointLimits"]
 
@@ -108,7 +109,6 @@ class VelocityDamper:
             names: Pair names for the row labels (default: the proximities' names, or
                 "pair0", "pair1", ...).
         """
-        from .criteria import feature_array
 
         blocks = [as_witnesses(w) for w in witnesses]
         FE, _ = feature_array(blocks, nv)

@@ -4,9 +4,9 @@
 :mod:`~vishard7_qp.kernels` (``FE``: distance, link row and rate row of every
 feature). VISHARD7's pairs on the closed-form link 4 are computed by one compiled
 call (:func:`~vishard7_qp.kernels.pair_features`), and so are coal pairs of primitive
-shapes against spheres on any serial arm (:mod:`~vishard7_qp.primitives`); any other
+shapes against spheres on any serial arm (:mod:`~vishard7_qp.distances.primitives`); any other
 pair (meshes, pinocchio frames, a robot of the user's) by its own
-:meth:`~vishard7_qp.proximity.DistancePair.evaluate`, copied in. The typed :class:`~vishard7_qp.proximity.Proximity` of a pair is
+:meth:`~vishard7_qp.distances.pair.DistancePair.evaluate`, copied in. The typed :class:`~vishard7_qp.distances.pair.Proximity` of a pair is
 made only when asked for (:meth:`FeatureSet.snapshot`).
 """
 
@@ -16,12 +16,12 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from . import kernels as K
-from .errors import InputError
+from .. import kernels as K
+from ..errors import InputError
+from .pair import DistancePair, Proximity, Witnesses
 from .primitives import PrimitiveSet, primitive_set
-from .proximity import DistancePair, Proximity, Witnesses
 
-__all__ = ["FeatureSet", "Snapshot", "link4_body_jacobian"]
+__all__ = ["FeatureSet", "Snapshot", "feature_array", "link4_body_jacobian"]
 
 
 def link4_body_jacobian(L: np.ndarray, px: float, py: float, nv: int = 7) -> np.ndarray:
@@ -95,7 +95,7 @@ class FeatureSet:
         specs = [getattr(p, "kernel_spec", lambda: None)() for p in self.pairs]
         self.compiled = bool(specs) and all(s is not None for s in specs) and nv == 7 and len(
             {tuple(s[1][:3]) for s in specs}) == 1  # one link 4 for all of them
-        #: The closed-form primitive shapes of coal pairs (:mod:`~vishard7_qp.primitives`),
+        #: The closed-form primitive shapes of coal pairs (:mod:`~vishard7_qp.distances.primitives`),
         #: or None.
         self.primitive: PrimitiveSet | None = None
         if not self.compiled and robot is not None and all(int(p.witness_count) == 1 for p in self.pairs):
@@ -184,11 +184,24 @@ class FeatureSet:
 
 
 def evaluate_one(pair: DistancePair, robot: object) -> tuple[Proximity, Witnesses]:
-    """A compiled pair's :meth:`~vishard7_qp.proximity.DistancePair.evaluate`."""
+    """A compiled pair's :meth:`~vishard7_qp.distances.pair.DistancePair.evaluate`."""
     fs = FeatureSet((pair,), robot.nv)  # type: ignore[attr-defined]
     if not fs.compiled:
-        from .errors import ModelError
+        from ..errors import ModelError
 
         raise ModelError(f"pair {pair.name!r} has no compiled form on a robot with {fs.nv} joints")
     fs.evaluate(robot.q, robot)  # type: ignore[attr-defined]
     return fs.proximity(0), fs.witnesses(0)
+
+
+def feature_array(blocks: Sequence[Witnesses], nv: int) -> tuple[np.ndarray, np.ndarray]:
+    """(FE, offsets): the kernels' feature layout (distance, link row, rate row per
+    feature; first row of each pair) of the pairs' witnesses."""
+    offsets = np.zeros(len(blocks) + 1, dtype=np.int64)
+    offsets[1:] = np.cumsum([b.distance.shape[0] for b in blocks])
+    FE = np.empty((int(offsets[-1]), 1 + 2 * nv))
+    for b, o, e in zip(blocks, offsets[:-1], offsets[1:]):
+        FE[o:e, 0] = b.distance
+        FE[o:e, 1:1 + nv] = b.link_row
+        FE[o:e, 1 + nv:] = b.rate_row
+    return FE, offsets

@@ -18,7 +18,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pinocchio as pin  # noqa: E402
 
-from .simulation import SimulationResult  # noqa: E402
+from ..simulation import SimulationResult  # noqa: E402
 
 __all__ = ["plot_yaw_split", "plot_criteria", "plot_top_view", "plot_distances", "label", "redundant_velocity"]
 
@@ -94,7 +94,7 @@ def redundant_velocity(result: SimulationResult, robot=None) -> np.ndarray:
     the handle, the paper's "redundant joint velocity" (Figs. 17-18); J of ``robot``
     (default VISHARD7) at each logged q."""
     if robot is None:
-        from .vishard7 import Vishard7
+        from ..vishard7.model import Vishard7
 
         robot = Vishard7()
     out = np.empty_like(result.log["qdot"])

@@ -14,12 +14,13 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from . import kernels as K
+from .. import kernels as K
+from ..config import GEOMETRY_MODELS, packaged_file
+from ..distances.pair import DistancePair
+from ..errors import InputError, UnknownNameError
+from ..robot import Robot, check_vector
 from .clearance import ArmClearancePair, ClearanceShapes, ColumnClearancePair, shapes_from_geometry
-from .config import GEOMETRY_MODELS, packaged_file
-from .errors import InputError, UnknownNameError
-from .proximity import DistancePair, OperatorArmPair, PlanarSegment, PointObstaclePair, Segment
-from .robot import Robot, check_vector
+from .pairs import OperatorArmPair, PlanarSegment, PointObstaclePair, Segment
 
 __all__ = ["Vishard7", "Vishard7Geometry", "Link4Segment", "ClearanceShapes", "urdf_path", "link4_point_jacobian"]
 
@@ -63,9 +64,9 @@ def link4_point_jacobian(q: np.ndarray, s: float, geometry: Vishard7Geometry = V
 
     Returns a 2 x 7 array; the columns of q1 and q5..q7 are zero. The compiled damper
     rows' formula (:func:`~vishard7_qp.kernels.link4_state`,
-    :func:`~vishard7_qp.features.link4_body_jacobian`), not a copy of it.
+    :func:`~vishard7_qp.distances.features.link4_body_jacobian`), not a copy of it.
     """
-    from .features import link4_body_jacobian
+    from ..distances.features import link4_body_jacobian
 
     g = geometry
     L = np.empty(10)
@@ -78,7 +79,7 @@ class Link4Segment(Segment):
 
     P4 = (l2 C2 + l3 C23, l2 S2 + l3 S23), P5 = P4 + l4h (C234, S234); the point at s
     has the Jacobian J42(s). Plain float arithmetic: the same numbers as the
-    pinocchio-frame :class:`~vishard7_qp.proximity.PlanarSegment` (checked in the
+    pinocchio-frame :class:`~vishard7_qp.vishard7.pairs.PlanarSegment` (checked in the
     tests) at a fraction of the cost per tick.
     """
 
@@ -107,7 +108,7 @@ class Link4Segment(Segment):
 
     def point_jacobian(self, s: float) -> np.ndarray:
         """J42(s) (paper eq. 17), 2 x 7."""
-        from .features import link4_body_jacobian
+        from ..distances.features import link4_body_jacobian
 
         (ax, ay), (bx, by) = self.a, self.b
         return link4_body_jacobian(self._state, ax + s * (bx - ax), ay + s * (by - ay))
@@ -161,13 +162,13 @@ class Vishard7(Robot):
         Args:
             names: Which pairs, in order.
             model: ``"clearance"`` (default): air between the collision shapes, the
-                forearm as a capsule (:mod:`vishard7_qp.clearance`). ``"paper"``: the
+                forearm as a capsule (:mod:`vishard7_qp.vishard7.clearance`). ``"paper"``: the
                 paper's point model, column axis P1 and arm point P_h to link 4's
                 centreline (section III; reproduces its figures).
             closed_form: Paper model only: link 4 in closed form (default) or from
                 pinocchio's link-4 frames.
             arm_radius: Clearance model only: the forearm capsule's radius [m]
-                (default: :class:`~vishard7_qp.clearance.ClearanceShapes`).
+                (default: :class:`~vishard7_qp.vishard7.clearance.ClearanceShapes`).
             arm_start: Clearance model only: where the capsule starts, from the hand [m].
             arm_end: Clearance model only: where it ends, from the hand [m].
         """

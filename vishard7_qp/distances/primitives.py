@@ -3,7 +3,7 @@
 For a robot other than VISHARD7 whose collision geometry is made of primitives —
 spheres, capsules, cylinders (flat caps) and boxes, as Robotics Toolbox's and
 example-robot-data's capsule models of the Panda — against sphere obstacles, every
-coal pair (:class:`~vishard7_qp.coal_pair.CoalDistancePair`) has a closed form: the
+coal pair (:class:`~vishard7_qp.distances.coal.CoalDistancePair`) has a closed form: the
 distance from the obstacle's centre to the shape, less its radius. :func:`primitive_set`
 takes the pairs apart once into one packed array (the joint chain of the pinocchio
 model, each shape's placement and size, each obstacle); the compiled tick then
@@ -13,7 +13,7 @@ witness points and normal, the damper's row nᵀJ_p and the obstacle's own rate 
 Checked against coal (distances, witness points, rows) and pinocchio (placements,
 Jacobians) in ``tests/test_primitives.py``.
 
-Conventions (as :class:`~vishard7_qp.coal_pair.CoalDistancePair`): d < 0 is the depth
+Conventions (as :class:`~vishard7_qp.distances.coal.CoalDistancePair`): d < 0 is the depth
 of penetration; the normal n points from the obstacle to the link; ḋ = nᵀ(J_p q̇ − v_o)
 with J_p the Jacobian of the link's material point at its witness point. Inside a
 shape the depth is exact (the way out through the nearest face); coal's EPA can pick
@@ -31,8 +31,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .errors import InputError
-from .kernels import shapes as S
+from ..errors import InputError
+from ..kernels import shapes as S
 
 __all__ = ["PrimitiveSet", "primitive_set"]
 

@@ -31,16 +31,16 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .arms import Arm
-from .config import Config
-from .errors import InputError
-from .kernels import arm_ends
-from .proximity import DistancePair
-from .robot import Robot
-from .resolvers import config_pairs, make_resolver
-from .scenarios import Scenario
-from .simulation import SimulationResult, simulate
-from .vishard7 import Vishard7, urdf_path
+from ..arms.build import Arm
+from ..config import Config
+from ..distances.pair import DistancePair
+from ..errors import InputError
+from ..kernels import arm_ends
+from ..resolvers import config_pairs, make_resolver
+from ..robot import Robot
+from ..scenarios import Scenario
+from ..simulation import SimulationResult, simulate
+from ..vishard7.model import Vishard7, urdf_path
 
 __all__ = ["Viewer", "DEVICE_SPACING"]
 
@@ -322,7 +322,7 @@ class Viewer:
         interactive: Drag the handle instead of playing back the scenario.
         pause_at: Playback only: start paused at this time of the runs [s] (default: play
             from 0); a fixed scene, e.g. for a screenshot.
-        arm: Another arm (:func:`~vishard7_qp.arms.build_arm` of a config's ``[robot]``):
+        arm: Another arm (:func:`~vishard7_qp.arms.build.build_arm` of a config's ``[robot]``):
             its collision shapes, obstacles and closest pairs are drawn, the motion starts
             at its q0 (default, or an arm that is VISHARD7: VISHARD7's own view).
     """

@@ -1,0 +1,52 @@
+"""A fingerprint of the default q̇: to show that a change moves code, not behaviour.
+
+    python benchmarks/probes/qdot_fingerprint.py > before.txt   # on the old commit
+    python benchmarks/probes/qdot_fingerprint.py > after.txt    # on the new one
+    diff before.txt after.txt                                   # empty: bit-identical
+
+One line per run: the scenario, the resolver, and the SHA-256 of its q̇ log (every tick,
+float64 bytes). The runs: the paper's scenarios with qp, gp and gp-sa at the defaults, and
+the first ``--random`` cases of the sweep's stream (``--seed``) with qp, moving shoulders
+included, cut to ``--seconds`` each.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import bench_compare as bc  # noqa: E402
+
+import vishard7_qp as v7  # noqa: E402
+
+
+def _digest(result: v7.SimulationResult) -> str:
+    return hashlib.sha256(result.log["qdot"].tobytes()).hexdigest()[:32]
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--random", type=int, default=40, help="random cases (default 40)")
+    parser.add_argument("--seed", type=int, default=7)
+    parser.add_argument("--seconds", type=float, default=2.0, help="duration of a random case [s]")
+    args = parser.parse_args()
+    robot = v7.Vishard7()
+    config = v7.Config()
+    for name in v7.scenarios.names():
+        for kind in ("qp", "gp", "gp-sa"):
+            res = v7.simulate(robot, v7.make_resolver(robot, config, kind=kind), v7.scenarios.get(name), config=config)
+            print(name, kind, _digest(res), flush=True)
+    for i, (scenario, q0) in enumerate(bc.candidates(args.seed, robot)):
+        if i >= args.random:
+            break
+        res = v7.simulate(robot, v7.make_resolver(robot, config), scenario, config=config, q0=q0,
+                          duration=min(args.seconds, scenario.duration))
+        print(scenario.name, "qp", _digest(res), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
