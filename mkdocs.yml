@@ -7,6 +7,7 @@ docs_dir: docs
 site_dir: results/site
 nav:
   - Overview: index.md
+  - Using the library: usage.md
   - Formulation: formulation.md
   - Configuration: configuration.md
   - summary.json: summary.md

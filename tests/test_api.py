@@ -5,17 +5,46 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 import vishard7_qp as v7
 
 
-def test_star_import_exports_exactly_all():
-    namespace: dict = {}
-    exec("from vishard7_qp import *", namespace)
+def test_the_public_face_is_classes_and_functions_only():
+    """__all__ names what a user builds, resolves and runs with: no module, no compiled
+    dispatcher, nothing private; each name resolves."""
+    import inspect
+    import types
+
     for name in v7.__all__:
-        assert name in namespace, name
-    assert set(v7.__all__) <= set(dir(v7))
+        obj = getattr(v7, name)
+        assert not isinstance(obj, types.ModuleType), name
+        assert inspect.isclass(obj) or inspect.isfunction(obj), (name, type(obj))
+        assert not name.startswith("_"), name
+    assert {"StepResult", "Status", "make_resolver", "build_arm", "CoalDistancePair"} <= set(v7.__all__)
+
+
+def test_a_step_result_is_frozen_typed_and_comparable():
+    import dataclasses
+
+    robot = v7.Vishard7()
+    resolver = v7.make_resolver(robot, v7.Config())
+    q = robot.posture_from_handle((0.30, 0.0), -1.5)
+    twist = np.array([0.0, 0.05, 0.0, 0.0, 0.0, -0.3])
+    first = resolver.step(q, twist)
+    assert dataclasses.is_dataclass(first) and not hasattr(first, "__dict__")  # slotted
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        first.qdot = np.zeros(7)  # type: ignore[misc]
+    assert first.status is v7.Status.SOLVED and first.detail.startswith("solved")
+    assert first.qdot_change is None and first.gave_way == ()  # a first step: no previous q̇
+    resolver.reset()
+    again = resolver.step(q, twist)
+    assert again == first and again is not first
+    later = resolver.step(q, twist)
+    assert later.qdot_change is not None and later != first
+    gp = v7.make_resolver(robot, v7.Config(), kind="gp").step(q, twist)
+    assert gp.solve_time_s is None and gp.constraint_violation is None
 
 
 def test_packaged_urdf_is_found():
@@ -80,15 +109,14 @@ def test_docs_refer_only_to_files_in_the_repository():
                 assert (doc.parent / target).exists(), f"{doc.name} links to missing {target}"
 
 
-def test_readme_is_a_front_door():
-    """At most 16,000 characters: what it is, install, the two commands, use, links; the
-    reference, results and design notes live in docs/ and are linked from it."""
+def test_readme_links_every_page_of_the_documentation():
+    """The README is the front door: every page of docs/ is linked from it."""
     from pathlib import Path
 
     root = Path(__file__).resolve().parent.parent
     text = (root / "README.md").read_text()
-    assert len(text) <= 16_000, len(text)
-    for page in ("formulation", "configuration", "summary", "design", "results"):
+    site_only = {"index", "api"}  # the site's home page and its API reference from the docstrings
+    for page in sorted(p.stem for p in (root / "docs").glob("*.md") if p.stem not in site_only):
         assert f"](docs/{page}.md)" in text, page
 
 

@@ -54,19 +54,19 @@ def test_the_examples_are_installed_with_the_package_and_named_when_missing(tmp_
         v7.load_config(tmp_path / "examples" / "panda.toml")  # e.g. run outside the checkout
 
 
-def test_the_readme_own_urdf_block_runs_on_a_urdf():
-    """The README's block for your own arm, on the Panda's URDF file (9 joints with its
+def test_the_usage_page_own_urdf_block_runs_on_a_urdf():
+    """docs/usage.md's block for your own arm, on the Panda's URDF file (9 joints with its
     fingers, so 9 start values): it builds, pairs, steps."""
     from vishard7_qp.arms.panda import panda_urdf
 
-    readme = (ROOT / "README.md").read_text()
+    readme = (ROOT / "docs" / "usage.md").read_text()
     (code,) = [c for c in (b.split("```", 1)[0] for b in readme.split("```python\n")[1:]) if "build_arm" in c]
     urdf, frame = panda_urdf(), "panda_hand"
     code = code.replace('"my_arm.urdf"', repr(str(urdf))).replace('"tool0"', repr(frame))
     code = code.replace("q0=(0.0, -0.8, 0.0, -2.4, 0.0, 1.6, 0.8)", "q0=(0.0, -0.8, 0.0, -2.4, 0.0, 1.6, 0.8, 0.01, 0.01)")
     assert "0.01, 0.01" in code
     namespace = {"np": np, "v7": v7}
-    exec(compile(code, "README.md", "exec"), namespace)
+    exec(compile(code, "usage.md", "exec"), namespace)
     out = namespace["out"]
     assert np.all(np.isfinite(out.qdot)) and len(out.distances) == len(namespace["arm"].pairs) > 0
 

@@ -194,14 +194,14 @@ def test_the_c_client_builds_and_runs_against_the_server(tmp_path):
     assert "p50" in run.stdout and "deadline misses" in run.stdout and "errors 0" in run.stdout, run.stdout
 
 
-def test_the_readme_client_example_runs_against_a_server(served, capsys):
-    """The README's client block, pointed at the test's server, runs and prints q̇."""
+def test_the_usage_page_client_example_runs_against_a_server(served, capsys):
+    """docs/usage.md's client block, pointed at the test's server, runs and prints q̇."""
     from pathlib import Path
 
-    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    readme = (Path(__file__).resolve().parent.parent / "docs" / "usage.md").read_text()
     blocks = [b.split("```", 1)[0] for b in readme.split("```python\n")[1:]]
     (code,) = [b for b in blocks if "Client(" in b]
     code = code.replace("30200", str(served.port))
-    exec(compile(code, "README.md", "exec"), {})
+    exec(compile(code, "usage.md", "exec"), {})
     printed = capsys.readouterr().out
-    assert printed.startswith("[") and printed.split("]", 1)[1].split()[0] in ("ok", "damped", "relaxed")
+    assert printed.startswith("[") and printed.split("]", 1)[1].split()[0] in ("solved", "damped", "relaxed")

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
+from pathlib import Path
+
 import pytest
 
 import vishard7_qp as v7
+from vishard7_qp.config import reference_toml, write_reference
 
 
 def write(tmp_path, text):
@@ -17,10 +21,24 @@ def test_defaults_are_valid_and_documented():
     c = v7.Config()
     assert c.resolver.kind == "qp" and c.resolver.solver == "nullspace"  # the QP by default (SPEC)
     assert c.criteria.dist_min == 0.05 and c.criteria.dist_max == 0.15
-    doc = v7.config.__doc__
-    for section, values in c.to_dict().items():
-        for key in values:
-            assert f"{section}.{key}" in doc, f"{section}.{key} is not documented"
+    reference = reference_toml()
+    for section in dataclasses.fields(v7.Config):
+        assert f"[{section.name}]" in reference
+        for f in dataclasses.fields(section.default_factory):
+            assert f.metadata.get("doc"), f"{section.name}.{f.name} has no meaning in its setting()"
+            assert f"\n{f.name} = " in reference, f"{section.name}.{f.name} is not in the reference"
+
+
+def test_the_configuration_page_is_generated_from_the_fields(tmp_path):
+    """docs/configuration.md carries the block reference_toml() writes; after a change to a
+    field, regenerate it with write_reference (the page says how)."""
+    page = Path(__file__).resolve().parents[1] / "docs" / "configuration.md"
+    copy = tmp_path / "configuration.md"
+    copy.write_text(page.read_text())
+    assert not write_reference(copy), "docs/configuration.md is stale: run write_reference on it"
+    stale = page.read_text().replace("[damper]", "[damper]\nold_key = 1  # gone", 1)
+    copy.write_text(stale)
+    assert write_reference(copy) and copy.read_text() == page.read_text()
 
 
 def test_round_trip_through_dict():

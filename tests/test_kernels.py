@@ -4,6 +4,8 @@ structural solve as a backend, the workspace layout."""
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -191,3 +193,17 @@ def test_a_changed_kernel_module_empties_the_cache_of_all_of_them(tmp_path):
     assert drop_stale_cache(src, cache)
     assert not list(cache.glob("ticks.*")) and not list(cache.glob("constraints.*"))
     assert (cache / "other.f-1.py311.nbi").exists()
+
+
+def test_importing_the_package_compiles_and_deletes_nothing():
+    """The kernels compile (or load) on first use or by v7.warm_up(); the stale-cache check
+    runs with the first robot, not at import."""
+    code = ("import vishard7_qp, vishard7_qp.kernels as K\n"
+            "from numba.core.registry import CPUDispatcher\n"
+            "from vishard7_qp.kernels import common\n"
+            "assert not common._CACHE_CHECKED, 'the cache was checked at import'\n"
+            "compiled = [n for n in dir(K) if isinstance(getattr(K, n), CPUDispatcher) and getattr(K, n).signatures]\n"
+            "assert not compiled, compiled\n"
+            "vishard7_qp.Vishard7()\n"
+            "assert common._CACHE_CHECKED\n")
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, timeout=120)

@@ -27,6 +27,7 @@ from .errors import (
     UnknownSolverError,
     Vishard7QPError,
 )
+from .kernels import warm_up
 from .resolvers import (
     GradientProjectionResolver,
     QPResolver,
@@ -54,7 +55,7 @@ __all__ = [
     "Resolver", "QPResolver", "GradientProjectionResolver", "make_resolver", "StepResult", "Status",
     "PreferredVelocity", "Preference", "EscapeVelocity", "SingularityCriterion",
     # running
-    "simulate", "SimulationResult",
+    "simulate", "SimulationResult", "warm_up",
     # errors
     "Vishard7QPError", "ConfigError", "ConfigFileError", "InputError", "ModelError", "UnknownNameError",
     "UnknownSolverError", "ConcurrentUseError",

@@ -5,56 +5,10 @@ A :class:`Config` is built from defaults (``Config()``), from a mapping
 checked when the object is made: an unknown key, a wrong type or an impossible value
 raises :class:`~vishard7_qp.errors.ConfigError` naming the key and what is allowed.
 
-Defaults (docs/formulation.md §3-6; the gains are this project's tuned values, see docs/configuration.md):
-
-============================  =============  ==========================================
-key                           default        meaning
-============================  =============  ==========================================
-resolver.kind                 "qp"           "gp-sa" | "gp" | "qp"
-resolver.solver               "nullspace"    QP backend ("nullspace" = exact structural solve)
-resolver.joint_weights        [] (= ones)    diagonal of W, one positive value per joint
-resolver.damping_threshold    5e-3           manipulability sqrt(det JW⁻¹Jᵀ) below which DLS damps
-resolver.damping_max          0.05           largest damping factor lambda
-resolver.damping_length       0.35           [m] discrete-time damping: sigma² + lambda² >= dt (l |v| + |w|)
-resolver.task                 "pose"         "pose" (twist of 6: linear, angular) | "position" (twist of 3)
-criteria.k_sa                 -2.0           singularity gain (descent: <= 0)
-criteria.singularity          "auto"         "auto" (the robot's wrist term, if it names one) | "wrist" | "manipulability" | "none"
-criteria.k_ca                 20.0           escape-velocity gain [1/s] (>= 0)
-criteria.dist_min             0.05           d_m [m]
-criteria.dist_max             0.15           d_M [m]
-criteria.escape_radius        0.15           d_f [m]
-damper.influence              0.15           d_inf [m]
-damper.safety                 0.05           d_s [m]
-damper.xi                     0.5            convergence speed [m/s]
-damper.singularity            true           also damp min(q6, pi - q6)
-damper.singularity_influence  0.6            [rad]
-damper.singularity_safety     0.1            [rad]
-damper.singularity_xi         2.0            [rad/s]
-damper.recovery_speed         0.1            largest separation speed asked for inside d_s [m/s]
-limits.gain                   10.0           joint-limit damper: q̇ ≥ −gain (q − q_min − margin) [1/s]
-limits.margin                 0.0            distance kept from each limit [rad or m]
-limits.return_rate            0.5            speed back into range of a joint outside it [rad/s or m/s]
-geometry.model                "clearance"    "clearance": air between bodies; "paper": axis/centreline
-geometry.arm_radius           0.04           operator's forearm capsule radius [m]
-geometry.arm_start            0.20           capsule start, from the hand along the arm [m]
-geometry.arm_end              0.48           capsule end, from the hand (clipped at the shoulder) [m]
-qp.slack_weight               400.0          weight ρ of the soft task's slack (tasks without a 1-D null space; 1/0.05²)
-qp.shortfall_weight           1e4            weight ρ of the scaled task's shortfall (1 cm/s of handle speed for 1 rad/s)
-qp.change_weight              3.0            weight μ of ½μ|q̇ − q̇_last|²_W on scaled ticks within a motion (least change)
-qp.eps_abs                    1e-9           absolute solver tolerance
-qp.max_iter                   200            iteration cap of iterative backends
-qp.relaxed_solver             "builtin"      solver of the relaxed (soft-task) problem ("builtin": compiled dual active set)
-qp.max_qdot_change            0.05           bound on the per-tick change of q̇ [rad/s per tick]
-qp.exact_when_feasible        true           damped ticks: the exact task first when the hard QP is feasible
-simulation.dt                 0.001          control period [s]
-simulation.pose_gain          20.0           pose-error feedback [1/s]
-compare.solvers               [] (= all)     QP backends that ``compare`` runs
-robot.model                   "vishard7"     the CLI's arm: "vishard7" | "panda" (example-robot-data) | a URDF file
-robot.frame                   "" (= own)     task frame ("": VISHARD7's handle, the Panda's panda_hand_tcp)
-robot.collision               "capsules"     the Panda's collision model: "capsules" | "meshes"
-robot.q0                      [] (= own)     start posture [rad or m] ("": the Panda's ready posture; a URDF: required)
-robot.spheres                 []             obstacles fixed in the world, [x, y, z, radius] [m] each (not VISHARD7)
-============================  =============  ==========================================
+Every key's default, unit and meaning is declared once, with its field
+(:func:`setting`); :func:`reference_toml` writes them out as the annotated TOML of
+docs/configuration.md (``python -c "from vishard7_qp.config import write_reference; write_reference('docs/configuration.md')"``
+regenerates it; a test checks it is current).
 """
 
 from __future__ import annotations
@@ -123,6 +77,12 @@ def available_solvers() -> tuple[str, ...]:
     return tuple(names)
 
 
+def setting(default: Any, doc: str) -> Any:
+    """A config field: its default and its meaning, with the unit in brackets (the one
+    place both are written; :func:`reference_toml` reads them)."""
+    return field(default=default, metadata={"doc": doc})
+
+
 def _positive(key: str, value: float, unit: str = "") -> None:
     if not value > 0.0:
         raise ConfigError(key, f"must be > 0, got {value!r}", f"a positive number{unit}")
@@ -132,25 +92,25 @@ def _positive(key: str, value: float, unit: str = "") -> None:
 class ResolverConfig:
     """[resolver]: which scheme, which QP backend, the metric W and the DLS damping."""
 
-    kind: str = "qp"
+    kind: str = setting("qp", "\"gp-sa\" | \"gp\" | \"qp\"")
     #: "nullspace": the QP's exact structural solve (a 6-D task on 7 joints leaves a
     #: one-dimensional null space; other shapes go to qp.relaxed_solver). Any other
     #: name calls that backend on every tick's QP.
-    solver: str = "nullspace"
-    joint_weights: tuple[float, ...] = ()
-    damping_threshold: float = 5e-3
-    damping_max: float = 0.05
+    solver: str = setting("nullspace", "QP backend (\"nullspace\" = exact structural solve)")
+    joint_weights: tuple[float, ...] = setting((), "diagonal of W, one positive value per joint")
+    damping_threshold: float = setting(5e-3, "manipulability sqrt(det JW⁻¹Jᵀ) below which DLS damps")
+    damping_max: float = setting(0.05, "largest damping factor lambda")
     #: ℓ [m]: how fast a singular value of J may change per radian of joint motion
     #: (translation; rotation uses 1). Near a singularity the projection's q̇ is damped
     #: so that σ² + λ² ≥ dt (ℓ |v| + |ω|): one control period then cannot step over the
     #: singular posture and q̇ cannot reverse tick after tick. VISHARD7: l2 = l3 = 0.35 m
     #: (the stretched arm's singular value changes by l2 l3/(l2 + l3) = 0.175 m/rad);
     #: for another arm, its longest link. 0 disables it.
-    damping_length: float = 0.35
+    damping_length: float = setting(0.35, "[m] discrete-time damping: sigma² + lambda² >= dt (l |v| + |w|)")
     #: What the twist commands: "pose", the task frame's linear and angular velocity
     #: (6 values), or "position", its linear velocity only (3 values; the orientation is
     #: left free, and the null space grows by three dimensions).
-    task: str = "pose"
+    task: str = setting("pose", "\"pose\" (twist of 6: linear, angular) | \"position\" (twist of 3)")
 
     def __post_init__(self) -> None:
         if self.task not in TASKS:
@@ -179,16 +139,16 @@ class ResolverConfig:
 class CriteriaConfig:
     """[criteria]: gains and weight bounds of the paper's side criteria (eqs. 16-22)."""
 
-    k_sa: float = -2.0
-    k_ca: float = 20.0
-    dist_min: float = 0.05
-    dist_max: float = 0.15
-    escape_radius: float = 0.15
+    k_sa: float = setting(-2.0, "singularity gain (descent: <= 0)")
+    k_ca: float = setting(20.0, "escape-velocity gain [1/s] (>= 0)")
+    dist_min: float = setting(0.05, "d_m [m]")
+    dist_max: float = setting(0.15, "d_M [m]")
+    escape_radius: float = setting(0.15, "d_f [m]")
     #: Which H_SA: "auto" — the robot's wrist term (eq. 20) where it names a singular
     #: joint (VISHARD7's q6), else none; "wrist" — that term, refused on a robot that
     #: names none; "manipulability" — H_SA = −w, Yoshikawa's manipulability of the task
     #: Jacobian (any serial arm of revolute joints, pose task); "none".
-    singularity: str = "auto"
+    singularity: str = setting("auto", "\"auto\" (the robot's wrist term, if it names one) | \"wrist\" | \"manipulability\" | \"none\"")
 
     def __post_init__(self) -> None:
         if self.singularity not in SINGULARITY_CRITERIA:
@@ -212,16 +172,16 @@ class CriteriaConfig:
 class DamperConfig:
     """[damper]: velocity dampers of the QP (Faverjon & Tournassoud)."""
 
-    influence: float = 0.15
-    safety: float = 0.05
-    xi: float = 0.5
-    singularity: bool = True
-    singularity_influence: float = 0.6
-    singularity_safety: float = 0.1
-    singularity_xi: float = 2.0
+    influence: float = setting(0.15, "d_inf [m]")
+    safety: float = setting(0.05, "d_s [m]")
+    xi: float = setting(0.5, "convergence speed [m/s]")
+    singularity: bool = setting(True, "also damp min(q6, pi - q6)")
+    singularity_influence: float = setting(0.6, "[rad]")
+    singularity_safety: float = setting(0.1, "[rad]")
+    singularity_xi: float = setting(2.0, "[rad/s]")
     #: Inside d_s a damper asks for separation at ξ (d_s − d)/(d_inf − d_s), never
     #: faster than this [m/s]: the speed at which a clearance recovers.
-    recovery_speed: float = 0.1
+    recovery_speed: float = setting(0.1, "largest separation speed asked for inside d_s [m/s]")
 
     def __post_init__(self) -> None:
         if self.safety < 0.0:
@@ -251,7 +211,7 @@ class QPConfig:
     #: 1/λ² with λ = 0.05, the DLS damping at its strongest. At 1e6 the relaxed optimum
     #: swung between speed limits tick after tick where the joints left free by the
     #: active bounds are nearly singular (sweep case random_0000_near_limit, seed 7).
-    slack_weight: float = 400.0
+    slack_weight: float = setting(400.0, "weight ρ of the soft task's slack (tasks without a 1-D null space; 1/0.05²)")
     #: ρ of the scaled task (docs/formulation.md §6), ½ρ((1 − s_v)²|v|² + (1 − s_w)²|w|²)
     #: against ½|q̇ − q̇₀|²_W: 1 cm/s of handle speed is worth 1 rad/s of joint speed, so
     #: that the command is shortened about as far as the rows and bounds demand and the
@@ -260,14 +220,14 @@ class QPConfig:
     #: the optimum of a stretched arm against a damper swung between far vertices of the
     #: rows and bounds at the per-tick bound, 1,300 ticks per run (sweep seed 31).
     #: On a damped tick the discrete-time bound may ask for less (``task_weight``).
-    shortfall_weight: float = 1e4
+    shortfall_weight: float = setting(1e4, "weight ρ of the scaled task's shortfall (1 cm/s of handle speed for 1 rad/s)")
     #: μ of the least-change term ½μ|q̇ − q̇_last|²_W that a scaled tick adds within one
     #: motion (docs/formulation.md §6): where the task cannot be met, the shortfall's
     #: optimum may sit at one vertex of the rows and bounds one tick and a far one the
     #: next; the term makes the nearer one win. 0: off.
-    change_weight: float = 3.0
-    eps_abs: float = 1e-9
-    max_iter: int = 200
+    change_weight: float = setting(3.0, "weight μ of ½μ|q̇ − q̇_last|²_W on scaled ticks within a motion (least change)")
+    eps_abs: float = setting(1e-9, "absolute solver tolerance")
+    max_iter: int = setting(200, "iteration cap of iterative backends")
     #: Solver of the relaxed (soft-task) problem, whose cost has the condition number of
     #: ρ: "builtin" is the compiled dual active-set method (Goldfarb-Idnani) inside the
     #: tick (~2 µs; an active-set solver ends in a finite number of steps where
@@ -276,15 +236,15 @@ class QPConfig:
     #: "same": the hard problem's backend.
     #: (The per-tick reversals once blamed on "builtin" were the formulation's: DAQP
     #: gives the same q̇ on those runs; see resolver.damping_length.)
-    relaxed_solver: str = "builtin"
+    relaxed_solver: str = setting("builtin", "solver of the relaxed (soft-task) problem (\"builtin\": compiled dual active set)")
     #: Largest change of any joint's q̇ from one tick to the next within one motion
     #: [rad/s or m/s per tick] (50 rad/s² at 1 kHz): the smoothness level of the priority
     #: order, given way to only where the safety level needs more (then by the least
     #: excess); 0 turns it off.
-    max_qdot_change: float = 0.05
+    max_qdot_change: float = setting(0.05, "bound on the per-tick change of q̇ [rad/s per tick]")
     #: On a tick that the damping rule marks (λ > 0), solve the exact task first and keep
     #: it when the hard QP is feasible; false: damp every such tick (the scaled task).
-    exact_when_feasible: bool = True
+    exact_when_feasible: bool = setting(True, "damped ticks: the exact task first when the hard QP is feasible")
 
     def __post_init__(self) -> None:
         _positive("qp.slack_weight", self.slack_weight)
@@ -314,9 +274,9 @@ class LimitsConfig:
     leaves room in the null space.
     """
 
-    gain: float = 10.0
-    margin: float = 0.0
-    return_rate: float = 0.5
+    gain: float = setting(10.0, "joint-limit damper: q̇ ≥ −gain (q − q_min − margin) [1/s]")
+    margin: float = setting(0.0, "distance kept from each limit [rad or m]")
+    return_rate: float = setting(0.5, "speed back into range of a joint outside it [rad/s or m/s]")
 
     def __post_init__(self) -> None:
         _positive("limits.gain", self.gain, " [1/s]")
@@ -340,10 +300,10 @@ class GeometryConfig:
     column axis and arm point P_h to link 4's centreline (reproduces its figures).
     """
 
-    model: str = "clearance"
-    arm_radius: float = 0.04
-    arm_start: float = 0.20
-    arm_end: float = 0.48
+    model: str = setting("clearance", "\"clearance\": air between bodies; \"paper\": axis/centreline")
+    arm_radius: float = setting(0.04, "operator's forearm capsule radius [m]")
+    arm_start: float = setting(0.20, "capsule start, from the hand along the arm [m]")
+    arm_end: float = setting(0.48, "capsule end, from the hand (clipped at the shoulder) [m]")
 
     def __post_init__(self) -> None:
         if self.model not in GEOMETRY_MODELS:
@@ -361,8 +321,8 @@ class GeometryConfig:
 class SimulationConfig:
     """[simulation]: control period and pose feedback of the kinematic simulation."""
 
-    dt: float = 0.001
-    pose_gain: float = 20.0
+    dt: float = setting(0.001, "control period [s]")
+    pose_gain: float = setting(20.0, "pose-error feedback [1/s]")
 
     def __post_init__(self) -> None:
         _positive("simulation.dt", self.dt, " [s]")
@@ -374,7 +334,7 @@ class SimulationConfig:
 class CompareConfig:
     """[compare]: which QP backends ``vishard7-qp compare`` runs (empty: all available)."""
 
-    solvers: tuple[str, ...] = ()
+    solvers: tuple[str, ...] = setting((), "QP backends that ``compare`` runs")
 
     def __post_init__(self) -> None:
         solvers = available_solvers()
@@ -405,11 +365,11 @@ class RobotConfig:
     ``q0``.
     """
 
-    model: str = "vishard7"
-    frame: str = ""
-    collision: str = "capsules"
-    q0: tuple[float, ...] = ()
-    spheres: tuple[tuple[float, ...], ...] = ()
+    model: str = setting("vishard7", "the CLI's arm: \"vishard7\" | \"panda\" (example-robot-data) | a URDF file")
+    frame: str = setting("", "task frame (\"\": VISHARD7's handle, the Panda's panda_hand_tcp)")
+    collision: str = setting("capsules", "the Panda's collision model: \"capsules\" | \"meshes\"")
+    q0: tuple[float, ...] = setting((), "start posture [rad or m] (\"\": the Panda's ready posture; a URDF: required)")
+    spheres: tuple[tuple[float, ...], ...] = setting((), "obstacles fixed in the world, [x, y, z, radius] [m] each (not VISHARD7)")
 
     def __post_init__(self) -> None:
         if self.model not in ROBOT_MODELS and not self.model.endswith(".urdf"):
@@ -565,6 +525,44 @@ def _section_from_mapping(name: str, cls: type, values: Mapping[str, Any]) -> An
     return replace(defaults, **kwargs)
 
 
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return f'"{value}"'
+    if isinstance(value, tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return repr(value)
+
+
+#: The markers around the generated block in docs/configuration.md.
+REFERENCE_BEGIN, REFERENCE_END = "<!-- generated by vishard7_qp.config: begin -->", "<!-- generated: end -->"
+
+
+def reference_toml() -> str:
+    """Every section and key with its default and meaning, as annotated TOML (the block
+    of docs/configuration.md), from the fields' :func:`setting` metadata."""
+    lines: list[str] = []
+    for section in fields(Config):
+        lines.append(f"[{section.name}]")
+        for f in fields(section.default_factory):  # type: ignore[arg-type]
+            lines.append(f"{f.name} = {_toml_value(f.default)}  # {f.metadata['doc']}")
+        lines.append("")
+    return "```toml\n" + "\n".join(lines).rstrip() + "\n```\n"
+
+
+def write_reference(path: str | Path) -> bool:
+    """Put :func:`reference_toml` between the markers of ``path``; True if it changed."""
+    path = Path(path)
+    text = path.read_text()
+    head, rest = text.split(REFERENCE_BEGIN, 1)
+    _old, tail = rest.split(REFERENCE_END, 1)
+    new = f"{head}{REFERENCE_BEGIN}\n{reference_toml()}{REFERENCE_END}{tail}"
+    if new != text:
+        path.write_text(new)
+    return new != text
+
+
 def packaged_file(folder: str, name: str) -> Path | None:
     """``folder/name`` as installed inside the package (``vishard7_qp/<folder>``) or, in a
     source checkout, beside it (``<folder>/`` of the repository); None where neither is."""
@@ -611,3 +609,4 @@ def load_config(path: str | Path) -> Config:
     except tomllib.TOMLDecodeError as exc:
         raise ConfigFileError(path, f"not valid TOML: {exc}") from None
     return Config.from_dict(data)
+

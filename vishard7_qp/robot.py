@@ -17,7 +17,7 @@ from .errors import InputError, ModelError, UnknownNameError
 
 # the largest magnitude accepted for an entry of q or of a twist: one constant, kept in
 # the kernel module because numba freezes globals at compile time
-from .kernels import MAX_INPUT
+from .kernels import MAX_INPUT, check_cache
 
 __all__ = ["Robot", "check_vector", "MAX_INPUT"]
 
@@ -75,6 +75,7 @@ class Robot:
         geometry_model: pin.GeometryModel | None = None,
         velocity_limits: Sequence[float] | None = None,
     ) -> None:
+        check_cache()  # before any kernel of this process is loaded (not at import)
         if model.nq != model.nv:
             raise ModelError(
                 f"model {model.name!r} has nq={model.nq} != nv={model.nv}; only revolute and "

@@ -51,6 +51,7 @@ Array layouts (float64, C order) shared with the Python side:
 from __future__ import annotations
 
 from .common import (
+    check_cache,
     FEAT_COLS,
     F_K,
     F_DU,
@@ -240,5 +241,5 @@ __all__ = [
     "preferred_velocity", "primitive_features", "prioritized", "project", "put_shoulder", "reduced_box", "reduced_problem",
     "reduced_rows", "reduced_solve", "remember", "residuals", "return_velocity", "run_tick",
     "scaled_reduced_solve", "scaled_task_solve", "shape_closest", "singularity_row", "smooth_clip",
-    "soft_solve", "structural_solve", "task_point", "task_residual", "tick", "unpack", "views", "warm_up",
+    "check_cache", "soft_solve", "structural_solve", "task_point", "task_residual", "tick", "unpack", "views", "warm_up",
 ]

@@ -29,8 +29,8 @@ def drop_stale_cache(sources: Path | None = None, folder: Path | None = None) ->
     the code of a callee of :mod:`.constraints` it was compiled with, after that callee's
     file changed (measured: an edited damper row did not reach ``run_tick`` until the
     cache was emptied). So the cache is kept only for the exact sources of all the
-    kernel modules (a SHA-256 over them), and emptied otherwise. Called once, at import,
-    before any kernel is loaded. Where numba's cache folder cannot be found or written
+    kernel modules (a SHA-256 over them), and emptied otherwise. Run once per process by
+    :func:`check_cache`, before the first kernel is loaded (never at import). Where numba's cache folder cannot be found or written
     nothing is dropped (numba then recompiles or reads what it has, as without this).
 
     Args:
@@ -58,7 +58,14 @@ def drop_stale_cache(sources: Path | None = None, folder: Path | None = None) ->
         return False
 
 
-drop_stale_cache()
+_CACHE_CHECKED: list[bool] = []
+
+
+def check_cache() -> None:
+    """:func:`drop_stale_cache` once per process: the first robot or warm-up calls it,
+    before any kernel is loaded (importing the package touches no file)."""
+    if not _CACHE_CHECKED:
+        _CACHE_CHECKED.append(drop_stale_cache())
 
 #: Columns of ``feat``; F_K: obstacle factor k, F_DU: du/dr, F_DRIFT: ḋ_o [m/s].
 FEAT_COLS, F_K, F_DU, F_DRIFT = 10, 7, 8, 9

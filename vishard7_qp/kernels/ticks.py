@@ -14,6 +14,7 @@ import numpy as np
 
 from .common import (
     ACCEPT_TOL,
+    check_cache,
     CODE_BAD_INPUT,
     CODE_DAMPED,
     CODE_DAMPED_SOFT,
@@ -426,6 +427,7 @@ def warm_up() -> float:
     import time
 
     t0 = time.perf_counter()
+    check_cache()
     nv = 7
     kinds = np.array([PAIR_COLUMN, PAIR_ARM, PAIR_POINT, PAIR_ARM_POINT], dtype=np.int64)
     offsets = np.array([0, 10, 18, 19, 20], dtype=np.int64)

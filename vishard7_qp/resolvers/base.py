@@ -62,7 +62,8 @@ class StepResult:
 
     ``preference`` and ``proximities`` are made when first read, from the copy of the
     tick's arrays that the result keeps: a control loop that reads only ``qdot`` does not
-    pay for them. Two results are equal when their q̇ and every attribute above are.
+    pay for them. Two results are equal when their q̇ and every attribute above are, but for
+    ``solve_time_s`` (a wall time).
     """
 
     qdot: np.ndarray
@@ -106,7 +107,8 @@ class StepResult:
             return NotImplemented
         return (self.status is other.status and self.detail == other.detail
                 and np.array_equal(self.qdot, other.qdot) and self.task_residual == other.task_residual
-                and self.qdot_change == other.qdot_change and self._lazy[_EXTRA] == other._lazy[_EXTRA])
+                and self.qdot_change == other.qdot_change and self.damping == other.damping
+                and self.constraint_violation == other.constraint_violation and self.gave_way == other.gave_way)
 
     __hash__ = None  # type: ignore[assignment]
 
