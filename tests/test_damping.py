@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from oracles import projector
 
 import vishard7_qp as v7
 
@@ -48,7 +49,7 @@ def test_damping_keeps_sigma2_plus_lambda2_above_the_twist_per_tick(robot):
         robot.update(q)
         jac = robot.jacobian()
         twist = rng.normal(size=6) * 10.0 ** rng.uniform(-2, 1)
-        _, lam = resolver.project(jac, twist, np.zeros(7))
+        _, lam = projector(resolver)(jac, twist, np.zeros(7))
         # σ²_min + λ² ≥ dt (ℓ|v| + |ω|), less the smallest λ applied (1e-4)²
         assert _sigma2_min(jac) + lam**2 >= _need(twist) - 1e-8
         damped += lam > 0.0
@@ -65,7 +66,7 @@ def test_slow_twists_far_from_singularities_are_not_damped(robot, rng):
         jac = robot.jacobian()
         twist = rng.normal(size=6)
         twist *= 0.05 / np.linalg.norm(twist)  # 5 cm/s
-        _, lam = resolver.project(jac, twist, np.zeros(7))
+        _, lam = projector(resolver)(jac, twist, np.zeros(7))
         assert lam == 0.0
 
 
@@ -76,7 +77,7 @@ def test_damping_is_continuous_through_the_stretched_arm(robot):
     for q3 in np.linspace(-0.02, 0.02, 801):
         q = np.array([0.0, 0.3, q3, 0.02, 0.0, 1.5, 0.0])
         robot.update(q)
-        lams.append(resolver.project(robot.jacobian(), twist, np.zeros(7))[1])
+        lams.append(projector(resolver)(robot.jacobian(), twist, np.zeros(7))[1])
     lams = np.array(lams)
     assert lams.max() > 0.01  # damped at the singularity
     assert np.abs(np.diff(lams)).max() < 2e-3  # no jump between postures 5e-5 rad apart

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 from conftest import random_posture
+from oracles import projector
 
 import vishard7_qp as v7
 
@@ -21,10 +22,10 @@ def test_null_space_term_never_changes_the_twist(robot, rng):
         robot.update(q)
         J = robot.jacobian()
         twist = rng.normal(size=6)
-        base, _ = resolver.project(J, twist, np.zeros(7))
+        base, _ = projector(resolver)(J, twist, np.zeros(7))
         for scale in (1e-3, 1.0, 1e3):
             qdot0 = scale * rng.normal(size=7)
-            qdot, lam = resolver.project(J, twist, qdot0)
+            qdot, lam = projector(resolver)(J, twist, qdot0)
             assert lam == 0.0
             np.testing.assert_allclose(J @ qdot, twist, atol=1e-9 * max(1.0, scale))
             # the difference lies in the null space of J
@@ -40,7 +41,7 @@ def test_equals_textbook_formula_with_moore_penrose_inverse(robot, rng):
         twist, qdot0 = rng.normal(size=6), rng.normal(size=7)
         Jp = np.linalg.pinv(J)
         expected = Jp @ twist + (np.eye(7) - Jp @ J) @ qdot0  # eq. 1
-        np.testing.assert_allclose(resolver.project(J, twist, qdot0)[0], expected, atol=1e-10)
+        np.testing.assert_allclose(projector(resolver)(J, twist, qdot0)[0], expected, atol=1e-10)
 
 
 def test_weighted_pseudoinverse(robot, rng):
@@ -54,7 +55,7 @@ def test_weighted_pseudoinverse(robot, rng):
     Winv = np.diag(1 / w)
     Jw = Winv @ J.T @ np.linalg.inv(J @ Winv @ J.T)
     expected = Jw @ twist + (np.eye(7) - Jw @ J) @ qdot0
-    np.testing.assert_allclose(resolver.project(J, twist, qdot0)[0], expected, atol=1e-10)
+    np.testing.assert_allclose(projector(resolver)(J, twist, qdot0)[0], expected, atol=1e-10)
 
 
 @pytest.mark.parametrize("q6", [0.0, 1e-4, math.pi])

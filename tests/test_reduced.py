@@ -147,7 +147,7 @@ def test_general_backends_get_the_reduced_problem_and_return_the_structural_opti
     (q̇ = q̇_gp + N t). The resolver's reduced problem equals ``reduce_to_nullspace`` of
     ``last_problem`` (written apart, in numpy), and each backend's q̇ equals the
     structural solve's."""
-    from vishard7_qp.qp.problem import reduce_to_nullspace
+    from oracles import reduce_to_nullspace
 
     rng = np.random.default_rng(4)
     structural = v7.make_resolver(robot, v7.Config.from_dict({"resolver": {"kind": "qp"}}))

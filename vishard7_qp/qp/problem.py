@@ -18,7 +18,7 @@ import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["QPProblem", "Residuals", "bound_row_names", "reduce_to_nullspace", "relax", "scale_task"]
+__all__ = ["QPProblem", "Residuals", "bound_row_names", "relax", "scale_task"]
 
 
 class Residuals(NamedTuple):
@@ -82,32 +82,6 @@ class QPProblem(NamedTuple):
 def _check_weight(slack_weight: float) -> None:
     if not (slack_weight > 0.0 and math.isfinite(slack_weight)):
         raise InputError("slack_weight", f"must be a positive finite number, got {slack_weight!r}")
-
-
-def reduce_to_nullspace(problem: QPProblem, basis: np.ndarray, particular: np.ndarray) -> QPProblem:
-    """The hard problem in t ∈ R^k, x = ``particular`` + ``basis`` t (A particular = b,
-    A basis = 0; docs/formulation.md §5.1): P_t = NᵀPN, q_t = Nᵀ(P x_p + q), no
-    equality, the rows G N t ≤ h − G x_p and the bounds on x as rows ±N t ≤ ...; t is
-    bounded by a box that no feasible t reaches (|t|² ≤ |N t|²_P / λ_min(NᵀPN), |N t|
-    within the bounds' widths), so that every backend gets finite bounds. Smaller than
-    the problem in x (k variables instead of n, no equality) and better conditioned."""
-    if problem.A is None:
-        raise InputError("problem", "has no task equality to reduce (already relaxed)")
-    N = np.asarray(basis, dtype=float)
-    xp = np.asarray(particular, dtype=float)
-    n, k = N.shape
-    if n != problem.P.shape[0] or xp.shape != (n,):
-        raise InputError("basis", f"expected ({problem.P.shape[0]}, k) and a particular solution of "
-                                  f"{problem.P.shape[0]}, got {N.shape} and {xp.shape}")
-    P = N.T @ problem.P @ N
-    q = N.T @ (problem.P @ xp + problem.q)
-    G = np.vstack([problem.G @ N, N, -N])
-    h = np.concatenate([problem.h - problem.G @ xp, problem.ub - xp, xp - problem.lb])
-    reach = float(np.sqrt(np.sum(np.maximum(np.abs(problem.ub - xp), np.abs(problem.lb - xp)) ** 2)))
-    smallest = float(P[0, 0]) if k == 1 else float(np.linalg.eigvalsh(P)[0])
-    bound = 2.0 * reach * math.sqrt(float(np.max(np.diag(problem.P))) / max(smallest, 1e-300)) + 1.0
-    return QPProblem(P, q, None, None, G, h, np.full(k, -bound), np.full(k, bound),
-                     problem.names + bound_row_names(n))
 
 
 _BOUND_ROW_NAMES: dict[int, tuple[str, ...]] = {}

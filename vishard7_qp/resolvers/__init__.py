@@ -10,11 +10,11 @@ from ..errors import ConfigError, UnknownNameError
 from ..robot import Robot
 from .base import Resolver, StepResult
 from .criteria import EscapeVelocity, PreferredVelocity, SingularityCriterion
-from .gradient_projection import GradientProjectionResolver, TaskProjector
+from .gradient_projection import GradientProjectionResolver
 from .qp import QPResolver
 from .status import Status
 
-__all__ = ["Resolver", "StepResult", "Status", "GradientProjectionResolver", "QPResolver", "TaskProjector",
+__all__ = ["Resolver", "StepResult", "Status", "GradientProjectionResolver", "QPResolver",
            "make_resolver", "make_preference", "config_pairs"]
 
 
@@ -108,13 +108,9 @@ def make_resolver(robot: Robot, config: Config | None = None, *, kind: str | Non
     if pairs is None:
         pairs = config_pairs(robot, config)
     preferred = make_preference(robot, config, kind)
-    r = config.resolver
     resolver: Resolver
     if kind in ("gp", "gp-sa"):
-        resolver = GradientProjectionResolver(
-            robot, preferred, pairs, r.joint_weights or None, config.simulation.dt, kind=kind,
-            damping_threshold=r.damping_threshold, damping_max=r.damping_max,
-            damping_length=r.damping_length, task=r.task)
+        resolver = GradientProjectionResolver(robot, preferred, pairs, config, kind=kind)
     elif kind == "qp":
         resolver = QPResolver(robot, preferred, pairs, config)
     else:  # pragma: no cover - Config refuses other kinds
