@@ -135,3 +135,42 @@ def test_pairs_agree_between_closed_form_and_frames(robot, rng):
             pa, pb = a.compute(robot), b.compute(robot)
             assert pa.distance == pytest.approx(pb.distance, abs=1e-12)
             np.testing.assert_allclose(pa.distance_rate_row(), pb.distance_rate_row(), atol=1e-12)
+
+
+def _urdf_with(tmp_path, old: str, new: str, nth: int):
+    """The packaged URDF with the nth occurrence (0-based) of ``old`` replaced."""
+    from vishard7_qp.vishard7 import urdf_path
+
+    text = urdf_path().read_text()
+    parts = text.split(old)
+    assert len(parts) > nth + 1, old
+    path = tmp_path / "vishard7_changed.urdf"
+    path.write_text(old.join(parts[:nth + 1]) + new + old.join(parts[nth + 1:]))
+    return path
+
+
+def test_the_closed_form_takes_its_lengths_from_the_urdf(tmp_path, rng):
+    """A URDF with a longer link 3 (0.40 m): the closed form, the compiled link 4 and the
+    pairs follow it instead of disagreeing with pinocchio."""
+    import vishard7_qp as v7
+
+    robot = v7.Vishard7(_urdf_with(tmp_path, '<origin xyz="0.35 0 0"/><axis xyz="0 0 1"/>',
+                                   '<origin xyz="0.40 0 0"/><axis xyz="0 0 1"/>', 1))
+    assert robot.geometry.l3 == 0.40 and robot.geometry.l2 == 0.35
+    closed, frames = robot.link4_closed_form, robot.link4
+    for _ in range(20):
+        q = rng.uniform(robot.q_min, robot.q_max)
+        robot.update(q)
+        np.testing.assert_allclose(robot.position(), robot.closed_form_handle_position(q), atol=1e-12)
+        closed.refresh(robot)
+        frames.refresh(robot)
+        np.testing.assert_allclose(closed.b, frames.b, atol=1e-12)
+
+
+def test_a_urdf_the_closed_form_cannot_follow_is_refused(tmp_path):
+    import vishard7_qp as v7
+
+    path = _urdf_with(tmp_path, '<origin xyz="0.35 0 0"/><axis xyz="0 0 1"/>',
+                      '<origin xyz="0.35 0.02 0"/><axis xyz="0 0 1"/>', 1)
+    with pytest.raises(v7.ModelError, match="q4"):
+        v7.Vishard7(path)

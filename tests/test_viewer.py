@@ -21,7 +21,7 @@ viser = pytest.importorskip("viser")
 from vishard7_qp.apps.viewer import Viewer, _distance_color  # noqa: E402
 
 #: web servers and a headless browser: `pytest -m "not slow"` leaves them out
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.network]
 
 SCENARIO = "man_machine_yaw"
 
@@ -34,7 +34,7 @@ def playback():
 
 
 def test_playback_scene_holds_both_devices_and_their_distances(playback):
-    assert playback.url.startswith("http://127.0.0.1:")
+    assert playback.port > 0 and playback.url == f"http://127.0.0.1:{playback.port}"  # port 0: the OS's pick
     assert [d.prefix for d in playback.devices] == ["gp", "qp"]
     shapes = len(playback.devices[0].visual.geometryObjects)
     for dev in playback.devices:
@@ -103,6 +103,7 @@ def _chromium() -> str | None:
 
 
 @pytest.mark.skipif(_chromium() is None, reason="Chromium is not installed (Debian: apt-get install chromium)")
+@pytest.mark.browser
 def test_headless_chromium_renders_the_scene(tmp_path):
     from matplotlib.image import imread
 
@@ -209,10 +210,10 @@ def take_screenshot(path: Path, duration: float = 40.0, port: int | None = None,
                     pause_at: float = 2.5, scenario: str = SCENARIO, options: list[str] | None = None) -> int:
     """Start ``vishard7-qp view`` paused at ``pause_at`` [s] (a fixed scene: while it
     plays, link 4 can pass under link 3 in the camera's view) and let headless Chromium
-    save a screenshot of it after ``wait_s`` seconds. ``port``: default a free one (a fixed
-    port failed on a busy machine). ``options``: more of the view's options (e.g. a
+    save a screenshot of it after ``wait_s`` seconds. ``port``: default 0 (the view binds
+    a free one and prints its URL; a fixed port failed on a busy machine). ``options``: more of the view's options (e.g. a
     ``--config``). Returns the number of notices over the page."""
-    port = _free_port() if port is None else port
+    port = 0 if port is None else port
     proc = subprocess.Popen([sys.executable, "-m", "vishard7_qp", "view", scenario, "--port", str(port),
                              "--duration", str(duration), "--pause-at", str(pause_at), *(options or [])],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

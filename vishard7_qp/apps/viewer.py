@@ -347,14 +347,10 @@ class Viewer:
         self.robot = Vishard7() if self.arm is None else self.arm.robot
         self.pairs = None if self.arm is None else self.arm.pairs
         self.dt = self.config.simulation.dt
-        if port == 0:
-            import socket
-
-            with socket.socket() as s:
-                s.bind((host, 0))
-                port = s.getsockname()[1]
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
-        self.url = f"http://{host}:{port}"
+        #: The TCP port the page is served on (the one the OS gave for ``port=0``).
+        self.port = int(self.server.get_port())
+        self.url = f"http://{host}:{self.port}"
         self.server.scene.add_grid("/grid", width=4.0, height=2.0 + DEVICE_SPACING * len(self.kinds),
                                    position=(0.2, DEVICE_SPACING * (len(self.kinds) - 1) / 2, -0.02))
         mid = DEVICE_SPACING * (len(self.kinds) - 1) / 2

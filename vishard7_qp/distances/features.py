@@ -18,7 +18,7 @@ import numpy as np
 
 from .. import kernels as K
 from ..errors import InputError
-from .pair import DistancePair, Proximity, Witnesses
+from .pair import CompiledPair, DistancePair, Proximity, Witnesses
 from .primitives import PrimitiveSet, primitive_set
 
 __all__ = ["FeatureSet", "Snapshot", "feature_array", "link4_body_jacobian"]
@@ -92,9 +92,9 @@ class FeatureSet:
             raise InputError("buffer", f"must have shape ({self.size},), got {self.buffer.shape}")
         self.FE, self.feat, self.aux, self.link4 = self.views(self.buffer)
         self.FE[:, 0] = np.inf
-        specs = [getattr(p, "kernel_spec", lambda: None)() for p in self.pairs]
+        specs = [p.kernel_spec() if isinstance(p, CompiledPair) else None for p in self.pairs]
         self.compiled = bool(specs) and all(s is not None for s in specs) and nv == 7 and len(
-            {tuple(s[1][:3]) for s in specs}) == 1  # one link 4 for all of them
+            {tuple(s[1][K.PP_L2:K.PP_LENGTH + 1]) for s in specs}) == 1  # one link 4 for all of them
         #: The closed-form primitive shapes of coal pairs (:mod:`~vishard7_qp.distances.primitives`),
         #: or None.
         self.primitive: PrimitiveSet | None = None
@@ -109,7 +109,7 @@ class FeatureSet:
             self.params = self.primitive.packed
         else:
             self.kinds = np.zeros(0, dtype=np.int64)
-            self.params = np.zeros((0, 12))
+            self.params = np.zeros((0, K.N_PP))
         self._last: tuple[Proximity, ...] | None = None
         #: Per pair: the velocity [m/s] of its moving obstacle (generic pairs), or None.
         self.obstacle_velocity: list[np.ndarray | None] = [None] * len(self.pairs)

@@ -12,13 +12,13 @@ coal pairs of any URDF in :mod:`vishard7_qp.distances.coal`.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import NamedTuple
+from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
 from ..robot import Robot
 
-__all__ = ["Proximity", "Witnesses", "as_witnesses", "DistancePair"]
+__all__ = ["Proximity", "Witnesses", "as_witnesses", "DistancePair", "CompiledPair"]
 
 
 class Proximity(NamedTuple):
@@ -100,3 +100,13 @@ class DistancePair(ABC):
         """The closest approach and every candidate feature (one: the closest)."""
         prox = self.compute(robot)
         return prox, Witnesses.from_proximity(prox)
+
+
+@runtime_checkable
+class CompiledPair(Protocol):
+    """A pair whose features the compiled tick computes itself (VISHARD7's closed-form
+    link 4): ``kernel_spec()`` gives its kind (``kernels.PAIR_*``) and its parameter row
+    (``kernels.N_PP`` columns, ``kernels.PP_*``), or None where it must take the generic
+    path (a segment that is not the closed-form link 4)."""
+
+    def kernel_spec(self) -> tuple[int, list[float]] | None: ...

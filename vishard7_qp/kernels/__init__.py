@@ -52,6 +52,9 @@ from __future__ import annotations
 
 from .common import (
     check_cache,
+    PP_L2, PP_L3, PP_LENGTH, PP_HALF_WIDTH, PP_DISC, PP_BOX_LO_X, PP_BOX_LO_Y, PP_BOX_HI_X, PP_BOX_HI_Y,
+    PP_BOUND, PP_CENTER_X, PP_CENTER_Y, PP_POINT_X, PP_POINT_Y, PP_SHOULDER_X, PP_SHOULDER_Y,
+    PP_SHOULDER_VX, PP_SHOULDER_VY, PP_RADIUS, PP_ARM_START, PP_ARM_END, PP_REACH, N_PP,
     FEAT_COLS,
     F_K,
     F_DU,
@@ -144,6 +147,10 @@ from .common import (
 from .shapes import unpack, chain_placements, point_jacobian, shape_closest, primitive_features
 from .pairs import (
     ARM_BLEND,
+    _ARM_MIN as ARM_MIN_LENGTH,
+    _segment_point as segment_point,
+    _arm_direction as arm_direction,
+    arm_point_motion,
     link4_state,
     _body_row as _body_row,
     smooth_clip,
@@ -221,6 +228,11 @@ from .ticks import (
 )
 
 __all__ = [
+    "PP_L2", "PP_L3", "PP_LENGTH", "PP_HALF_WIDTH", "PP_DISC", "PP_BOX_LO_X", "PP_BOX_LO_Y", "PP_BOX_HI_X",
+    "PP_BOX_HI_Y", "PP_BOUND", "PP_CENTER_X", "PP_CENTER_Y", "PP_POINT_X", "PP_POINT_Y", "PP_SHOULDER_X",
+    "PP_SHOULDER_Y", "PP_SHOULDER_VX", "PP_SHOULDER_VY", "PP_RADIUS", "PP_ARM_START", "PP_ARM_END", "PP_REACH",
+    "N_PP",
+    "ARM_MIN_LENGTH", "segment_point", "arm_direction", "arm_point_motion",
    "ACCEPT_TOL", "ARM_BLEND", "CODE_BAD_INPUT", "CODE_DAMPED", "CODE_DAMPED_SOFT", "CODE_GP",
     "CODE_NEED_GENERAL", "CODE_NEED_SOFT", "CODE_RELAXED", "CODE_SINGULAR", "CODE_SOLVED", "EPS",
     "FEAS_MARGIN", "FEAT_COLS", "FIX_TOL", "GAVE_TOL", "F_DRIFT", "F_DU", "F_K", "GAVE_HAND", "GAVE_SAFETY", "GAVE_SMOOTH", "GAVE_WRIST", "I_ACTIVE", "I_ALPHA_ANG",

@@ -70,6 +70,21 @@ def check_cache() -> None:
 #: Columns of ``feat``; F_K: obstacle factor k, F_DU: du/dr, F_DRIFT: ḋ_o [m/s].
 FEAT_COLS, F_K, F_DU, F_DRIFT = 10, 7, 8, 9
 
+#: Columns of a compiled pair's parameter row (``params[j]`` of ``pair_features``), the
+#: one layout the pairs' ``kernel_spec`` and the tick read: link 4's two arm lengths and
+#: its own length, half width and handle-disc radius [m], then the pair's own:
+PP_L2, PP_L3, PP_LENGTH, PP_HALF_WIDTH, PP_DISC = range(5)
+#: PAIR_COLUMN: the column's box (lower, upper corner), its bounding radius, its centre [m]
+PP_BOX_LO_X, PP_BOX_LO_Y, PP_BOX_HI_X, PP_BOX_HI_Y, PP_BOUND, PP_CENTER_X, PP_CENTER_Y = range(5, 12)
+#: PAIR_POINT: the point [m]
+PP_POINT_X, PP_POINT_Y = 5, 6
+#: PAIR_ARM and PAIR_ARM_POINT: the shoulder P_op [m] and its velocity [m/s]; PAIR_ARM
+#: the capsule's radius, start and end along the arm [m]; PAIR_ARM_POINT the reach of P_h
+PP_SHOULDER_X, PP_SHOULDER_Y, PP_SHOULDER_VX, PP_SHOULDER_VY = 5, 6, 10, 11
+PP_RADIUS, PP_ARM_START, PP_ARM_END = 7, 8, 9
+PP_REACH = 7
+N_PP = 12
+
 #: Pair kinds of the compiled features: VISHARD7's closed-form pairs on link 4, and
 #: the primitive shapes of any serial arm against spheres (:mod:`.shapes`).
 PAIR_COLUMN, PAIR_ARM, PAIR_POINT, PAIR_ARM_POINT, PAIR_PRIMITIVE = 0, 1, 2, 3, 4

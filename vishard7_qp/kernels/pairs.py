@@ -9,7 +9,37 @@ from __future__ import annotations
 
 import math
 
-from .common import F_DRIFT, F_DU, F_K, PAIR_ARM, PAIR_COLUMN, PAIR_POINT, _kernel
+from .common import (
+    F_DRIFT,
+    F_DU,
+    F_K,
+    PAIR_ARM,
+    PAIR_COLUMN,
+    PAIR_POINT,
+    PP_ARM_END,
+    PP_ARM_START,
+    PP_BOUND,
+    PP_BOX_HI_X,
+    PP_BOX_HI_Y,
+    PP_BOX_LO_X,
+    PP_BOX_LO_Y,
+    PP_CENTER_X,
+    PP_CENTER_Y,
+    PP_DISC,
+    PP_HALF_WIDTH,
+    PP_L2,
+    PP_L3,
+    PP_LENGTH,
+    PP_POINT_X,
+    PP_POINT_Y,
+    PP_RADIUS,
+    PP_REACH,
+    PP_SHOULDER_VX,
+    PP_SHOULDER_VY,
+    PP_SHOULDER_X,
+    PP_SHOULDER_Y,
+    _kernel,
+)
 
 _TINY = 1e-12
 _ARM_MIN = 1e-9
@@ -179,8 +209,9 @@ def _deepest(verts, nx, ny):
 def _column_pair(L, p, FE, feat, o):
     """Link 4's box and cylinder against the column's box: 10 features from row ``o``
     (4 link corners, 4 column corners, the handle's cylinder, penetration)."""
-    length, w, rc = p[2], p[3], p[4]
-    lox, loy, hix, hiy, bound_radius, ccx, ccy = p[5], p[6], p[7], p[8], p[9], p[10], p[11]
+    length, w, rc = p[PP_LENGTH], p[PP_HALF_WIDTH], p[PP_DISC]
+    lox, loy, hix, hiy = p[PP_BOX_LO_X], p[PP_BOX_LO_Y], p[PP_BOX_HI_X], p[PP_BOX_HI_Y]
+    bound_radius, ccx, ccy = p[PP_BOUND], p[PP_CENTER_X], p[PP_CENTER_Y]
     verts = _corners(L, length, w)
     k = 0
     for x, y in verts:
@@ -273,6 +304,14 @@ def _arm_feature(feat, FE, i, px, py, xx, xy, u, du, extra, ra, fx, fy):
 
 
 @_kernel
+def arm_point_motion(nx, ny, ex, ey, k, du):
+    """m = (dX/dP_EE)ᵀ n for the arm point X = P_EE + u(r) e: dX/dP_EE = (1 − k) I +
+    (k − u') e eᵀ, k = u/r, u' = du/dr (the paper's P_h: u = reach, u' = 0)."""
+    en = ex * nx + ey * ny
+    return (1.0 - k) * nx + (k - du) * en * ex, (1.0 - k) * ny + (k - du) * en * ey
+
+
+@_kernel
 def _arm_rates(L, FE, feat, i, ex, ey, r, vx, vy):
     """The rate row and the obstacle's own rate of feature i on the arm: the obstacle
     point X = P_EE + u(r) e (e the unit vector to the shoulder P_op, r = |P_op − P_EE|)
@@ -288,9 +327,7 @@ def _arm_rates(L, FE, feat, i, ex, ey, r, vx, vy):
         feat[i, F_DRIFT] = -(nx * vx + ny * vy)
         return
     kk = u / r
-    en = ex * nx + ey * ny
-    mx = (1.0 - kk) * nx + (kk - du) * en * ex
-    my = (1.0 - kk) * ny + (kk - du) * en * ey
+    mx, my = arm_point_motion(nx, ny, ex, ey, kk, du)
     _obstacle_rate(L, mx, my, nv, FE, i)
     # nᵀ dX/dP_op = n − m (dX/dP_EE + dX/dP_op = I)
     feat[i, F_K] = kk
@@ -301,10 +338,10 @@ def _arm_rates(L, FE, feat, i, ex, ey, r, vx, vy):
 def _arm_pair(L, p, FE, feat, aux, o):
     """Link 4's box and cylinder against the forearm capsule: 8 features from row ``o``
     (4 link corners, the capsule's 2 axis ends, the handle's cylinder, penetration).
-    p[5:7] the shoulder P_op, p[7] the radius, p[8:10] arm_start and arm_end, p[10:12]
-    the shoulder's velocity [m/s]."""
-    length, w, rc = p[2], p[3], p[4]
-    shx, shy, ra, a0, b0, vx, vy = p[5], p[6], p[7], p[8], p[9], p[10], p[11]
+    p: the row's PP_* columns (the shoulder, the capsule, the shoulder's velocity)."""
+    length, w, rc = p[PP_LENGTH], p[PP_HALF_WIDTH], p[PP_DISC]
+    shx, shy, ra, a0, b0 = p[PP_SHOULDER_X], p[PP_SHOULDER_Y], p[PP_RADIUS], p[PP_ARM_START], p[PP_ARM_END]
+    vx, vy = p[PP_SHOULDER_VX], p[PP_SHOULDER_VY]
     verts = _corners(L, length, w)
     x4, y4 = L[0], L[1]
     x5, y5 = x4 + length * L[4], y4 + length * L[5]
@@ -380,14 +417,14 @@ def _point_feature(L, ox, oy, FE, feat, i):
 @_kernel
 def _arm_point_pair(L, p, FE, feat, aux, i):
     """Link 4's axis against the paper's arm point P_h = P_EE + reach e (eqs. 7-8);
-    p[5:7] the shoulder, p[7] the reach, p[8:10] the shoulder's velocity [m/s]."""
-    ex, ey, r = _arm_direction(L[2], L[3], p[5], p[6])
-    reach = p[7]
+    p: the row's PP_* columns (the shoulder, the reach, the shoulder's velocity)."""
+    ex, ey, r = _arm_direction(L[2], L[3], p[PP_SHOULDER_X], p[PP_SHOULDER_Y])
+    reach = p[PP_REACH]
     _point_feature(L, L[2] + reach * ex, L[3] + reach * ey, FE, feat, i)
     feat[i, F_K] = reach
     feat[i, F_DU] = 0.0
     if r > _ARM_MIN:
-        _arm_rates(L, FE, feat, i, ex, ey, r, p[8], p[9])
+        _arm_rates(L, FE, feat, i, ex, ey, r, p[PP_SHOULDER_VX], p[PP_SHOULDER_VY])
     else:  # hand on the shoulder: the arm's direction is fixed (+x), P_h moves with both
         nx, ny = feat[i, 4], feat[i, 5]
         nv = (FE.shape[1] - 1) // 2
@@ -401,15 +438,14 @@ def _arm_point_pair(L, p, FE, feat, aux, i):
 def pair_features(q, kinds, params, offsets, FE, feat, aux, L):
     """Every feature of VISHARD7's pairs at posture q.
 
-    kinds (npairs,) int: PAIR_*; params (npairs, 12): l2, l3, link length, half width,
-    disc radius, then the pair's own (column box: lo, hi, bounding radius, centre; capsule:
-    shoulder, radius, start, end; point: o; arm point: shoulder, reach); offsets
+    kinds (npairs,) int: PAIR_*; params (npairs, N_PP): the PP_* columns (link 4, then the
+    pair's own: column box, capsule, point, arm point); offsets
     (npairs + 1,): first feature row of each pair. Writes FE, feat, aux (npairs, 4:
     e_x, e_y, r of the arm, index of the closest feature) and L (link 4).
     """
     if kinds.shape[0] == 0:
         return
-    link4_state(q, params[0, 0], params[0, 1], params[0, 2], L)
+    link4_state(q, params[0, PP_L2], params[0, PP_L3], params[0, PP_LENGTH], L)
     for j in range(kinds.shape[0]):
         o = offsets[j]
         kind = kinds[j]
@@ -419,7 +455,7 @@ def pair_features(q, kinds, params, offsets, FE, feat, aux, L):
         elif kind == PAIR_ARM:
             _arm_pair(L, p, FE, feat, aux[j], o)
         elif kind == PAIR_POINT:
-            _point_feature(L, p[5], p[6], FE, feat, o)
+            _point_feature(L, p[PP_POINT_X], p[PP_POINT_Y], FE, feat, o)
         else:
             _arm_point_pair(L, p, FE, feat, aux[j], o)
         best, k = math.inf, o

@@ -14,6 +14,11 @@ import numpy as np
 
 from .common import (
     ACCEPT_TOL,
+    N_PP,
+    PP_SHOULDER_VX,
+    PP_SHOULDER_VY,
+    PP_SHOULDER_X,
+    PP_SHOULDER_Y,
     check_cache,
     CODE_BAD_INPUT,
     CODE_DAMPED,
@@ -304,19 +309,19 @@ def inputs_ok(q, twist, limit):
 
 
 @_kernel
-def put_shoulder(pos, vel, params, rows, slots, keep_pos, keep_vel, limit):
+def put_shoulder(pos, vel, params, rows, keep_pos, keep_vel, limit):
     """The operator's shoulder (position [m], velocity [m/s], 2 or 3 entries, z unused)
-    into the pair parameters ``params[rows[i], 5:7]`` and ``params[rows[i],
-    slots[i]:slots[i] + 2]``, and into the kept state; False (nothing written) unless
+    into the pair parameters (columns PP_SHOULDER_X/Y and PP_SHOULDER_VX/VY of
+    ``params[rows[i]]``), and into the kept state; False (nothing written) unless
     every entry is finite and within ±limit."""
     for k in range(pos.shape[0]):
         if not (abs(pos[k]) <= limit and abs(vel[k]) <= limit):
             return False
     for i in range(rows.shape[0]):
-        params[rows[i], 5] = pos[0]
-        params[rows[i], 6] = pos[1]
-        params[rows[i], slots[i]] = vel[0]
-        params[rows[i], slots[i] + 1] = vel[1]
+        params[rows[i], PP_SHOULDER_X] = pos[0]
+        params[rows[i], PP_SHOULDER_Y] = pos[1]
+        params[rows[i], PP_SHOULDER_VX] = vel[0]
+        params[rows[i], PP_SHOULDER_VY] = vel[1]
     if keep_pos.shape[0] == pos.shape[0]:
         keep_pos[:] = pos
         keep_vel[:] = vel
@@ -431,7 +436,7 @@ def warm_up() -> float:
     nv = 7
     kinds = np.array([PAIR_COLUMN, PAIR_ARM, PAIR_POINT, PAIR_ARM_POINT], dtype=np.int64)
     offsets = np.array([0, 10, 18, 19, 20], dtype=np.int64)
-    params = np.zeros((4, 12))
+    params = np.zeros((4, N_PP))
     params[:, 0] = params[:, 1] = 0.35
     params[:, 2] = 0.33
     params[:, 3], params[:, 4] = 0.02, 0.015
@@ -465,7 +470,7 @@ def warm_up() -> float:
     inputs_ok(q, np.zeros(6), 1e6)
     max_abs_diff(q, q)
     one = np.zeros(1, dtype=np.int64)
-    put_shoulder(np.zeros(2), np.zeros(2), params, one, one + 10, np.zeros(2), np.zeros(2), 1e6)
+    put_shoulder(np.zeros(2), np.zeros(2), params, one, np.zeros(2), np.zeros(2), 1e6)
     remember(q, V, info)
     for qp in (True, False):
         lay = layout([10, 8], nv, 19)

@@ -312,7 +312,6 @@ class Resolver(ABC):
         self._coal_moves: dict[int, np.ndarray] = {}
         shoulder = self._obstacle_slots.get("shoulder", [])
         self._shoulder_rows = np.array([j for _, j, _ in shoulder], dtype=np.int64)
-        self._shoulder_slots = np.array([slot for _, _, slot in shoulder], dtype=np.int64)
         for name, state in getattr(self, "_obstacle_state", {}).items():
             if name in self._obstacle_slots:
                 self._apply_obstacle(name, *state)
@@ -338,8 +337,7 @@ class Resolver(ABC):
         fs = self._features
         for j, pair in enumerate(self._pairs):
             if fs.compiled and int(fs.kinds[j]) in (K.PAIR_ARM, K.PAIR_ARM_POINT):
-                slots.setdefault("shoulder", []).append(
-                    ("shoulder", j, 10 if int(fs.kinds[j]) == K.PAIR_ARM else 8))
+                slots.setdefault("shoulder", []).append(("shoulder", j, -1))  # columns K.PP_SHOULDER_*
             geometry = getattr(pair, "obstacle_geometry", None)
             if geometry is not None:
                 slots.setdefault(geometry, []).append(("coal", j, int(pair.obstacle_id)))
@@ -372,8 +370,7 @@ class Resolver(ABC):
                         and vel.dtype == np.float64 and pos.ndim == 1 and pos.shape == vel.shape
                         and 2 <= pos.shape[0] <= 3 and pos.flags.c_contiguous and vel.flags.c_contiguous
                         and kept is not None and kept[0].shape == pos.shape
-                        and K.put_shoulder(pos, vel, self._params, self._shoulder_rows, self._shoulder_slots,
-                                           kept[0], kept[1], MAX_INPUT)):
+                        and K.put_shoulder(pos, vel, self._params, self._shoulder_rows, kept[0], kept[1], MAX_INPUT)):
                     continue
             if slots is None:
                 known = ", ".join(repr(n) for n in self._obstacle_slots) or "none for these pairs"
@@ -413,9 +410,9 @@ class Resolver(ABC):
 
     def _apply_obstacle(self, name: str, pos: np.ndarray, vel: np.ndarray) -> None:
         for how, j, slot in self._obstacle_slots[name]:
-            if how == "shoulder":  # the kernel's pair parameters: P_op (x, y), then its velocity
-                self._params[j, 5:7] = pos[:2]
-                self._params[j, slot:slot + 2] = vel[:2]
+            if how == "shoulder":  # the kernel's pair parameters: P_op (x, y) and its velocity
+                self._params[j, K.PP_SHOULDER_X:K.PP_SHOULDER_Y + 1] = pos[:2]
+                self._params[j, K.PP_SHOULDER_VX:K.PP_SHOULDER_VY + 1] = vel[:2]
             else:
                 self._coal_moves[slot] = pos.copy()
                 self._features.obstacle_velocity[j] = vel.copy()

@@ -36,10 +36,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import kernels
 from ..distances.pair import DistancePair, Proximity, Witnesses
 from ..errors import ConfigError, ModelError
 from ..robot import Robot
-from .pairs import arm_direction
+from .pairs import arm_direction, pair_row
 
 __all__ = ["ClearanceShapes", "ColumnClearancePair", "ArmClearancePair", "CoalClearance", "arm_axis",
            "shapes_from_geometry"]
@@ -132,10 +133,11 @@ class _Link4Pair(DistancePair):
         self.segment = segment  # a vishard7.Link4Segment: its geometry gives l2, l3
         self.shapes = shapes
 
-    def _common(self) -> list[float]:
+    def _row(self, **own: float) -> list[float]:
+        """The pair's parameter row: link 4's columns, then ``own`` (PP_* names)."""
         g = self.segment.geometry  # type: ignore[attr-defined]
         sh = self.shapes
-        return [g.l2, g.l3, sh.link_length, sh.link_half_width, sh.disc_radius]
+        return pair_row(g.l2, g.l3, sh.link_length, sh.link_half_width, sh.disc_radius, **own)
 
     def evaluate(self, robot: Robot) -> tuple[Proximity, Witnesses]:
         """The closest feature and every feature at the robot's posture (robot.q)."""
@@ -161,11 +163,10 @@ class ColumnClearancePair(_Link4Pair):
 
     def kernel_spec(self) -> tuple[int, list[float]]:
         """(kind, parameters) of :func:`vishard7_qp.kernels.pair_features`."""
-        from .. import kernels
-
         (cx, cy), (hx, hy) = self.shapes.column_center, self.shapes.column_half
         bound_radius = math.hypot(hx, hy) + self.shapes.link_half_width  # bounding circle + half width
-        return kernels.PAIR_COLUMN, self._common() + [cx - hx, cy - hy, cx + hx, cy + hy, bound_radius, cx, cy]
+        return kernels.PAIR_COLUMN, self._row(BOX_LO_X=cx - hx, BOX_LO_Y=cy - hy, BOX_HI_X=cx + hx,
+                                              BOX_HI_Y=cy + hy, BOUND=bound_radius, CENTER_X=cx, CENTER_Y=cy)
 
 
 class ArmClearancePair(_Link4Pair):
@@ -187,11 +188,9 @@ class ArmClearancePair(_Link4Pair):
 
     def kernel_spec(self) -> tuple[int, list[float]]:
         """(kind, parameters) of :func:`vishard7_qp.kernels.pair_features`."""
-        from .. import kernels
-
         sh = self.shapes
-        return kernels.PAIR_ARM, self._common() + [*self.shoulder, sh.arm_radius, sh.arm_start, sh.arm_end,
-                                                   0.0, 0.0]
+        return kernels.PAIR_ARM, self._row(SHOULDER_X=self.shoulder[0], SHOULDER_Y=self.shoulder[1],
+                                           RADIUS=sh.arm_radius, ARM_START=sh.arm_start, ARM_END=sh.arm_end)
 
 
 class CoalClearance:

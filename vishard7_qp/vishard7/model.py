@@ -17,7 +17,7 @@ import pinocchio as pin
 from .. import kernels as K
 from ..config import GEOMETRY_MODELS, packaged_file
 from ..distances.pair import DistancePair
-from ..errors import InputError, UnknownNameError
+from ..errors import InputError, ModelError, UnknownNameError
 from ..robot import Robot, check_vector
 from .clearance import ArmClearancePair, ClearanceShapes, ColumnClearancePair, shapes_from_geometry
 from .pairs import OperatorArmPair, PlanarSegment, PointObstaclePair, Segment
@@ -42,7 +42,7 @@ class Vishard7Geometry:
     """Lengths [m] and the operator's shoulder of docs/formulation.md §1-2.
 
     Attributes:
-        l2, l3: Planar arm links (assumed 0.35 m each).
+        l2, l3: Planar arm links (assumed 0.35 m each; the URDF's: :meth:`from_model`).
         l4h: Horizontal length of link 4, 0.33 m (paper).
         l4v: Vertical drop of link 4 to the wrist (assumed 0.15 m).
         base_height: Height of the q1 origin above the floor (assumed 0.60 m).
@@ -57,6 +57,33 @@ class Vishard7Geometry:
     base_height: float = 0.60
     shoulder: tuple[float, float] = (0.70, 0.00)
     column_center: tuple[float, float] = (0.0, 0.0)
+
+    @classmethod
+    def from_model(cls, model: pin.Model) -> Vishard7Geometry:
+        """The lengths of a VISHARD7 model (its URDF), so that the closed form cannot
+        silently disagree with it: l2, l3 and l4h are the x offsets of joints q3, q4 and
+        q5, l4v the drop of q5, base_height the height of q1. ModelError when a joint is
+        missing or its placement is not the planar arm the closed form assumes (an offset
+        off the link's x axis, a rotated joint frame)."""
+        def offset(name: str) -> np.ndarray:
+            jid = model.getJointId(name)
+            if jid >= model.njoints:
+                raise ModelError(f"the VISHARD7 model has no joint {name!r}; its closed form needs q1..q7")
+            placement = model.jointPlacements[jid]
+            if not np.allclose(placement.rotation, np.eye(3), atol=1e-9):
+                raise ModelError(f"joint {name!r} is rotated in its parent's frame; VISHARD7's closed form "
+                                 "assumes parallel joint frames")
+            return placement.translation
+
+        q1, q3, q4, q5 = (offset(n) for n in ("q1", "q3", "q4", "q5"))
+        for name, t in (("q3", q3), ("q4", q4)):
+            if abs(t[1]) > 1e-9 or abs(t[2]) > 1e-9:
+                raise ModelError(f"joint {name!r} is offset by {t.tolist()} m from its parent; VISHARD7's "
+                                 "closed form assumes planar links along x")
+        if abs(q5[1]) > 1e-9 or abs(q1[0]) > 1e-9 or abs(q1[1]) > 1e-9:
+            raise ModelError(f"joints 'q1' {q1.tolist()} or 'q5' {q5.tolist()} m are off the arm's plane axes")
+        return cls(l2=float(q3[0]), l3=float(q4[0]), l4h=float(q5[0]), l4v=float(-q5[2]),
+                   base_height=float(q1[2]))
 
 
 def link4_point_jacobian(q: np.ndarray, s: float, geometry: Vishard7Geometry = Vishard7Geometry()) -> np.ndarray:
@@ -143,7 +170,8 @@ class Vishard7(Robot):
         super().__init__(model, "handle", geometry_model=None)
         self.urdf = path
         self.collision_geometry = geometry_model
-        self.geometry = Vishard7Geometry()
+        #: The lengths, read from the URDF (the closed form's, so it cannot disagree).
+        self.geometry = Vishard7Geometry.from_model(model)
         #: Link 4 from pinocchio's frames (generic path; used to check the closed form).
         self.link4 = PlanarSegment(self, "link4_start", "link4_end")
         #: Link 4 in closed form (paper eqs. 3, 17): what the distance pairs use.

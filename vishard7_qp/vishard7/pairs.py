@@ -26,18 +26,27 @@ __all__ = [
 ]
 
 
+def pair_row(l2: float, l3: float, length: float, half_width: float = 0.0, disc: float = 0.0,
+             **own: float) -> list[float]:
+    """A compiled pair's parameter row (``kernels.N_PP`` columns): link 4's, then the
+    pair's own by their ``kernels.PP_*`` names without the prefix (``POINT_X=...``)."""
+    row = [0.0] * kernels.N_PP
+    row[kernels.PP_L2], row[kernels.PP_L3], row[kernels.PP_LENGTH] = l2, l3, length
+    row[kernels.PP_HALF_WIDTH], row[kernels.PP_DISC] = half_width, disc
+    for name, value in own.items():
+        row[getattr(kernels, f"PP_{name}")] = float(value)
+    return row
+
+
 def closest_point_on_segment(ax: float, ay: float, bx: float, by: float,
                              ox: float, oy: float) -> tuple[float, float, float]:
     """Closest point to (ox, oy) on the planar segment a-b (paper eqs. 4-6).
 
     The foot of the perpendicular is used when it lies on the link; otherwise the
-    nearest end (paper Fig. 7). Returns (s, x, y) with s in [0, 1].
+    nearest end (paper Fig. 7). Returns (s, x, y) with s in [0, 1]: the compiled
+    tick's own :func:`vishard7_qp.kernels.segment_point`.
     """
-    ux, uy = bx - ax, by - ay
-    length2 = ux * ux + uy * uy
-    s = ((ox - ax) * ux + (oy - ay) * uy) / length2 if length2 > 0.0 else 0.0
-    s = 0.0 if s < 0.0 else (1.0 if s > 1.0 else s)
-    return s, ax + s * ux, ay + s * uy
+    return kernels.segment_point(float(ax), float(ay), float(bx), float(by), float(ox), float(oy))
 
 
 class Segment(ABC):
@@ -138,7 +147,7 @@ class PointObstaclePair(DistancePair):
         if g is None:
             return None
 
-        return kernels.PAIR_POINT, [g.l2, g.l3, g.l4h, 0.0, 0.0, *self.point, 0.0, 0.0, 0.0, 0.0, 0.0]
+        return kernels.PAIR_POINT, pair_row(g.l2, g.l3, g.l4h, POINT_X=self.point[0], POINT_Y=self.point[1])
 
     def evaluate(self, robot: Robot) -> tuple[Proximity, Witnesses]:
         if _closed_form_geometry(self.segment) is not None:
@@ -154,18 +163,15 @@ class PointObstaclePair(DistancePair):
 
 
 #: Below this hand-shoulder distance [m] the arm's direction is taken as +x.
-ARM_MIN_LENGTH = 1e-9
+ARM_MIN_LENGTH = kernels.ARM_MIN_LENGTH
 
 
 def arm_direction(hand_x: float, hand_y: float, shoulder_x: float,
                   shoulder_y: float) -> tuple[float, float, float]:
     """(e_x, e_y, r): unit direction from the hand to the shoulder and their distance
-    r [m]; e = (1, 0) when r < :data:`ARM_MIN_LENGTH` (hand on the shoulder)."""
-    ux, uy = shoulder_x - hand_x, shoulder_y - hand_y
-    r = math.hypot(ux, uy)
-    if r < ARM_MIN_LENGTH:
-        return 1.0, 0.0, r
-    return ux / r, uy / r, r
+    r [m]; e = (1, 0) when r < :data:`ARM_MIN_LENGTH` (hand on the shoulder): the compiled
+    tick's own :func:`vishard7_qp.kernels.arm_direction`."""
+    return kernels.arm_direction(float(hand_x), float(hand_y), float(shoulder_x), float(shoulder_y))
 
 
 class OperatorArmPair(DistancePair):
@@ -198,8 +204,8 @@ class OperatorArmPair(DistancePair):
         if g is None:
             return None
 
-        return kernels.PAIR_ARM_POINT, [g.l2, g.l3, g.l4h, 0.0, 0.0, *self.shoulder, self.reach,
-                                        0.0, 0.0, 0.0, 0.0]
+        return kernels.PAIR_ARM_POINT, pair_row(g.l2, g.l3, g.l4h, SHOULDER_X=self.shoulder[0],
+                                                SHOULDER_Y=self.shoulder[1], REACH=self.reach)
 
     def evaluate(self, robot: Robot) -> tuple[Proximity, Witnesses]:
         if _closed_form_geometry(self.segment) is not None:
@@ -213,8 +219,9 @@ class OperatorArmPair(DistancePair):
         segment = self.segment
         segment.refresh(robot)
         hx, hy, ex, ey, r = self.arm_point(*segment.b)
-        # dP_h/dP_EE = I − (reach / r)(I − e eᵀ); a fixed direction when r is degenerate
+        # dP_h/dP_EE = (1 − k) I + k e eᵀ, k = reach / r (symmetric: its rows are the
+        # kernel's m for n = x, y); a fixed direction when r is degenerate
         k = self.reach / r if r > ARM_MIN_LENGTH else 0.0
-        dpdh = np.array(((1.0 - k + k * ex * ex, k * ex * ey),
-                         (k * ex * ey, 1.0 - k + k * ey * ey)))
+        dpdh = np.array((kernels.arm_point_motion(1.0, 0.0, ex, ey, k, 0.0),
+                         kernels.arm_point_motion(0.0, 1.0, ex, ey, k, 0.0)))
         return _planar_proximity(self.name, segment, hx, hy, dpdh @ segment.point_jacobian(1.0))

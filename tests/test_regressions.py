@@ -1,0 +1,87 @@
+"""Regression cases of the 10,000-run random sweep (``bench_compare.py --runs 10000
+--seed 31``), stored as (scenario, start posture) in tests/fixtures/sweep_cases.json: the
+worst runs of earlier versions, each with what went wrong then."""
+
+from __future__ import annotations
+
+import cases
+import numpy as np
+import pytest
+
+import vishard7_qp as v7
+
+pytestmark = pytest.mark.slow  # closed-loop runs of 3-6 s each
+
+
+def test_the_stored_cases_are_the_sweeps_own():
+    """The fixture is what bench_compare's stream gives for seed 31 (its first case
+    checked: replaying to the others takes minutes)."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import bench_compare
+
+    stored, q0 = cases.load("random_1420_free")
+    robot = v7.Vishard7()
+    for scenario, start in bench_compare.candidates(31, robot):
+        if scenario.name == stored.name:
+            assert scenario == stored and np.array_equal(start, q0)
+            break
+
+
+def _run_case(robot, name: str):
+    """The default qp run of the stored sweep case ``name`` (tests/fixtures/sweep_cases.json)."""
+    scenario, q0 = cases.load(name)
+    config = v7.Config()
+    return v7.simulate(robot, v7.make_resolver(robot, config, kind="qp"), scenario, config=config, q0=q0)
+
+
+def test_stretched_arm_against_a_damper_does_not_chatter(robot):
+    """Sweep case random_1420_free of seed 31: the arm stretched out, the handle pulled
+    out of reach along the operator's arm damper. With the shortfall weight 1e6 and no
+    least-change term its scaled optimum swung between far vertices: q̇ changed by more
+    than 0.05 rad/s on 2,385 of 4,231 ticks and jumped by 6 rad/s where the per-tick bound
+    had to go; now neither (a change at the per-tick bound, 0.05, to rounding, is not
+    counted as over it)."""
+    result = _run_case(robot, "random_1420_free")
+    change = np.abs(np.diff(result.log["qdot"], axis=0)).max(axis=1)
+    assert change.max() <= 0.5, change.max()
+    over = change > 0.05 * (1.0 + 1e-9)
+    assert over.sum() <= 200, over.sum()
+    assert result.summary["fallback_ticks"] == 0 and result.summary["max_uncommanded_linear"] <= 5e-3
+
+
+def test_joints_held_outside_their_range_leave_no_chatter_at_the_task_weight_floor(robot):
+    """Sweep case random_7993_outside_limit of seed 31: q5 held outside its range, the
+    wrist's other axes aligned, so the joints left free are singular for the task and
+    the scaled task's weight ρ sits at its floor. With the floor at 1 the discrete-time
+    bound was undone: s_w swung 0.27 ↔ 0.77 and q̇7 ±0.15 rad/s tick to tick for
+    seconds (775 ticks changing q̇ by more than 0.05 rad/s). Measured with the floor at
+    0.01: 32 — and the handle still follows (only slower), never elsewhere."""
+    result = _run_case(robot, "random_7993_outside_limit")
+    change = np.abs(np.diff(result.log["qdot"], axis=0)).max(axis=1)
+    assert change.max() <= 0.5, change.max()
+    assert (change > 0.05).sum() <= 100, (change > 0.05).sum()
+    s = result.summary
+    assert s["fallback_ticks"] == 0 and s["max_uncommanded_linear"] <= 5e-3 and s["max_uncommanded_angular"] <= 0.02
+    assert min(s["min_distance_human"], s["min_distance_machine"]) >= 0.05 - 1e-4
+
+
+def test_wrist_inside_its_margin_on_a_stretched_arm_recovers_without_jumps(robot):
+    """Sweep case random_11007_near_singularity of seed 31: q6 starts 0.042 rad from π
+    (inside its 0.1 rad margin) with the arm stretched, where the self-motion hardly
+    turns q6 (n₆ ≈ ±0.005, changing sign along the motion). Meeting the wrist row's
+    whole recovery demand needed ~2 rad/s of self-motion whose sign flipped: jumps of
+    5.4 rad/s with the per-tick bound dropped (1,063 ticks over 0.05), or ±1.5 rad/s
+    oscillation at the bound. In the priority order smoothness comes before the wrist
+    margin, so the recovery is as fast as the per-tick bound lets it be, never a jump."""
+    result = _run_case(robot, "random_11007_near_singularity")
+    change = np.abs(np.diff(result.log["qdot"], axis=0)).max(axis=1)
+    assert change.max() <= 0.5, change.max()
+    assert (change > 0.05).sum() <= 150, (change > 0.05).sum()
+    q6 = result.log["q"][:, 5]
+    margin = np.minimum(np.abs(q6), np.abs(np.pi - q6))
+    assert margin[0] < 0.05 and margin[-1] >= 0.09, (margin[0], margin[-1])  # never stuck inside it
+    assert np.all(np.diff(margin) >= -1e-9), np.diff(margin).min()  # never worse on the way
+    assert result.summary["fallback_ticks"] == 0 and result.summary["max_uncommanded_linear"] <= 5e-3
