@@ -208,17 +208,16 @@ class QPConfig:
     """[qp]: relaxation weight and solver settings of the QP resolver."""
 
     #: ρ of the relaxed task, ½ ρ |J q̇ − ω|² against ½ |q̇ − q̇₀|²_W (W of geometric mean 1):
-    #: 1/λ² with λ = 0.05, the DLS damping at its strongest. At 1e6 the relaxed optimum
-    #: swung between speed limits tick after tick where the joints left free by the
-    #: active bounds are nearly singular (sweep case random_0000_near_limit, seed 7).
+    #: 1/λ² with λ = 0.05, the DLS damping at its strongest; larger, the relaxed optimum
+    #: swings between speed limits where the free joints are nearly singular
+    #: (docs/results.md, "Why the QP's weights").
     slack_weight: float = setting(400.0, "weight ρ of the soft task's slack (tasks without a 1-D null space; 1/0.05²)")
     #: ρ of the scaled task (docs/formulation.md §6), ½ρ((1 − s_v)²|v|² + (1 − s_w)²|w|²)
     #: against ½|q̇ − q̇₀|²_W: 1 cm/s of handle speed is worth 1 rad/s of joint speed, so
     #: that the command is shortened about as far as the rows and bounds demand and the
-    #: scaled q̇ stays near the exact one where the hard task stops being feasible (at 400
-    #: it jumped from s = 1 to s = 0.13 there, sweep seed 5); at 1e6 (1 mm/s for 1 rad/s)
-    #: the optimum of a stretched arm against a damper swung between far vertices of the
-    #: rows and bounds at the per-tick bound, 1,300 ticks per run (sweep seed 31).
+    #: scaled q̇ stays near the exact one where the hard task stops being feasible; much
+    #: smaller or larger weights jump or chatter there (docs/results.md, "Why the QP's
+    #: weights").
     #: On a damped tick the discrete-time bound may ask for less (``task_weight``).
     shortfall_weight: float = setting(1e4, "weight ρ of the scaled task's shortfall (1 cm/s of handle speed for 1 rad/s)")
     #: μ of the least-change term ½μ|q̇ − q̇_last|²_W that a scaled tick adds within one

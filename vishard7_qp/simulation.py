@@ -22,7 +22,7 @@ import pinocchio as pin
 
 from .config import Config
 from .kernels import ACCEPT_TOL
-from .resolvers.base import Resolver
+from .resolvers.base import Resolver, StepResult
 from .robot import Robot
 from .scenarios import Scenario
 
@@ -192,6 +192,51 @@ def _summarize(result: SimulationResult, robot: Robot, config: Config) -> dict[s
     return s
 
 
+def _new_log(ticks: int, dt: float, n: int, npairs: int) -> dict[str, np.ndarray]:
+    """The per-tick arrays of :class:`SimulationResult`'s ``log``, to be filled."""
+    return {
+        "t": np.arange(ticks) * dt,
+        "q": np.empty((ticks, n)), "qdot": np.empty((ticks, n)), "twist": np.empty((ticks, 6)),
+        "distance": np.empty((ticks, npairs)), "c_ca": np.empty((ticks, npairs)),
+        "c_sa": np.empty(ticks), "residual": np.empty(ticks), "position_error": np.empty(ticks),
+        "orientation_error": np.empty(ticks), "singularity_margin": np.full(ticks, np.nan),
+        "sa_term": np.empty((ticks, n)), "ca_term": np.empty((ticks, n)),
+        "damped": np.zeros(ticks, bool), "relaxed": np.zeros(ticks, bool),
+        "fallback": np.zeros(ticks, bool), "tick_us": np.empty(ticks),
+        "constraint_violation": np.empty(ticks), "solve_us": np.empty(ticks),
+        "uncommanded_linear": np.empty(ticks), "uncommanded_angular": np.empty(ticks),
+        "standstill_allowed": np.zeros(ticks, bool), "hard_feasible": np.full(ticks, np.nan),
+        "shoulder": np.full((ticks, 2), np.nan), "shoulder_velocity": np.zeros((ticks, 2)),
+    }
+
+
+def _record(lg: dict[str, np.ndarray], k: int, out: StepResult, handle: np.ndarray, twist: np.ndarray, m: int,
+            q: np.ndarray) -> None:
+    """Tick k of the log: the step's result, and the handle's velocity J q̇ [m/s, rad/s]
+    measured against the segment from 0 to the command (``m``: the task's size)."""
+    lg["uncommanded_linear"][k] = off_segment(handle[:3], twist[:3])
+    lg["uncommanded_angular"][k] = off_segment(handle[3:], twist[3:]) if m == 6 else 0.0
+    lg["standstill_allowed"][k] = out.standstill_allowed
+    feasible = out.hard_feasible
+    lg["hard_feasible"][k] = np.nan if feasible is None else float(feasible)
+    lg["q"][k] = q
+    lg["qdot"][k] = out.qdot
+    lg["twist"][k] = twist
+    lg["distance"][k] = out.distances
+    pref = out.preference
+    lg["c_ca"][k] = pref.c_ca
+    lg["c_sa"][k] = pref.c_sa
+    lg["residual"][k] = out.task_residual
+    lg["sa_term"][k] = pref.singularity_term
+    lg["ca_term"][k] = pref.collision_term
+    lg["damped"][k] = out.damped
+    lg["relaxed"][k] = out.relaxed
+    lg["fallback"][k] = out.fallback
+    violation, solve = out.constraint_violation, out.solve_time_s  # None: not applicable (gp)
+    lg["constraint_violation"][k] = math.nan if violation is None else violation
+    lg["solve_us"][k] = math.nan if solve is None else solve * 1e6
+
+
 def simulate(robot: Robot, resolver: Resolver, scenario: Scenario, *, config: Config | None = None,
              q0: np.ndarray | None = None, duration: float | None = None) -> SimulationResult:
     """Run ``scenario`` with ``resolver`` in closed loop and return the log and summary.
@@ -228,20 +273,7 @@ def simulate(robot: Robot, resolver: Resolver, scenario: Scenario, *, config: Co
     r0 = data.oMf[fid].rotation.copy()
     margin_fn = getattr(robot, "singularity_margin", None)
 
-    lg = {
-        "t": np.arange(ticks) * dt,
-        "q": np.empty((ticks, n)), "qdot": np.empty((ticks, n)), "twist": np.empty((ticks, 6)),
-        "distance": np.empty((ticks, npairs)), "c_ca": np.empty((ticks, npairs)),
-        "c_sa": np.empty(ticks), "residual": np.empty(ticks), "position_error": np.empty(ticks),
-        "orientation_error": np.empty(ticks), "singularity_margin": np.full(ticks, np.nan),
-        "sa_term": np.empty((ticks, n)), "ca_term": np.empty((ticks, n)),
-        "damped": np.zeros(ticks, bool), "relaxed": np.zeros(ticks, bool),
-        "fallback": np.zeros(ticks, bool), "tick_us": np.empty(ticks),
-        "constraint_violation": np.empty(ticks), "solve_us": np.empty(ticks),
-        "uncommanded_linear": np.empty(ticks), "uncommanded_angular": np.empty(ticks),
-        "standstill_allowed": np.zeros(ticks, bool), "hard_feasible": np.full(ticks, np.nan),
-        "shoulder": np.full((ticks, 2), np.nan), "shoulder_velocity": np.zeros((ticks, 2)),
-    }
+    lg = _new_log(ticks, dt, n, npairs)
     geometry = getattr(robot, "geometry", None)
     shoulder0 = getattr(geometry, "shoulder", None)
     moving = shoulder0 is not None and scenario.moves_shoulder and "shoulder" in getattr(
@@ -269,31 +301,11 @@ def simulate(robot: Robot, resolver: Resolver, scenario: Scenario, *, config: Co
             lg["shoulder"][k] = obstacles["shoulder"][0] if moving else shoulder0
             if moving:
                 lg["shoulder_velocity"][k] = obstacles["shoulder"][1]
-        handle = pin.computeFrameJacobian(model, data, q, fid, _LWA) @ out.qdot
-        lg["uncommanded_linear"][k] = off_segment(handle[:3], twist[:3])
-        lg["uncommanded_angular"][k] = off_segment(handle[3:], twist[3:]) if m == 6 else 0.0
-        lg["standstill_allowed"][k] = out.standstill_allowed
-        feasible = out.hard_feasible
-        lg["hard_feasible"][k] = np.nan if feasible is None else float(feasible)
-        lg["q"][k] = q
-        lg["qdot"][k] = out.qdot
-        lg["twist"][k] = twist
-        lg["distance"][k] = out.distances
-        lg["c_ca"][k] = out.preference.c_ca
-        lg["c_sa"][k] = out.preference.c_sa
-        lg["residual"][k] = out.task_residual
+        _record(lg, k, out, pin.computeFrameJacobian(model, data, q, fid, _LWA) @ out.qdot, twist, m, q)
         lg["position_error"][k] = math.sqrt(float(e_p @ e_p))
         lg["orientation_error"][k] = math.sqrt(float(e_r @ e_r))
         if margin_fn is not None:
             lg["singularity_margin"][k] = margin_fn(q)
-        lg["sa_term"][k] = out.preference.singularity_term
-        lg["ca_term"][k] = out.preference.collision_term
-        lg["damped"][k] = out.damped
-        lg["relaxed"][k] = out.relaxed
-        lg["fallback"][k] = out.fallback
-        violation, solve = out.constraint_violation, out.solve_time_s  # None: not applicable (gp)
-        lg["constraint_violation"][k] = math.nan if violation is None else violation
-        lg["solve_us"][k] = math.nan if solve is None else solve * 1e6
         q = q + dt * out.qdot
     result = SimulationResult(
         scenario=scenario.name, resolver=resolver.kind,

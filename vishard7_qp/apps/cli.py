@@ -35,7 +35,7 @@ def _config(args: argparse.Namespace) -> Config:
 
 def _out_option(value: str | None, default: str) -> Path:
     """The --out directory: ``default`` when the option is absent; an empty value is an
-    error (it used to fall back to the default without a word)."""
+    error (not a silent fall-back to the default)."""
     if value is None:
         return _output_dir(Path(default))
     if not value.strip():

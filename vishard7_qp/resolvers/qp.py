@@ -295,9 +295,8 @@ class QPResolver(Resolver):
         first_status = res.status if not res.found else "inaccurate"
         if self.kernel_relaxes:
             # no hard optimum: the tick again in the kernel, with its structural solve and
-            # its priority order, as the default resolver does — not a slack on the whole
-            # twist, which moved the handle up to 0.75 m/s sideways on ProxSuite's relaxed
-            # ticks (200-run sweep, seed 5)
+            # its priority order, as the default resolver does (a slack on the whole twist
+            # moves the handle sideways: docs/results.md, "Why the QP's weights")
             settled = self._kernel_relaxation(q, twist, jac, solve_time, f"after {self.backend.name}: {first_status}")
             if settled is not None:
                 return settled, first_status, solve_time

@@ -131,7 +131,19 @@ def _closed_form_geometry(segment: Segment) -> object | None:
     return getattr(segment, "geometry", None) if getattr(segment, "closed_form", False) else None
 
 
-class PointObstaclePair(DistancePair):
+class _PlanarPair(DistancePair):
+    """A pair on a planar segment: computed by the compiled tick where the segment is the
+    closed-form link 4, else from the segment's pinocchio frames (``compute``)."""
+
+    segment: Segment
+
+    def evaluate(self, robot: Robot) -> tuple[Proximity, Witnesses]:
+        if _closed_form_geometry(self.segment) is not None:
+            return evaluate_one(self, robot)
+        return super().evaluate(robot)
+
+
+class PointObstaclePair(_PlanarPair):
     """A planar segment against a fixed point, e.g. link 4 against the column axis P1
     (machine-machine collision, paper section III-A)."""
 
@@ -148,12 +160,6 @@ class PointObstaclePair(DistancePair):
             return None
 
         return kernels.PAIR_POINT, pair_row(g.l2, g.l3, g.l4h, POINT_X=self.point[0], POINT_Y=self.point[1])
-
-    def evaluate(self, robot: Robot) -> tuple[Proximity, Witnesses]:
-        if _closed_form_geometry(self.segment) is not None:
-
-            return evaluate_one(self, robot)
-        return super().evaluate(robot)
 
     def compute(self, robot: Robot) -> Proximity:
         if _closed_form_geometry(self.segment) is not None:
@@ -174,7 +180,7 @@ def arm_direction(hand_x: float, hand_y: float, shoulder_x: float,
     return kernels.arm_direction(float(hand_x), float(hand_y), float(shoulder_x), float(shoulder_y))
 
 
-class OperatorArmPair(DistancePair):
+class OperatorArmPair(_PlanarPair):
     """A planar segment against the point P_h of the operator's arm (paper section III-B).
 
     The arm is straight from the hand, held at the segment's end b (for VISHARD7 the
@@ -206,12 +212,6 @@ class OperatorArmPair(DistancePair):
 
         return kernels.PAIR_ARM_POINT, pair_row(g.l2, g.l3, g.l4h, SHOULDER_X=self.shoulder[0],
                                                 SHOULDER_Y=self.shoulder[1], REACH=self.reach)
-
-    def evaluate(self, robot: Robot) -> tuple[Proximity, Witnesses]:
-        if _closed_form_geometry(self.segment) is not None:
-
-            return evaluate_one(self, robot)
-        return super().evaluate(robot)
 
     def compute(self, robot: Robot) -> Proximity:
         if _closed_form_geometry(self.segment) is not None:
