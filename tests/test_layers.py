@@ -116,3 +116,13 @@ def test_layers_import_only_downwards():
 def test_at_most_eight_modules_at_the_top():
     top = sorted(p.name for p in PACKAGE.glob("*.py"))
     assert len(top) <= 8, top
+
+
+def test_the_distribution_ships_every_subpackage():
+    """pyproject's package list names every folder of the package (an editable install
+    would not notice one left out; a wheel would lack it)."""
+    import tomllib
+
+    listed = set(tomllib.loads((PACKAGE.parent / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    folders = {_module_name(p) for p in PACKAGE.rglob("__init__.py")}
+    assert folders <= listed, sorted(folders - listed)

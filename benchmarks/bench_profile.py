@@ -1,0 +1,153 @@
+"""Where the time of one default tick goes, through ``resolver.step``: VISHARD7 and the Panda.
+
+    python benchmarks/bench_profile.py [--ticks 4000] [--rounds 5] [--out DIR]
+
+On the postures and twists of a closed-loop run (VISHARD7: the paper's three scenarios;
+the Panda: ``panda_past_sphere``), each piece of ``step`` is timed alone, in loops of
+``--ticks`` calls, ``--rounds`` times (the median of the round medians is reported):
+
+* ``step``: the whole call, as a control loop makes it;
+* ``python in``: the thread guard and the copy of q and the twist into the resolver's
+  buffers (``step`` minus the rest);
+* ``jacobian``: pinocchio's frame Jacobian (``computeFrameJacobian``, the one pinocchio
+  call of a compiled tick);
+* ``compiled tick``: ``kernels.run_tick`` alone (distances, criteria, the QP), on the
+  resolver's own buffers; ``distances`` inside it: ``kernels.pair_features`` (VISHARD7)
+  or ``kernels.primitive_features`` (the Panda) alone;
+* ``result``: reading the tick's info and building the ``StepResult``.
+
+Writes ``profile.json`` and ``profile.md`` (default ``results/bench/``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import common  # noqa: E402
+
+import vishard7_qp as v7  # noqa: E402
+from vishard7_qp import kernels as K  # noqa: E402
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+def _states(robot: v7.Robot, config: v7.Config, scenarios: Sequence[v7.scenarios.Scenario],
+            pairs=None, q0=None) -> tuple[np.ndarray, np.ndarray]:
+    qs, ws = [], []
+    for sc in scenarios:
+        res = v7.simulate(robot, v7.make_resolver(robot, config, pairs=pairs), sc, config=config, q0=q0)
+        qs.append(res.log["q"])
+        ws.append(res.log["twist"])
+    return np.vstack(qs), np.vstack(ws)
+
+
+def _loop_us(fn, n: int) -> float:
+    """Median over the calls of one loop [µs] (each call timed alone)."""
+    clock = time.perf_counter
+    t = np.empty(n)
+    for i in range(n):
+        t0 = clock()
+        fn(i)
+        t[i] = clock() - t0
+    return float(np.median(t) * 1e6)
+
+
+def profile(robot: v7.Robot, config: v7.Config, qs: np.ndarray, ws: np.ndarray, ticks: int, rounds: int,
+            pairs=None) -> dict[str, float]:
+    resolver = v7.make_resolver(robot, config, pairs=pairs)
+    n = min(ticks, qs.shape[0])
+    idx = np.linspace(0, qs.shape[0] - 1, n).astype(int)
+    qs, ws = np.ascontiguousarray(qs[idx]), np.ascontiguousarray(ws[idx][:, :resolver.task_size])
+    kin = resolver._kin
+    model, data, fid = kin.model, kin.data, kin.frame_id
+    fs = resolver._features
+    args = (resolver._kinds, resolver._params, resolver._ws, resolver._lay)
+    # the compiled tick's own arrays, filled as step fills them
+    q_buf, tw_buf = resolver._q, resolver._twist
+    jacs = [pin.computeFrameJacobian(model, data, qs[i], fid, _LWA).copy() for i in range(n)]
+    FE, feat, aux, L = fs.FE, fs.feat, fs.aux, fs.link4
+    rows: dict[str, list[float]] = {k: [] for k in ("step", "jacobian", "compiled tick", "distances", "result")}
+
+    def step(i):
+        resolver.step(qs[i], ws[i])
+
+    def jac(i):
+        pin.computeFrameJacobian(model, data, qs[i], fid, _LWA)
+
+    def tick(i):
+        q_buf[:] = qs[i]
+        tw_buf[:] = ws[i]
+        K.run_tick(True, q_buf, tw_buf, jacs[i], *args)
+
+    def distances(i):
+        if fs.primitive is None:
+            K.pair_features(qs[i], fs.kinds, fs.params, fs.offsets, FE, feat, aux, L)
+        else:
+            fs.evaluate(qs[i], kin)
+
+    def result(i):
+        info = resolver._info.tolist()
+        resolver._result(None, info[K.I_EQ], v7.Status.SOLVED, "solved", 0.0, 0.0, 0.0, info[K.I_CHANGE])
+
+    for _ in range(rounds):
+        for name, fn in (("step", step), ("jacobian", jac), ("compiled tick", tick), ("distances", distances),
+                         ("result", result)):
+            resolver.reset()
+            rows[name].append(_loop_us(fn, n))
+    out = {k: float(np.median(v)) for k, v in rows.items()}
+    out["python in"] = out["step"] - out["jacobian"] - out["compiled tick"] - out["result"]
+    out["ticks"] = n
+    return out
+
+
+def markdown(payload: dict[str, Any]) -> str:
+    lines = ["# Where the time of one tick goes", "",
+             "`python benchmarks/bench_profile.py`: the default qp tick through `resolver.step`, each piece timed "
+             "alone on the postures and twists of a closed-loop run (median of the round medians, µs). "
+             "`python in` is `step` minus the pieces: the thread guard, the copies of q and the twist.", "",
+             "| arm | step | python in | jacobian (pinocchio) | compiled tick | of it: distances | result |",
+             "|---|---|---|---|---|---|---|"]
+    for arm, r in payload["arms"].items():
+        lines.append(f"| {arm} | {r['step']:.2f} | {r['python in']:.2f} | {r['jacobian']:.2f} | "
+                     f"{r['compiled tick']:.2f} | {r['distances']:.2f} | {r['result']:.2f} |")
+    lines += ["", common.environment_markdown(payload["environment"]), ""]
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--ticks", type=int, default=4000)
+    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--out", default="results/bench")
+    args = parser.parse_args(argv)
+    config = v7.Config()
+    robot = v7.Vishard7()
+    arms: dict[str, Any] = {}
+    qs, ws = _states(robot, config, v7.scenarios.paper_scenarios())
+    arms["VISHARD7"] = profile(robot, config, qs, ws, args.ticks, args.rounds)
+    from vishard7_qp.arms import build_arm
+
+    panda_config = v7.load_config(v7.examples_dir() / "panda.toml")
+    arm = build_arm(panda_config.robot)
+    pq, pw = _states(arm.robot, panda_config, [v7.scenarios.get("panda_past_sphere")], arm.pairs, arm.q0)
+    arms["Panda (33 pairs)"] = profile(arm.robot, panda_config, pq, pw, args.ticks, args.rounds, arm.pairs)
+    payload = {"arms": arms, "environment": common.environment()}
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    common.write_json(out / "profile.json", payload)
+    (out / "profile.md").write_text(markdown(payload))
+    print(markdown(payload))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
