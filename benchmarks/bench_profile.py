@@ -9,12 +9,14 @@ the Panda: ``panda_past_sphere``), each piece of ``step`` is timed alone, in loo
 * ``step``: the whole call, as a control loop makes it;
 * ``python in``: the thread guard and the copy of q and the twist into the resolver's
   buffers (``step`` minus the rest);
-* ``jacobian``: pinocchio's frame Jacobian (``computeFrameJacobian``, the one pinocchio
-  call of a compiled tick);
-* ``compiled tick``: ``kernels.run_tick`` alone (distances, criteria, the QP), on the
-  resolver's own buffers; ``distances`` inside it: ``kernels.pair_features`` (VISHARD7)
-  or ``kernels.primitive_features`` (the Panda) alone;
-* ``result``: reading the tick's info and building the ``StepResult``.
+* ``compiled tick``: ``kernels.run_tick`` alone (the task Jacobian, distances,
+  criteria, the QP), on the resolver's own buffers; inside it, timed alone through
+  their own calls: ``jacobian`` (``kernels.task_jacobian``) and ``distances``
+  (``kernels.pair_features`` for VISHARD7, ``kernels.primitive_features`` for the Panda);
+* ``pinocchio jacobian``: ``computeFrameJacobian``, what the tick used before it computed
+  the Jacobian itself (for comparison; not on the path);
+* ``result``: building the ``StepResult`` from what the compiled tick returns (its copy
+  of the record, the info it needs).
 
 Writes ``profile.json`` and ``profile.md`` (default ``results/bench/``).
 """
@@ -70,23 +72,27 @@ def profile(robot: v7.Robot, config: v7.Config, qs: np.ndarray, ws: np.ndarray, 
     kin = resolver._kin
     model, data, fid = kin.model, kin.data, kin.frame_id
     fs = resolver._features
-    args = (resolver._kinds, resolver._params, resolver._ws, resolver._lay)
+    args = (resolver._tick_jmodel, resolver._kinds, resolver._params, resolver._ws, resolver._lay)
+    jmodel, J6 = resolver._jmodel, np.zeros((6, robot.nv))
     # the compiled tick's own arrays, filled as step fills them
     q_buf, tw_buf = resolver._q, resolver._twist
-    jacs = [pin.computeFrameJacobian(model, data, qs[i], fid, _LWA).copy() for i in range(n)]
     FE, feat, aux, L = fs.FE, fs.feat, fs.aux, fs.link4
-    rows: dict[str, list[float]] = {k: [] for k in ("step", "jacobian", "compiled tick", "distances", "result")}
+    names = ("step", "compiled tick", "jacobian", "distances", "result", "pinocchio jacobian")
+    rows: dict[str, list[float]] = {k: [] for k in names}
 
     def step(i):
         resolver.step(qs[i], ws[i])
 
-    def jac(i):
+    def pinocchio_jacobian(i):
         pin.computeFrameJacobian(model, data, qs[i], fid, _LWA)
+
+    def jac(i):
+        K.task_jacobian(qs[i], jmodel, J6)
 
     def tick(i):
         q_buf[:] = qs[i]
         tw_buf[:] = ws[i]
-        K.run_tick(True, q_buf, tw_buf, jacs[i], *args)
+        K.run_tick(True, q_buf, tw_buf, resolver._jac6, *args)
 
     def distances(i):
         if fs.primitive is None:
@@ -94,17 +100,18 @@ def profile(robot: v7.Robot, config: v7.Config, qs: np.ndarray, ws: np.ndarray, 
         else:
             fs.evaluate(qs[i], kin)
 
+    record = resolver._ws[:resolver._record_size].copy()
+
     def result(i):
-        info = resolver._info.tolist()
-        resolver._result(None, info[K.I_EQ], v7.Status.SOLVED, "solved", 0.0, 0.0, 0.0, info[K.I_CHANGE])
+        resolver._result(None, 0.0, v7.Status.SOLVED, "solved (nullspace)", 0.0, 0.0, 0.0, 0.0, (), record)
 
     for _ in range(rounds):
-        for name, fn in (("step", step), ("jacobian", jac), ("compiled tick", tick), ("distances", distances),
-                         ("result", result)):
+        for name, fn in (("step", step), ("compiled tick", tick), ("jacobian", jac), ("distances", distances),
+                         ("result", result), ("pinocchio jacobian", pinocchio_jacobian)):
             resolver.reset()
             rows[name].append(_loop_us(fn, n))
     out = {k: float(np.median(v)) for k, v in rows.items()}
-    out["python in"] = out["step"] - out["jacobian"] - out["compiled tick"] - out["result"]
+    out["python in"] = out["step"] - out["compiled tick"] - out["result"]
     out["ticks"] = n
     return out
 
@@ -113,12 +120,17 @@ def markdown(payload: dict[str, Any]) -> str:
     lines = ["# Where the time of one tick goes", "",
              "`python benchmarks/bench_profile.py`: the default qp tick through `resolver.step`, each piece timed "
              "alone on the postures and twists of a closed-loop run (median of the round medians, µs). "
-             "`python in` is `step` minus the pieces: the thread guard, the copies of q and the twist.", "",
-             "| arm | step | python in | jacobian (pinocchio) | compiled tick | of it: distances | result |",
-             "|---|---|---|---|---|---|---|"]
+             "`python in` is `step` minus the compiled tick and the result: the thread guard, the input "
+             "checks, the copies of q and the twist. The Jacobian and the distances are inside the compiled "
+             "tick (timed alone through their own calls, each with a call's overhead); pinocchio's "
+             "Jacobian, which the tick no longer needs, for comparison.", "",
+             "| arm | step | python in | compiled tick | of it: jacobian | of it: distances | result "
+             "| pinocchio jacobian |",
+             "|---|---|---|---|---|---|---|---|"]
     for arm, r in payload["arms"].items():
-        lines.append(f"| {arm} | {r['step']:.2f} | {r['python in']:.2f} | {r['jacobian']:.2f} | "
-                     f"{r['compiled tick']:.2f} | {r['distances']:.2f} | {r['result']:.2f} |")
+        lines.append(f"| {arm} | {r['step']:.2f} | {r['python in']:.2f} | {r['compiled tick']:.2f} | "
+                     f"{r['jacobian']:.2f} | {r['distances']:.2f} | {r['result']:.2f} | "
+                     f"{r['pinocchio jacobian']:.2f} |")
     lines += ["", common.environment_markdown(payload["environment"]), ""]
     return "\n".join(lines)
 

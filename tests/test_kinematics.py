@@ -174,3 +174,28 @@ def test_a_urdf_the_closed_form_cannot_follow_is_refused(tmp_path):
                       '<origin xyz="0.35 0.02 0"/><axis xyz="0 0 1"/>', 1)
     with pytest.raises(v7.ModelError, match="q4"):
         v7.Vishard7(path)
+
+
+@pytest.mark.parametrize("arm", ["vishard7", "panda"])
+def test_the_compiled_task_jacobian_equals_pinocchios(arm, rng):
+    """The tick's own Jacobian (kernels.task_jacobian on robot.task_model) against
+    pinocchio's computeFrameJacobian (LOCAL_WORLD_ALIGNED), on random postures."""
+    import vishard7_qp as v7
+    from vishard7_qp import kernels as K
+    from vishard7_qp.robot import task_model
+
+    if arm == "vishard7":
+        robot = v7.Vishard7()
+    else:
+        from vishard7_qp.arms.panda import load_panda
+
+        robot = load_panda()
+    model = task_model(robot.model, robot.frame_id)
+    assert model is not None
+    data = robot.model.createData()
+    J = np.zeros((6, robot.nv))
+    for _ in range(100):
+        q = rng.uniform(np.maximum(robot.q_min, -3.0), np.minimum(robot.q_max, 3.0))
+        K.task_jacobian(q, model, J)
+        ref = pin.computeFrameJacobian(robot.model, data, q, robot.frame_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        np.testing.assert_allclose(J, ref, atol=1e-12)

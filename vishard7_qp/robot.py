@@ -18,6 +18,7 @@ from .errors import InputError, ModelError, UnknownNameError
 # the largest magnitude accepted for an entry of q or of a twist: one constant, kept in
 # the kernel module because numba freezes globals at compile time
 from .kernels import MAX_INPUT, check_cache
+from .kernels import shapes as _S
 
 __all__ = ["Robot", "check_vector", "MAX_INPUT"]
 
@@ -52,6 +53,61 @@ def check_vector(name: str, value: object, size: int, limit: float = MAX_INPUT) 
             raise InputError(name, f"entries at indices {big.tolist()} exceed {limit:g} in magnitude: "
                                    f"{arr[big].tolist()} (allowed: finite values with |x| <= {limit:g})")
     return arr
+
+
+#: pinocchio's one-coordinate joints, as the compiled chain kinematics take them: (kind, axis;
+#: None: the joint's own axis).
+_JOINTS = {
+    "JointModelRX": (_S.JOINT_REVOLUTE, (1.0, 0.0, 0.0)), "JointModelRY": (_S.JOINT_REVOLUTE, (0.0, 1.0, 0.0)),
+    "JointModelRZ": (_S.JOINT_REVOLUTE, (0.0, 0.0, 1.0)), "JointModelPX": (_S.JOINT_PRISMATIC, (1.0, 0.0, 0.0)),
+    "JointModelPY": (_S.JOINT_PRISMATIC, (0.0, 1.0, 0.0)), "JointModelPZ": (_S.JOINT_PRISMATIC, (0.0, 0.0, 1.0)),
+    "JointModelRevoluteUnaligned": (_S.JOINT_REVOLUTE, None),
+    "JointModelPrismaticUnaligned": (_S.JOINT_PRISMATIC, None),
+}
+
+
+def placement_row(se3: pin.SE3) -> np.ndarray:
+    out = np.empty(12)
+    out[:9] = np.asarray(se3.rotation, dtype=float).reshape(9)
+    out[9:] = np.asarray(se3.translation, dtype=float)
+    return out
+
+
+def _joint_axis(joint) -> tuple[float, float, float]:
+    return tuple(float(a) for a in np.asarray(joint.extract().axis, dtype=float))  # type: ignore[return-value]
+
+
+def pack_chain(model: pin.Model) -> np.ndarray | None:
+    """The model's joints as the compiled kinematics read them (``kernels.shapes``: a row
+    per joint, row 0 the universe: parent, kind, velocity index, axis, placement), or
+    None when a joint is not a one-coordinate revolute or prismatic one."""
+    nj = model.njoints
+    chain = np.zeros((nj, _S.PACK_COLS))
+    for i in range(1, nj):
+        joint = model.joints[i]
+        spec = _JOINTS.get(joint.shortname())
+        if spec is None or joint.nq != 1 or joint.nv != 1:
+            return None
+        kind, axis = spec
+        chain[i, _S.C_PARENT] = model.parents[i]
+        chain[i, _S.C_KIND] = kind
+        chain[i, _S.C_IDX] = joint.idx_v
+        chain[i, _S.C_AXIS:_S.C_AXIS + 3] = axis if axis is not None else _joint_axis(joint)
+        chain[i, _S.C_ROT:_S.C_POS + 3] = placement_row(model.jointPlacements[i])
+    return chain
+
+
+def task_model(model: pin.Model, frame_id: int) -> np.ndarray | None:
+    """The chain and the task frame, for :func:`vishard7_qp.kernels.task_jacobian` (the
+    compiled tick's own Jacobian), or None where the chain is not one it takes."""
+    chain = pack_chain(model)
+    if chain is None:
+        return None
+    frame = model.frames[frame_id]
+    row = np.zeros((1, _S.PACK_COLS))
+    row[0, _S.C_PARENT] = frame.parentJoint
+    row[0, _S.C_ROT:_S.C_POS + 3] = placement_row(frame.placement)
+    return np.ascontiguousarray(np.vstack([chain, row]))
 
 
 class Robot:

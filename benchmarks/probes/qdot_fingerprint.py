@@ -4,6 +4,10 @@
     python benchmarks/probes/qdot_fingerprint.py > after.txt    # on the new one
     diff before.txt after.txt                                   # empty: bit-identical
 
+    python benchmarks/probes/qdot_fingerprint.py --save before.npz   # the logs themselves
+    python benchmarks/probes/qdot_fingerprint.py --against before.npz
+                                          # per run, max |q̇ − q̇_before| [rad/s] and the worst
+
 One line per run: the scenario, the resolver, and the SHA-256 of its q̇ log (every tick,
 float64 bytes). The runs: the paper's scenarios with qp, gp and gp-sa at the defaults, and
 the first ``--random`` cases of the sweep's stream (``--seed``) with qp, moving shoulders
@@ -19,6 +23,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import bench_compare as bc  # noqa: E402
+import numpy as np  # noqa: E402
 
 import vishard7_qp as v7  # noqa: E402
 
@@ -32,19 +37,39 @@ def main() -> int:
     parser.add_argument("--random", type=int, default=40, help="random cases (default 40)")
     parser.add_argument("--seed", type=int, default=7)
     parser.add_argument("--seconds", type=float, default=2.0, help="duration of a random case [s]")
+    parser.add_argument("--save", help="also write every run's q̇ log to this .npz")
+    parser.add_argument("--against", help="print max |q̇ − q̇ of this .npz| per run instead of the digests")
     args = parser.parse_args()
+    logs: dict[str, np.ndarray] = {}
+    before = dict(np.load(args.against)) if args.against else None
+    worst = 0.0
+
+    def report(key: str, result: v7.SimulationResult) -> None:
+        nonlocal worst
+        logs[key] = result.log["qdot"]
+        if before is None:
+            print(key, _digest(result), flush=True)
+        else:
+            diff = float(np.abs(result.log["qdot"] - before[key]).max())
+            worst = max(worst, diff)
+            print(key, f"{diff:.3e}", flush=True)
+
     robot = v7.Vishard7()
     config = v7.Config()
     for name in v7.scenarios.names():
         for kind in ("qp", "gp", "gp-sa"):
             res = v7.simulate(robot, v7.make_resolver(robot, config, kind=kind), v7.scenarios.get(name), config=config)
-            print(name, kind, _digest(res), flush=True)
+            report(f"{name} {kind}", res)
     for i, (scenario, q0) in enumerate(bc.candidates(args.seed, robot)):
         if i >= args.random:
             break
         res = v7.simulate(robot, v7.make_resolver(robot, config), scenario, config=config, q0=q0,
                           duration=min(args.seconds, scenario.duration))
-        print(scenario.name, "qp", _digest(res), flush=True)
+        report(f"{scenario.name} qp", res)
+    if args.save:
+        np.savez(args.save, **logs)
+    if before is not None:
+        print(f"worst {worst:.3e}")
     return 0
 
 

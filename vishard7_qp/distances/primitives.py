@@ -33,17 +33,11 @@ import numpy as np
 
 from ..errors import InputError
 from ..kernels import shapes as S
+from ..robot import pack_chain, placement_row
 
 __all__ = ["PrimitiveSet", "primitive_set"]
 
 #: pinocchio joint model short names -> (kind, axis); "unaligned" ones carry their axis
-_JOINTS = {
-    "JointModelRX": (S.JOINT_REVOLUTE, (1.0, 0.0, 0.0)), "JointModelRY": (S.JOINT_REVOLUTE, (0.0, 1.0, 0.0)),
-    "JointModelRZ": (S.JOINT_REVOLUTE, (0.0, 0.0, 1.0)), "JointModelPX": (S.JOINT_PRISMATIC, (1.0, 0.0, 0.0)),
-    "JointModelPY": (S.JOINT_PRISMATIC, (0.0, 1.0, 0.0)), "JointModelPZ": (S.JOINT_PRISMATIC, (0.0, 0.0, 1.0)),
-    "JointModelRevoluteUnaligned": (S.JOINT_REVOLUTE, None),
-    "JointModelPrismaticUnaligned": (S.JOINT_PRISMATIC, None),
-}
 
 
 class PrimitiveSet:
@@ -88,13 +82,6 @@ class PrimitiveSet:
         return out
 
 
-def _placement_row(se3) -> np.ndarray:
-    out = np.empty(12)
-    out[:9] = np.asarray(se3.rotation, dtype=float).reshape(9)
-    out[9:] = np.asarray(se3.translation, dtype=float)
-    return out
-
-
 def _shape(geometry) -> tuple[int, tuple[float, float, float]] | None:
     name = type(geometry).__name__
     if name == "Sphere":
@@ -136,10 +123,6 @@ def _speed_bound(chain: np.ndarray, v_max: np.ndarray, joint: int, centre: float
     return speed
 
 
-def _joint_axis(joint) -> tuple[float, float, float]:
-    return tuple(float(a) for a in np.asarray(joint.extract().axis, dtype=float))  # type: ignore[return-value]
-
-
 def primitive_set(robot, pairs: Sequence) -> PrimitiveSet | None:
     """The :class:`PrimitiveSet` of ``pairs`` on ``robot``, or None when one of them is
     not a coal pair of a primitive link shape against a sphere obstacle attached to the
@@ -150,18 +133,9 @@ def primitive_set(robot, pairs: Sequence) -> PrimitiveSet | None:
         return None
     nj = model.njoints
     v_max = np.asarray(getattr(robot, "v_max", model.velocityLimit), dtype=float)
-    chain = np.zeros((nj, S.PACK_COLS))
-    for i in range(1, nj):
-        joint = model.joints[i]
-        spec = _JOINTS.get(joint.shortname())
-        if spec is None or joint.nq != 1 or joint.nv != 1:
-            return None
-        kind, axis = spec
-        chain[i, S.C_PARENT] = model.parents[i]
-        chain[i, S.C_KIND] = kind
-        chain[i, S.C_IDX] = joint.idx_v
-        chain[i, S.C_AXIS:S.C_AXIS + 3] = axis if axis is not None else _joint_axis(joint)
-        chain[i, S.C_ROT:S.C_POS + 3] = _placement_row(model.jointPlacements[i])
+    chain = pack_chain(model)
+    if chain is None:
+        return None
     shapes = np.zeros((len(pairs), S.PACK_COLS))
     obstacle_index: dict[int, int] = {}
     obstacles: list[np.ndarray] = []
@@ -176,7 +150,7 @@ def primitive_set(robot, pairs: Sequence) -> PrimitiveSet | None:
         shapes[j, S.S_JOINT] = link.parentJoint
         shapes[j, S.S_KIND] = shape[0]
         shapes[j, S.S_DIM:S.S_DIM + 3] = shape[1]
-        shapes[j, S.S_ROT:S.S_POS + 3] = _placement_row(link.placement)
+        shapes[j, S.S_ROT:S.S_POS + 3] = placement_row(link.placement)
         shapes[j, S.S_SPEED] = _speed_bound(
             chain, v_max, link.parentJoint,
             float(np.linalg.norm(link.placement.translation)) + _extent(shape[0], shape[1]))

@@ -144,7 +144,7 @@ from .common import (
     CODE_BAD_INPUT,
     ACCEPT_TOL,
 )
-from .shapes import unpack, chain_placements, point_jacobian, shape_closest, primitive_features
+from .shapes import PACK_COLS, unpack, chain_placements, point_jacobian, shape_closest, primitive_features, task_jacobian
 from .pairs import (
     ARM_BLEND,
     _ARM_MIN as ARM_MIN_LENGTH,
@@ -228,6 +228,7 @@ from .ticks import (
 )
 
 __all__ = [
+    "PACK_COLS",
     "PP_L2", "PP_L3", "PP_LENGTH", "PP_HALF_WIDTH", "PP_DISC", "PP_BOX_LO_X", "PP_BOX_LO_Y", "PP_BOX_HI_X",
     "PP_BOX_HI_Y", "PP_BOUND", "PP_CENTER_X", "PP_CENTER_Y", "PP_POINT_X", "PP_POINT_Y", "PP_SHOULDER_X",
     "PP_SHOULDER_Y", "PP_SHOULDER_VX", "PP_SHOULDER_VY", "PP_RADIUS", "PP_ARM_START", "PP_ARM_END", "PP_REACH",
@@ -246,7 +247,7 @@ __all__ = [
     "P_RETURN", "P_SAME_MOTION", "P_SDAMP", "P_SHORTFALL", "P_SINF", "P_SING_JOINT", "P_SOFT", "P_SSAFE",
     "PRIORITY_ORDER", "P_SXI", "P_THRESH", "RHO_MIN", "V_AVAIL", "V_COLL", "V_GP",
     "V_HIGH", "V_LASTQ", "V_LASTQD", "V_LB", "V_LOW", "V_N", "V_QDOT", "V_QDOT0", "V_QP0", "V_SING", "V_UB",
-    "V_VMAX", "V_W", "V_WINV", "V_WORK", "Views", "arm_ends", "availability", "chain_placements",
+    "V_VMAX", "V_W", "V_WINV", "V_WORK", "Views", "arm_ends", "availability", "chain_placements", "task_jacobian",
     "collision_weight", "damper_rows", "damping", "dual_active_set", "features",
     "inputs_ok", "layout", "limit_bounds", "link4_state", "link_state_size", "manipulability_gradient",
     "max_abs_diff", "null_basis", "null_vector", "nullspace_solve", "pair_features", "point_jacobian",

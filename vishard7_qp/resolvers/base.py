@@ -18,7 +18,7 @@ from ..config import TASKS, Config
 from ..distances.features import FeatureSet, Snapshot
 from ..distances.pair import DistancePair, Proximity
 from ..errors import ConcurrentUseError, ConfigError, InputError
-from ..robot import MAX_INPUT, Robot, check_vector
+from ..robot import MAX_INPUT, Robot, check_vector, task_model
 from .criteria import Preference, PreferredVelocity
 from .status import Status
 
@@ -262,7 +262,14 @@ class Resolver(ABC):
         self.config: Config | None = None
         self._twist = np.zeros(self.task_size)
         self._q = np.zeros(nv)
-        self._jac = np.zeros((self.task_size, nv))
+        #: The task Jacobian of the tick (6, nv), and its commanded rows (a view)
+        self._jac6 = np.zeros((6, nv))
+        self._jac = self._jac6[:self.task_size]
+        #: The chain and task frame the compiled tick computes the Jacobian from
+        #: (:func:`~vishard7_qp.robot.task_model`); empty: pinocchio's, given to the tick.
+        chain = task_model(robot.model, robot.frame_id)
+        self._jmodel = chain if chain is not None else np.zeros((0, K.PACK_COLS))
+        self._no_jmodel = np.zeros((0, K.PACK_COLS))
         #: name -> (position, velocity) of each moving obstacle given to :meth:`step`
         self._obstacle_state: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         self._busy = threading.Lock()
@@ -300,6 +307,8 @@ class Resolver(ABC):
         lay = self._lay
         self._record_size = int(lay[K.L_GH])
         self._features = FeatureSet(self._pairs, nv, self._ws[:int(lay[K.L_V])], robot=self._kin)
+        #: What the compiled tick computes the Jacobian from (empty: it is given)
+        self._tick_jmodel = self._jmodel if self._features.compiled else self._no_jmodel
         v = K.views(self._ws, lay)
         self._V, self._c_ca, self._info, self._GH, self._Lf, self._prm = v.V, v.c_ca, v.info, v.GH, v.Lf, v.prm
         self._qdot_at = int(lay[K.L_V]) + K.V_QDOT * nv  # where q̇ sits in the record
@@ -473,8 +482,9 @@ class Resolver(ABC):
         if obstacles is not None:
             self._set_obstacles(obstacles)
         fs = self._features
-        if fs.compiled:  # the compiled tick checks q and twist, and needs no frame placements
-            jac = _frame_jacobian(kin.model, kin.data, q, kin.frame_id, _LWA)  # = kin.jacobian_at(q)
+        if fs.compiled:  # the compiled tick checks q and twist, computes the Jacobian
+            if self._tick_jmodel.shape[0] == 0:  # (a chain it cannot take: pinocchio's)
+                self._jac6[:] = _frame_jacobian(kin.model, kin.data, q, kin.frame_id, _LWA)
         else:
             self._check(q, twist)
             kin.update(q)
@@ -482,14 +492,9 @@ class Resolver(ABC):
                 oMg = kin.geometry_data.oMg
                 for gid, pos in self._coal_moves.items():
                     oMg[gid].translation = pos
-            jac = kin.jacobian()
+            self._jac6[:] = kin.jacobian()
             fs.evaluate(q, kin)
-        if m == 6:
-            self._jac = jac
-        else:  # the commanded rows, in the resolver's own contiguous buffer
-            self._jac[:] = jac[:m]
-            jac = self._jac
-        return self._resolve(q, twist, jac)
+        return self._resolve(q, twist, self._jac)
 
     def _check(self, q: np.ndarray, twist: np.ndarray) -> None:
         """Raise InputError unless every entry of q and twist is finite and within
@@ -507,17 +512,20 @@ class Resolver(ABC):
 
     def _result(self, qdot: np.ndarray | None, task_residual: float, status: Status, detail: str,
                 damping: float = 0.0, solve_time_s: float | None = None, constraint_violation: float | None = None,
-                change: float | None = None, gave_way: tuple[str, ...] = ()) -> StepResult:
+                change: float | None = None, gave_way: tuple[str, ...] = (),
+                record: np.ndarray | None = None) -> StepResult:
         """The step result of this tick. ``qdot`` None: the kernel's (already kept for
-        the next tick, ``change`` its change when known); else it is put in the record
-        and kept. The result holds a copy of the record (its q̇ a view of it)."""
+        the next tick, ``change`` its change when known, ``record`` the kernel's copy of
+        the record when it made one); else it is put in the record and kept. The result
+        holds a copy of the record (its q̇ a view of it)."""
         if qdot is not None:
             self._V[K.V_QDOT] = qdot
             K.remember(self._q, self._V, self._info)
-            change = None
+            change = record = None
         if change is None:
             change = self._info[K.I_CHANGE].item()
-        record = self._ws[:self._record_size].copy()
+        if record is None:
+            record = self._ws[:self._record_size].copy()
         at = self._qdot_at
         out = _new_result(StepResult)
         _set_qdot(out, record[at:at + self._nv])

@@ -78,14 +78,14 @@ class GradientProjectionResolver(Resolver):
         self._prm[kernels.P_RATE_ANG] = rate_ang
 
     def _resolve(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray) -> StepResult:
-        _run_tick(False, q, twist, jac, self._kinds, self._params, self._ws, self._lay)
-        i = self._info.tolist()
-        if i[_CODE] == _BAD_INPUT:
+        record, code, eq, _violation, _active, change = _run_tick(
+            False, q, twist, self._jac6, self._tick_jmodel, self._kinds, self._params, self._ws, self._lay)
+        if code == _BAD_INPUT:
             self._refuse_input(q, twist)
-        lam = i[_LAM]
+        lam = self._info[_LAM]
         if lam == 0.0:
-            return self._result(None, i[_EQ], Status.SOLVED, "solved", change=i[_CHANGE])
+            return self._result(None, eq, Status.SOLVED, "solved", change=change, record=record)
         if math.isnan(lam):  # even the damped matrix was singular (λ_max = 0): least squares
             qdot = least_squares(jac, twist, self._V[kernels.V_QDOT0], self._V[kernels.V_WINV])
             return self._result(qdot, float(np.abs(jac @ qdot - twist).max()), Status.DAMPED, "damped (least squares)")
-        return self._result(None, i[_EQ], Status.DAMPED, "damped", lam, change=i[_CHANGE])
+        return self._result(None, eq, Status.DAMPED, "damped", float(lam), change=change, record=record)

@@ -218,27 +218,27 @@ class QPResolver(Resolver):
         self._problem_cache = None
         self._has_problem = True
         t0 = _clock()
-        _run_tick(True, q, twist, jac, self._kinds, self._params, self._ws, self._lay)
-        i = info.tolist()
-        code = i[_CODE]
-        if code == _SOLVED:
-            return self._result(None, i[_EQ], _OK, self._solved[int(i[_ACTIVE]) + 1], 0.0, _clock() - t0,
-                                max(i[_INEQ], i[_BND]), i[_CHANGE])
-        settled = self._settled(i, _clock() - t0)
+        record, code, eq, violation, active, change = _run_tick(
+            True, q, twist, self._jac6, self._tick_jmodel, self._kinds, self._params, self._ws, self._lay)
+        if code == _SOLVED:  # the hot path: no array read here
+            return self._result(None, eq, _OK, self._solved[int(active) + 1], 0.0, _clock() - t0, violation,
+                                change, (), record)
+        settled = self._settled(info.tolist(), _clock() - t0, record)
         if settled is not None:
             return settled
         return self._resolve_hard_case(int(code), q, twist, jac, _clock() - t0)
 
-    def _settled(self, i: list[float], solve_time: float) -> StepResult | None:
+    def _settled(self, i: list[float], solve_time: float, record: np.ndarray | None = None) -> StepResult | None:
         """The result of a tick the kernel settled relaxed or damped (``i``: its info as a
-        list; :data:`_SETTLED`), or None for any other code."""
+        list; :data:`_SETTLED`; ``record``: the kernel's copy of it), or None for any
+        other code."""
         settled = _SETTLED.get(i[_CODE])
         if settled is None:
             return None
         status, texts = settled
         mask = int(i[_DROPPED])
         return self._result(None, i[_EQ], status, texts[mask], i[_LAM] if status is Status.DAMPED else 0.0,
-                            solve_time, max(i[_INEQ], i[_BND]), i[_CHANGE], _GAVE_WAY[mask])
+                            solve_time, max(i[_INEQ], i[_BND]), i[_CHANGE], _GAVE_WAY[mask], record)
 
     def _resolve_hard_case(self, code: int, q: np.ndarray, twist: np.ndarray, jac: np.ndarray,
                            solve_time: float) -> StepResult:
@@ -359,16 +359,15 @@ class QPResolver(Resolver):
         prm, info = self._prm, self._info
         prm[K.P_NULLSPACE], prm[K.P_DEFER] = 1.0, 0.0
         try:
-            _run_tick(True, q, twist, jac, self._kinds, self._params, self._ws, self._lay)
+            record, code, eq, violation, _active, change = _run_tick(
+                True, q, twist, self._jac6, self._tick_jmodel, self._kinds, self._params, self._ws, self._lay)
         finally:
             prm[K.P_NULLSPACE], prm[K.P_DEFER] = 0.0, 1.0
         solve_time += _clock() - t0
-        i = info.tolist()
-        code = i[_CODE]
         if code == _SOLVED:  # the exact task: a damped tick's, or one the backend missed
-            return self._result(None, i[_EQ], _OK, f"solved (nullspace, {failed})", 0.0, solve_time,
-                                max(i[_INEQ], i[_BND]), i[_CHANGE])
-        return self._settled(i, solve_time)
+            return self._result(None, eq, _OK, f"solved (nullspace, {failed})", 0.0, solve_time, violation,
+                                change, (), record)
+        return self._settled(info.tolist(), solve_time, record)
 
     def _reduced(self, jac: np.ndarray) -> tuple[QPProblem, np.ndarray, np.ndarray]:
         """The tick's hard QP in t (q̇ = q̇_gp + N t, N W-orthonormal, so P_t = I and
