@@ -7,6 +7,7 @@ the Panda: ``panda_past_sphere``), each piece of ``step`` is timed alone, in loo
 ``--ticks`` calls, ``--rounds`` times (the median of the round medians is reported):
 
 * ``step``: the whole call, as a control loop makes it;
+* ``step_into``: the same tick writing q̇ into the caller's array, no ``StepResult``;
 * ``python in``: the thread guard and the copy of q and the twist into the resolver's
   buffers (``step`` minus the rest);
 * ``compiled tick``: ``kernels.run_tick`` alone (the task Jacobian, distances,
@@ -77,11 +78,16 @@ def profile(robot: v7.Robot, config: v7.Config, qs: np.ndarray, ws: np.ndarray, 
     # the compiled tick's own arrays, filled as step fills them
     q_buf, tw_buf = resolver._q, resolver._twist
     FE, feat, aux, L = fs.FE, fs.feat, fs.aux, fs.link4
-    names = ("step", "compiled tick", "jacobian", "distances", "result", "pinocchio jacobian")
+    names = ("step", "step_into", "compiled tick", "jacobian", "distances", "result", "pinocchio jacobian")
     rows: dict[str, list[float]] = {k: [] for k in names}
 
     def step(i):
         resolver.step(qs[i], ws[i])
+
+    qdot = np.empty(robot.nv)
+
+    def step_into(i):
+        resolver.step_into(qs[i], ws[i], qdot)
 
     def pinocchio_jacobian(i):
         pin.computeFrameJacobian(model, data, qs[i], fid, _LWA)
@@ -92,7 +98,7 @@ def profile(robot: v7.Robot, config: v7.Config, qs: np.ndarray, ws: np.ndarray, 
     def tick(i):
         q_buf[:] = qs[i]
         tw_buf[:] = ws[i]
-        K.run_tick(True, q_buf, tw_buf, resolver._jac6, *args)
+        K.run_tick(True, q_buf, tw_buf, resolver._jac6, *args, record)
 
     def distances(i):
         if fs.primitive is None:
@@ -106,7 +112,7 @@ def profile(robot: v7.Robot, config: v7.Config, qs: np.ndarray, ws: np.ndarray, 
         resolver._result(None, 0.0, v7.Status.SOLVED, "solved (nullspace)", 0.0, 0.0, 0.0, 0.0, (), record)
 
     for _ in range(rounds):
-        for name, fn in (("step", step), ("compiled tick", tick), ("jacobian", jac), ("distances", distances),
+        for name, fn in (("step", step), ("step_into", step_into), ("compiled tick", tick), ("jacobian", jac), ("distances", distances),
                          ("result", result), ("pinocchio jacobian", pinocchio_jacobian)):
             resolver.reset()
             rows[name].append(_loop_us(fn, n))
@@ -124,11 +130,12 @@ def markdown(payload: dict[str, Any]) -> str:
              "checks, the copies of q and the twist. The Jacobian and the distances are inside the compiled "
              "tick (timed alone through their own calls, each with a call's overhead); pinocchio's "
              "Jacobian, which the tick no longer needs, for comparison.", "",
-             "| arm | step | python in | compiled tick | of it: jacobian | of it: distances | result "
+             "| arm | step | step_into | python in | compiled tick | of it: jacobian | of it: distances | result "
              "| pinocchio jacobian |",
-             "|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|"]
     for arm, r in payload["arms"].items():
-        lines.append(f"| {arm} | {r['step']:.2f} | {r['python in']:.2f} | {r['compiled tick']:.2f} | "
+        lines.append(f"| {arm} | {r['step']:.2f} | {r['step_into']:.2f} | {r['python in']:.2f} | "
+                     f"{r['compiled tick']:.2f} | "
                      f"{r['jacobian']:.2f} | {r['distances']:.2f} | {r['result']:.2f} | "
                      f"{r['pinocchio jacobian']:.2f} |")
     lines += ["", common.environment_markdown(payload["environment"]), ""]

@@ -145,3 +145,28 @@ def test_the_built_site_shows_every_image_and_link(tmp_path):
             assert target.exists() and (target.is_file() or (target / "index.html").is_file()), (page, ref)
             checked += 1
     assert checked > 50 and (site / "repo" / "benchmarks" / "results" / "gains.png").is_file()
+
+
+@pytest.mark.parametrize("kind", ["qp", "gp"])
+def test_step_into_gives_steps_qdot_bit_for_bit(kind):
+    """The zero-copy tick: the same q̇ and status as step on a closed loop that relaxes and
+    damps (stored sweep case: the stretched arm against a damper), and a bad buffer refused."""
+    import cases
+
+    scenario, q0 = cases.load("random_1420_free")
+    robot = v7.Vishard7()
+    config = v7.Config()
+    result = v7.simulate(robot, v7.make_resolver(robot, config, kind=kind), scenario, config=config, q0=q0)
+    plain, into = v7.make_resolver(robot, config, kind=kind), v7.make_resolver(robot, config, kind=kind)
+    qdot = np.empty(7)
+    statuses = set()
+    for q, twist in zip(result.log["q"], result.log["twist"]):
+        out = plain.step(q, twist)
+        status = into.step_into(q, twist, qdot)
+        assert status is out.status
+        np.testing.assert_array_equal(qdot, out.qdot)
+        statuses.add(status)
+    assert kind == "gp" or len(statuses) > 1, statuses  # the qp run left the hot path too
+    for bad in (np.empty(6), np.empty(7, dtype=np.float32), [0.0] * 7):
+        with pytest.raises(v7.InputError, match="qdot"):
+            into.step_into(q, twist, bad)

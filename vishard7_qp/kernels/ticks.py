@@ -410,21 +410,21 @@ def features(q, kinds, params, offsets, FE, feat, aux, L):
 
 
 @_kernel
-def run_tick(qp, q, twist, jac6, model, kinds, params, ws, lay):
+def run_tick(qp, q, twist, jac6, model, kinds, params, ws, lay, record):
     """One whole tick in one call: the task Jacobian (into ``jac6`` (6, nv), from
     ``model``, :func:`.shapes.task_jacobian`; an empty ``model``: the caller's, already in
     ``jac6``), the compiled pairs' features (when ``kinds`` is not empty; else FE was
     filled by the caller), :func:`tick` on the twist's rows of the Jacobian, and the q and
     q̇ kept for the next tick when it is settled here.
 
-    Returns (record, code, equality residual, largest row or bound violation, active
-    row, change of q̇): a copy of the workspace's record (``ws[:lay[L_GH]]``, what a step
-    result keeps) and the info a settled tick's result needs, so that the caller reads
-    no array on the hot path."""
+    ``record``: where to copy the workspace's record (``ws[:lay[L_GH]]``, what a step
+    result keeps), or an empty array for none. Returns (code, equality residual, largest
+    row or bound violation, active row, change of q̇): what a settled tick's result needs,
+    so that the caller reads no array on the hot path."""
     FE, feat, aux, L, V, c_ca, info, GH, Lf, scratch, prm, offsets = views(ws, lay)
     if not inputs_ok(q, twist, MAX_INPUT):
         info[I_CODE] = CODE_BAD_INPUT  # the caller raises, naming the entries
-        return ws[:0].copy(), float(CODE_BAD_INPUT), 0.0, 0.0, 0.0, 0.0
+        return float(CODE_BAD_INPUT), 0.0, 0.0, 0.0, 0.0
     if model.shape[0] > 0:
         task_jacobian(q, model, jac6)
     if kinds.shape[0] > 0:
@@ -434,8 +434,9 @@ def run_tick(qp, q, twist, jac6, model, kinds, params, ws, lay):
     if code == CODE_GP or code == CODE_SOLVED or code == CODE_DAMPED or code == CODE_RELAXED \
             or code == CODE_DAMPED_SOFT:
         remember(q, V, info)
-    return (ws[:lay[L_GH]].copy(), code, info[I_EQ], max(info[I_INEQ], info[I_BND]), info[I_ACTIVE],
-            info[I_CHANGE])
+    for k in range(record.shape[0]):
+        record[k] = ws[k]
+    return code, info[I_EQ], max(info[I_INEQ], info[I_BND]), info[I_ACTIVE], info[I_CHANGE]
 
 
 def warm_up() -> float:
@@ -488,8 +489,8 @@ def warm_up() -> float:
         ws = np.zeros(int(lay[L_END]))
         ws[lay[L_V] + V_W * nv:lay[L_V] + (V_WINV + 1) * nv] = 1.0
         none = np.zeros((0, PACK_COLS))
-        run_tick(qp, q, np.zeros(6), jac, none, kinds[:2], params[:2], ws, lay)
-        run_tick(qp, q, np.zeros(6), jac, none, kinds[:0], params[:0], ws, lay)
+        run_tick(qp, q, np.zeros(6), jac, none, kinds[:2], params[:2], ws, lay, np.empty(int(lay[L_GH])))
+        run_tick(qp, q, np.zeros(6), jac, none, kinds[:0], params[:0], ws, lay, np.empty(0))
     # what the Python side calls directly: features (FeatureSet.evaluate), the reduced
     # problem for the general backends, a primitive pair's Jacobian (its proximity)
     features(q, kinds, params, offsets, FE, feat, aux, L)

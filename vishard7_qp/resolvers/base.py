@@ -270,6 +270,9 @@ class Resolver(ABC):
         chain = task_model(robot.model, robot.frame_id)
         self._jmodel = chain if chain is not None else np.zeros((0, K.PACK_COLS))
         self._no_jmodel = np.zeros((0, K.PACK_COLS))
+        #: False inside :meth:`step_into`: the tick makes no StepResult (nor its record)
+        self._keep_record = True
+        self._no_record = np.empty(0)
         #: name -> (position, velocity) of each moving obstacle given to :meth:`step`
         self._obstacle_state: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         self._busy = threading.Lock()
@@ -465,6 +468,33 @@ class Resolver(ABC):
         finally:
             self._busy.release()
 
+    def step_into(self, q: np.ndarray, twist: np.ndarray, qdot: np.ndarray,
+                  obstacles: Mapping[str, tuple[Sequence[float], Sequence[float]]] | None = None) -> Status:
+        """:meth:`step` for loops that read q̇ alone: the same tick (the same q̇, bit for
+        bit, the same checks and thread guard), its q̇ written into ``qdot`` (a writable
+        float64 array of shape (nv,)), its :class:`Status` returned, and no
+        :class:`StepResult` made (nor the copy of the tick's arrays it keeps).
+
+        Raises:
+            InputError: as :meth:`step`, and when ``qdot`` is not such an array.
+        """
+        if not (type(qdot) is np.ndarray and qdot.shape == self._q.shape and qdot.dtype == np.float64
+                and qdot.flags.writeable):
+            raise InputError("qdot", f"expected a writable float64 array of shape {self._q.shape}, got "
+                                     f"{type(qdot).__name__} {getattr(qdot, 'shape', '')} "
+                                     f"{getattr(qdot, 'dtype', '')}".rstrip())
+        if not self._busy.acquire(False):
+            raise ConcurrentUseError("this resolver is already running a step in another thread; "
+                                     "use one resolver per thread (they may share the robot)")
+        self._keep_record = False
+        try:
+            status = self._step(q, twist, obstacles)
+            qdot[:] = self._V[K.V_QDOT]
+            return status  # type: ignore[return-value]
+        finally:
+            self._keep_record = True
+            self._busy.release()
+
     def _step(self, q: np.ndarray, twist: np.ndarray, obstacles: Mapping | None) -> StepResult:
         kin = self._kin
         # into the kernels' own buffers: a caller's read-only or strided array would make
@@ -522,6 +552,8 @@ class Resolver(ABC):
             self._V[K.V_QDOT] = qdot
             K.remember(self._q, self._V, self._info)
             change = record = None
+        if not self._keep_record:  # step_into: q̇ is in V[V_QDOT]; the status is all it returns
+            return status  # type: ignore[return-value]
         if change is None:
             change = self._info[K.I_CHANGE].item()
         if record is None:

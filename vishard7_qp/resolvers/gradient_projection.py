@@ -78,8 +78,9 @@ class GradientProjectionResolver(Resolver):
         self._prm[kernels.P_RATE_ANG] = rate_ang
 
     def _resolve(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray) -> StepResult:
-        record, code, eq, _violation, _active, change = _run_tick(
-            False, q, twist, self._jac6, self._tick_jmodel, self._kinds, self._params, self._ws, self._lay)
+        record = np.empty(self._record_size) if self._keep_record else self._no_record
+        code, eq, _violation, _active, change = _run_tick(
+            False, q, twist, self._jac6, self._tick_jmodel, self._kinds, self._params, self._ws, self._lay, record)
         if code == _BAD_INPUT:
             self._refuse_input(q, twist)
         lam = self._info[_LAM]

@@ -63,6 +63,7 @@ ACCEPT_TOL = K.ACCEPT_TOL
 
 # the hot path's names, bound once
 _clock = time.perf_counter
+_empty = np.empty
 _run_tick = K.run_tick
 _CODE, _SOLVED, _EQ, _INEQ, _BND, _ACTIVE, _CHANGE = (K.I_CODE, K.CODE_SOLVED, K.I_EQ, K.I_INEQ, K.I_BND,
                                                       K.I_ACTIVE, K.I_CHANGE)
@@ -218,8 +219,9 @@ class QPResolver(Resolver):
         self._problem_cache = None
         self._has_problem = True
         t0 = _clock()
-        record, code, eq, violation, active, change = _run_tick(
-            True, q, twist, self._jac6, self._tick_jmodel, self._kinds, self._params, self._ws, self._lay)
+        record = _empty(self._record_size) if self._keep_record else self._no_record
+        code, eq, violation, active, change = _run_tick(
+            True, q, twist, self._jac6, self._tick_jmodel, self._kinds, self._params, self._ws, self._lay, record)
         if code == _SOLVED:  # the hot path: no array read here
             return self._result(None, eq, _OK, self._solved[int(active) + 1], 0.0, _clock() - t0, violation,
                                 change, (), record)
@@ -359,8 +361,9 @@ class QPResolver(Resolver):
         prm, info = self._prm, self._info
         prm[K.P_NULLSPACE], prm[K.P_DEFER] = 1.0, 0.0
         try:
-            record, code, eq, violation, _active, change = _run_tick(
-                True, q, twist, self._jac6, self._tick_jmodel, self._kinds, self._params, self._ws, self._lay)
+            record = _empty(self._record_size) if self._keep_record else self._no_record
+            code, eq, violation, _active, change = _run_tick(
+                True, q, twist, self._jac6, self._tick_jmodel, self._kinds, self._params, self._ws, self._lay, record)
         finally:
             prm[K.P_NULLSPACE], prm[K.P_DEFER] = 0.0, 1.0
         solve_time += _clock() - t0
