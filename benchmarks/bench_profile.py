@@ -158,7 +158,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     panda_config = v7.load_config(v7.examples_dir() / "panda.toml")
     arm = build_arm(panda_config.robot)
     pq, pw = _states(arm.robot, panda_config, [v7.scenarios.get("panda_past_sphere")], arm.pairs, arm.q0)
-    arms["Panda (33 pairs)"] = profile(arm.robot, panda_config, pq, pw, args.ticks, args.rounds, arm.pairs)
+    arms[f"Panda ({len(arm.pairs)} pairs)"] = profile(arm.robot, panda_config, pq, pw, args.ticks, args.rounds, arm.pairs)
     payload = {"arms": arms, "environment": common.environment()}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
