@@ -277,11 +277,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     payload = run(args.rounds, Path(args.placo_venv), v7.Config(), args.arms)
     payload["environment"] = common.environment()
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    common.write_json(out / "peers.json", payload)
-    (out / "peers.md").write_text(markdown(payload))
-    print(markdown(payload))
+    common.write_outputs(args.out, "peers", payload, markdown(payload))
     return 0
 
 

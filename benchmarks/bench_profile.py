@@ -160,11 +160,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     pq, pw = _states(arm.robot, panda_config, [v7.scenarios.get("panda_past_sphere")], arm.pairs, arm.q0)
     arms[f"Panda ({len(arm.pairs)} pairs)"] = profile(arm.robot, panda_config, pq, pw, args.ticks, args.rounds, arm.pairs)
     payload = {"arms": arms, "environment": common.environment()}
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    common.write_json(out / "profile.json", payload)
-    (out / "profile.md").write_text(markdown(payload))
-    print(markdown(payload))
+    common.write_outputs(args.out, "profile", payload, markdown(payload))
     return 0
 
 

@@ -91,3 +91,12 @@ class Progress:
         elif self.done == self.total or int(10 * frac) != int(10 * (self.done - 1) / self.total):
             sys.stderr.write(line + "\n")
         sys.stderr.flush()
+
+
+def write_outputs(out: str | Path, name: str, payload: dict[str, Any], markdown: str) -> None:
+    """``out/name.json`` and ``out/name.md`` (the folder made), and the table printed."""
+    folder = Path(out)
+    folder.mkdir(parents=True, exist_ok=True)
+    write_json(folder / f"{name}.json", payload)
+    (folder / f"{name}.md").write_text(markdown)
+    print(markdown)

@@ -84,7 +84,8 @@ def task_jacobian(q, model, J):
     frame of ``model``: a chain packed as :func:`chain_placements` reads it (row 0 the
     universe), then one row for the frame (C_PARENT its joint, C_ROT/C_POS its placement
     in that joint's frame). A revolute joint's column is a × (p_frame − p_joint) and a, a
-    prismatic one's a and 0, a the joint's axis in the world."""
+    prismatic one's a and 0, a the joint's axis in the world (:func:`point_jacobian` for
+    the linear rows)."""
     nj = model.shape[0] - 1
     chain = model[:nj]
     R = np.empty((nj, 3, 3))
@@ -95,22 +96,15 @@ def task_jacobian(q, model, J):
     fp = np.empty(3)
     for r in range(3):
         fp[r] = p[f, r] + R[f, r, 0] * frame[C_POS] + R[f, r, 1] * frame[C_POS + 1] + R[f, r, 2] * frame[C_POS + 2]
-    J[:, :] = 0.0
+    point_jacobian(chain, R, p, f, fp, J[:3])  # the linear rows: the frame's origin as a point
+    J[3:, :] = 0.0
     i = f
-    while i > 0:
-        col = int(chain[i, C_IDX])
-        ax, ay, az = chain[i, C_AXIS], chain[i, C_AXIS + 1], chain[i, C_AXIS + 2]
-        wx = R[i, 0, 0] * ax + R[i, 0, 1] * ay + R[i, 0, 2] * az
-        wy = R[i, 1, 0] * ax + R[i, 1, 1] * ay + R[i, 1, 2] * az
-        wz = R[i, 2, 0] * ax + R[i, 2, 1] * ay + R[i, 2, 2] * az
+    while i > 0:  # the angular rows: each revolute joint's world axis
         if int(chain[i, C_KIND]) == JOINT_REVOLUTE:
-            dx, dy, dz = fp[0] - p[i, 0], fp[1] - p[i, 1], fp[2] - p[i, 2]
-            J[0, col] = wy * dz - wz * dy
-            J[1, col] = wz * dx - wx * dz
-            J[2, col] = wx * dy - wy * dx
-            J[3, col], J[4, col], J[5, col] = wx, wy, wz
-        else:
-            J[0, col], J[1, col], J[2, col] = wx, wy, wz
+            col = int(chain[i, C_IDX])
+            for r in range(3):
+                J[3 + r, col] = R[i, r, 0] * chain[i, C_AXIS] + R[i, r, 1] * chain[i, C_AXIS + 1] + \
+                    R[i, r, 2] * chain[i, C_AXIS + 2]
         i = int(chain[i, C_PARENT])
 
 
