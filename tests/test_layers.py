@@ -121,7 +121,10 @@ def test_at_most_eight_modules_at_the_top():
 def test_the_distribution_ships_every_subpackage():
     """pyproject's package list names every folder of the package (an editable install
     would not notice one left out; a wheel would lack it)."""
-    import tomllib
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib
 
     listed = set(tomllib.loads((PACKAGE.parent / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
     folders = {_module_name(p) for p in PACKAGE.rglob("__init__.py")}

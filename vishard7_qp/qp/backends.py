@@ -201,6 +201,8 @@ class ProxsuiteBackend(Backend):
         self._solvers: dict[tuple[int, int, int], Any] = {}
         self._last_p: dict[tuple[int, int, int], np.ndarray] = {}  # H left as is when unchanged
         self._upper: dict[int, np.ndarray] = {}  # the rows' upper side (h, +∞ as _BIG), per row count
+        #: A warm-started solve whose duality gap is above this is done again cold
+        self._gap_limit = 10.0 * self._config.eps_abs
 
     def _new(self, n: int, n_eq: int, n_in: int) -> Any:
         qp = self._proxqp.dense.QP(n, n_eq, n_in, True)
@@ -224,6 +226,11 @@ class ProxsuiteBackend(Backend):
         key = (problem.q.shape[0], 0 if problem.A is None else problem.A.shape[0], problem.G.shape[0])
         warm = key in self._solvers
         x, status, iters = self._solve(problem, key)
+        if x is not None and warm and abs(self._solvers[key].results.info.duality_gap) > self._gap_limit:
+            # the residual test alone can stop a warm start before complementarity is met
+            # (a bound 4e-8 short of active, |x − x*| 5e-8): such a solve is done again cold
+            self._solvers.pop(key, None)
+            x = None
         if x is None and warm:
             x, status, iters = self._solve(problem, key)
             status = f"{status} (after a cold retry)" if x is None else "solved (cold retry)"
