@@ -24,7 +24,9 @@ from ..distances.pair import DistancePair
 from ..robot import Robot
 from .base import Resolver, StepResult
 from .criteria import PreferredVelocity
-from .status import Status
+from .status import Status, detail
+
+_GP, _DAMPED = detail("gp"), detail("damped")
 
 __all__ = ["GradientProjectionResolver"]
 
@@ -85,8 +87,8 @@ class GradientProjectionResolver(Resolver):
             self._refuse_input(q, twist)
         lam = self._info[_LAM]
         if lam == 0.0:
-            return self._result(None, eq, Status.SOLVED, "solved", change=change, record=record)
+            return self._result(None, eq, Status.SOLVED, _GP, change=change, record=record)
         if math.isnan(lam):  # even the damped matrix was singular (λ_max = 0): least squares
             qdot = least_squares(jac, twist, self._V[kernels.V_QDOT0], self._V[kernels.V_WINV])
-            return self._result(qdot, float(np.abs(jac @ qdot - twist).max()), Status.DAMPED, "damped (least squares)")
-        return self._result(None, eq, Status.DAMPED, "damped", float(lam), change=change, record=record)
+            return self._result(qdot, float(np.abs(jac @ qdot - twist).max()), Status.DAMPED, detail("least squares"))
+        return self._result(None, eq, Status.DAMPED, _DAMPED, float(lam), change=change, record=record)

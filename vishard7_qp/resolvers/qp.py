@@ -54,7 +54,7 @@ from ..robot import Robot
 from .base import Resolver, StepResult
 from .criteria import PreferredVelocity
 from .gradient_projection import discrete_time_rates, least_squares
-from .status import Status
+from .status import Status, detail, gave_way_text
 
 __all__ = ["QPResolver", "ACCEPT_TOL"]
 
@@ -78,14 +78,14 @@ _GAVE_WAY = tuple(tuple(level for bit, (level, _keeps, _gives) in enumerate(K.PR
 
 def _gave_way_texts(kind: str) -> tuple[str, ...]:
     """The detail of a tick settled by the priority order, by info[I_DROPPED]'s bits."""
-    return tuple(f"{kind} (scaled task" + (f"; gave way: {', '.join(gave)})" if gave else ")") for gave in _GAVE_WAY)
+    return tuple(detail("scaled", kind=kind, gave=gave_way_text(gave)) for gave in _GAVE_WAY)
 
 
 #: The one table from a kernel result code settled in the tick to (status, detail texts
 #: by I_DROPPED); CODE_SOLVED's texts name the active row (``_solved``).
 _SETTLED = {K.CODE_RELAXED: (Status.RELAXED, _gave_way_texts("relaxed")),
             K.CODE_DAMPED_SOFT: (Status.DAMPED, _gave_way_texts("damped")),
-            K.CODE_DAMPED: (Status.DAMPED, ("damped",) * 16)}  # (DLS met every row: a general backend's)
+            K.CODE_DAMPED: (Status.DAMPED, (detail("damped"),) * 16)}  # (DLS met every row: a general backend's)
 _OK = Status.SOLVED
 
 
@@ -186,7 +186,7 @@ class QPResolver(Resolver):
         m, nv = n_rows, robot.nv
         active = ["none"] + list(self.row_names) + [f"lower bound of {j}" for j in robot.joint_names] + [
             f"upper bound of {j}" for j in robot.joint_names]
-        self._solved = tuple("solved (nullspace)" if a == "none" else f"solved (nullspace, active: {a})"
+        self._solved = tuple(detail("solved") if a == "none" else detail("solved active", row=a)
                              for a in active)
         assert len(self._solved) == m + 2 * nv + 1
         self._problem_cache: QPProblem | None = None
@@ -299,7 +299,7 @@ class QPResolver(Resolver):
             # no hard optimum: the tick again in the kernel, with its structural solve and
             # its priority order, as the default resolver does (a slack on the whole twist
             # moves the handle sideways: docs/results.md, "Why the QP's weights")
-            settled = self._kernel_relaxation(q, twist, jac, solve_time, f"after {self.backend.name}: {first_status}")
+            settled = self._kernel_relaxation(q, twist, jac, solve_time, detail("after backend", backend=self.backend.name, status=first_status))
             if settled is not None:
                 return settled, first_status, solve_time
         return None, first_status, solve_time
@@ -323,32 +323,34 @@ class QPResolver(Resolver):
             r = soft.residuals(qdot)
             if math.isfinite(float(qdot.sum())) and r.inequality <= 0.0 and r.bounds <= 0.0:
                 return self._result(qdot, float(np.abs(jac @ qdot - twist).max()), Status.DAMPED,
-                                    "damped (least squares)", 0.0, solve_time, max(r.inequality, r.bounds))
+                                    detail("least squares"), 0.0, solve_time, max(r.inequality, r.bounds))
         attempts = [soft] + ([relax(self._problem(rate_box=False), rho)] if info[K.I_RATEBOX] != 0.0 else [])
         status = Status.DAMPED if damped else Status.RELAXED
         for attempt in attempts:
-            tail = "; gave way: smoothness" if attempt is not soft else ""
             gave = ("smoothness",) if attempt is not soft else ()
+            tail = gave_way_text(gave)
             if self.builtin_soft and code == K.CODE_NEED_GENERAL:  # not yet tried in the tick
                 t0 = _clock()
                 x = np.empty(self._nv)
                 ok, eq, ineq, bnd = K.soft_solve(jac, twist, V, self._GH, attempt.lb, attempt.ub, rho, x)
                 solve_time += _clock() - t0
                 if ok:
-                    detail = ("damped (active set)" if damped else f"relaxed ({first_status})") + tail
-                    return self._result(x, eq, status, detail, lam_out, solve_time, max(ineq, bnd), None, gave)
+                    text = (detail("soft damped", solver="active set") if damped
+                            else detail("soft relaxed", why=first_status)) + tail
+                    return self._result(x, eq, status, text, lam_out, solve_time, max(ineq, bnd), None, gave)
             res = self.relaxed_backend.solve(attempt)
             solve_time += res.solve_time_s
             if res.found:
                 r = attempt.residuals(res.x)
                 if r.ok(ACCEPT_TOL):
-                    detail = (f"damped ({res.status})" if damped else f"relaxed ({first_status})") + tail
-                    return self._result(res.x, float(np.abs(jac @ res.x - twist).max()), status, detail, lam_out,
+                    text = (detail("soft damped", solver=res.status) if damped
+                            else detail("soft relaxed", why=first_status)) + tail
+                    return self._result(res.x, float(np.abs(jac @ res.x - twist).max()), status, text, lam_out,
                                         solve_time, max(r.inequality, r.bounds), None, gave)
         full = self._problem(rate_box=False)
         qdot = self.safe_velocity(full, qdot)
         r = full.residuals(qdot)
-        return self._result(qdot, r.equality, Status.FALLBACK, f"fallback ({first_status}; relaxed: {res.status})",
+        return self._result(qdot, r.equality, Status.FALLBACK, detail("fallback", why=first_status, solver=res.status),
                             lam_out, solve_time, max(r.inequality, r.bounds))
 
     def _kernel_relaxation(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray, solve_time: float,
@@ -368,7 +370,7 @@ class QPResolver(Resolver):
             prm[K.P_NULLSPACE], prm[K.P_DEFER] = 0.0, 1.0
         solve_time += _clock() - t0
         if code == _SOLVED:  # the exact task: a damped tick's, or one the backend missed
-            return self._result(None, eq, _OK, f"solved (nullspace, {failed})", 0.0, solve_time, violation,
+            return self._result(None, eq, _OK, detail("solved after", why=failed), 0.0, solve_time, violation,
                                 change, (), record)
         return self._settled(info.tolist(), solve_time, record)
 
