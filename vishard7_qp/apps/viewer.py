@@ -37,6 +37,7 @@ from ..distances.pair import DistancePair
 from ..errors import InputError
 from ..kernels import arm_ends
 from ..resolvers import config_pairs, make_resolver
+from ..resolvers.status import Status, status_of
 from ..robot import Robot
 from ..scenarios import Scenario
 from ..simulation import SimulationResult, simulate
@@ -111,14 +112,13 @@ def _mesh(geometry, path: str = "", scale=None) -> tuple[np.ndarray, np.ndarray]
     return np.asarray(m.vertices, dtype=np.float32), np.asarray(m.faces, dtype=np.uint32)
 
 
+#: How the read-out names each status (the fallback in capitals: it must catch the eye).
+_STATUS_TEXT = {Status.FALLBACK: "FALLBACK", Status.RELAXED: "relaxed (task gives)", Status.DAMPED: "damped (DLS)",
+                Status.SOLVED: "ok"}
+
+
 def _status(fallback: bool, relaxed: bool, damped: bool) -> str:
-    if fallback:
-        return "FALLBACK"
-    if relaxed:
-        return "relaxed (task gives)"
-    if damped:
-        return "damped (DLS)"
-    return "ok"
+    return _STATUS_TEXT[status_of(damped, relaxed, fallback)]
 
 
 def _lift(point: np.ndarray, z: float) -> np.ndarray:

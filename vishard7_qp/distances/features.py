@@ -17,7 +17,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from .. import kernels as K
-from ..errors import InputError
+from ..errors import InputError, ModelError
 from .pair import CompiledPair, DistancePair, Proximity, Witnesses
 from .primitives import PrimitiveSet, primitive_set
 
@@ -36,8 +36,8 @@ def link4_body_jacobian(L: np.ndarray, px: float, py: float, nv: int = 7) -> np.
 def _moving_point_jacobian(L: np.ndarray, k: float, du: float, ex: float, ey: float, nv: int) -> np.ndarray:
     """Jacobian of the obstacle point X = P_EE + u(r) e with respect to q (the shoulder
     held still): (I − u' e eᵀ − k (I − e eᵀ)) J_P5, k = u/r, u' = du/dr."""
-    c = k - du
-    dxdh = np.array(((1.0 - k + c * ex * ex, c * ex * ey), (c * ex * ey, 1.0 - k + c * ey * ey)))
+    # dX/dP_EE is symmetric: its rows are the kernel's m = (dX/dP_EE)ᵀ n for n = x, y
+    dxdh = np.array((K.arm_point_motion(1.0, 0.0, ex, ey, k, du), K.arm_point_motion(0.0, 1.0, ex, ey, k, du)))
     return dxdh @ link4_body_jacobian(L, float(L[2]), float(L[3]), nv)
 
 
@@ -187,8 +187,6 @@ def evaluate_one(pair: DistancePair, robot: object) -> tuple[Proximity, Witnesse
     """A compiled pair's :meth:`~vishard7_qp.distances.pair.DistancePair.evaluate`."""
     fs = FeatureSet((pair,), robot.nv)  # type: ignore[attr-defined]
     if not fs.compiled:
-        from ..errors import ModelError
-
         raise ModelError(f"pair {pair.name!r} has no compiled form on a robot with {fs.nv} joints")
     fs.evaluate(robot.q, robot)  # type: ignore[attr-defined]
     return fs.proximity(0), fs.witnesses(0)

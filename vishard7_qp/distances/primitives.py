@@ -37,9 +37,6 @@ from ..robot import pack_chain, placement_row
 
 __all__ = ["PrimitiveSet", "primitive_set"]
 
-#: pinocchio joint model short names -> (kind, axis); "unaligned" ones carry their axis
-
-
 class PrimitiveSet:
     """The packed array of :func:`~vishard7_qp.kernels.shapes.primitive_features`
     for coal pairs of primitive shapes (made by :func:`primitive_set`).

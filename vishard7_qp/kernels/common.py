@@ -30,7 +30,8 @@ def drop_stale_cache(sources: Path | None = None, folder: Path | None = None) ->
     file changed (measured: an edited damper row did not reach ``run_tick`` until the
     cache was emptied). So the cache is kept only for the exact sources of all the
     kernel modules (a SHA-256 over them), and emptied otherwise. Run once per process by
-    :func:`check_cache`, before the first kernel is loaded (never at import). Where numba's cache folder cannot be found or written
+    :func:`check_cache`, before the first kernel is loaded (never at import). Where
+    numba's cache folder cannot be found or written
     nothing is dropped (numba then recompiles or reads what it has, as without this).
 
     Args:

@@ -460,13 +460,17 @@ class Resolver(ABC):
                 non-finite entries, or an obstacle name is unknown.
             ConcurrentUseError: another thread is inside ``step`` of this resolver.
         """
-        if not self._busy.acquire(False):
-            raise ConcurrentUseError("this resolver is already running a step in another thread; "
-                                     "use one resolver per thread (they may share the robot)")
+        self._enter()
         try:
             return self._step(q, twist, obstacles)
         finally:
             self._busy.release()
+
+    def _enter(self) -> None:
+        """Take the thread guard of a step, or raise ConcurrentUseError."""
+        if not self._busy.acquire(False):
+            raise ConcurrentUseError("this resolver is already running a step in another thread; "
+                                     "use one resolver per thread (they may share the robot)")
 
     def step_into(self, q: np.ndarray, twist: np.ndarray, qdot: np.ndarray,
                   obstacles: Mapping[str, tuple[Sequence[float], Sequence[float]]] | None = None) -> Status:
@@ -483,9 +487,7 @@ class Resolver(ABC):
             raise InputError("qdot", f"expected a writable float64 array of shape {self._q.shape}, got "
                                      f"{type(qdot).__name__} {getattr(qdot, 'shape', '')} "
                                      f"{getattr(qdot, 'dtype', '')}".rstrip())
-        if not self._busy.acquire(False):
-            raise ConcurrentUseError("this resolver is already running a step in another thread; "
-                                     "use one resolver per thread (they may share the robot)")
+        self._enter()
         self._keep_record = False
         try:
             status = self._step(q, twist, obstacles)

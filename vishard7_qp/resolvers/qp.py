@@ -299,7 +299,8 @@ class QPResolver(Resolver):
             # no hard optimum: the tick again in the kernel, with its structural solve and
             # its priority order, as the default resolver does (a slack on the whole twist
             # moves the handle sideways: docs/results.md, "Why the QP's weights")
-            settled = self._kernel_relaxation(q, twist, jac, solve_time, detail("after backend", backend=self.backend.name, status=first_status))
+            why = detail("after backend", backend=self.backend.name, status=first_status)
+            settled = self._kernel_relaxation(q, twist, jac, solve_time, why)
             if settled is not None:
                 return settled, first_status, solve_time
         return None, first_status, solve_time
