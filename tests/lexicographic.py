@@ -55,7 +55,9 @@ def priority_order(resolver, q, last, rho):
         hk[viol] = np.inf
         w, _ = slack_level(G, hk, lb, ub, G[viol], h[viol], W, ref)
         g = G[viol] @ w
-        hk[viol] = np.where(g <= h[viol], h[viol], g + K.FIX_TOL)
+        short = g - h[viol]  # a row that gave way is kept within its margin (formulation §6)
+        hk[viol] = np.where(short <= 0.0, h[viol], np.where(
+            short <= K.GAVE_TOL, g + K.FIX_TOL, g + K.FIX_TOL + K.SHORTFALL_REL * short + K.SHORTFALL_ABS))
         gave |= K.GAVE_SAFETY if (g - h[viol]).max() > K.GAVE_TOL else 0
     c = resolver.config.qp.max_qdot_change
     if last is not None and c > 0.0:

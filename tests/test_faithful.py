@@ -500,6 +500,31 @@ def _gave_way(status):
     return sum(1 << i for i, (level, _k, _g) in enumerate(K.PRIORITY_ORDER) if level in named)
 
 
+def test_safety_margin_keeps_a_wide_least_shortfall_from_jumping():
+    """Level 1 on a row no q̇ within the bounds meets, whose least shortfall is reached
+    (to 1e-3 m/s) on a wide set: the exact witness sits at its far end, 1 rad/s from the
+    last q̇ (a jump), but the row is kept within its margin (1 % + 0.1 mm/s), so the
+    smoothness level keeps q̇ at the last one without giving way. The margin is not a
+    licence to approach: every row the witness meets is kept at its h exactly."""
+    from vishard7_qp.kernels import relaxation as R
+
+    nv = 2
+    GH = np.array([[1.0, 0.001, -1.0],   # q1 + 0.001 q2 ≤ −1: broken by every q̇ in the box
+                   [0.0, 1.0, 0.8]])     # met at q̇ = 0: kept at h
+    lb, ub, W = np.full(nv, -0.5), np.full(nv, 0.5), np.ones(nv)
+    last = np.array((-0.5, 0.5))
+    GK = GH.copy()
+    GK[:, nv] = np.inf
+    w = np.empty(nv)
+    assert R._safety(GH, 2, GK, lb, ub, W, last, w)  # safety gave way
+    assert w[1] < -0.49  # the exact least shortfall's witness: the far end of the set
+    short = GH[0, :nv] @ w - GH[0, nv]
+    assert GK[0, nv] == pytest.approx(GH[0, nv] + short + K.SHORTFALL_REL * short + K.SHORTFALL_ABS, abs=1e-8)
+    assert GK[1, nv] == GH[1, nv]
+    assert not R._smoothness(GK, lb, ub, last, 0.05, W, w)  # within the margin: no jump
+    np.testing.assert_allclose(w, last, atol=1e-9)
+
+
 @pytest.mark.parametrize("moving", [False, True])
 def test_priority_order_equals_daqp_level_by_level(robot, moving):
     """The compiled priority order (kernels.prioritized) against the same levels posed

@@ -55,7 +55,7 @@ PRIORITY_ORDER = (
     ("safety", "every clearance row G q̇ ≤ h (h counts the obstacle's own rate at its witness point) "
      "and the joint-limit bounds within the speed limits",
      "the least-squares shortfall over the rows q̇ = 0 breaks: the person is outrun as well as the "
-     "device can"),
+     "device can (each such row kept within 1 % + 0.1 mm/s of its least shortfall)"),
     ("smoothness", "|q̇ − q̇_last| ≤ qp.max_qdot_change per joint, within one motion",
      "the least-squares excess per joint"),
     ("wrist margin", "the singularity row of q6", "its least shortfall"),
@@ -77,6 +77,12 @@ EPS_TAIL = 1e-6
 GAVE_TOL = 1e-7
 #: What a level's kept optimum is widened by, so that rounding never makes it infeasible.
 FIX_TOL = 1e-9
+#: Level 1's kept shortfall: a row that safety could not meet is kept at its least-squares
+#: shortfall y plus SHORTFALL_REL·y + SHORTFALL_ABS [m/s]. Where the least shortfall is
+#: reached on a wide set of q̇, the exact optimum picks the far end of it for a gain of
+#: 1e-4 m/s (measured: 0.1334 → 0.1338 m/s, q̇ moved 2.1 rad/s in one tick, the torso at
+#: link 4 with q3 at its limit); within this the levels below (smoothness first) choose.
+SHORTFALL_REL, SHORTFALL_ABS = 0.01, 1e-4
 
 
 @_kernel
@@ -127,18 +133,24 @@ def _slack_level(GK, lb, ub, SG, sh, W, ref, x):
 
 
 @_kernel
-def _keep_rows(GH, rows, GK, w):
-    """Level 1 or 3's optimum kept in GK: each of ``rows`` at its h, or at what the
-    witness q̇ ``w`` gives where that is more (FIX_TOL beyond); returns whether any gave
-    way by more than GAVE_TOL."""
+def _keep_rows(GH, rows, GK, w, rel, tol):
+    """Level 1 or 3's optimum kept in GK: each of ``rows`` at its h, or, where the witness
+    q̇ ``w`` gives more, at that (FIX_TOL beyond), and where that is more than GAVE_TOL
+    (the level gave way: returns True), ``rel`` times the shortfall plus ``tol`` beyond."""
     nv = w.shape[0]
     gave = False
     for r in rows:
         g = 0.0
         for k in range(nv):
             g += GH[r, k] * w[k]
-        GK[r, nv] = GH[r, nv] if g <= GH[r, nv] else g + FIX_TOL
-        gave = gave or g - GH[r, nv] > GAVE_TOL
+        short = g - GH[r, nv]
+        if short <= 0.0:
+            GK[r, nv] = GH[r, nv]
+        elif short <= GAVE_TOL:  # met, to rounding
+            GK[r, nv] = g + FIX_TOL
+        else:
+            GK[r, nv] = g + FIX_TOL + rel * short + tol
+            gave = True
     return gave
 
 
@@ -162,7 +174,8 @@ def _safety(GH, nfeat, GK, lb, ub, W, ref, w):
     x = np.empty(nv + nviol)
     if _slack_level(GK, lb, ub, GH[rows, :nv], GH[rows, nv], W, ref, x):
         w[:] = x[:nv]
-    return _keep_rows(GH, rows, GK, w)  # (unsolved: q̇ = 0, each violated row held no worse)
+    # (unsolved: q̇ = 0, each violated row held no worse)
+    return _keep_rows(GH, rows, GK, w, SHORTFALL_REL, SHORTFALL_ABS)
 
 
 @_kernel
@@ -209,7 +222,7 @@ def _wrist(GH, r, GK, lb, ub, W, ref, w):
         x = np.empty(nv + 1)
         if _slack_level(GK, lb, ub, GH[rows, :nv], GH[rows, nv], W, ref, x):
             w[:] = x[:nv]
-    return _keep_rows(GH, rows, GK, w)
+    return _keep_rows(GH, rows, GK, w, 0.0, 0.0)
 
 
 @_kernel
