@@ -183,6 +183,102 @@ def test_held_forearm_rows_match_finite_differences(robot):
     assert checked > 60
 
 
+def _swivel_held_elbow(s, e, w, w_new):
+    """The elbow after the wrist moves to w_new, the shoulder s still: both lengths kept,
+    its direction off the axis carried by the axis' least rotation (the definition)."""
+    u, f = np.linalg.norm(e - s), np.linalg.norm(w - e)
+    n = (w - s) / np.linalg.norm(w - s)
+    m = (e - s) - ((e - s) @ n) * n
+    m /= np.linalg.norm(m)
+    d = np.linalg.norm(w_new - s)
+    n2 = (w_new - s) / d
+    along = (u * u - f * f + d * d) / (2 * d)
+    m2 = m - (m @ n2) * n2
+    return s + along * n2 + math.sqrt(u * u - along * along) * m2 / np.linalg.norm(m2)
+
+
+def test_elbow_coupling_is_the_swivel_held_elbow_derivative():
+    rng = np.random.default_rng(11)
+    out = np.empty((3, 3))
+    checked = 0
+    for _ in range(200):
+        s, e, w = _random_arm(rng)
+        if not 0.05 < np.linalg.norm(w - s) < 0.95 * (np.linalg.norm(e - s) + np.linalg.norm(w - e)):
+            continue
+        KL.elbow_coupling(s, e, w, out)
+        fd = np.empty((3, 3))
+        h = 1e-6
+        for c in range(3):
+            dw = np.zeros(3)
+            dw[c] = h
+            fd[:, c] = (_swivel_held_elbow(s, e, w, w + dw) - _swivel_held_elbow(s, e, w, w - dw)) / (2 * h)
+        if np.abs(fd).max() < KL.RADIUS_RATE_MAX:  # (the bound is the coupling's, not the definition's)
+            np.testing.assert_allclose(out, fd, atol=1e-6)
+            checked += 1
+    assert checked > 100
+
+
+def test_holding_arm_rows_match_finite_differences(robot):
+    """The holding arm with ``holding``: the wrist translates with the handle, the elbow
+    with it at the same swivel (both limbs held by the hand's joint), plus a tracked
+    motion of its own; the rate rows and the drift against d after q moves ε q̇."""
+    hand_joint = robot.model.frames[robot.frame_id].parentJoint
+    body = Body(("shoulder", "elbow", "wrist"),
+                [Limb("upper_arm", 0.05, ((0, 1.0),), ((1, 1.0),), held_by=hand_joint),
+                 Limb("forearm", 0.04, ((1, 1.0),), ((2, 1.0),), trim_b=0.1, held_by=hand_joint)],
+                holding=(0, 1, 2))
+    assert body.grips(1) and not body.grips(0)
+    shapes = [g for g in robot.collision_geometry.geometryObjects if g.name in ("link2_0", "link3_0", "link4_0")]
+    fs = FeatureSet(limb_pairs(shapes, body), robot.nv, robot=robot)
+    kin = robot.fork()
+    rng = np.random.default_rng(9)
+    eps, checked, coupled = 1e-6, 0, 0
+    for _ in range(60):
+        while True:
+            try:
+                q = robot.posture_from_handle((float(rng.uniform(0.25, 0.45)), float(rng.uniform(-0.1, 0.2))),
+                                              float(rng.uniform(-3.0, 3.0)))
+                break
+            except InputError:
+                continue
+        qd = rng.normal(size=7)
+        kin.update(q)
+        hand = kin.position().copy()
+        wrist = hand + (0.06, 0.0, 0.02)
+        pts = np.array([[0.75, 0.05, 0.75], [0.6, 0.2, 0.55], wrist]) + rng.uniform(-0.03, 0.03, (3, 3))
+        vel = np.zeros((3, 3))
+        vel[0] = rng.normal(size=3) * 0.2  # the shoulder's own motion
+        fs.primitive.place(body, pts, vel)
+        fs.evaluate(q, None)
+        d0, rate, drift = fs.FE[:, 0].copy(), fs.FE[:, 8:].copy(), fs.feat[:, K.F_DRIFT].copy()
+        link_part = fs.FE[:, 1:8].copy()
+        kin.update(q + eps * qd)
+        moved = pts.copy()  # the shoulder still: its own motion is the drift's, checked below
+        moved[2] = pts[2] + kin.position() - hand  # the wrist translates with the handle
+        moved[1] = _swivel_held_elbow(pts[0], pts[1], pts[2], moved[2])
+        fs.primitive.place(body, moved, np.zeros((3, 3)))
+        fs.evaluate(q + eps * qd, None)
+        ok = d0 > 1e-3
+        checked += int(ok.sum())
+        np.testing.assert_allclose(((fs.FE[:, 0] - d0) / eps)[ok], (rate @ qd)[ok], atol=5e-4)
+        coupled += int(sum(ok[i] and "upper_arm" in p.name and np.abs(rate[i] - link_part[i]).max() > 1e-3
+                           for i, p in enumerate(fs.pairs)))  # the upper arm moves with the handle too
+        # the shoulder's own velocity is in the drift, not taken off as the handle's
+        moved = pts.copy()
+        moved[0] += eps * vel[0]
+        fs.primitive.place(body, moved, np.zeros((3, 3)))
+        fs.evaluate(q, None)
+        np.testing.assert_allclose(((fs.FE[:, 0] - d0) / eps)[ok], drift[ok], atol=5e-4)
+    assert checked > 60 and coupled > 10
+
+
+def test_holding_is_checked():
+    limbs = [Limb("l", 0.03, ((0, 1.0),), ((1, 1.0),))]
+    for bad in ((0, 1), (0, 0, 1), (0, 1, 5), "abc"):
+        with pytest.raises(InputError, match="holding"):
+            Body(("a", "b", "c"), limbs, holding=bad)
+
+
 def test_place_limbs_trims_and_differentiates():
     body = Body(("a", "b"), [Limb("l", 0.03, ((0, 1.0),), ((1, 1.0),), trim_a=0.02, trim_b=0.05)])
     rng = np.random.default_rng(2)
@@ -303,13 +399,17 @@ def _swing(robot, config, body, q, est):
     handle still: the smallest coal clearance over the run (every 10th tick and every
     tick within 7 cm)."""
     resolver = v7.make_resolver(robot, config)
-    dt, worst, prev = resolver.dt, math.inf, None
+    dt, worst, prev, own_prev = resolver.dt, math.inf, None, None
+    hand0 = robot.closed_form_handle_position(q)
     for k in range(3000):
         est.swivel = SWING * math.sin(min(1.0, k * dt / 2.5) * math.pi / 2)
         pts, _ = est.keypoints(robot.closed_form_handle_position(q), np.zeros(3))
         vel = np.zeros((3, 3)) if prev is None else (pts - prev) / dt
         prev = pts.copy()
-        assert np.abs(vel).max() < 0.3 + 1e-9
+        own, _ = est.keypoints(hand0, np.zeros(3))  # the swing itself, the handle where it started
+        if own_prev is not None:
+            assert np.abs(own - own_prev).max() / dt < 0.3 + 1e-9
+        own_prev = own.copy()
         tracked = "operator" in resolver.obstacle_names
         out = resolver.step(q, np.zeros(6), {"operator": (pts, vel)} if tracked else None)
         assert np.all(np.isfinite(out.qdot))

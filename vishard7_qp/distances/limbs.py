@@ -40,9 +40,10 @@ class Limb:
     """One capsule of a body: ``radius`` [m]; its axis from A to B, each a weighted sum
     of the body's keypoints plus an offset [m] (``a`` = ((keypoint index, weight), ...),
     ``a_offset`` (3,)), moved ``trim_a`` / ``trim_b`` [m] inwards along the axis.
-    ``held_by``: the robot joint whose link the limb's end B holds (the hand on the
-    handle; 0: none): B then moves with the robot, its velocity J_B q̇ in the damper's
-    row, not the tracker's."""
+    ``held_by``: the robot joint whose link the hand holds (the handle's; 0: none): the
+    limb then moves with the robot where it ends at the holding arm's wrist or elbow
+    (:class:`Body`'s ``holding``), that part of its velocity J q̇ in the damper's row,
+    not the tracker's, which lags a tick behind the robot's own motion."""
 
     name: str
     radius: float
@@ -95,13 +96,20 @@ class Body:
     it itself on every step, from the shoulder given as ``obstacles={"shoulder": ((x,
     y, z), (vx, vy, vz))}`` and the handle.
 
+    ``holding``: the keypoint indices (shoulder, elbow, wrist) of the arm whose hand holds
+    the handle: its wrist moves with the handle, its elbow with it at the same swivel
+    (:func:`~vishard7_qp.kernels.limbs.elbow_coupling`), for every limb ``held_by`` the
+    hand's joint. Default: the wrist is end B of the held limbs, the elbow is not
+    coupled.
+
     Raises:
         InputError: a limb names a keypoint that is not there, has a radius < 0 or a
-            negative trim.
+            negative trim; ``holding`` is not three distinct keypoint indices.
     """
 
     def __init__(self, keypoints: Sequence[str], limbs: Sequence[Limb], name: str = "operator",
-                 estimate: ArmEstimate | None = None, initial: np.ndarray | None = None) -> None:
+                 estimate: ArmEstimate | None = None, initial: np.ndarray | None = None,
+                 holding: tuple[int, int, int] | None = None) -> None:
         self.name = name
         self.estimate = estimate
         if estimate is not None and len(keypoints) != 3:
@@ -126,17 +134,42 @@ class Body:
             self.spec[i, KL.LS_OFFB:KL.LS_OFFB + 3] = limb.b_offset
             self.spec[i, KL.LS_TRIMA], self.spec[i, KL.LS_TRIMB] = limb.trim_a, limb.trim_b
             self.spec[i, KL.LS_HELD] = limb.held_by
+        self.holding = self._holding(holding)
+        self.spec[:, KL.LS_SHOULDER:KL.LS_WRIST + 1] = self.holding
         #: The capsules as packed obstacle rows (A, radius, v_A, B, v_B): placed by
         #: :meth:`place`; a resolver's packed rows are filled the same way.
         self.capsules = np.zeros((len(self.limbs), S.PACK_COLS))
         self._rows = np.arange(len(self.limbs), dtype=np.int64)
-        self._work = np.zeros((4, 3))
+        self._work = np.zeros((KL.WORK_ROWS, 3))
         #: The keypoints last placed [m] and their velocities [m/s]; ``initial`` (default
         #: all at the origin) until a step gives some.
         self.points, self.velocities = np.zeros((k, 3)), np.zeros((k, 3))
         if initial is not None:
             self.points[:] = self.check(initial, np.zeros((k, 3)), "initial")[0]
         self.place(self.points.copy(), self.velocities.copy())
+
+    def _holding(self, holding: tuple[int, int, int] | None) -> tuple[int, int, int]:
+        """(shoulder, elbow, wrist) keypoint indices of the holding arm, -1 for none."""
+        k = len(self.keypoints)
+        if holding is None:
+            ends = {int(np.flatnonzero(self.spec[i, KL.LS_WB:KL.LS_WB + k])[0]) for i, limb in enumerate(self.limbs)
+                    if limb.held_by > 0 and np.count_nonzero(self.spec[i, KL.LS_WB:KL.LS_WB + k]) == 1}
+            return (-1, -1, ends.pop()) if len(ends) == 1 else (-1, -1, -1)
+        try:
+            out = tuple(int(v) for v in holding)
+        except (TypeError, ValueError):
+            out = ()
+        if len(out) != 3 or len(set(out)) != 3 or not all(0 <= v < k for v in out):
+            raise InputError("holding", f"got {holding!r}; allowed: three distinct keypoint indices "
+                             f"(shoulder, elbow, wrist) from 0 to {k - 1}")
+        return out  # type: ignore[return-value]
+
+    def grips(self, i: int) -> bool:
+        """True when limb i moves with the robot and ends at the holding wrist (the
+        forearm whose hand holds the handle)."""
+        wrist = self.holding[2]
+        limb = self.limbs[i]
+        return limb.held_by > 0 and wrist >= 0 and any(index == wrist for index, _ in limb.b)
 
     @property
     def shape(self) -> tuple[int, int]:

@@ -35,6 +35,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..kernels import shapes as S
+from ..kernels import limbs as KL
 from ..kernels.limbs import place_limbs
 from ..robot import pack_chain, placement_row
 
@@ -63,7 +64,7 @@ class PrimitiveSet:
             limbs = sorted(by_limb)
             self.bodies.append((body, np.ascontiguousarray(body.spec[limbs]),  # type: ignore[attr-defined]
                                 np.array([first + by_limb[i] for i in limbs], dtype=np.int64)))
-        self._work = np.zeros((4, 3))
+        self._work = np.zeros((KL.WORK_ROWS, 3))
         self._still = np.zeros(3)
 
     def place(self, body: object, points: np.ndarray, velocities: np.ndarray,

@@ -12,18 +12,25 @@ import math
 import numpy as np
 
 from .common import _kernel
-from .shapes import O_ATTACH, O_AXIS, O_END, O_HELD, O_POS, O_RADIUS, O_TRIMK, O_VEL, O_VEND, frame_position
+from .shapes import O_ATTACH, O_EA, O_EB, O_END, O_POS, O_RADIUS, O_VEL, O_VEND, frame_position
 
 #: Keypoints a body may have (two arms: shoulder, elbow, wrist each).
 N_KEYPOINTS = 6
 # columns of a limb's spec row: radius [m]; end A = Σ_k wA_k P_k + offA, end B alike;
 # then A and B moved trimA, trimB [m] inwards along the axis (the part of the hand
-# that holds the handle left out); the joint that holds end B (0: none, the hand on
-# the handle: B moves with the robot)
+# that holds the handle left out); the joint whose link the hand holds (0: the limb
+# does not move with the robot); then the body's holding arm, the same in every row:
+# the keypoint indices of its shoulder, elbow and wrist (-1: none)
 LS_RADIUS, LS_WA, LS_OFFA, LS_WB, LS_OFFB, LS_TRIMA, LS_TRIMB, LS_HELD = 0, 1, 7, 10, 16, 19, 20, 21
-LIMB_COLS = 22
+LS_SHOULDER, LS_ELBOW, LS_WRIST = 22, 23, 24
+LIMB_COLS = 25
 #: Below this axis length [m] a trimmed limb collapses to a sphere at its midpoint.
 LIMB_MIN = 1e-6
+#: Rows of :func:`place_limbs`' work array.
+WORK_ROWS = 13
+#: The largest rate [m/m] at which the elbow's circle shrinks as the wrist moves away
+#: (it grows without bound at full stretch, where the shoulder, not the elbow, gives).
+RADIUS_RATE_MAX = 5.0
 
 
 @_kernel
@@ -40,49 +47,134 @@ def _end(points, vels, spec, i, w, off, out_p, out_v):
 
 
 @_kernel
+def elbow_coupling(shoulder, elbow, wrist, out):
+    """out (3, 3): how the elbow moves with the wrist [m/m] when the shoulder stays, the
+    upper arm and the forearm keep their lengths (as they are now) and the arm's plane
+    turns with the shoulder-wrist axis (the elbow's direction m off the axis carried by
+    the axis' least rotation, m' ∝ m − (m·n')n': the swivel held; a hand moved by the
+    device moves the arm, not its swivel). With a = wrist − shoulder, d = |a|,
+    n = a/d, the elbow at s + α n + ρ m (m ⊥ n): δe = α' n nᵀ δa + (α/d)(I − n nᵀ) δa
+    + ρ' m nᵀ δa − (ρ/d) n mᵀ δa, α = (u² − f² + d²)/(2d), α' = ½ − (u² − f²)/(2d²),
+    ρ' = −α α'/ρ (bounded by RADIUS_RATE_MAX). Zero where the wrist is at the shoulder."""
+    a0, a1, a2 = wrist[0] - shoulder[0], wrist[1] - shoulder[1], wrist[2] - shoulder[2]
+    d = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+    out[:, :] = 0.0
+    if d < 1e-9:
+        return
+    n = (a0 / d, a1 / d, a2 / d)
+    e0, e1, e2 = elbow[0] - shoulder[0], elbow[1] - shoulder[1], elbow[2] - shoulder[2]
+    u2 = e0 * e0 + e1 * e1 + e2 * e2
+    f0, f1, f2 = wrist[0] - elbow[0], wrist[1] - elbow[1], wrist[2] - elbow[2]
+    f2s = f0 * f0 + f1 * f1 + f2 * f2
+    along = e0 * n[0] + e1 * n[1] + e2 * n[2]
+    m0, m1, m2 = e0 - along * n[0], e1 - along * n[1], e2 - along * n[2]
+    rad = math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
+    da = 0.5 - (u2 - f2s) / (2.0 * d * d)
+    if rad > 1e-9:
+        m = (m0 / rad, m1 / rad, m2 / rad)
+        dr = -along * da / rad
+        dr = min(RADIUS_RATE_MAX, max(-RADIUS_RATE_MAX, dr))
+    else:
+        m = (0.0, 0.0, 0.0)
+        dr = 0.0
+    k = along / d
+    for r in range(3):
+        for c in range(3):
+            out[r, c] = (da - k) * n[r] * n[c] + dr * m[r] * n[c] - (rad / d) * n[r] * m[c]
+        out[r, r] += k
+
+
+@_kernel
+def _end_coupling(spec, i, w, K, out):
+    """out (3, 3): Σ_k w_k K_k over the holding arm's wrist (K = I) and elbow (K = E)."""
+    out[:, :] = 0.0
+    wrist, elbow = int(spec[i, LS_WRIST]), int(spec[i, LS_ELBOW])
+    if wrist >= 0:
+        c = spec[i, w + wrist]
+        for r in range(3):
+            out[r, r] += c
+    if elbow >= 0:
+        c = spec[i, w + elbow]
+        if c != 0.0:
+            for r in range(3):
+                for j in range(3):
+                    out[r, j] += c * K[r, j]
+
+
+@_kernel
+def _put_coupling(o, col, base, other, k, u0, u1, u2):
+    """o[col:col + 9] (row-major): a trimmed end's coupling to the handle, base + k P
+    (other − base), P = I − u uᵀ: end A (base C_A0, other C_B0, k = trimA/|B0 − A0|) or
+    end B (base C_B0, other C_A0, k = trimB/|B0 − A0|)."""
+    u = (u0, u1, u2)
+    for r in range(3):
+        for c in range(3):
+            pd = 0.0
+            if k != 0.0:
+                for j in range(3):
+                    pj = (1.0 if r == j else 0.0) - u[r] * u[j]
+                    pd += pj * (other[j, c] - base[j, c])
+            o[col + 3 * r + c] = base[r, c] + k * pd
+
+
+@_kernel
 def place_limbs(points, vels, spec, obstacles, rows, work, hand_velocity):
     """Each limb's capsule ends and their velocities from the keypoints ``points`` (k, 3)
     [m] and their velocities ``vels`` (k, 3) [m/s], into ``obstacles[rows[i]]`` (the
     packed obstacle rows of :mod:`.shapes`: A, radius, v_A, B, v_B). A trimmed end moves
     along the axis u = (B0 − A0)/|B0 − A0|: A = A0 + trimA u, v_A = v_A0 + trimA u̇,
     u̇ = (I − u uᵀ)(v_B0 − v_A0)/|B0 − A0|; where trimA + trimB leaves less than
-    LIMB_MIN of axis the limb is a sphere at the trimmed axis' middle. ``work`` (4, 3).
+    LIMB_MIN of axis the limb is a sphere at the trimmed axis' middle. ``work``
+    (WORK_ROWS, 3).
 
-    A limb whose end B the robot holds (spec LS_HELD > 0): the tick counts the handle's
-    own motion through q̇ (:func:`.shapes.primitive_features`), so B's velocity here is
-    its motion relative to the handle, the measured v_B0 less ``hand_velocity`` [m/s]
-    (the handle's over the last tick)."""
+    A limb that moves with the robot (spec LS_HELD > 0, the joint whose link the hand
+    holds): the holding arm's wrist moves with the handle, its elbow as
+    :func:`elbow_coupling` says; each end's coupling E (3, 3: its velocity per unit of
+    the handle's) goes into the row (O_EA, O_EB) for the tick's rate row
+    (:func:`.shapes.primitive_features`), and its velocity here is what the handle does
+    not explain: the measured one less E ``hand_velocity`` (the handle's over the last
+    tick) [m/s]."""
     a0, b0, va0, vb0 = work[0], work[1], work[2], work[3]
+    K, CA, CB = work[4:7], work[7:10], work[10:13]
+    K[:, :] = 0.0
+    if spec.shape[0] > 0 and spec[0, LS_ELBOW] >= 0.0 and spec[0, LS_SHOULDER] >= 0.0 and spec[0, LS_WRIST] >= 0.0:
+        elbow_coupling(points[int(spec[0, LS_SHOULDER])], points[int(spec[0, LS_ELBOW])],
+                       points[int(spec[0, LS_WRIST])], K)
     for i in range(spec.shape[0]):
         _end(points, vels, spec, i, LS_WA, LS_OFFA, a0, va0)
         _end(points, vels, spec, i, LS_WB, LS_OFFB, b0, vb0)
-        if spec[i, LS_HELD] > 0.0:
+        held = spec[i, LS_HELD] > 0.0
+        if held:
+            _end_coupling(spec, i, LS_WA, K, CA)
+            _end_coupling(spec, i, LS_WB, K, CB)
             for r in range(3):
-                vb0[r] -= hand_velocity[r]
+                for c in range(3):
+                    va0[r] -= CA[r, c] * hand_velocity[c]
+                    vb0[r] -= CB[r, c] * hand_velocity[c]
+        else:
+            CA[:, :] = 0.0
+            CB[:, :] = 0.0
         e0, e1, e2 = b0[0] - a0[0], b0[1] - a0[1], b0[2] - a0[2]
         length = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
         ta, tb = spec[i, LS_TRIMA], spec[i, LS_TRIMB]
         o = obstacles[rows[i]]
         o[O_RADIUS] = spec[i, LS_RADIUS]
         o[O_ATTACH] = spec[i, LS_HELD]
-        for r in range(3):
-            o[O_HELD + r] = b0[r]
-        if length > 0.0:  # u from B towards A (the trim moves B that way), k = trimB / |B0 − A0|
-            o[O_AXIS], o[O_AXIS + 1], o[O_AXIS + 2] = -e0 / length, -e1 / length, -e2 / length
-            o[O_TRIMK] = tb / length
-        else:
-            o[O_TRIMK] = 0.0
+        u0, u1, u2 = (e0 / length, e1 / length, e2 / length) if length > 0.0 else (0.0, 0.0, 0.0)
         if ta == 0.0 and tb == 0.0:
             for r in range(3):
                 o[O_POS + r], o[O_VEL + r] = a0[r], va0[r]
                 o[O_END + r], o[O_VEND + r] = b0[r], vb0[r]
+            _put_coupling(o, O_EA, CA, CB, 0.0, u0, u1, u2)
+            _put_coupling(o, O_EB, CB, CA, 0.0, u0, u1, u2)
             continue
         if length < LIMB_MIN:
             for r in range(3):
                 o[O_POS + r] = o[O_END + r] = 0.5 * (a0[r] + b0[r])
                 o[O_VEL + r] = o[O_VEND + r] = 0.5 * (va0[r] + vb0[r])
+                for c in range(3):
+                    o[O_EA + 3 * r + c] = o[O_EB + 3 * r + c] = 0.5 * (CA[r, c] + CB[r, c])
             continue
-        u0, u1, u2 = e0 / length, e1 / length, e2 / length
         g0, g1, g2 = vb0[0] - va0[0], vb0[1] - va0[1], vb0[2] - va0[2]
         ug = u0 * g0 + u1 * g1 + u2 * g2
         du0, du1, du2 = (g0 - ug * u0) / length, (g1 - ug * u1) / length, (g2 - ug * u2) / length
@@ -92,6 +184,8 @@ def place_limbs(points, vels, spec, obstacles, rows, work, hand_velocity):
             for r in range(3):
                 o[O_POS + r] = o[O_END + r] = a0[r] + s * (u0, u1, u2)[r]
                 o[O_VEL + r] = o[O_VEND + r] = va0[r] + s * (du0, du1, du2)[r]
+            _put_coupling(o, O_EA, CA, CB, s / length, u0, u1, u2)
+            o[O_EB:O_EB + 9] = o[O_EA:O_EA + 9]
             continue
         for r in range(3):
             u, du = (u0, u1, u2)[r], (du0, du1, du2)[r]
@@ -100,6 +194,8 @@ def place_limbs(points, vels, spec, obstacles, rows, work, hand_velocity):
             # B = A0 + (|B0 − A0| − trimB) u: d|B0 − A0|/dt = uᵀ(v_B0 − v_A0)
             o[O_END + r] = a0[r] + (length - tb) * u
             o[O_VEND + r] = va0[r] + (length - tb) * du + ug * u
+        _put_coupling(o, O_EA, CA, CB, ta / length, u0, u1, u2)
+        _put_coupling(o, O_EB, CB, CA, tb / length, u0, u1, u2)
 
 
 @_kernel

@@ -24,7 +24,7 @@ JOINT_REVOLUTE, JOINT_PRISMATIC = 0, 1
 #: damper gain, d_s and C_CA's d_max, and the first feature row and pair index the pairs
 #: take in the tick's arrays), then one row per joint of the model (row 0 the universe),
 #: per pair (its shape) and per obstacle.
-PACK_COLS = 24
+PACK_COLS = 32
 # columns of the header row after the three counts (:func:`primitive_features`)
 H_GAIN, H_SAFETY, H_DMAX, H_ROW0, H_PAIR0 = 3, 4, 5, 6, 7
 # columns of a joint's row
@@ -34,10 +34,11 @@ C_PARENT, C_KIND, C_IDX, C_AXIS, C_ROT, C_POS = 0, 1, 2, 3, 6, 15
 # point of the shape can have within the joints' speed limits, inf where not bounded)
 S_JOINT, S_KIND, S_DIM, S_ROT, S_POS, S_OBST, S_SPEED, S_EXTENT = 0, 1, 2, 5, 14, 17, 18, 19
 # columns of an obstacle's row: end A [m], radius [m], velocity of A [m/s], end B [m],
-# velocity of B [m/s] (a sphere: B = A); then, for a limb whose end B is held by the
-# robot (the hand on the handle), the joint that holds it (0: none), the held point W
-# [m] (B before its trim), the limb's axis u and trim over length k: B = W + k |E − W| u
-O_POS, O_RADIUS, O_VEL, O_END, O_VEND, O_ATTACH, O_HELD, O_AXIS, O_TRIMK = 0, 3, 4, 7, 10, 13, 14, 17, 20
+# velocity of B [m/s] (a sphere: B = A); then, for a limb that moves with the robot
+# (the arm whose hand holds the handle), the joint whose link the hand holds (0: none)
+# and each end's coupling E_A, E_B (3 x 3 row-major [m/m]): its velocity per unit of
+# that joint origin's, beyond v_A, v_B (:func:`.limbs.place_limbs`)
+O_POS, O_RADIUS, O_VEL, O_END, O_VEND, O_ATTACH, O_EA, O_EB = 0, 3, 4, 7, 10, 13, 14, 23
 #: Where the posture q sits in the record's link state (after VISHARD7's link 4).
 L_Q = 10
 #: Iterations and tolerance [m] of the segment's closest point (:func:`segment_closest`).
@@ -297,11 +298,12 @@ def primitive_features(q, packed, FE, feat, aux, L):
 
     An obstacle is a capsule A-B of a radius (a sphere: A = B); its velocity at the
     witness point is that of the axis point c = A + t (B − A), (1 − t) v_A + t v_B.
-    A limb whose end B is held by the robot (O_ATTACH: the joint of the hand's grip)
-    moves with q̇ there: the held point W (the wrist) translates with that joint's
-    origin (the handle; it does not turn with it: a human wrist gives), v_B = M J_o q̇,
-    M = I − k (I − u uᵀ) the trim's; the rate row is then nᵀ(J_p − t M J_o), and v_B
-    in the drift is B's motion relative to the handle (:func:`.limbs.place_limbs`).
+    A limb that moves with the robot (O_ATTACH: the joint of the hand's grip) moves with
+    q̇ there: the held wrist translates with that joint's origin (the handle; it does
+    not turn with it: a human wrist gives), the elbow with it as the arm's geometry
+    says, each end by its coupling, v_A = E_A J_o q̇ + v_A (and B alike); the rate row is
+    then nᵀ(J_p − ((1 − t) E_A + t E_B) J_o), and v_A, v_B in the drift are the ends'
+    motion that the handle does not explain (:func:`.limbs.place_limbs`).
 
     The broad phase (header gain > 0): a pair whose damper row no q̇ within the speed
     limits can make bind, gain (d − d_s) − |v_o| ≥ the shape's largest speed, and which
@@ -409,14 +411,15 @@ def primitive_features(q, packed, FE, feat, aux, L):
             s = feat[i, 6] * jp[0, k] + feat[i, 7] * jp[1, k] + feat[i, 8] * jp[2, k]
             FE[i, 1 + k] = s
             FE[i, 1 + nv + k] = s
-        if held > 0:  # the rate row's obstacle part: − t nᵀ M J_W, M symmetric: (M n)ᵀ J_W
-            un = obstacles[o, O_AXIS] * feat[i, 6] + obstacles[o, O_AXIS + 1] * feat[i, 7] + \
-                obstacles[o, O_AXIS + 2] * feat[i, 8]
-            kk = obstacles[o, O_TRIMK]
-            for r in range(3):  # M n = n − k (n − u (uᵀn)), scaled by t
-                nn[r] = t * (feat[i, 6 + r] - kk * (feat[i, 6 + r] - obstacles[o, O_AXIS + r] * un))
+        if held > 0:  # the rate row's obstacle part: − nᵀ E J_o, E = (1 − t) E_A + t E_B: (Eᵀ n)ᵀ J_o
+            for r in range(3):
+                v = 0.0
+                for cc in range(3):
+                    v += ((1.0 - t) * obstacles[o, O_EA + 3 * cc + r] + t * obstacles[o, O_EB + 3 * cc + r]) * \
+                        feat[i, 6 + cc]
+                nn[r] = v
                 pg[r] = p[held, r]
-            point_jacobian(chain, R, p, held, pg, jp)  # the holding joint's origin: W translates with it
+            point_jacobian(chain, R, p, held, pg, jp)  # the holding joint's origin: the wrist translates with it
             for k in range(nv):
                 FE[i, 1 + nv + k] -= nn[0] * jp[0, k] + nn[1] * jp[1, k] + nn[2] * jp[2, k]
     for k in range(nv):

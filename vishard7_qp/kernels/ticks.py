@@ -511,7 +511,7 @@ def warm_up() -> float:
     chain_placements(q, chain, R, p)
     point_jacobian(chain, R, p, 1, np.zeros(3), np.zeros((3, nv)))
     # the operator's limbs (kernels.limbs) and the task frame's position
-    from .limbs import LIMB_COLS, estimate_arm, hand_velocity, limbs_ok, place_estimate, place_limbs, put_limbs
+    from .limbs import LIMB_COLS, WORK_ROWS, elbow_coupling, estimate_arm, hand_velocity, limbs_ok, place_estimate, place_limbs, put_limbs
     from .shapes import frame_position
 
     pts, vels = np.zeros((3, 3)), np.zeros((3, 3))
@@ -520,7 +520,8 @@ def warm_up() -> float:
     spec[0, 0], spec[0, 1], spec[0, 11] = 0.05, 1.0, 1.0
     obstacles = np.zeros((1, PACK_COLS))
     rows = np.zeros(1, dtype=np.int64)
-    work, hand = np.zeros((4, 3)), np.zeros(3)
+    work, hand = np.zeros((WORK_ROWS, 3)), np.zeros(3)
+    elbow_coupling(pts[0], pts[1], pts[2], np.zeros((3, 3)))
     limbs_ok(pts, vels, 1e6)
     place_limbs(pts, vels, spec, obstacles, rows, work, hand)
     put_limbs(pts, vels, spec, obstacles, rows, work, np.zeros((3, 3)), np.zeros((3, 3)), 1e6, jac, q, info, 0, hand)

@@ -345,11 +345,11 @@ class Resolver(ABC):
                 self._estimated.append((body, found if self._jmodel.shape[0] > 0 else None))
             elif found is not None:
                 kept = self._obstacle_state.setdefault(name, (body.points.copy(), body.velocities.copy()))
-                self._body_fast[name] = (body.shape, found[0], prim.packed, found[1], np.zeros((4, 3)), *kept,
+                self._body_fast[name] = (body.shape, found[0], prim.packed, found[1], np.zeros((KL.WORK_ROWS, 3)), *kept,
                                          MAX_INPUT, self._jac6, self._V[K.V_LASTQD], self._info,
                                          int(K.I_HAS_LAST), self._hand_velocity)
         self._hand, self._keys = np.zeros(3), (np.zeros((3, 3)), np.zeros((3, 3)))
-        self._est_work = np.zeros((4, 3))
+        self._est_work = np.zeros((KL.WORK_ROWS, 3))
         shoulder = [s for s in self._obstacle_slots.get("shoulder", []) if s[0] == "shoulder"]
         self._shoulder_rows = np.array([j for _, j, _ in shoulder], dtype=np.int64)
         for name, state in getattr(self, "_obstacle_state", {}).items():

@@ -47,7 +47,7 @@ def operator_body(config: OperatorConfig, hand_joint: int = 0) -> Body:
     holding wrist is a tracked point like the others)."""
     if config.model == "planar":
         raise ConfigError("operator.model", "the planar model has no limbs in 3-D", "'tracked' or 'estimated'")
-    limbs = [Limb("upper_arm", config.upper_arm_radius, ((0, 1.0),), ((1, 1.0),)),
+    limbs = [Limb("upper_arm", config.upper_arm_radius, ((0, 1.0),), ((1, 1.0),), held_by=hand_joint),
              Limb("forearm", config.forearm_radius, ((1, 1.0),), ((2, 1.0),), trim_b=config.hold_length,
                   held_by=hand_joint)]
     if config.arms == 2:
@@ -61,7 +61,8 @@ def operator_body(config: OperatorConfig, hand_joint: int = 0) -> Body:
     if config.model == "estimated":
         estimate = ArmEstimate(config.upper_arm_length, config.forearm_length, config.hand_length, config.swivel,
                                np.array(config.shoulder, dtype=float))
-    return Body(KEYPOINTS[:3 * config.arms], limbs, "operator", estimate, resting_posture(config))
+    return Body(KEYPOINTS[:3 * config.arms], limbs, "operator", estimate, resting_posture(config),
+                holding=(0, 1, 2))
 
 
 def resting_posture(config: OperatorConfig) -> np.ndarray:
@@ -88,7 +89,7 @@ def operator_pairs(robot, config: OperatorConfig, body: Body | None = None) -> l
                           "a VISHARD7 URDF with <collision> elements")
     around = {g.name for g in shapes if _around_the_handle(robot, g)}
     return [p for p in limb_pairs(shapes, body)
-            if not (p.shape.name in around and body.limbs[p.limb].held_by > 0)]
+            if not (p.shape.name in around and body.grips(p.limb))]
 
 
 def _around_the_handle(robot, shape) -> bool:
