@@ -16,14 +16,19 @@ over link 4 (to 10-16 cm above where it starts). The start is redrawn until ever
 limb. The resolver is the QP with ``[operator] model = "tracked", arms = 2``; it gets
 the keypoints and their velocities by finite differences over a tick (as a tracker's).
 The command is the reference's twist plus the pose feedback (gain 20/s), the feedback
-capped at 0.5 m/s and 2 rad/s (``FEEDBACK_*``).
+capped at 0.5 m/s and 2 rad/s (``FEEDBACK_*``). The tracker's keypoints follow the
+motion's (:func:`follow`): no faster than 0.3 m/s (``--keypoint-speed``), but the
+holding wrist, at the handle, and the holding elbow, on a rigid arm whose swivel is
+carried along the shoulder-wrist axis and changes as the motion's swivel does.
 Measured per run, independently of the resolver's numbers:
 
 * the clearance by coal between the URDF's shapes of links 2-4 and the limbs (capsules
   made here from the keypoints, not by the library) on every tick whose model distance is
   within 8 cm, and every 10th;
 * on every tick that ends below d_s − 1 mm, whether any q̇ within the speed and limit
-  bounds meets every clearance row (an LP, scipy's HiGHS, on the tick's own rows);
+  bounds meets every clearance row (an LP, scipy's HiGHS, on the tick's own rows); once
+  a stretch below began on such a forced tick, its later ticks whose q̇ meets every
+  clearance row count as recovering (the damper's way back), the others as misses;
 * the per-tick change of q̇, the handle's motion off its command where standing still
   met every row, NaN, exceptions, statuses, and the fastest keypoint (the held wrist
   apart: it moves with the handle).
@@ -82,6 +87,61 @@ FEEDBACK_LINEAR, FEEDBACK_ANGULAR = 0.5, 2.0
 def _capped(v: np.ndarray, limit: float) -> np.ndarray:
     n = float(np.linalg.norm(v))
     return v if n <= limit else v * (limit / n)
+
+
+#: The fastest a keypoint other than the holding wrist moves [m/s] (``--keypoint-speed``).
+KEYPOINT_SPEED = 0.3
+#: The holding wrist: it moves with the handle, at whatever speed the handle moves.
+HELD_KEYPOINT = 2
+
+
+def follow(shown: np.ndarray, target: np.ndarray, limit: float, dt: float, turn: float,
+           arm: tuple[float, float] = (0.30, 0.27)) -> np.ndarray:
+    """The tracked keypoints one tick on, a person's limbs no faster than ``limit``
+    [m/s]: each keypoint moves towards the motion's by at most ``limit * dt`` [m], but
+    the holding wrist, which is where the handle is, and the holding elbow, which stays
+    on its arm (upper arm and forearm ``arm`` [m] long): its direction off the
+    shoulder-wrist axis is carried along as the axis turns (the axis' least rotation)
+    and turned about it by ``turn`` [rad], the motion's own change of swivel over the
+    tick. Without this the motion's elbow, a function of the handle's position, races
+    where the device drags the handle near the swivel reference's singular direction
+    (18 m/s measured in run 755)."""
+    from vishard7_qp.kernels.limbs import elbow_position
+
+    step = target - shown
+    length = np.linalg.norm(step, axis=1)
+    scale = np.minimum(1.0, limit * dt / np.maximum(length, 1e-300))
+    out = shown + step * scale[:, None]
+    out[HELD_KEYPOINT] = target[HELD_KEYPOINT]
+    s, w = out[0], out[2]
+    axis = w - s
+    dist = float(np.linalg.norm(axis))
+    lowest = np.empty(3)
+    rad = elbow_position(s, w, arm[0], arm[1], 0.0, _ANY_DOWN, lowest)
+    if rad <= 0.0:  # the arm straight (or folded flat): the elbow on its axis
+        out[1] = lowest
+        return out
+    n = axis / dist
+    centre = s + ((arm[0] ** 2 - arm[1] ** 2 + dist ** 2) / (2.0 * dist)) * n
+
+    def off_axis(v: np.ndarray, along: np.ndarray) -> np.ndarray | None:
+        v = v - (v @ along) * along
+        norm = float(np.linalg.norm(v))
+        return v / norm if norm > 1e-12 else None
+
+    last_axis = shown[2] - shown[0]
+    m = off_axis(shown[1] - shown[0], last_axis / max(float(np.linalg.norm(last_axis)), 1e-12))
+    m = None if m is None else off_axis(m, n)
+    if m is None:
+        out[1] = lowest
+        return out
+    # positive swivel turns the elbow by the right hand about the axis from the wrist to the shoulder
+    m = math.cos(turn) * m + math.sin(turn) * np.cross(-n, m)
+    out[1] = centre + rad * m
+    return out
+
+
+_ANY_DOWN = np.array((0.0, 0.0, -1.0))
 
 
 # --- an independent 3-D operator (capsules from keypoints) and coal -----------------
@@ -198,13 +258,16 @@ def random_operator(rng: np.random.Generator, robot: v7.Vishard7, q0: np.ndarray
     raise RuntimeError("no start clear of the arms")
 
 
-def run_case(args: tuple[int, int]) -> dict[str, Any]:
+def run_case(args: tuple[int, int] | tuple[int, int, float]) -> dict[str, Any]:
+    """One random run: (seed, index[, keypoint speed limit m/s, default KEYPOINT_SPEED;
+    inf: the motion's keypoints as they are])."""
     import pinocchio as pin
 
     from vishard7_qp.scenarios import random_moving_operator
     from vishard7_qp.simulation import off_segment
 
-    seed, index = args
+    seed, index = args[0], args[1]
+    speed = args[2] if len(args) > 2 else KEYPOINT_SPEED
     robot = v7.Vishard7()
     rng = np.random.default_rng([seed, index])
     config = v7.Config.from_dict(TRACKED)
@@ -226,7 +289,8 @@ def run_case(args: tuple[int, int]) -> dict[str, Any]:
         changes = np.zeros(ticks)
         statuses: collections.Counter = collections.Counter()
         min_coal, worst_tick = math.inf, -1
-        unsafe = infeasible = unverified = 0
+        unsafe = infeasible = unverified = recovering = 0
+        forced = False  # this stretch below d_s - 1 mm began where no q̇ could keep it
         off_lin = off_ang = fastest = 0.0
         last_qd = last_pts = None
         nan = False
@@ -238,6 +302,9 @@ def run_case(args: tuple[int, int]) -> dict[str, Any]:
             twist[:3] = ref.linear + _capped(gain * (ref.position - pose.translation), FEEDBACK_LINEAR)
             twist[3:] = ref.angular + _capped(gain * pin.log3(ref.rotation @ pose.rotation.T), FEEDBACK_ANGULAR)
             points, _ = scenario.operator_state(t, shoulder, pose.translation.copy(), ref.linear, float(p0[2]))
+            if last_pts is not None and math.isfinite(speed):
+                turn = scenario.operator.swivel_at(t) - scenario.operator.swivel_at(t - dt)
+                points = follow(last_pts, points, speed, dt, turn)
             vel = np.zeros((6, 3)) if last_pts is None else (points - last_pts) / dt  # a tracker's
             if last_pts is not None:
                 fastest = max(fastest, float(np.linalg.norm(np.delete(vel, 2, axis=0), axis=1).max()))
@@ -264,12 +331,20 @@ def run_case(args: tuple[int, int]) -> dict[str, Any]:
                 if d < safety - SAFETY_TOLERANCE:
                     unsafe += 1
                     none = no_safe_velocity(resolver._problem(rate_box=False), rows)
+                    forced = forced or none
                     infeasible += int(none)
-                    unverified += int(not none)
+                    # after a forced entry, a tick whose q̇ meets every clearance row is
+                    # the damper's way back (d grows at gain (d_s - d)), not a miss
+                    back = not none and forced and "safety" not in out.gave_way
+                    recovering += int(back)
+                    unverified += int(not none and not back)
+                else:
+                    forced = False
             del q_tick
         row.update({
             "min_clearance_coal": min_coal, "worst_tick": worst_tick, "ticks_below_safety": unsafe,
             "ticks_below_safety_feasible": unverified, "ticks_no_safe_velocity": infeasible,
+            "ticks_recovering": recovering,
             "max_qdot_change": float(changes.max()), "qdot_changes": ticks - 1,
             "qdot_changes_over_limit": int((changes > CHANGE_LIMIT).sum()),
             "qdot_change_tail": sorted(changes[changes > TAIL].tolist()),
@@ -290,6 +365,7 @@ def statistics(rows: list[dict[str, Any]], safety: float) -> dict[str, Any]:
         "runs_below_safety_where_feasible": sum(r["ticks_below_safety_feasible"] > 0 for r in ok),
         "ticks_below_safety": sum(r["ticks_below_safety"] for r in ok),
         "ticks_no_safe_velocity": sum(r["ticks_no_safe_velocity"] for r in ok),
+        "ticks_recovering": sum(r.get("ticks_recovering", 0) for r in ok),
         "max_qdot_change": max(r["max_qdot_change"] for r in ok),
         "p999_qdot_change": float(tail[above]) if tail.size > above else TAIL,
         "share_changes_over_limit": sum(r["qdot_changes_over_limit"] for r in ok) / max(1, changes),
@@ -308,7 +384,10 @@ def statistics(rows: list[dict[str, Any]], safety: float) -> dict[str, Any]:
 
 def runs_markdown(stats: dict[str, Any], args: argparse.Namespace, env: dict[str, Any]) -> str:
     lines = [f"# Tracked operator in 3-D: {stats['runs']} random runs (seed {args.seed})", "",
-             common.environment_markdown(env), "", "| figure | value |", "|---|---|"]
+             common.environment_markdown(env), "",
+             f"Keypoints but the holding wrist move at most {args.keypoint_speed} m/s (`--keypoint-speed`; "
+             "the tracker's keypoints follow the motion's at that speed, `follow`).", "",
+             "| figure | value |", "|---|---|"]
     for key, value in stats.items():
         if key in ("statuses", "worst_runs", "exception_texts"):
             continue
@@ -489,6 +568,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--indices", type=Path, default=None,
                         help="runs: a file of run indices (one per line) instead of --first/--runs")
     parser.add_argument("--name", default="operator_runs", help="runs: the results' file name")
+    parser.add_argument("--keypoint-speed", type=float, default=KEYPOINT_SPEED,
+                        help="runs: the fastest a keypoint but the holding wrist moves [m/s] (inf: unlimited)")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--rounds", type=int, default=4)
     parser.add_argument("--out", type=Path, default=common.RESULTS)
@@ -498,7 +579,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.part == "runs":
         indices = [int(v) for v in args.indices.read_text().split()] if args.indices else \
             list(range(args.first, args.first + args.runs))
-        jobs = [(args.seed, i) for i in indices]
+        jobs = [(args.seed, i, args.keypoint_speed) for i in indices]
         if args.jobs > 1:
             with ProcessPoolExecutor(args.jobs) as pool:
                 rows = list(pool.map(run_case, jobs, chunksize=4))

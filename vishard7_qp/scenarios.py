@@ -124,6 +124,12 @@ class OperatorMotion:
     reach: Profile = field(default_factory=lambda: Profile(0.0))
     other_swivel: float = 0.35
 
+    def swivel_at(self, t: float) -> float:
+        """The holding elbow's swivel [rad] at time t [s]: ``swivel``, the swing and the
+        waves."""
+        return self.swivel + self.swing.at(t)[0] + sum(
+            a * (math.sin(w * t + ph) - math.sin(ph)) for a, w, ph in self.swing_waves)
+
     def _points(self, t: float, hand: np.ndarray, shoulder_xy: np.ndarray, hand_z0: float,
                 out: np.ndarray) -> None:
         from .kernels.limbs import elbow_position
@@ -131,8 +137,7 @@ class OperatorMotion:
         lean, _ = self.lean.at(t)
         s = np.array((shoulder_xy[0], shoulder_xy[1], hand_z0 + self.shoulder_height)) + lean * np.array(
             self.lean_direction)
-        swivel = self.swivel + self.swing.at(t)[0] + sum(
-            a * (math.sin(w * t + ph) - math.sin(ph)) for a, w, ph in self.swing_waves)
+        swivel = self.swivel_at(t)
         to_s = s - hand
         dist = float(np.linalg.norm(to_s))
         wrist = hand + (self.hand_length / dist) * to_s if dist > self.hand_length else hand.copy()
