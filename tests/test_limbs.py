@@ -143,6 +143,16 @@ def test_limb_rows_match_finite_differences(robot):
     assert checked > 60
 
 
+def _random_handle_posture(robot, rng):
+    """A posture with the handle somewhere in front of link 4's reach, any heading."""
+    while True:
+        try:
+            return robot.posture_from_handle((float(rng.uniform(0.25, 0.45)), float(rng.uniform(-0.1, 0.2))),
+                                             float(rng.uniform(-3.0, 3.0)))
+        except InputError:
+            continue
+
+
 def test_held_forearm_rows_match_finite_differences(robot):
     """The forearm's end held by the hand (held_by = the handle's joint): the wrist
     translates with the handle, the trimmed end turns with the elbow; the rate row and
@@ -156,13 +166,7 @@ def test_held_forearm_rows_match_finite_differences(robot):
     rng = np.random.default_rng(8)
     eps, checked = 1e-6, 0
     for _ in range(60):
-        while True:
-            try:
-                q = robot.posture_from_handle((float(rng.uniform(0.25, 0.45)), float(rng.uniform(-0.1, 0.2))),
-                                              float(rng.uniform(-3.0, 3.0)))
-                break
-            except InputError:
-                continue
+        q = _random_handle_posture(robot, rng)
         qd = rng.normal(size=7)
         kin.update(q)
         hand = kin.position().copy()
@@ -234,13 +238,7 @@ def test_holding_arm_rows_match_finite_differences(robot):
     rng = np.random.default_rng(9)
     eps, checked, coupled = 1e-6, 0, 0
     for _ in range(60):
-        while True:
-            try:
-                q = robot.posture_from_handle((float(rng.uniform(0.25, 0.45)), float(rng.uniform(-0.1, 0.2))),
-                                              float(rng.uniform(-3.0, 3.0)))
-                break
-            except InputError:
-                continue
+        q = _random_handle_posture(robot, rng)
         qd = rng.normal(size=7)
         kin.update(q)
         hand = kin.position().copy()

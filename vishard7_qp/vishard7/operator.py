@@ -97,7 +97,7 @@ def _around_the_handle(robot, shape) -> bool:
     4's vertical cylinder): no motion that keeps the handle where it is moves it relative
     to the hand, so its distance to the holding forearm is the grip's, not the
     redundancy's (watched, the damper could only be met by giving up the hand, and its
-    row chattered: benchmarks/results/operator_runs.md)."""
+    row chattered: benchmarks/results/operator/runs_2000_before.md)."""
     import pinocchio as pin
 
     if type(shape.geometry).__name__ not in ("Cylinder", "Capsule"):
