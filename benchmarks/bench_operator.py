@@ -93,6 +93,9 @@ def _capped(v: np.ndarray, limit: float) -> np.ndarray:
 KEYPOINT_SPEED = 0.3
 #: The holding wrist: it moves with the handle, at whatever speed the handle moves.
 HELD_KEYPOINT = 2
+#: Any reference direction for :func:`~vishard7_qp.kernels.limbs.elbow_position`: only
+#: its circle (centre, radius) is used.
+_ANY_DOWN = np.array((0.0, 0.0, -1.0))
 
 
 def follow(shown: np.ndarray, target: np.ndarray, limit: float, dt: float, turn: float,
@@ -122,7 +125,7 @@ def follow(shown: np.ndarray, target: np.ndarray, limit: float, dt: float, turn:
         out[1] = lowest
         return out
     n = axis / dist
-    centre = s + ((arm[0] ** 2 - arm[1] ** 2 + dist ** 2) / (2.0 * dist)) * n
+    centre = s + ((lowest - s) @ n) * n  # a point of the circle projected on its axis
 
     def off_axis(v: np.ndarray, along: np.ndarray) -> np.ndarray | None:
         v = v - (v @ along) * along
@@ -139,9 +142,6 @@ def follow(shown: np.ndarray, target: np.ndarray, limit: float, dt: float, turn:
     m = math.cos(turn) * m + math.sin(turn) * np.cross(-n, m)
     out[1] = centre + rad * m
     return out
-
-
-_ANY_DOWN = np.array((0.0, 0.0, -1.0))
 
 
 # --- an independent 3-D operator (capsules from keypoints) and coal -----------------
@@ -322,7 +322,7 @@ def run_case(args: tuple[int, int] | tuple[int, int, float]) -> dict[str, Any]:
                 handle = pin.computeFrameJacobian(model, data, q, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED) @ qd
                 off_lin = max(off_lin, off_segment(handle[:3], twist[:3]))
                 off_ang = max(off_ang, off_segment(handle[3:], twist[3:]))
-            q_tick, q = q, q + dt * qd
+            q = q + dt * qd
             near = min(out.distances[1:]) < 0.08 or k % 10 == 0
             if near:
                 d = meter.clearance(q, points)
@@ -340,7 +340,6 @@ def run_case(args: tuple[int, int] | tuple[int, int, float]) -> dict[str, Any]:
                     unverified += int(not none and not back)
                 else:
                     forced = False
-            del q_tick
         row.update({
             "min_clearance_coal": min_coal, "worst_tick": worst_tick, "ticks_below_safety": unsafe,
             "ticks_below_safety_feasible": unverified, "ticks_no_safe_velocity": infeasible,
@@ -385,8 +384,9 @@ def statistics(rows: list[dict[str, Any]], safety: float) -> dict[str, Any]:
 def runs_markdown(stats: dict[str, Any], args: argparse.Namespace, env: dict[str, Any]) -> str:
     lines = [f"# Tracked operator in 3-D: {stats['runs']} random runs (seed {args.seed})", "",
              common.environment_markdown(env), "",
-             f"Keypoints but the holding wrist move at most {args.keypoint_speed} m/s (`--keypoint-speed`; "
-             "the tracker's keypoints follow the motion's at that speed, `follow`).", "",
+             (f"Keypoints move at most {args.keypoint_speed} m/s (`--keypoint-speed`; the tracker's keypoints "
+              "follow the motion's at that speed, `follow`), but the holding wrist, at the handle, and the "
+              "holding elbow, on a rigid arm whose swivel is carried along the shoulder-wrist axis."), "",
              "| figure | value |", "|---|---|"]
     for key, value in stats.items():
         if key in ("statuses", "worst_runs", "exception_texts"):
