@@ -133,6 +133,28 @@ def _slack_level(GK, lb, ub, SG, sh, W, ref, x):
 
 
 @_kernel
+def _nearest(GK, lb, ub, W, ref, x):
+    """A level met without slack: min ½|q̇ − ref|²_W over what is kept (GK's rows with
+    finite h, lb ≤ q̇ ≤ ub), nv variables instead of the slack QP's nv + ns — the slack
+    QP's optimum where its slack is zero, within O(ε). x gets q̇; False when that set is
+    empty (or the solve failed): then the slack QP says by how much."""
+    nv = lb.shape[0]
+    H = np.zeros((nv, nv))
+    f = np.empty(nv)
+    for k in range(nv):
+        H[k, k] = W[k]
+        f[k] = -W[k] * ref[k]
+    C = np.zeros((GK.shape[0] + 2 * nv, nv))
+    b = np.empty(GK.shape[0] + 2 * nv)
+    nc = _put_bounds(lb, ub, C, b, _put_rows(GK, C, b, 0))
+    status = _scaled_qp(H, f, C, b, nc, x)
+    ok = status == 0 or status == 2
+    for k in range(nv):
+        ok = ok and math.isfinite(x[k])
+    return ok and _violation(GK, lb, ub, x) <= FIX_TOL
+
+
+@_kernel
 def _keep_rows(GH, rows, GK, w, rel, tol):
     """Level 1 or 3's optimum kept in GK: each of ``rows`` at its h, or, where the witness
     q̇ ``w`` gives more, at that (FIX_TOL beyond), and where that is more than GAVE_TOL
@@ -184,14 +206,16 @@ def _smoothness(GK, lb, ub, last, c, W, w):
     the least-squares excess the levels above need (w: their witness, moved onto the
     box's kept part). Returns whether it gave way."""
     nv = w.shape[0]
-    p = np.empty(nv)
+    p, lo, hi = np.empty(nv), np.empty(nv), np.empty(nv)
     fits = True
     for k in range(nv):
-        lo, hi = max(lb[k], last[k] - c), min(ub[k], last[k] + c)
-        fits = fits and lo <= hi
-        p[k] = min(hi, max(lo, last[k]))
+        lo[k], hi[k] = max(lb[k], last[k] - c), min(ub[k], last[k] + c)
+        fits = fits and lo[k] <= hi[k]
+        p[k] = min(hi[k], max(lo[k], last[k]))
     if fits and _violation(GK, lb, ub, p) <= 0.0:
         w[:] = p  # the box's point nearest the last q̇ meets level 1: no excess
+    elif fits and np.abs(w - last).max() > c and _nearest(GK, lo, hi, W, last, p):
+        w[:] = p  # the box meets level 1 elsewhere: no excess (nv variables)
     elif np.abs(w - last).max() > c:
         SG = np.zeros((2 * nv, nv))
         sh = np.empty(2 * nv)
