@@ -309,6 +309,10 @@ def sweep_statistics(runs: list[list[dict[str, Any]]], safety: float) -> list[di
             # the handle's motion that was not commanded, where standing still was allowed
             "max_uncommanded_linear": float(max(s["max_uncommanded_linear"] for s in column)),
             "max_uncommanded_angular": float(max(s["max_uncommanded_angular"] for s in column)),
+            # the same where q̇ = 0 met every level above the hand (the per-tick bound too;
+            # None for summaries written before it was counted)
+            "max_uncommanded_linear_rest_reachable": _max_of(column, "max_uncommanded_linear_rest_reachable"),
+            "max_uncommanded_angular_rest_reachable": _max_of(column, "max_uncommanded_angular_rest_reachable"),
             "ticks": int(sum(s["ticks"] for s in column)),
             "inexact_ticks": int(sum(s["inexact_ticks"] for s in column)),
             "inexact_feasible_ticks": int(sum(s["inexact_feasible_ticks"] for s in column)),
@@ -316,12 +320,18 @@ def sweep_statistics(runs: list[list[dict[str, Any]]], safety: float) -> list[di
     return stats
 
 
+def _max_of(column: list[dict[str, Any]], key: str) -> float | None:
+    """The largest ``key`` over the runs' summaries (None if one of them lacks it)."""
+    return float(max(s[key] for s in column)) if all(key in s for s in column) else None
+
+
 SWEEP_COLUMNS = (
     "resolver", "solver", "runs", "exceptions", "runs_below_safety", "runs_below_safety_coal", "runs_in_collision_coal",
     "min_clearance_coal", "min_distance_p5", "median_max_position_error", "max_position_error",
     "min_singularity_margin", "runs_through_singularity", "runs_past_joint_limits", "runs_relaxed",
     "fallback_ticks", "non_finite_ticks", "max_qdot_change", "qdot_change_p999", "qdot_change_over_limit_percent",
-    "runs_moving_shoulder", "max_uncommanded_linear", "max_uncommanded_angular", "inexact_ticks", "inexact_feasible_ticks",
+    "runs_moving_shoulder", "max_uncommanded_linear", "max_uncommanded_angular", "max_uncommanded_linear_rest_reachable",
+    "max_uncommanded_angular_rest_reachable", "inexact_ticks", "inexact_feasible_ticks",
 )
 
 
@@ -493,6 +503,7 @@ MOVING_COLUMNS = (
     ("p999_qdot_change", "Δq̇ p99.9 [rad/s]"),
     ("max_uncommanded_linear_hand_kept", "off command, hand kept [m/s]"),
     ("max_uncommanded_linear", "off command, standing still allowed [m/s]"),
+    ("max_uncommanded_linear_rest_reachable", "off command, q̇ = 0 within every level above the hand [m/s]"),
     ("max_pushed_linear", "pushed aside by safety [m/s]"), ("q6_crossings", "q6 crossings"),
 )
 

@@ -107,6 +107,8 @@ def run_case(args: tuple[int, int, bool, dict]) -> dict[str, Any]:
         unverified = 0
         off_lin = off_ang = 0.0
         kept_lin = kept_ang = 0.0  # the same where the hand's level kept the segment
+        rest_lin = rest_ang = 0.0  # the same where q̇ = 0 met every level above the hand
+        box = config.qp.max_qdot_change if qp_kind else 0.0
         braking = 0
         inexact_feasible = 0
         nan = False
@@ -129,6 +131,8 @@ def run_case(args: tuple[int, int, bool, dict]) -> dict[str, Any]:
                 nan = True
                 break
             statuses[out.detail.split(" (")[0] if out.detail.startswith("solved") else out.detail] += 1
+            # q̇ = 0 within the per-tick bound from the last q̇ (QP): with the rows, every level above the hand
+            in_box = last is None or box <= 0.0 or float(np.abs(last).max()) <= box * (1.0 + 1e-9)
             if last is not None:
                 changes[k] = float(np.abs(qd - last).max())
             last = qd.copy()
@@ -136,6 +140,8 @@ def run_case(args: tuple[int, int, bool, dict]) -> dict[str, Any]:
             if out.standstill_allowed or not qp_kind:  # gradient projection: every tick
                 lin, ang = off_segment(handle[:3], twist[:3]), off_segment(handle[3:], twist[3:])
                 off_lin, off_ang = max(off_lin, lin), max(off_ang, ang)
+                if in_box:
+                    rest_lin, rest_ang = max(rest_lin, lin), max(rest_ang, ang)
                 if "hand" in out.detail:  # no q̇ on the segment within the per-tick bound
                     braking += 1
                 else:
@@ -176,6 +182,7 @@ def run_case(args: tuple[int, int, bool, dict]) -> dict[str, Any]:
             "qdot_changes": ticks - 1, "qdot_change_tail": sorted(changes[changes > TAIL].tolist()),
             "max_uncommanded_linear": off_lin, "max_uncommanded_angular": off_ang,
             "max_uncommanded_linear_hand_kept": kept_lin, "max_uncommanded_angular_hand_kept": kept_ang,
+            "max_uncommanded_linear_rest_reachable": rest_lin, "max_uncommanded_angular_rest_reachable": rest_ang,
             "standstill_ticks_hand_gave_way": braking,
             "inexact_feasible_ticks": inexact_feasible, "q6_crossings": crossings, "nan": nan,
             "statuses": dict(statuses),
@@ -221,6 +228,8 @@ def statistics(rows: list[dict[str, Any]], safety: float) -> dict[str, Any]:
         "max_uncommanded_angular": max(r["max_uncommanded_angular"] for r in ok),
         "max_uncommanded_linear_hand_kept": max(r["max_uncommanded_linear_hand_kept"] for r in ok),
         "max_uncommanded_angular_hand_kept": max(r["max_uncommanded_angular_hand_kept"] for r in ok),
+        "max_uncommanded_linear_rest_reachable": max(r["max_uncommanded_linear_rest_reachable"] for r in ok),
+        "max_uncommanded_angular_rest_reachable": max(r["max_uncommanded_angular_rest_reachable"] for r in ok),
         "standstill_ticks_hand_gave_way": sum(r["standstill_ticks_hand_gave_way"] for r in ok),
         "runs_standstill_hand_gave_way": sum(r["standstill_ticks_hand_gave_way"] > 0 for r in ok),
         "inexact_feasible_ticks": sum(r["inexact_feasible_ticks"] for r in ok),

@@ -85,3 +85,20 @@ def test_wrist_inside_its_margin_on_a_stretched_arm_recovers_without_jumps(robot
     assert margin[0] < 0.05 and margin[-1] >= 0.09, (margin[0], margin[-1])  # never stuck inside it
     assert np.all(np.diff(margin) >= -1e-9), np.diff(margin).min()  # never worse on the way
     assert result.summary["fallback_ticks"] == 0 and result.summary["max_uncommanded_linear"] <= 5e-3
+
+
+@pytest.mark.parametrize("name", ["random_0401_free", "random_5951_outside_limit"])
+def test_the_handle_leaves_its_command_only_while_the_per_tick_bound_brakes_it(robot, name):
+    """Sweep cases of seed 31 where the handle ran furthest off its command (71 and
+    59 mm/s, 2026-12-21): the per-tick bound (level 2) leaves no q̇ on the command's
+    segment while q̇ brakes, and the hand (level 4) gives way below it. Wherever q̇ = 0
+    met every level above the hand — the rows, the bounds and the per-tick bound — the
+    segment was reachable (s = 0 is on it), and the strict order must keep the handle on
+    it exactly; the per-tick change stays within its bound throughout."""
+    result = _run_case(robot, name)
+    s = result.summary
+    assert s["max_uncommanded_linear"] > 1e-3  # the case still brakes off its command
+    assert s["max_uncommanded_linear_rest_reachable"] <= 1e-6, s["max_uncommanded_linear_rest_reachable"]
+    assert s["max_uncommanded_angular_rest_reachable"] <= 1e-5, s["max_uncommanded_angular_rest_reachable"]
+    assert s["max_qdot_change"] <= 0.05 * (1.0 + 1e-9)
+    assert s["fallback_ticks"] == 0 and s["non_finite_ticks"] == 0

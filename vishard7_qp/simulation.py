@@ -182,6 +182,11 @@ def _summarize(result: SimulationResult, robot: Robot, config: Config) -> dict[s
     still = lg["standstill_allowed"]
     s["max_uncommanded_linear"] = float(lg["uncommanded_linear"][still].max()) if still.any() else 0.0
     s["max_uncommanded_angular"] = float(lg["uncommanded_angular"][still].max()) if still.any() else 0.0
+    # the same where q̇ = 0 met every level above the hand (docs/formulation.md §6): the
+    # rows and bounds, and the per-tick bound |0 − q̇_last| ≤ qp.max_qdot_change (QP only)
+    rest = _rest_reachable(lg["qdot"], still, config.qp.max_qdot_change if result.resolver == "qp" else 0.0)
+    s["max_uncommanded_linear_rest_reachable"] = float(lg["uncommanded_linear"][rest].max()) if rest.any() else 0.0
+    s["max_uncommanded_angular_rest_reachable"] = float(lg["uncommanded_angular"][rest].max()) if rest.any() else 0.0
     inexact = lg["residual"] > ACCEPT_TOL  # the tolerance a solve is accepted within
     s["inexact_ticks"] = int(inexact.sum())
     # inexact although the structural solve found the hard QP feasible (numerics)
@@ -195,6 +200,17 @@ def _summarize(result: SimulationResult, robot: Robot, config: Config) -> dict[s
     s["config"] = config.to_dict()
     s["versions"] = library_versions()
     return s
+
+
+def _rest_reachable(qdot: np.ndarray, still: np.ndarray, max_change: float) -> np.ndarray:
+    """Ticks (T,) on which q̇ = 0 met every level above the hand's: ``still`` (every row
+    and bound) and, after the first tick, |q̇_last|∞ ≤ ``max_change`` [rad/s] (0: no
+    per-tick bound). On them the hand's segment is reachable (s = 0 is on it), so the
+    strict order keeps the handle on its command."""
+    rest = still.copy()
+    if max_change > 0.0 and qdot.shape[0] > 1:
+        rest[1:] &= np.abs(qdot[:-1]).max(axis=1) <= max_change * (1.0 + 1e-9)
+    return rest
 
 
 def _new_log(ticks: int, dt: float, n: int, npairs: int) -> dict[str, np.ndarray]:
