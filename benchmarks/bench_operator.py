@@ -4,6 +4,7 @@ scenarios, and the tick's cost.
     python benchmarks/bench_operator.py runs --runs 2000 --jobs 2     # ~25 min on 2 cores
     python benchmarks/bench_operator.py table                         # planar vs 3-D, ~2 min
     python benchmarks/bench_operator.py cost                          # the tick's cost, ~2 min
+    python benchmarks/bench_operator.py elbow --runs 2000             # the estimated elbow, ~1 min
 
 ``runs``: each random run starts as the moving-operator benchmark's
 (:func:`vishard7_qp.scenarios.random_moving_operator`: link 4 near the operator, the
@@ -508,6 +509,87 @@ def _draw(robot: v7.Vishard7, postures: dict, path: Path) -> None:
     fig.savefig(path, dpi=110)
 
 
+# --- the estimated elbow ----------------------------------------------------------------
+
+#: The palm-to-head criterion's published error against recorded reaching (Kim, Miller,
+#: Al-Refai, Brand and Rosen, IEEE EMBS 2011: "less than 5 deg") [rad].
+PUBLISHED_SWIVEL_ERROR = math.radians(5.0)
+
+
+def _swivel_from(s: np.ndarray, w: np.ndarray, e: np.ndarray, down: np.ndarray) -> tuple[float, float]:
+    """(swivel [rad] of elbow e about the s-w axis from the circle's point farthest along
+    ``down``, as :func:`~vishard7_qp.kernels.limbs.elbow_position` measures it; the
+    circle's radius [m])."""
+    n = (w - s) / np.linalg.norm(w - s)
+    c = s + np.dot(e - s, n) * n
+    d = down - np.dot(down, n) * n
+    d /= np.linalg.norm(d)
+    v = e - c
+    return math.atan2(float(np.dot(v, -np.cross(n, d))), float(np.dot(v, d))), float(np.linalg.norm(v))
+
+
+def elbow(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
+    """The estimated model's elbow over the random runs' start postures: the palm-to-head
+    law (the default) against the fixed swivel of before (0.35 rad from down-and-out),
+    the error the published 5° of the criterion means in elbow position, and how much
+    the head's assumed place moves it."""
+    import pinocchio as pin
+
+    from vishard7_qp.distances.limbs import ArmEstimate
+    from vishard7_qp.scenarios import random_moving_operator
+
+    robot = v7.Vishard7()
+    cfg = v7.Config.from_dict({"operator": {"model": "estimated"}}).operator
+    data = robot.model.createData()
+    head = np.array(cfg.head)
+    law = ArmEstimate(cfg.upper_arm_length, cfg.forearm_length, cfg.hand_length, 0.0, head=head)
+    fixed = ArmEstimate(cfg.upper_arm_length, cfg.forearm_length, cfg.hand_length, 0.35)
+    moved = [ArmEstimate(cfg.upper_arm_length, cfg.forearm_length, cfg.hand_length, 0.0, head=head + d)
+             for d in np.vstack([np.eye(3), -np.eye(3)]) * 0.05]
+    turn, gap, radius, bound, shift = [], [], [], [], []
+    for i in range(args.runs):
+        rng = np.random.default_rng([args.seed, i])
+        scenario, q0 = random_moving_operator(rng, i, robot=robot)
+        pin.framesForwardKinematics(robot.model, data, q0)
+        hand = data.oMf[robot.frame_id].translation.copy()
+        xy = scenario.obstacles(0.0, robot.geometry.shoulder)["shoulder"][0]
+        shoulder = np.array((xy[0], xy[1], hand[2] + rng.uniform(0.25, 0.45)))
+        for est in (law, fixed, *moved):
+            est.shoulder[:] = shoulder
+        (s, e, w), _ = law.keypoints(hand, np.zeros(3))
+        if np.linalg.norm(w - s) >= 0.97 * (cfg.upper_arm_length + cfg.forearm_length):
+            continue  # (near full stretch the elbow is on the axis whatever the law)
+        other = fixed.keypoints(hand, np.zeros(3))[0][1]
+        a, r = _swivel_from(s, w, e, fixed.down)
+        turn.append(math.degrees(a - 0.35))
+        gap.append(float(np.linalg.norm(e - other)))
+        radius.append(r)
+        bound.append(2.0 * r * math.sin(PUBLISHED_SWIVEL_ERROR / 2.0))
+        shift.append(max(abs(math.degrees(_swivel_from(s, w, m.keypoints(hand, np.zeros(3))[0][1], fixed.down)[0] - a))
+                         for m in moved))
+    stats = {name: {"median": float(np.median(x)), "p5": float(np.percentile(x, 5)),
+                    "p95": float(np.percentile(x, 95)), "max": float(np.max(np.abs(x)))}
+             for name, x in (("swivel_law_minus_fixed_deg", turn), ("elbow_gap_m", gap), ("circle_radius_m", radius),
+                             ("published_error_m", bound), ("head_5cm_swivel_deg", shift))}
+    out = {"postures": len(turn), "seed": args.seed, "head": list(cfg.head), "statistics": stats}
+    rows = [("the law's swivel minus the fixed 0.35 rad [deg]", "swivel_law_minus_fixed_deg", 1.0, "{:.1f}"),
+            ("elbow: the law's against the fixed one's [cm]", "elbow_gap_m", 100.0, "{:.1f}"),
+            ("the elbow's circle radius [cm]", "circle_radius_m", 100.0, "{:.1f}"),
+            ("the published 5° as elbow position [cm]", "published_error_m", 100.0, "{:.1f}"),
+            ("swivel change for the head 5 cm off along any axis [deg]", "head_5cm_swivel_deg", 1.0, "{:.1f}")]
+    lines = ["# The estimated elbow", "", common.environment_markdown(common.environment()), "",
+             f"`python benchmarks/bench_operator.py elbow --runs {args.runs}`: the start postures of the random "
+             f"runs (seed {args.seed}; {len(turn)} within 97 % of the arm's reach), the shoulder 0.25-0.45 m above "
+             f"the handle at the run's shoulder. The estimated model's elbow by the palm-to-head law (Kim, Miller, "
+             f"Al-Refai, Brand and Rosen, IEEE EMBS 2011; the head's centre at {tuple(cfg.head)} m from the "
+             f"shoulder) against the fixed swivel it replaced.", "",
+             "| figure | median | p5 | p95 | max abs |", "|---|---|---|---|---|"]
+    for label, key, k, f in rows:
+        st = stats[key]
+        lines.append(f"| {label} | " + " | ".join(f.format(k * st[c]) for c in ("median", "p5", "p95", "max")) + " |")
+    return out, "\n".join(lines) + "\n"
+
+
 # --- the tick's cost -------------------------------------------------------------------
 
 def cost(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
@@ -561,7 +643,7 @@ def cost(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("part", choices=("runs", "table", "cost"))
+    parser.add_argument("part", choices=("runs", "table", "cost", "elbow"))
     parser.add_argument("--runs", type=int, default=2000)
     parser.add_argument("--seed", type=int, default=30)
     parser.add_argument("--first", type=int, default=0)
@@ -593,7 +675,7 @@ def main(argv: list[str] | None = None) -> int:
         print(text)
         return 0
     else:
-        payload, text = table(args) if args.part == "table" else cost(args)
+        payload, text = {"table": table, "cost": cost, "elbow": elbow}[args.part](args)
         common.write_json(args.out / f"operator_{args.part}.json", {"environment": env, **payload})
     (args.out / f"operator_{args.part}.md").write_text(text)
     print(text)

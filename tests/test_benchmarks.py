@@ -212,3 +212,32 @@ def test_moving_table_counts_each_level_that_gave_way(bench_compare):
            **{k: 0 for k, _ in bench_compare.MOVING_COLUMNS}, "p999_qdot_change": 0.01}
     table = bench_compare.moving_markdown([row])
     assert "| qp | 16 | 3 | 1 | 0 | 6 |" in table and "≤ 0.01" in table
+
+
+def test_elbow_study_measures_the_swivel_it_is_given(tmp_path):
+    """bench_operator's elbow study reads an elbow's swivel back as elbow_position set it,
+    and on a few start postures the law's elbow differs from the fixed one by what the
+    swivels' difference makes on the circle."""
+    import argparse
+    import math
+
+    from vishard7_qp.kernels.limbs import elbow_position
+
+    bench_operator = _load("bench_operator")
+    rng = np.random.default_rng(5)
+    down = np.array((0.0, -1.0, -1.0)) / math.sqrt(2.0)
+    for _ in range(20):
+        s = rng.uniform(-0.1, 0.1, 3)
+        w = s + np.array((-0.3, 0.1, -0.25)) + rng.uniform(-0.05, 0.05, 3)
+        swivel = float(rng.uniform(-2.5, 2.5))
+        e = np.empty(3)
+        r = elbow_position(s, w, 0.30, 0.27, swivel, down, e)
+        got, radius = bench_operator._swivel_from(s, w, e, down)
+        assert got == pytest.approx(swivel, abs=1e-9) and radius == pytest.approx(r, rel=1e-9)
+    out, text = bench_operator.elbow(argparse.Namespace(runs=30, seed=30))
+    st = out["statistics"]
+    assert out["postures"] > 10 and "| the law's swivel minus the fixed 0.35 rad [deg] |" in text
+    # the chord of the swivels' difference on the circle bounds the elbows' distance
+    assert st["elbow_gap_m"]["max"] <= 2.0 * st["circle_radius_m"]["max"] * math.sin(
+        math.radians(st["swivel_law_minus_fixed_deg"]["max"]) / 2.0) + 1e-9
+    assert st["elbow_gap_m"]["median"] > 0.0

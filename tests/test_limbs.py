@@ -332,9 +332,52 @@ def test_estimated_elbow_keeps_the_arm_lengths_and_swivels_out():
     np.testing.assert_allclose((moved - pts) / eps, vels, atol=1e-4)
 
 
+def test_palm_to_head_elbow_puts_the_arm_plane_through_the_head():
+    """The palm-to-head law (Kim et al. 2011): at swivel 0 the elbow is on its circle
+    where shoulder, elbow, wrist and the head's centre are in one plane, the elbow on the
+    far side of the shoulder-wrist axis from the head; the arm's lengths kept, and the
+    velocities the estimate's derivative."""
+    head = np.array((0.0, 0.19, 0.25))
+    est = ArmEstimate(upper=0.30, fore=0.27, hand_length=0.08, swivel=0.0, head=head)
+    fixed = ArmEstimate(upper=0.30, fore=0.27, hand_length=0.08, swivel=0.35)
+    rng = np.random.default_rng(11)
+    checked = 0
+    for _ in range(60):
+        shoulder = np.array((0.7, 0.0, 0.85)) + rng.uniform(-0.05, 0.05, 3)
+        est.shoulder[:] = fixed.shoulder[:] = shoulder
+        hand = shoulder + (-rng.uniform(0.25, 0.45), rng.uniform(-0.2, 0.2), -rng.uniform(0.25, 0.4))
+        (s, e, w), _ = est.keypoints(hand, np.zeros(3))
+        if np.linalg.norm(w - s) > 0.55:
+            continue
+        checked += 1
+        assert np.linalg.norm(e - s) == pytest.approx(0.30) and np.linalg.norm(w - e) == pytest.approx(0.27)
+        n = (w - s) / np.linalg.norm(w - s)
+        h = s + head
+        assert abs(np.dot(np.cross(w - s, e - s), h - s)) / (np.linalg.norm(np.cross(w - s, e - s))
+                                                             * np.linalg.norm(h - s)) < 1e-9  # one plane
+        c = s + np.dot(e - s, n) * n
+        assert np.dot(e - c, h - (s + np.dot(h - s, n) * n)) < 0.0  # away from the head
+        other, _ = fixed.keypoints(hand, np.zeros(3))
+        assert np.linalg.norm(other[1] - e) > 1e-3  # the fixed law is another elbow
+    assert checked > 30
+    est.shoulder_velocity[:] = (-0.1, 0.05, 0.02)
+    hand, v_hand = est.shoulder + (-0.35, 0.05, -0.35), np.array((0.1, -0.2, 0.05))
+    pts, vels = est.keypoints(hand, v_hand)
+    eps = 1e-6
+    est.shoulder += eps * est.shoulder_velocity
+    moved, _ = est.keypoints(hand + eps * v_hand, v_hand)
+    np.testing.assert_allclose((moved - pts) / eps, vels, atol=1e-4)
+
+
 def test_operator_config_is_checked():
     with pytest.raises(ConfigError, match="operator.model"):
         OperatorConfig(model="kinect")
+    with pytest.raises(ConfigError, match="operator.swivel_law"):
+        OperatorConfig(model="estimated", swivel_law="natural")
+    with pytest.raises(ConfigError, match="operator.head"):
+        OperatorConfig(model="estimated", head=(0.0, float("nan"), 0.25))
+    with pytest.raises(ConfigError, match="operator.head"):
+        OperatorConfig(model="estimated", head=(0.0, 0.19))
     with pytest.raises(ConfigError, match="operator.arms"):
         OperatorConfig(model="estimated", arms=2)
     with pytest.raises(ConfigError, match="operator.forearm_radius"):

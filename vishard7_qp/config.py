@@ -318,6 +318,8 @@ class GeometryConfig:
 
 #: Models of the operator (docs/operator.md).
 OPERATOR_MODELS: tuple[str, ...] = ("planar", "tracked", "estimated")
+#: How the estimated model sets the elbow's swivel (docs/operator.md).
+SWIVEL_LAWS: tuple[str, ...] = ("palm_to_head", "fixed")
 
 
 @dataclass(frozen=True)
@@ -346,7 +348,11 @@ class OperatorConfig:
     upper_arm_length: float = setting(0.30, "estimated: shoulder to elbow [m]")
     forearm_length: float = setting(0.27, "estimated: elbow to wrist [m]")
     hand_length: float = setting(0.08, "estimated: handle to wrist, towards the shoulder [m]")
-    swivel: float = setting(0.35, "estimated: elbow's swivel from its lowest point, outwards [rad]")
+    swivel_law: str = setting("palm_to_head", "estimated: \"palm_to_head\" (the arm's plane through the head, "
+                              "Kim et al. 2011) | \"fixed\" (from down-and-out)")
+    swivel: float = setting(0.0, "estimated: elbow's swivel from the law's posture (docs/operator.md) [rad]")
+    head: tuple[float, ...] = setting((0.0, 0.19, 0.25), "estimated, palm_to_head: the head's centre from the "
+                                      "holding shoulder [m]")
     shoulder: tuple[float, ...] = setting((0.70, 0.0, 0.80), "estimated: shoulder until step gives one [m]")
 
     def __post_init__(self) -> None:
@@ -364,6 +370,11 @@ class OperatorConfig:
             _positive(f"operator.{key}", getattr(self, key), " [m]")
         if not abs(self.swivel) <= math.pi:
             raise ConfigError("operator.swivel", f"got {self.swivel!r}", "an angle in [-pi, pi] [rad]")
+        if self.swivel_law not in SWIVEL_LAWS:
+            raise ConfigError("operator.swivel_law", f"unknown swivel law {self.swivel_law!r}",
+                              ", ".join(repr(m) for m in SWIVEL_LAWS))
+        if len(self.head) != 3 or not all(math.isfinite(v) for v in self.head) or not math.hypot(*self.head) > 0.0:
+            raise ConfigError("operator.head", f"got {self.head!r}", "[x, y, z]: 3 finite numbers, not all 0 [m]")
         if len(self.shoulder) != 3 or not all(math.isfinite(v) for v in self.shoulder):
             raise ConfigError("operator.shoulder", f"got {self.shoulder!r}", "[x, y, z]: 3 finite numbers [m]")
 

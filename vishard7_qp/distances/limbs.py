@@ -56,6 +56,10 @@ class Limb:
     held_by: int = 0
 
 
+_NO_HEAD = np.full(3, np.nan)
+_NO_HEAD.setflags(write=False)
+
+
 @dataclass
 class ArmEstimate:
     """The keypoints of the arm that holds the handle, estimated where no tracker is:
@@ -66,7 +70,11 @@ class ArmEstimate:
     ``down``, by default down and out to −y, away from a body standing at +y of the
     arm: a reference no arm that holds a handle in front points along, where straight
     down would spin the elbow when the arm hangs; :func:`~vishard7_qp.kernels.limbs.
-    elbow_position`). The hand moves
+    elbow_position`). With ``head`` (the head's centre relative to the shoulder [m],
+    base frame) the swivel is measured instead from the palm-to-head posture (Kim,
+    Miller, Al-Refai, Brand and Rosen, IEEE EMBS 2011: the arm's plane through the head,
+    the elbow away from it; :func:`~vishard7_qp.kernels.limbs.palm_to_head`), so swivel
+    0 is that criterion's elbow. The hand moves
     as the handle is commanded to, the twist's linear part; the keypoints' velocities
     are the estimate's derivative along the shoulder's and the hand's velocities."""
 
@@ -77,6 +85,12 @@ class ArmEstimate:
     shoulder: np.ndarray = field(default_factory=lambda: np.array((0.70, 0.0, 0.80)))
     shoulder_velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
     down: np.ndarray = field(default_factory=lambda: np.array((0.0, -1.0, -1.0)) / math.sqrt(2.0))
+    head: np.ndarray | None = None
+
+    @property
+    def head_reference(self) -> np.ndarray:
+        """``head`` as the kernels take it: NaN (3,) for none (the fixed reference ``down``)."""
+        return _NO_HEAD if self.head is None else self.head
 
     def keypoints(self, hand: np.ndarray, hand_velocity: np.ndarray,
                   points: np.ndarray | None = None, vels: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -85,7 +99,7 @@ class ArmEstimate:
         points = np.empty((3, 3)) if points is None else points
         vels = np.empty((3, 3)) if vels is None else vels
         KL.estimate_arm(self.shoulder, self.shoulder_velocity, hand, hand_velocity, self.upper, self.fore,
-                        self.hand_length, self.swivel, self.down, points, vels)
+                        self.hand_length, self.swivel, self.down, self.head_reference, points, vels)
         return points, vels
 
 

@@ -254,35 +254,59 @@ def elbow_position(shoulder, wrist, upper, fore, swivel, down, out):
 
 
 @_kernel
-def _arm_points(shoulder, hand, upper, fore, hand_length, swivel, down, out):
+def palm_to_head(shoulder, wrist, head, out):
+    """The swivel reference of the palm-to-head criterion (Kim, Miller, Al-Refai, Brand
+    and Rosen, IEEE EMBS 2011: the swivel the arm takes puts the palm towards the head,
+    within 5° of recorded reaching): the unit vector from the head's centre
+    (``shoulder + head`` [m]) to the shoulder-wrist midpoint into ``out`` (3,). The
+    elbow's circle point farthest along it (:func:`elbow_position` at swivel 0) puts
+    the arm's plane through the head with the elbow away from it. False (``out``
+    untouched) where the head is at that midpoint."""
+    d0 = 0.5 * (wrist[0] - shoulder[0]) - head[0]
+    d1 = 0.5 * (wrist[1] - shoulder[1]) - head[1]
+    d2 = 0.5 * (wrist[2] - shoulder[2]) - head[2]
+    norm = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    if norm < 1e-9:
+        return False
+    out[0], out[1], out[2] = d0 / norm, d1 / norm, d2 / norm
+    return True
+
+
+@_kernel
+def _arm_points(shoulder, hand, upper, fore, hand_length, swivel, down, head, out):
     """Shoulder, elbow and wrist (rows of ``out`` (3, 3)) of the arm whose hand is at
-    ``hand``: the wrist ``hand_length`` from the hand towards the shoulder."""
+    ``hand``: the wrist ``hand_length`` from the hand towards the shoulder; the swivel
+    from ``down`` or, where ``head`` (3,) [m] is finite, from the palm-to-head
+    reference (:func:`palm_to_head`; the head's centre relative to the shoulder)."""
     e0, e1, e2 = shoulder[0] - hand[0], shoulder[1] - hand[1], shoulder[2] - hand[2]
     dist = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
     k = hand_length / dist if dist > hand_length else 0.0
     for r in range(3):
         out[0, r] = shoulder[r]
         out[2, r] = hand[r] + k * (shoulder[r] - hand[r])
-    elbow_position(out[0], out[2], upper, fore, swivel, down, out[1])
+    ref = np.empty(3)
+    if not (math.isfinite(head[0]) and palm_to_head(out[0], out[2], head, ref)):
+        ref[:] = down
+    elbow_position(out[0], out[2], upper, fore, swivel, ref, out[1])
 
 
 @_kernel
-def estimate_arm(shoulder, v_shoulder, hand, v_hand, upper, fore, hand_length, swivel, down, points, vels):
+def estimate_arm(shoulder, v_shoulder, hand, v_hand, upper, fore, hand_length, swivel, down, head, points, vels):
     """The keypoints (shoulder, elbow, wrist) of an arm known by its shoulder and its hand
     (the handle) into ``points`` (3, 3) [m], their velocities into ``vels`` (3, 3) [m/s]:
     the derivative of the estimate along (v_shoulder, v_hand), by central differences
-    over 1 ms."""
+    over 1 ms. The swivel's reference: :func:`_arm_points` (``head`` NaN: ``down``)."""
     h = 5e-4
-    _arm_points(shoulder, hand, upper, fore, hand_length, swivel, down, points)
+    _arm_points(shoulder, hand, upper, fore, hand_length, swivel, down, head, points)
     s2, h2 = np.empty(3), np.empty(3)
     a = np.empty((3, 3))
     b = np.empty((3, 3))
     for r in range(3):
         s2[r], h2[r] = shoulder[r] + h * v_shoulder[r], hand[r] + h * v_hand[r]
-    _arm_points(s2, h2, upper, fore, hand_length, swivel, down, a)
+    _arm_points(s2, h2, upper, fore, hand_length, swivel, down, head, a)
     for r in range(3):
         s2[r], h2[r] = shoulder[r] - h * v_shoulder[r], hand[r] - h * v_hand[r]
-    _arm_points(s2, h2, upper, fore, hand_length, swivel, down, b)
+    _arm_points(s2, h2, upper, fore, hand_length, swivel, down, head, b)
     for i in range(3):
         for r in range(3):
             vels[i, r] = (a[i, r] - b[i, r]) / (2.0 * h)
@@ -317,7 +341,7 @@ def put_limbs(points, vels, spec, obstacles, rows, work, keep_points, keep_vels,
 
 
 @_kernel
-def place_estimate(q, model, twist, shoulder, v_shoulder, upper, fore, hand_length, swivel, down, spec, obstacles,
+def place_estimate(q, model, twist, shoulder, v_shoulder, upper, fore, hand_length, swivel, down, head, spec, obstacles,
                    rows, work, jac6, last_qdot, info, has_last, hand, hand_v, points, vels):
     """The estimated arm of one tick in one call: the handle at q (``model``:
     :func:`.shapes.frame_position`'s), the keypoints from the shoulder and the handle
@@ -325,5 +349,5 @@ def place_estimate(q, model, twist, shoulder, v_shoulder, upper, fore, hand_leng
     (:func:`hand_velocity`) and the limbs placed (:func:`place_limbs`)."""
     frame_position(q, model, hand)
     hand_velocity(jac6, last_qdot, info[has_last], hand_v)
-    estimate_arm(shoulder, v_shoulder, hand, twist[:3], upper, fore, hand_length, swivel, down, points, vels)
+    estimate_arm(shoulder, v_shoulder, hand, twist[:3], upper, fore, hand_length, swivel, down, head, points, vels)
     place_limbs(points, vels, spec, obstacles, rows, work, hand_v)

@@ -526,9 +526,10 @@ def warm_up() -> float:
     place_limbs(pts, vels, spec, obstacles, rows, work, hand)
     put_limbs(pts, vels, spec, obstacles, rows, work, np.zeros((3, 3)), np.zeros((3, 3)), 1e6, jac, q, info, 0, hand)
     hand_velocity(jac, q, 0.0, hand)
-    estimate_arm(pts[0], hand, np.zeros(3), hand, 0.3, 0.27, 0.08, 0.0, np.array((0.0, 0.0, -1.0)), pts, vels)
+    estimate_arm(pts[0], hand, np.zeros(3), hand, 0.3, 0.27, 0.08, 0.0, np.array((0.0, 0.0, -1.0)), np.full(3, np.nan), pts,
+                 vels)
     frame_position(q, np.zeros((3, PACK_COLS)), hand)
     down = np.array((0.0, 0.0, -1.0))
-    place_estimate(q, np.zeros((3, PACK_COLS)), np.zeros(6), pts[0], hand, 0.3, 0.27, 0.08, 0.0, down, spec, obstacles,
-                   rows, work, jac, q, info, 0, np.zeros(3), np.zeros(3), np.zeros((3, 3)), np.zeros((3, 3)))
+    place_estimate(q, np.zeros((3, PACK_COLS)), np.zeros(6), pts[0], hand, 0.3, 0.27, 0.08, 0.0, down, np.zeros(3), spec,
+                   obstacles, rows, work, jac, q, info, 0, np.zeros(3), np.zeros(3), np.zeros((3, 3)), np.zeros((3, 3)))
     return time.perf_counter() - t0

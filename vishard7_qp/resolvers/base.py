@@ -645,8 +645,8 @@ class Resolver(ABC):
             e = body.estimate
             if found is not None:
                 KL.place_estimate(q, self._jmodel, twist, e.shoulder, e.shoulder_velocity, float(e.upper),
-                                  float(e.fore), float(e.hand_length), float(e.swivel), e.down, found[0],
-                                  self._features.primitive.packed, found[1], self._est_work, self._jac6,
+                                  float(e.fore), float(e.hand_length), float(e.swivel), e.down, e.head_reference,
+                                  found[0], self._features.primitive.packed, found[1], self._est_work, self._jac6,
                                   self._V[K.V_LASTQD], self._info, int(K.I_HAS_LAST), self._hand,
                                   self._hand_velocity, points, vels)
                 continue

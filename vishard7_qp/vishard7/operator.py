@@ -59,8 +59,9 @@ def operator_body(config: OperatorConfig, hand_joint: int = 0) -> Body:
                               (0.0, 0.0, -config.torso_top - config.torso_length)))
     estimate = None
     if config.model == "estimated":
+        head = np.array(config.head, dtype=float) if config.swivel_law == "palm_to_head" else None
         estimate = ArmEstimate(config.upper_arm_length, config.forearm_length, config.hand_length, config.swivel,
-                               np.array(config.shoulder, dtype=float))
+                               np.array(config.shoulder, dtype=float), head=head)
     return Body(KEYPOINTS[:3 * config.arms], limbs, "operator", estimate, resting_posture(config),
                 holding=(0, 1, 2))
 
