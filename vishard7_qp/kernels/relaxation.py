@@ -214,23 +214,24 @@ def _smoothness(GK, lb, ub, last, c, W, w):
         p[k] = min(hi[k], max(lo[k], last[k]))
     if fits and _violation(GK, lb, ub, p) <= 0.0:
         w[:] = p  # the box's point nearest the last q̇ meets level 1: no excess
-    elif fits and np.abs(w - last).max() > c and _nearest(GK, lo, hi, W, last, p):
-        w[:] = p  # the box meets level 1 elsewhere: no excess (nv variables)
     elif np.abs(w - last).max() > c:
-        SG = np.zeros((2 * nv, nv))
-        sh = np.empty(2 * nv)
-        for k in range(nv):
-            SG[2 * k, k], sh[2 * k] = 1.0, last[k] + c
-            SG[2 * k + 1, k], sh[2 * k + 1] = -1.0, c - last[k]
-        x = np.empty(3 * nv)
-        if _slack_level(GK, lb, ub, SG, sh, W, last, x):
-            w[:] = x[:nv]
+        if fits and _nearest(GK, lo, hi, W, last, p):
+            w[:] = p  # the box meets level 1 elsewhere: no excess (nv variables)
+        else:
+            SG = np.zeros((2 * nv, nv))
+            sh = np.empty(2 * nv)
+            for k in range(nv):
+                SG[2 * k, k], sh[2 * k] = 1.0, last[k] + c
+                SG[2 * k + 1, k], sh[2 * k + 1] = -1.0, c - last[k]
+            x = np.empty(3 * nv)
+            if _slack_level(GK, lb, ub, SG, sh, W, last, x):
+                w[:] = x[:nv]
     gave = False
     for k in range(nv):  # the box, widened to the witness where it must be
-        lo, hi = last[k] - c, last[k] + c
-        gave = gave or w[k] < lo - GAVE_TOL or w[k] > hi + GAVE_TOL
-        lb[k] = max(lb[k], lo if w[k] >= lo else w[k] - FIX_TOL)
-        ub[k] = min(ub[k], hi if w[k] <= hi else w[k] + FIX_TOL)
+        box_lo, box_hi = last[k] - c, last[k] + c
+        gave = gave or w[k] < box_lo - GAVE_TOL or w[k] > box_hi + GAVE_TOL
+        lb[k] = max(lb[k], box_lo if w[k] >= box_lo else w[k] - FIX_TOL)
+        ub[k] = min(ub[k], box_hi if w[k] <= box_hi else w[k] + FIX_TOL)
     return gave
 
 
