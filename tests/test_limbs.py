@@ -323,8 +323,13 @@ def test_estimated_elbow_keeps_the_arm_lengths_and_swivels_out():
             assert other[1] @ est.down < e @ est.down
         est.swivel = 0.0
     # the velocities: the estimate's derivative along the shoulder's and the hand's motion
+    _assert_estimate_velocities(est, np.array((0.35, 0.05, 0.45)), np.array((0.1, -0.2, 0.0)))
+
+
+def _assert_estimate_velocities(est, hand, v_hand):
+    """The estimate's keypoint velocities are its derivative along the shoulder's (set
+    here) and the hand's motion (forward differences; ``est.shoulder`` is moved)."""
     est.shoulder_velocity[:] = (-0.1, 0.05, 0.02)
-    hand, v_hand = np.array((0.35, 0.05, 0.45)), np.array((0.1, -0.2, 0.0))
     pts, vels = est.keypoints(hand, v_hand)
     eps = 1e-6
     est.shoulder += eps * est.shoulder_velocity
@@ -360,13 +365,7 @@ def test_palm_to_head_elbow_puts_the_arm_plane_through_the_head():
         other, _ = fixed.keypoints(hand, np.zeros(3))
         assert np.linalg.norm(other[1] - e) > 1e-3  # the fixed law is another elbow
     assert checked > 30
-    est.shoulder_velocity[:] = (-0.1, 0.05, 0.02)
-    hand, v_hand = est.shoulder + (-0.35, 0.05, -0.35), np.array((0.1, -0.2, 0.05))
-    pts, vels = est.keypoints(hand, v_hand)
-    eps = 1e-6
-    est.shoulder += eps * est.shoulder_velocity
-    moved, _ = est.keypoints(hand + eps * v_hand, v_hand)
-    np.testing.assert_allclose((moved - pts) / eps, vels, atol=1e-4)
+    _assert_estimate_velocities(est, est.shoulder + (-0.35, 0.05, -0.35), np.array((0.1, -0.2, 0.05)))
 
 
 def test_operator_config_is_checked():
