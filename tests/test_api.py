@@ -33,9 +33,12 @@ def test_a_step_result_is_frozen_typed_and_comparable():
     q = robot.posture_from_handle((0.30, 0.0), -1.5)
     twist = np.array([0.0, 0.05, 0.0, 0.0, 0.0, -0.3])
     first = resolver.step(q, twist)
-    assert dataclasses.is_dataclass(first) and not hasattr(first, "__dict__")  # slotted
+    assert not hasattr(first, "__dict__")  # slotted
+    for name in ("qdot", "status", "task_residual", "_lazy", "anything"):
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            setattr(first, name, np.zeros(7))
     with pytest.raises(dataclasses.FrozenInstanceError):
-        first.qdot = np.zeros(7)  # type: ignore[misc]
+        del first.qdot
     assert first.status is v7.Status.SOLVED and first.detail.startswith("solved")
     assert first.qdot_change is None and first.gave_way == ()  # a first step: no previous q̇
     resolver.reset()

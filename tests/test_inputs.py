@@ -125,3 +125,56 @@ def test_bad_parameters_of_helpers_are_library_errors(robot):
 
     with pytest.raises(v7.InputError, match="radius: must be > 0 m"):
         add_sphere_obstacle(panda, "ball", (0.5, 0.0, 0.4), 0.0)
+
+
+@pytest.mark.parametrize("kind", ["gp", "qp"])
+def test_any_array_the_caller_passes_gives_the_same_tick_and_compiles_nothing(robot, q0, kind):
+    """``step`` gives the caller's float64 arrays to the compiled tick as they are; any
+    other (a list, read-only, strided, of ints) is checked and copied first: the same q̇
+    either way, no version of the tick compiled in the loop, and the caller's arrays
+    neither written nor kept."""
+    from vishard7_qp import kernels as K
+
+    twist = np.array([0.0, 0.05, 0.0, 0.0, 0.0, -0.3])
+    expected = v7.make_resolver(robot, kind=kind).step(q0, twist).qdot.copy()
+
+    def read_only(a):
+        a = np.array(a, dtype=float)
+        a.flags.writeable = False
+        return a
+
+    variants = {"list": lambda a: list(a), "read-only": read_only, "strided": lambda a: np.repeat(a, 2)[::2],
+                "ints": lambda a: np.round(a).astype(int) if a is twist else a}
+    for name, make in variants.items():
+        resolver = v7.make_resolver(robot, kind=kind)
+        compiled = (len(K.run_tick.overloads), len(K.run_tick_strict.overloads))
+        out = resolver.step(make(q0), make(twist))
+        want = expected if name != "ints" else v7.make_resolver(robot, kind=kind).step(q0, np.zeros(6)).qdot
+        assert np.array_equal(out.qdot, want), name
+        assert (len(K.run_tick.overloads), len(K.run_tick_strict.overloads)) == compiled, name
+    resolver = v7.make_resolver(robot, kind=kind)
+    q, tw = q0.copy(), twist.copy()
+    out = resolver.step(q, tw)
+    assert np.array_equal(q, q0) and np.array_equal(tw, twist)  # not written
+    q[:], tw[:] = 0.0, 9.0
+    assert np.array_equal(out.qdot, expected)
+    if kind == "qp":  # made when read, from the resolver's own copy of the tick's twist
+        assert np.array_equal(resolver.last_problem.b, twist)
+
+
+@pytest.mark.parametrize("kind", ["gp", "qp"])
+def test_a_float64_array_takes_no_python_copy(robot, q0, kind, monkeypatch):
+    """The hot path: float64 arrays of the right length reach the compiled tick as they
+    are (it checks and copies them itself), without the Python copy into the resolver's
+    buffer — made unusable here, so that the copy would raise; a wrong array still gets
+    the Python checks."""
+    resolver = v7.make_resolver(robot, kind=kind)
+    twist = np.array([0.0, 0.05, 0.0, 0.0, 0.0, -0.3])
+    expected = v7.make_resolver(robot, kind=kind).step(q0, twist).qdot
+    with monkeypatch.context() as m:
+        m.setattr(resolver, "_q", np.empty(0))
+        assert np.array_equal(resolver.step(q0, twist).qdot, expected)
+        with pytest.raises(ValueError):  # (the check that the copy is reached otherwise)
+            resolver.step(q0.tolist(), twist)
+    with pytest.raises(v7.InputError, match="expected shape"):
+        resolver.step(q0[:6], twist)

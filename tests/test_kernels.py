@@ -156,9 +156,11 @@ def test_nullspace_backend_solves_a_structured_problem_and_hands_on_the_rest(rob
 
 
 def test_layout_views_do_not_overlap():
-    lay = K.layout([10, 8], 7, 19)
+    lay = K.layout([10, 8], 7, 19, 6)
     ws = np.arange(int(lay[K.L_END]), dtype=float)
-    views = K.views(ws, lay)[:-1]
+    v = K.views(ws, lay)
+    views = [getattr(v, name) for name in v._fields if name != "offsets"]  # (offsets: in lay)
+    assert v.q.shape == (7,) and v.twist.shape == (6,)
     seen = np.zeros(ws.size, int)
     for v in views:
         idx = v.reshape(-1).astype(int)

@@ -217,6 +217,8 @@ from .ticks import (
     L_LF,
     L_SCRATCH,
     L_PRM,
+    L_Q_IN,
+    L_TWIST_IN,
     L_END,
     L_OFFSETS,
     N_SCRATCH,
@@ -226,6 +228,7 @@ from .ticks import (
     views,
     features,
     run_tick,
+    run_tick_strict,
     warm_up,
 )
 
@@ -242,7 +245,7 @@ __all__ = [
     "I_ALPHA_LIN", "I_BND", "I_CHANGE", "I_CODE", "I_CSA", "I_DROPPED", "I_EQ", "I_HARD", "I_HAS_LAST",
     "I_INEQ", "I_LAM", "I_MANIP", "I_MOTION", "I_RATEBOX", "I_RHO", "I_STILL", "LAMBDA_MIN",
     "L_AUX", "L_CCA", "L_END", "L_FE", "L_FEAT", "L_GH", "L_INFO", "L_K", "L_LF", "L_LINK4", "L_M",
-    "L_NPAIRS", "L_NV", "L_OFFSETS", "L_PRM", "L_SCRATCH", "L_V", "MAX_INPUT", "NV_ROWS", "N_INFO", "N_PRM",
+    "L_NPAIRS", "L_NV", "L_OFFSETS", "L_PRM", "L_Q_IN", "L_SCRATCH", "L_TWIST_IN", "L_V", "MAX_INPUT", "NV_ROWS", "N_INFO", "N_PRM",
     "N_SCRATCH", "PAIR_ARM", "PAIR_ARM_POINT", "PAIR_COLUMN", "PAIR_POINT", "PAIR_PRIMITIVE", "P_CHANGE", "P_DEFER",
     "P_DGAIN", "P_DMAX", "P_DMIN", "P_DSAFE", "P_DT", "P_ESCAPE", "P_EXACT", "P_K_CA", "P_K_SA", "P_LAMMAX",
     "P_LGAIN", "P_MANIP", "P_MAXCHANGE", "P_NULLSPACE", "P_RADIUS", "P_RATE_ANG", "P_RATE_LIN", "P_RECOVER",
@@ -254,7 +257,7 @@ __all__ = [
     "inputs_ok", "layout", "limit_bounds", "link4_state", "link_state_size", "manipulability_gradient",
     "max_abs_diff", "null_basis", "null_vector", "nullspace_solve", "pair_features", "point_jacobian",
     "preferred_velocity", "primitive_features", "prioritized", "project", "put_shoulder", "reduced_box", "reduced_problem",
-    "reduced_rows", "reduced_solve", "remember", "residuals", "return_velocity", "run_tick",
+    "reduced_rows", "reduced_solve", "remember", "residuals", "return_velocity", "run_tick", "run_tick_strict",
     "scaled_reduced_solve", "scaled_task_solve", "shape_closest", "singularity_row", "smooth_clip",
     "check_cache", "soft_solve", "structural_solve", "task_point", "task_residual", "tick", "unpack", "views", "warm_up",
 ]

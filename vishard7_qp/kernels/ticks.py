@@ -339,7 +339,7 @@ def max_abs_diff(a, b):
 
 # layout of a resolver's workspace (``lay``, int64)
 (L_K, L_NPAIRS, L_NV, L_M, L_FE, L_FEAT, L_AUX, L_LINK4, L_V, L_CCA, L_INFO, L_GH, L_LF, L_SCRATCH, L_PRM,
- L_END, L_OFFSETS) = range(17)
+ L_Q_IN, L_TWIST_IN, L_END, L_OFFSETS) = range(19)
 #: Floats of work space of :func:`project` and :func:`null_vector` (6-D task, ≤ 9 joints).
 N_SCRATCH = 72
 
@@ -350,13 +350,15 @@ def link_state_size(nv: int) -> int:
     return L_Q + nv
 
 
-def layout(counts: list[int], nv: int, m: int) -> np.ndarray:
-    """The workspace layout for pairs of ``counts`` features, ``nv`` joints and ``m``
-    damper rows: offsets of each array in one float64 buffer; the record a step result
-    copies is ``ws[:lay[L_GH]]`` (features, V, C_CA, info)."""
+def layout(counts: list[int], nv: int, m: int, task: int = 6) -> np.ndarray:
+    """The workspace layout for pairs of ``counts`` features, ``nv`` joints, ``m``
+    damper rows and a ``task``-row twist: offsets of each array in one float64 buffer;
+    the record a step result copies is ``ws[:lay[L_GH]]`` (features, V, C_CA, info).
+    The tick's q and twist are the last two arrays (:func:`run_tick` copies the
+    caller's there)."""
     k, npairs = sum(counts), len(counts)
     sizes = [k * (1 + 2 * nv), FEAT_COLS * k, 4 * npairs, link_state_size(nv), NV_ROWS * nv, npairs, N_INFO, m * (nv + 1), 36,
-             max(N_SCRATCH, 6 * nv + 12), N_PRM]
+             max(N_SCRATCH, 6 * nv + 12), N_PRM, nv, task]
     offsets = np.concatenate(([0], np.cumsum(sizes)))
     pair_offsets = np.concatenate(([0], np.cumsum(counts))).astype(np.int64)
     return np.array([k, npairs, nv, m, *offsets, *pair_offsets], dtype=np.int64)
@@ -377,6 +379,8 @@ class Views(NamedTuple):
     scratch: np.ndarray  #: work space
     prm: np.ndarray  #: (N_PRM,): the resolver's parameters P_*
     offsets: np.ndarray  #: (pairs + 1,) int64: first feature of each pair
+    q: np.ndarray  #: (nv,): the tick's posture [rad or m]
+    twist: np.ndarray  #: (task,): the tick's commanded twist [m/s, rad/s]
 
 
 @_kernel
@@ -393,9 +397,10 @@ def views(ws, lay):
     GH = ws[lay[L_GH]:lay[L_LF]].reshape((m, nv + 1))
     Lf = ws[lay[L_LF]:lay[L_SCRATCH]].reshape((6, 6))
     scratch = ws[lay[L_SCRATCH]:lay[L_PRM]]
-    prm = ws[lay[L_PRM]:lay[L_END]]
+    prm = ws[lay[L_PRM]:lay[L_Q_IN]]
     offsets = lay[L_OFFSETS:L_OFFSETS + npairs + 1]
-    return Views(FE, feat, aux, L, V, c_ca, info, GH, Lf, scratch, prm, offsets)
+    return Views(FE, feat, aux, L, V, c_ca, info, GH, Lf, scratch, prm, offsets, ws[lay[L_Q_IN]:lay[L_TWIST_IN]],
+                 ws[lay[L_TWIST_IN]:lay[L_END]])
 
 
 @_kernel
@@ -415,9 +420,12 @@ def features(q, kinds, params, offsets, FE, feat, aux, L):
 
 
 @_kernel
-def run_tick(qp, q, twist, jac6, model, kinds, params, ws, lay, record):
-    """One whole tick in one call: the task Jacobian (into ``jac6`` (6, nv), from
-    ``model``, :func:`.shapes.task_jacobian`; an empty ``model``: the caller's, already in
+def run_tick(qp, q_given, twist_given, jac6, model, kinds, params, ws, lay, record):
+    """One whole tick in one call: ``q_given`` and ``twist_given`` checked (their lengths
+    the layout's, every entry finite and within ±MAX_INPUT) and copied into the
+    workspace's q and twist (the caller's arrays are not kept nor written; they may be
+    those very arrays), the task Jacobian (into ``jac6`` (6, nv), from ``model``,
+    :func:`.shapes.task_jacobian`; an empty ``model``: the caller's, already in
     ``jac6``), the compiled pairs' features (when ``kinds`` is not empty; else FE was
     filled by the caller), :func:`tick` on the twist's rows of the Jacobian, and the q and
     q̇ kept for the next tick when it is settled here.
@@ -425,11 +433,15 @@ def run_tick(qp, q, twist, jac6, model, kinds, params, ws, lay, record):
     ``record``: where to copy the workspace's record (``ws[:lay[L_GH]]``, what a step
     result keeps), or an empty array for none. Returns (code, equality residual, largest
     row or bound violation, active row, change of q̇): what a settled tick's result needs,
-    so that the caller reads no array on the hot path."""
-    FE, feat, aux, L, V, c_ca, info, GH, Lf, scratch, prm, offsets = views(ws, lay)
-    if not inputs_ok(q, twist, MAX_INPUT):
+    so that the caller reads no array on the hot path. A refused q or twist returns
+    CODE_BAD_INPUT and writes nothing but info[I_CODE]."""
+    FE, feat, aux, L, V, c_ca, info, GH, Lf, scratch, prm, offsets, q, twist = views(ws, lay)
+    if q_given.shape[0] != q.shape[0] or twist_given.shape[0] != twist.shape[0] \
+            or not inputs_ok(q_given, twist_given, MAX_INPUT):
         info[I_CODE] = CODE_BAD_INPUT  # the caller raises, naming the entries
         return float(CODE_BAD_INPUT), 0.0, 0.0, 0.0, 0.0
+    q[:] = q_given
+    twist[:] = twist_given
     if model.shape[0] > 0:
         task_jacobian(q, model, jac6)
     if kinds.shape[0] > 0:
@@ -442,6 +454,14 @@ def run_tick(qp, q, twist, jac6, model, kinds, params, ws, lay, record):
     for k in range(record.shape[0]):
         record[k] = ws[k]
     return code, info[I_EQ], max(info[I_INEQ], info[I_BND]), info[I_ACTIVE], info[I_CHANGE]
+
+
+#: :func:`run_tick` by a dispatcher that compiles nothing after :func:`warm_up`: a call
+#: whose arrays are not of the types it was compiled for (read-only, strided, another
+#: dtype, a list) raises TypeError at once instead of compiling a version of the tick in
+#: the middle of a control loop; the resolvers then check and copy them
+#: (:meth:`~vishard7_qp.resolvers.base.Resolver.step`).
+run_tick_strict = _kernel(run_tick.py_func)
 
 
 def warm_up() -> float:
@@ -494,8 +514,10 @@ def warm_up() -> float:
         ws = np.zeros(int(lay[L_END]))
         ws[lay[L_V] + V_W * nv:lay[L_V] + (V_WINV + 1) * nv] = 1.0
         none = np.zeros((0, PACK_COLS))
-        run_tick(qp, q, np.zeros(6), jac, none, kinds[:2], params[:2], ws, lay, np.empty(int(lay[L_GH])))
-        run_tick(qp, q, np.zeros(6), jac, none, kinds[:0], params[:0], ws, lay, np.empty(0))
+        for fn in (run_tick, run_tick_strict):
+            fn(qp, q, np.zeros(6), jac, none, kinds[:2], params[:2], ws, lay, np.empty(int(lay[L_GH])))
+            fn(qp, q, np.zeros(6), jac, none, kinds[:0], params[:0], ws, lay, np.empty(0))
+    run_tick_strict.disable_compile()
     # what the Python side calls directly: features (FeatureSet.evaluate), the reduced
     # problem for the general backends, a primitive pair's Jacobian (its proximity)
     features(q, kinds, params, offsets, FE, feat, aux, L)

@@ -7,7 +7,7 @@ import math
 import threading
 from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import FrozenInstanceError
 from typing import NoReturn
 
 import numpy as np
@@ -29,13 +29,13 @@ __all__ = ["StepResult", "Resolver", "MAX_WEIGHT_RATIO"]
 MAX_WEIGHT_RATIO = 1e12
 
 
-# Slots of StepResult._lazy (a list, the cheapest container to build on every tick): the
-# record (a copy of the tick's arrays), its feature set, the layout, and the preference
+# Slots of StepResult._lazy (a list: one object to make and set on every tick, the
+# cheapest way to build a result in CPython): the five public fields, the record (a copy of
+# the tick's arrays), the resolver's (feature set, layout), the extras, and the preference
 # and the feature snapshot, made when first read.
-_REC, _FSET, _LAY, _PREF, _SNAP, _EXTRA = range(6)
+_QDOT, _STATUS, _DETAIL, _RESIDUAL, _CHANGE, _REC, _CTX, _EXTRA, _PREF, _SNAP = range(10)
 
 
-@dataclass(frozen=True, slots=True, eq=False)
 class StepResult:
     """The output of one resolver tick (frozen).
 
@@ -48,32 +48,56 @@ class StepResult:
         task_residual: |J q̇ − ω|∞ [m/s or rad/s].
         qdot_change: max |q̇ − q̇ of the previous step| [rad/s or m/s], the per-tick
             change; None on a resolver's first step, or after :meth:`Resolver.reset`.
-        damped, relaxed, fallback: (properties) the status as flags: DLS near a rank
-            loss; the task relaxed (scaled or soft, the fallback too); the fallback q̇.
-        damping: (property) The damping factor λ used (0 when not damped).
-        gave_way: (property) The levels of the priority order that gave way, in order
-            (``()`` when none did).
-        solve_time_s: (property) Wall time of the QP's part of the tick [s]: the compiled
-            tick for the structural solve, the backend calls for the others; None for
-            gradient projection.
-        constraint_violation: (property) Largest violation of the QP's built damper rows
-            and bounds by q̇ (≤ 0: all hold); None for gradient projection, which has none.
-        preference: (property) q̇₀ and its parts (C weights, criteria terms).
-        proximities: (property) the distance pairs' closest approaches at this posture.
+        damped, relaxed, fallback: the status as flags: DLS near a rank loss; the task
+            relaxed (scaled or soft, the fallback too); the fallback q̇.
+        damping: The damping factor λ used (0 when not damped).
+        gave_way: The levels of the priority order that gave way, in order (``()`` when
+            none did).
+        solve_time_s: Wall time of the QP's part of the tick [s]: the compiled tick for
+            the structural solve, the backend calls for the others; None for gradient
+            projection.
+        constraint_violation: Largest violation of the QP's built damper rows and bounds
+            by q̇ (≤ 0: all hold); None for gradient projection, which has none.
+        preference: q̇₀ and its parts (C weights, criteria terms).
+        proximities: the distance pairs' closest approaches at this posture.
 
-    ``preference`` and ``proximities`` are made when first read, from the copy of the
-    tick's arrays that the result keeps: a control loop that reads only ``qdot`` does not
-    pay for them. Two results are equal when their q̇ and every attribute above are, but for
-    ``solve_time_s`` (a wall time).
+    Every attribute is a read-only property over one internal list, which the resolver
+    fills in one assignment per tick (setting six slotted fields cost more than the rest
+    of the result). ``preference`` and ``proximities`` are made when first read, from the
+    copy of the tick's arrays that the result keeps: a control loop that reads only
+    ``qdot`` does not pay for them. Two results are equal when their q̇ and every
+    attribute above are, but for ``solve_time_s`` (a wall time).
     """
 
-    qdot: np.ndarray
-    status: Status
-    detail: str
-    task_residual: float
-    qdot_change: float | None
-    #: internal: the record and what the properties are made from (slots _REC .. _EXTRA)
-    _lazy: list = field(repr=False)
+    #: internal: the fields, the record and what the properties are made from (_QDOT .. _SNAP)
+    __slots__ = ("_lazy",)
+    _lazy: list
+
+    def __setattr__(self, name: str, value: object) -> None:
+        raise FrozenInstanceError(f"cannot assign to field {name!r}: a StepResult is frozen")
+
+    def __delattr__(self, name: str) -> None:
+        raise FrozenInstanceError(f"cannot delete field {name!r}: a StepResult is frozen")
+
+    @property
+    def qdot(self) -> np.ndarray:
+        return self._lazy[_QDOT]
+
+    @property
+    def status(self) -> Status:
+        return self._lazy[_STATUS]
+
+    @property
+    def detail(self) -> str:
+        return self._lazy[_DETAIL]
+
+    @property
+    def task_residual(self) -> float:
+        return self._lazy[_RESIDUAL]
+
+    @property
+    def qdot_change(self) -> float | None:
+        return self._lazy[_CHANGE]
 
     @property
     def damped(self) -> bool:
@@ -159,7 +183,7 @@ class StepResult:
         return None if math.isnan(x) else x != 0.0
 
     def _info_row(self) -> np.ndarray:
-        record, lay = self._lazy[_REC], self._lazy[_LAY]  # type: ignore[index]
+        record, lay = self._lazy[_REC], self._lazy[_CTX][1]  # type: ignore[index]
         return record[lay[K.L_INFO]:lay[K.L_GH]]
 
     @property
@@ -180,23 +204,29 @@ class StepResult:
 def _features(lazy: list) -> Snapshot:
     """The features of a step result's record (made once)."""
     if lazy[_SNAP] is None:
-        fs = lazy[_FSET]
+        fs = lazy[_CTX][0]
         lazy[_SNAP] = fs.snapshot(lazy[_REC][:fs.size])
     return lazy[_SNAP]
 
 
 def _preference(lazy: list) -> Preference:
-    record, lay = lazy[_REC], lazy[_LAY]
+    record, lay = lazy[_REC], lazy[_CTX][1]
     V = record[lay[K.L_V]:lay[K.L_CCA]].reshape(K.NV_ROWS, -1)
     c_ca, info = record[lay[K.L_CCA]:lay[K.L_INFO]], record[lay[K.L_INFO]:lay[K.L_GH]]
     return Preference(V[K.V_QDOT0], V[K.V_SING], V[K.V_COLL], tuple(c_ca.tolist()), float(info[K.I_CSA]))
 
 
 _new_result = object.__new__
-_set_qdot, _set_status, _set_detail, _set_residual, _set_change, _set_lazy = (
-    StepResult.__dict__[name].__set__ for name in ("qdot", "status", "detail", "task_residual", "qdot_change", "_lazy"))
+_set_lazy = StepResult.__dict__["_lazy"].__set__
 _frame_jacobian = pin.computeFrameJacobian
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+_run_tick, _run_tick_strict = K.run_tick, K.run_tick_strict
+
+
+class _Unchecked(Exception):
+    """The compiled tick did not take the caller's q or twist as given (a type it was
+    not compiled for, a wrong length, a refused entry): :meth:`Resolver.step` checks
+    and copies them and runs the tick again."""
 
 
 def _plain_arrays(pos: object, vel: object, shape: tuple[int, ...]) -> bool:
@@ -269,8 +299,6 @@ class Resolver(ABC):
         self.dt = float(dt)
         #: The configuration the resolver was made from (None when built by hand).
         self.config: Config | None = None
-        self._twist = np.zeros(self.task_size)
-        self._q = np.zeros(nv)
         #: The task Jacobian of the tick (6, nv), and its commanded rows (a view)
         self._jac6 = np.zeros((6, nv))
         self._jac = self._jac6[:self.task_size]
@@ -314,7 +342,7 @@ class Resolver(ABC):
         old = getattr(self, "_ws", None)
         old_V, old_prm = (None, None) if old is None else (self._V.copy(), self._prm.copy())
         counts = [int(p.witness_count) for p in self._pairs]
-        self._lay = K.layout(counts, nv, sum(counts) + self._extra_rows())
+        self._lay = K.layout(counts, nv, sum(counts) + self._extra_rows(), self.task_size)
         self._ws = np.zeros(int(self._lay[K.L_END]))
         lay = self._lay
         self._record_size = int(lay[K.L_GH])
@@ -323,9 +351,13 @@ class Resolver(ABC):
         self._tick_jmodel = self._jmodel if self._features.compiled else self._no_jmodel
         v = K.views(self._ws, lay)
         self._V, self._c_ca, self._info, self._GH, self._Lf, self._prm = v.V, v.c_ca, v.info, v.GH, v.Lf, v.prm
+        #: The tick's q and twist, in the workspace: the compiled tick copies the caller's there
+        self._q, self._twist = v.q, v.twist
         self._qdot_at = int(lay[K.L_V]) + K.V_QDOT * nv  # where q̇ sits in the record
+        self._qdot_end = self._qdot_at + nv
         self._nv = nv
         self._kinds, self._params = self._features.kinds, self._features.params
+        self._result_context = (self._features, self._lay)  # StepResult._lazy[_CTX]
         self._obstacle_slots = self._obstacle_registry()
         #: lengths of (position, velocity) each name accepts
         self._obstacle_sizes = {name: ((2, 3) if slots[0][0] == "shoulder" else (3,))
@@ -369,6 +401,10 @@ class Resolver(ABC):
             self._V[K.V_WINV] = 1.0 / self.weights
             robot = self.robot
             self._V[K.V_LOW], self._V[K.V_HIGH], self._V[K.V_VMAX] = robot.q_min, robot.q_max, robot.v_max
+        #: A step without obstacles gives the caller's q and twist to the compiled tick as
+        #: they are (it checks and copies them): where it computes the Jacobian and the
+        #: features, and no arm is estimated from q before it
+        self._hot = self._features.compiled and self._tick_jmodel.shape[0] > 0 and not self._estimated
 
     def _allocate_rows(self) -> None:
         """Remake what depends on the number of rows (the QP's); nothing here."""
@@ -565,7 +601,8 @@ class Resolver(ABC):
                 non-finite entries, or an obstacle name is unknown.
             ConcurrentUseError: another thread is inside ``step`` of this resolver.
         """
-        self._enter()
+        if not self._busy.acquire(False):  # (the thread guard, inline: once per tick)
+            self._refuse_thread()
         try:
             return self._step(q, twist, obstacles)
         finally:
@@ -574,8 +611,12 @@ class Resolver(ABC):
     def _enter(self) -> None:
         """Take the thread guard of a step, or raise ConcurrentUseError."""
         if not self._busy.acquire(False):
-            raise ConcurrentUseError("this resolver is already running a step in another thread; "
-                                     "use one resolver per thread (they may share the robot)")
+            self._refuse_thread()
+
+    @staticmethod
+    def _refuse_thread() -> NoReturn:
+        raise ConcurrentUseError("this resolver is already running a step in another thread; "
+                                 "use one resolver per thread (they may share the robot)")
 
     def step_into(self, q: np.ndarray, twist: np.ndarray, qdot: np.ndarray,
                   obstacles: Mapping[str, tuple[Sequence[float], Sequence[float]]] | None = None) -> Status:
@@ -603,6 +644,11 @@ class Resolver(ABC):
             self._busy.release()
 
     def _step(self, q: np.ndarray, twist: np.ndarray, obstacles: Mapping | None) -> StepResult:
+        if obstacles is None and self._hot:
+            try:  # the caller's arrays as they are: the compiled tick checks and copies them
+                return self._resolve(q, twist, self._jac)
+            except _Unchecked:  # (nothing was written): checked and copied, the tick again
+                pass
         kin = self._kin
         # into the kernels' own buffers: a caller's read-only or strided array would make
         # numba compile another version in the middle of the loop
@@ -667,9 +713,27 @@ class Resolver(ABC):
             check_vector("twist", twist, twist.shape[0])
             raise InputError("q, twist", f"an entry is non-finite or beyond ±{MAX_INPUT:g}")
 
+    def _tick(self, qp: bool, q: np.ndarray, twist: np.ndarray, record: np.ndarray) -> tuple[float, ...]:
+        """:func:`~vishard7_qp.kernels.run_tick` on this resolver's arrays: by the
+        dispatcher that compiles nothing (:data:`~vishard7_qp.kernels.run_tick_strict`),
+        so that a caller's array of another type raises :class:`_Unchecked` rather than
+        compiling a tick; the resolver's own arrays always pass (by the compiling one
+        should a type differ)."""
+        try:
+            return _run_tick_strict(qp, q, twist, self._jac6, self._tick_jmodel, self._kinds, self._params, self._ws,
+                                    self._lay, record)
+        except TypeError:
+            if q is not self._q or twist is not self._twist:
+                raise _Unchecked from None
+            return _run_tick(qp, q, twist, self._jac6, self._tick_jmodel, self._kinds, self._params, self._ws,
+                             self._lay, record)
+
     def _refuse_input(self, q: np.ndarray, twist: np.ndarray) -> NoReturn:
         """The compiled tick refused q or twist (CODE_BAD_INPUT): raise in every case,
-        naming the entries where :meth:`_check` can."""
+        naming the entries where :meth:`_check` can (:class:`_Unchecked` when they were the
+        caller's arrays, not yet checked)."""
+        if q is not self._q or twist is not self._twist:
+            raise _Unchecked
         self._check(q, twist)
         raise InputError("q, twist", f"refused by the compiled tick: an entry is non-finite or beyond ±{MAX_INPUT:g}")
 
@@ -691,15 +755,11 @@ class Resolver(ABC):
             change = self._info[K.I_CHANGE].item()
         if record is None:
             record = self._ws[:self._record_size].copy()
-        at = self._qdot_at
         out = _new_result(StepResult)
-        _set_qdot(out, record[at:at + self._nv])
-        _set_status(out, status)
-        _set_detail(out, detail)
-        _set_residual(out, task_residual)
-        _set_change(out, None if change != change else change)  # NaN (no previous step): None
-        _set_lazy(out, [record, self._features, self._lay, None, None,  # _REC .. _SNAP
-                        (damping, solve_time_s, constraint_violation, gave_way)])  # _EXTRA
+        _set_lazy(out, [record[self._qdot_at:self._qdot_end], status, detail, task_residual,  # _QDOT .. _CHANGE
+                        None if change != change else change,  # NaN (no previous step): None
+                        record, self._result_context, (damping, solve_time_s, constraint_violation, gave_way),
+                        None, None])  # _REC, _CTX, _EXTRA, _PREF, _SNAP
         return out
 
     @abstractmethod

@@ -30,7 +30,6 @@ _GP, _DAMPED = detail("gp"), detail("damped")
 
 __all__ = ["GradientProjectionResolver"]
 
-_run_tick = kernels.run_tick
 _LAM, _EQ, _CHANGE, _CODE, _BAD_INPUT = (kernels.I_LAM, kernels.I_EQ, kernels.I_CHANGE, kernels.I_CODE,
                                          kernels.CODE_BAD_INPUT)
 
@@ -81,10 +80,10 @@ class GradientProjectionResolver(Resolver):
 
     def _resolve(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray) -> StepResult:
         record = np.empty(self._record_size) if self._keep_record else self._no_record
-        code, eq, _violation, _active, change = _run_tick(
-            False, q, twist, self._jac6, self._tick_jmodel, self._kinds, self._params, self._ws, self._lay, record)
+        code, eq, _violation, _active, change = self._tick(False, q, twist, record)
         if code == _BAD_INPUT:
             self._refuse_input(q, twist)
+        twist = self._twist  # (the tick's copy)
         lam = self._info[_LAM]
         if lam == 0.0:
             return self._result(None, eq, Status.SOLVED, _GP, change=change, record=record)

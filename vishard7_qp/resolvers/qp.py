@@ -64,7 +64,7 @@ ACCEPT_TOL = K.ACCEPT_TOL
 # the hot path's names, bound once
 _clock = time.perf_counter
 _empty = np.empty
-_run_tick = K.run_tick
+_BAD_INPUT = K.CODE_BAD_INPUT
 _CODE, _SOLVED, _EQ, _INEQ, _BND, _ACTIVE, _CHANGE = (K.I_CODE, K.CODE_SOLVED, K.I_EQ, K.I_INEQ, K.I_BND,
                                                       K.I_ACTIVE, K.I_CHANGE)
 _DROPPED, _LAM = K.I_DROPPED, K.I_LAM
@@ -220,11 +220,13 @@ class QPResolver(Resolver):
         self._has_problem = True
         t0 = _clock()
         record = _empty(self._record_size) if self._keep_record else self._no_record
-        code, eq, violation, active, change = _run_tick(
-            True, q, twist, self._jac6, self._tick_jmodel, self._kinds, self._params, self._ws, self._lay, record)
+        code, eq, violation, active, change = self._tick(True, q, twist, record)
         if code == _SOLVED:  # the hot path: no array read here
             return self._result(None, eq, _OK, self._solved[int(active) + 1], 0.0, _clock() - t0, violation,
                                 change, (), record)
+        if code == _BAD_INPUT:
+            self._refuse_input(q, twist)
+        q, twist = self._q, self._twist  # (the tick's copies)
         settled = self._settled(info.tolist(), _clock() - t0, record)
         if settled is not None:
             return settled
@@ -247,8 +249,6 @@ class QPResolver(Resolver):
         """Every tick the compiled tick does not settle: a general backend's hard solve,
         the damped or relaxed soft problem (a configured relaxed backend, or where the task
         has no null-space structure), the fallback."""
-        if code == K.CODE_BAD_INPUT:
-            self._refuse_input(q, twist)
         info = self._info
         lam = float(info[K.I_LAM])
         if code == K.CODE_NEED_SOFT and self.kernel_relaxes:
@@ -365,8 +365,7 @@ class QPResolver(Resolver):
         prm[K.P_NULLSPACE], prm[K.P_DEFER] = 1.0, 0.0
         try:
             record = _empty(self._record_size) if self._keep_record else self._no_record
-            code, eq, violation, _active, change = _run_tick(
-                True, q, twist, self._jac6, self._tick_jmodel, self._kinds, self._params, self._ws, self._lay, record)
+            code, eq, violation, _active, change = self._tick(True, q, twist, record)
         finally:
             prm[K.P_NULLSPACE], prm[K.P_DEFER] = 0.0, 1.0
         solve_time += _clock() - t0
