@@ -232,6 +232,14 @@ def test_obstacles_are_checked_and_kept_per_resolver(robot):
     assert again.distances == near.distances
     assert robot.geometry.shoulder == (0.70, 0.00)
     np.testing.assert_allclose(a.obstacles["shoulder"][0], (0.52, 0.20, 1.0))
+    # a refused q or twist: the obstacle state given with it is kept all the same
+    bad = ((np.full(7, math.nan), np.zeros(6)), (q, np.zeros(5)), (q.tolist()[:6], np.zeros(6)))
+    for i, (bad_q, bad_twist) in enumerate(bad):
+        shoulder = (0.55 + 0.01 * i, 0.1, 1.0)
+        with pytest.raises(v7.InputError):
+            a.step(bad_q, bad_twist, obstacles={"shoulder": (shoulder, (0.0, 0.1, 0.0))})
+        np.testing.assert_allclose(a.obstacles["shoulder"][0], shoulder)
+        np.testing.assert_allclose(a.obstacles["shoulder"][1], (0.0, 0.1, 0.0))
 
 
 def test_obstacle_velocity_enters_the_damper(robot):

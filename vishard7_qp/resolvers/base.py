@@ -595,6 +595,8 @@ class Resolver(ABC):
         given (its own copy: the robot is not touched) until another call gives a new
         one; the dampers count the obstacle's velocity at each witness point,
         ḋ = nᵀ(J_p q̇ − v_o). ``obstacle_names`` lists the names these pairs accept.
+        Obstacle states that pass their checks are kept even when q or the twist is
+        then refused.
 
         Raises:
             InputError: ``q``, ``twist`` or an obstacle state has the wrong shape or
@@ -644,7 +646,10 @@ class Resolver(ABC):
             self._busy.release()
 
     def _step(self, q: np.ndarray, twist: np.ndarray, obstacles: Mapping | None) -> StepResult:
-        if obstacles is None and self._hot:
+        if self._hot:
+            if obstacles is not None:  # checked and kept first (they stay if q is refused)
+                self._set_obstacles(obstacles)
+                obstacles = None
             try:  # the caller's arrays as they are: the compiled tick checks and copies them
                 return self._resolve(q, twist, self._jac)
             except _Unchecked:  # (nothing was written): checked and copied, the tick again
