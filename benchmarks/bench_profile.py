@@ -8,10 +8,11 @@ the Panda: ``panda_past_sphere``), each piece of ``step`` is timed alone, in loo
 
 * ``step``: the whole call, as a control loop makes it;
 * ``step_into``: the same tick writing q̇ into the caller's array, no ``StepResult``;
-* ``python in``: the thread guard and the copy of q and the twist into the resolver's
-  buffers (``step`` minus the rest);
-* ``compiled tick``: ``kernels.run_tick`` alone (the task Jacobian, distances,
-  criteria, the QP), on the resolver's own buffers; inside it, timed alone through
+* ``python in``: ``step`` minus the rest: the thread guard, the calls down to the
+  compiled tick, its clock (q and the twist go to it as they are);
+* ``compiled tick``: ``kernels.run_tick_strict`` alone as ``step`` calls it (the
+  check and copy of q and the twist, the task Jacobian, distances, criteria, the QP),
+  on the resolver's own buffers; inside it, timed alone through
   their own calls: ``jacobian`` (``kernels.task_jacobian``) and ``distances``
   (``kernels.pair_features`` for VISHARD7, ``kernels.primitive_features`` for the Panda);
 * ``pinocchio jacobian``: ``computeFrameJacobian``, what the tick used before it computed
@@ -75,8 +76,6 @@ def profile(robot: v7.Robot, config: v7.Config, qs: np.ndarray, ws: np.ndarray, 
     fs = resolver._features
     args = (resolver._tick_jmodel, resolver._kinds, resolver._params, resolver._ws, resolver._lay)
     jmodel, J6 = resolver._jmodel, np.zeros((6, robot.nv))
-    # the compiled tick's own arrays, filled as step fills them
-    q_buf, tw_buf = resolver._q, resolver._twist
     FE, feat, aux, L = fs.FE, fs.feat, fs.aux, fs.link4
     names = ("step", "step_into", "compiled tick", "jacobian", "distances", "result", "pinocchio jacobian")
     rows: dict[str, list[float]] = {k: [] for k in names}
@@ -95,10 +94,8 @@ def profile(robot: v7.Robot, config: v7.Config, qs: np.ndarray, ws: np.ndarray, 
     def jac(i):
         K.task_jacobian(qs[i], jmodel, J6)
 
-    def tick(i):
-        q_buf[:] = qs[i]
-        tw_buf[:] = ws[i]
-        K.run_tick(True, q_buf, tw_buf, resolver._jac6, *args, record)
+    def tick(i):  # as step calls it: the caller's arrays, which the tick checks and copies in
+        K.run_tick_strict(True, qs[i], ws[i], resolver._jac6, *args, record)
 
     def distances(i):
         if fs.primitive is None:
@@ -126,8 +123,9 @@ def markdown(payload: dict[str, Any]) -> str:
     lines = ["# Where the time of one tick goes", "",
              "`python benchmarks/bench_profile.py`: the default qp tick through `resolver.step`, each piece timed "
              "alone on the postures and twists of a closed-loop run (median of the round medians, µs). "
-             "`python in` is `step` minus the compiled tick and the result: the thread guard, the input "
-             "checks, the copies of q and the twist. The Jacobian and the distances are inside the compiled "
+             "`python in` is `step` minus the compiled tick and the result: the thread guard, the calls "
+             "down to the compiled tick and its clock (q and the twist go to it as they are: it checks "
+             "and copies them). The Jacobian and the distances are inside the compiled "
              "tick (timed alone through their own calls, each with a call's overhead); pinocchio's "
              "Jacobian, which the tick no longer needs, for comparison.", "",
              "| arm | step | step_into | python in | compiled tick | of it: jacobian | of it: distances | result "
