@@ -402,6 +402,35 @@ def test_tracked_resolver_refuses_bad_keypoints_by_name(robot):
     assert np.all(np.isfinite(out.qdot))
 
 
+def test_tracked_keypoints_of_any_type_give_the_same_tick_and_compile_nothing(robot, monkeypatch):
+    """Float64 keypoints go to the compiled placement as they are (no Python check); a
+    list, read-only or strided arrays are checked and copied first: the same q̇, no new
+    version of the placement compiled."""
+    from vishard7_qp.kernels import limbs as KL
+    from vishard7_qp.resolvers import base
+
+    config = v7.Config.from_dict({"operator": {"model": "tracked"}})
+    q, twist = robot.posture_from_handle((0.45, 0.1), 0.3), np.array([0.0, 0.05, 0.0, 0.0, 0.0, 0.2])
+    points = np.array([[0.75, 0.05, 1.05], [0.55, 0.25, 0.80], [0.45, 0.1, 0.78]])
+    vels = np.array([[-0.1, 0.0, 0.0], [0.0, -0.2, 0.0], [0.0, 0.0, 0.0]])
+    expected = v7.make_resolver(robot, config).step(q, twist, {"operator": (points, vels)}).qdot
+
+    def read_only(a):
+        a = a.copy()
+        a.flags.writeable = False
+        return a
+
+    compiled = (len(KL.put_limbs.overloads), len(KL.put_limbs_strict.overloads))
+    for make in (lambda a: a.tolist(), read_only, lambda a: np.repeat(a, 2, axis=1)[:, ::2]):
+        out = v7.make_resolver(robot, config).step(q, twist, {"operator": (make(points), make(vels))})
+        assert np.array_equal(out.qdot, expected)
+    assert (len(KL.put_limbs.overloads), len(KL.put_limbs_strict.overloads)) == compiled
+    resolver = v7.make_resolver(robot, config)
+    monkeypatch.setattr(base, "_plain_arrays", None)  # the Python check: not reached by float64 arrays
+    out = resolver.step(q, twist, {"operator": (points, vels)})
+    assert np.array_equal(out.qdot, expected)
+
+
 def test_estimated_resolver_takes_the_shoulder_in_3d(robot):
     config = v7.Config.from_dict({"operator": {"model": "estimated"}})
     resolver = v7.make_resolver(robot, config)

@@ -330,8 +330,9 @@ def put_limbs(points, vels, spec, obstacles, rows, work, keep_points, keep_vels,
     tick for ``Resolver.step``'s ``obstacles={"operator": ...}``; False (nothing
     written) unless every entry is finite and within ±limit. The handle's last velocity
     (:func:`hand_velocity`, ``info[has_last]`` whether there was a last tick) into
-    ``hand``."""
-    if not limbs_ok(points, vels, limit):
+    ``hand``. Nothing is written either when ``points`` or ``vels`` is not of the kept
+    keypoints' shape."""
+    if points.shape != keep_points.shape or vels.shape != keep_points.shape or not limbs_ok(points, vels, limit):
         return False
     hand_velocity(jac6, last_qdot, info[has_last], hand)
     place_limbs(points, vels, spec, obstacles, rows, work, hand)
@@ -351,3 +352,9 @@ def place_estimate(q, model, twist, shoulder, v_shoulder, upper, fore, hand_leng
     hand_velocity(jac6, last_qdot, info[has_last], hand_v)
     estimate_arm(shoulder, v_shoulder, hand, twist[:3], upper, fore, hand_length, swivel, down, head, points, vels)
     place_limbs(points, vels, spec, obstacles, rows, work, hand_v)
+
+
+#: :func:`put_limbs` by a dispatcher that compiles nothing after
+#: :func:`~vishard7_qp.kernels.warm_up`: keypoints of another type (a list, read-only,
+#: strided, ints) raise TypeError at once, and ``Resolver.step`` checks and copies them.
+put_limbs_strict = _kernel(put_limbs.py_func)

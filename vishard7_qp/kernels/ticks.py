@@ -546,7 +546,12 @@ def warm_up() -> float:
     elbow_coupling(pts[0], pts[1], pts[2], np.zeros((3, 3)))
     limbs_ok(pts, vels, 1e6)
     place_limbs(pts, vels, spec, obstacles, rows, work, hand)
-    put_limbs(pts, vels, spec, obstacles, rows, work, np.zeros((3, 3)), np.zeros((3, 3)), 1e6, jac, q, info, 0, hand)
+    from .limbs import put_limbs_strict
+
+    for fn in (put_limbs, put_limbs_strict):
+        fn(pts, vels, spec, obstacles, rows, work, np.zeros((3, 3)), np.zeros((3, 3)), 1e6, jac, V[V_LASTQD], info, 0,
+           hand)
+    put_limbs_strict.disable_compile()
     hand_velocity(jac, q, 0.0, hand)
     estimate_arm(pts[0], hand, np.zeros(3), hand, 0.3, 0.27, 0.08, 0.0, np.array((0.0, 0.0, -1.0)), np.full(3, np.nan), pts,
                  vels)

@@ -221,6 +221,7 @@ _set_lazy = StepResult.__dict__["_lazy"].__set__
 _frame_jacobian = pin.computeFrameJacobian
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _run_tick, _run_tick_strict = K.run_tick, K.run_tick_strict
+_put_limbs_strict = KL.put_limbs_strict
 
 
 class _Unchecked(Exception):
@@ -465,8 +466,11 @@ class Resolver(ABC):
             fast = self._body_fast.get(name)
             if fast is not None and type(value) is tuple and len(value) == 2:
                 pos, vel = value  # the hot path of a tracked body: one compiled call checks, places, keeps
-                if _plain_arrays(pos, vel, fast[0]) and KL.put_limbs(pos, vel, *fast[1:]):
-                    continue
+                try:
+                    if _put_limbs_strict(pos, vel, *fast[1:]):
+                        continue
+                except TypeError:  # not float64 C arrays (a list, read-only, strided, ints): checked below
+                    pass
             slots = self._obstacle_slots.get(name)
             if name == "shoulder" and slots is not None and type(value) is tuple and len(value) == 2:
                 pos, vel = value  # the hot path: one compiled call checks and writes
