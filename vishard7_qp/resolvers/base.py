@@ -402,9 +402,9 @@ class Resolver(ABC):
             self._V[K.V_WINV] = 1.0 / self.weights
             robot = self.robot
             self._V[K.V_LOW], self._V[K.V_HIGH], self._V[K.V_VMAX] = robot.q_min, robot.q_max, robot.v_max
-        #: A step without obstacles gives the caller's q and twist to the compiled tick as
-        #: they are (it checks and copies them): where it computes the Jacobian and the
-        #: features, and no arm is estimated from q before it
+        #: A step gives the caller's q and twist to the compiled tick as they are (it
+        #: checks and copies them; obstacles are set first): where it computes the
+        #: Jacobian and the features, and no arm is estimated from q before it
         self._hot = self._features.compiled and self._tick_jmodel.shape[0] > 0 and not self._estimated
 
     def _allocate_rows(self) -> None:
