@@ -11,6 +11,11 @@ both), and times ``resolver.step`` through
 on bench_tick's hard sweep (20 cases of bench_compare's sweep, seed 7: the same cases in
 both, from the gp-sa screen). Printed: per checkout the median and p99 over every round's
 ticks, and on the hard sweep apart the relaxed and damped ticks ("hard motions").
+
+The runs are deterministic (the same q̇, the same ticks in every round), so each tick is
+also timed as the least of its rounds ("min over rounds"): the tick's own cost with the
+machine's interruptions taken out. Its p99 is the tail of the work, the pooled p99 the
+tail a loop on this machine sees; a quiet machine lies between them.
 """
 
 from __future__ import annotations
@@ -72,15 +77,24 @@ def main() -> int:
     for _ in range(args.rounds):
         for key, checkout in (("A", args.a), ("B", args.b)):
             runs[key].append(one(checkout.resolve(), args.box))
-    print("| checkout | box | paper median | paper p99 | sweep median | sweep p99 | hard ticks | hard median | hard p99 |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| checkout | ticks | box | paper median | paper p99 | sweep median | sweep p99 | hard ticks | hard median | hard p99 |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for key, checkout in (("A", args.a), ("B", args.b)):
-        cat = {part: np.concatenate([r[part] for r in runs[key]]) for part in ("paper", "sweep", "hard")}
-        cells = [f"{np.median(cat[p]):.1f} | {np.percentile(cat[p], 99):.1f}" for p in ("paper", "sweep")]
-        hard = cat["hard"]
-        print(f"| {checkout} | {runs[key][0]['box']} | {cells[0]} | {cells[1]} | {hard.size} | "
-              f"{np.median(hard):.1f} | {np.percentile(hard, 99):.1f} |")
+        for label, pool in (("pooled", np.concatenate), ("min over rounds", _least)):
+            cat = {part: pool([np.asarray(r[part]) for r in runs[key]]) for part in ("paper", "sweep", "hard")}
+            cells = [f"{np.median(cat[p]):.1f} | {np.percentile(cat[p], 99):.1f}" for p in ("paper", "sweep")]
+            hard = cat["hard"]
+            print(f"| {checkout} | {label} | {runs[key][0]['box']} | {cells[0]} | {cells[1]} | {hard.size} | "
+                  f"{np.median(hard):.1f} | {np.percentile(hard, 99):.1f} |")
     return 0
+
+
+def _least(rounds: list[np.ndarray]) -> np.ndarray:
+    """Each tick's least time over the rounds (the runs are deterministic: tick i is the
+    same tick in every round)."""
+    if len({r.size for r in rounds}) != 1:
+        raise SystemExit("the rounds ran different numbers of ticks: the runs are not deterministic")
+    return np.min(np.stack(rounds), axis=0)
 
 
 if __name__ == "__main__":
