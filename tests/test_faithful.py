@@ -533,6 +533,59 @@ def test_safety_margin_keeps_a_wide_least_shortfall_from_jumping():
     np.testing.assert_allclose(w, last, atol=1e-9)
 
 
+def test_wrist_level_in_closed_form_keeps_what_its_slack_qp_keeps():
+    """Level 3 where it separates (no kept row involves the wrist's joint): the closed
+    form (kernels.relaxation._one_joint) against the slack QP it replaces, on random
+    kept sets with the row met, broken a little, or out of reach of the bounds: the same
+    kept h for the row (what every level below sees) and a witness whose joint j lies in
+    the kept bounds; where a kept row does involve joint j, the slack QP is still used."""
+    from vishard7_qp.kernels import relaxation as R
+
+    rng = np.random.default_rng(11)
+    nv, j, nrows = 7, 5, 6
+    tried = {"met": 0, "broken": 0}
+    for trial in range(400):
+        G = rng.normal(size=(nrows, nv))
+        G[:, j] = 0.0  # the link-4 rows: the wrist comes after link 4
+        lb, ub = -rng.uniform(0.1, 3.0, nv), rng.uniform(0.1, 3.0, nv)
+        w = rng.uniform(0.5, 1.0) * rng.uniform(lb, ub)  # a witness of the levels above
+        h = G @ w + rng.uniform(0.0, 0.2, nrows)  # rows the witness meets
+        GH = np.zeros((nrows + 1, nv + 1))
+        GH[:nrows, :nv], GH[:nrows, nv] = G, h
+        sign = rng.choice((-1.0, 1.0))
+        GH[nrows, j] = sign
+        GH[nrows, nv] = sign * w[j] - rng.uniform(1e-4, 5.0)  # broken at w: by a little or out of reach
+        GK = GH.copy()
+        GK[nrows, nv] = np.inf  # the row: not yet kept
+        W, ref = rng.uniform(0.5, 2.0, nv), rng.uniform(lb, ub)
+        closed, w_closed = GK.copy(), w.copy()
+        gave = R._wrist(GH, nrows, closed, lb, ub, W, ref, w_closed)
+        x = np.empty(nv + 1)  # the slack QP, as the level was solved before
+        assert R._slack_level(GK, lb, ub, GH[nrows:, :nv], GH[nrows:, nv], W, ref, x)
+        qp_kept, w_qp = GK.copy(), x[:nv].copy()
+        assert R._keep_rows(GH, np.full(1, nrows), qp_kept, w_qp, 0.0, 0.0) == gave
+        # the slack QP's optimum is O(ε) off the exact one (a slack of ~1e-10 where the row
+        # can be met, which its kept h then widens by FIX_TOL); the closed form is exact:
+        # the row's own h where it can be met, else the bound's value (+ FIX_TOL)
+        assert closed[nrows, nv] == pytest.approx(qp_kept[nrows, nv], abs=K.FIX_TOL + 1e-9), trial
+        a, row_h = GH[nrows, j], GH[nrows, nv]
+        reach = a * (lb[j] if a > 0 else ub[j])  # the least a q̇_j within the bounds
+        assert closed[nrows, nv] == (row_h if reach <= row_h else reach + K.FIX_TOL), trial
+        np.testing.assert_array_equal(closed[:nrows], GK[:nrows])  # rows above: untouched
+        assert lb[j] - 1e-12 <= w_closed[j] <= ub[j] + 1e-12
+        np.testing.assert_array_equal(np.delete(w_closed, j), np.delete(w, j))
+        tried["broken" if gave else "met"] += 1
+    assert min(tried.values()) > 50, tried
+    # a kept row on joint j: the level does not separate (the slack QP's witness)
+    GH = np.array([[0.0, 1.0, 0.5], [0.0, -1.0, -1.0]])  # q̇2 ≤ 0.5 kept; the row: q̇2 ≥ 1
+    GK = GH.copy()
+    GK[1, 2] = np.inf
+    w = np.zeros(2)
+    assert not R._one_joint(GH, 1, GK, np.full(2, -2.0), np.full(2, 2.0), np.zeros(2), w)
+    assert R._wrist(GH, 1, GK, np.full(2, -2.0), np.full(2, 2.0), np.ones(2), np.zeros(2), w)
+    assert w[1] == pytest.approx(0.5, abs=1e-6)  # the kept row holds: the shortfall is taken
+
+
 @pytest.mark.parametrize("moving", [False, True])
 def test_priority_order_equals_daqp_level_by_level(robot, moving):
     """The compiled priority order (kernels.prioritized) against the same levels posed

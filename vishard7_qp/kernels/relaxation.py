@@ -237,17 +237,54 @@ def _smoothness(GK, lb, ub, last, c, W, w):
 
 @_kernel
 def _wrist(GH, r, GK, lb, ub, W, ref, w):
-    """Level 3: the wrist margin's row r kept, or its least shortfall (w: the witness)."""
+    """Level 3: the wrist margin's row r kept, or its least shortfall (w: the witness).
+    Where no row kept above involves the row's one joint (VISHARD7's link-4 pairs: the
+    wrist comes after link 4), the level is that joint's alone (:func:`_one_joint`);
+    else a slack QP over every joint."""
     nv = w.shape[0]
     rows = np.full(1, r)
     g = 0.0
     for k in range(nv):
         g += GH[r, k] * w[k]
-    if g > GH[r, nv]:
+    if g > GH[r, nv] and not _one_joint(GH, r, GK, lb, ub, ref, w):
         x = np.empty(nv + 1)
         if _slack_level(GK, lb, ub, GH[rows, :nv], GH[rows, nv], W, ref, x):
             w[:] = x[:nv]
     return _keep_rows(GH, rows, GK, w, 0.0, 0.0)
+
+
+@_kernel
+def _one_joint(GH, r, GK, lb, ub, ref, w):
+    """Level 3 in closed form, where it separates: row r is a G_j q̇_j ≤ h on one joint j
+    and no row kept in GK (finite h) involves q̇_j. Then the slack QP's least shortfall
+    is q̇_j's alone: the point of [lb_j, ub_j] that meets the row nearest ref_j (the slack
+    QP's ε-term), or, where none does, the bound that comes closest (the slack QP's
+    optimum: its ε-term never moves q̇_j off that bound against a shortfall); the other
+    joints keep w's values, which meet every level above (the kept rows and bounds after
+    this level are the slack QP's). w_j is set; False (nothing written) where the level
+    does not separate."""
+    nv = w.shape[0]
+    j = -1
+    for k in range(nv):
+        if GH[r, k] != 0.0:
+            if j >= 0:
+                return False
+            j = k
+    if j < 0:
+        return False
+    for i in range(GK.shape[0]):
+        if i != r and GK[i, nv] < math.inf and GK[i, j] != 0.0:
+            return False
+    a, h = GH[r, j], GH[r, nv]
+    lo, hi = lb[j], ub[j]
+    if a > 0.0:  # a x ≤ h: x ≤ h / a
+        hi = min(hi, h / a)
+        x = lb[j] if hi < lo else min(max(ref[j], lo), hi)
+    else:  # x ≥ h / a
+        lo = max(lo, h / a)
+        x = ub[j] if lo > hi else min(max(ref[j], lo), hi)
+    w[j] = x
+    return True
 
 
 @_kernel
