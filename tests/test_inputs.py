@@ -162,6 +162,44 @@ def test_any_array_the_caller_passes_gives_the_same_tick_and_compiles_nothing(ro
         assert np.array_equal(resolver.last_problem.b, twist)
 
 
+def test_any_shoulder_state_gives_the_same_tick_and_compiles_nothing(robot, q0):
+    """The moving shoulder's hot path (one compiled call checks its shapes and entries
+    and writes the pair parameters): float64 vectors of 2 or 3 entries take it; a list, a
+    read-only, strided or int array is checked and converted in Python — the same q̇
+    either way and no version of the shoulder's kernel compiled in the loop; a wrong
+    shape or a non-finite entry is still refused by name and keeps nothing."""
+    from vishard7_qp import kernels as K
+
+    twist = np.array([0.0, 0.05, 0.0, 0.0, 0.0, -0.3])
+    pos, vel = np.array([0.62, 0.05]), np.array([-0.3, 0.1])
+    expected = v7.make_resolver(robot).step(q0, twist, {"shoulder": (pos, vel)}).qdot.copy()
+
+    def read_only(a):
+        a = np.array(a, dtype=float)
+        a.flags.writeable = False
+        return a
+
+    variants = {"float64": lambda a: a.copy(), "3-D": lambda a: np.append(a, 0.4), "list": lambda a: list(a),
+                "read-only": read_only, "strided": lambda a: np.repeat(a, 2)[::2]}
+    for name, make in variants.items():
+        resolver = v7.make_resolver(robot)
+        compiled = (len(K.put_shoulder.overloads), len(K.put_shoulder_strict.overloads))
+        out = resolver.step(q0, twist, {"shoulder": (make(pos), make(vel))})
+        assert np.array_equal(out.qdot, expected), name  # (z is not used by the planar arm)
+        assert (len(K.put_shoulder.overloads), len(K.put_shoulder_strict.overloads)) == compiled, name
+    ints = v7.make_resolver(robot).step(q0, twist, {"shoulder": (np.array([1, 0]), np.array([0, 0]))}).qdot
+    assert np.array_equal(ints, v7.make_resolver(robot).step(q0, twist, {"shoulder": (np.array([1.0, 0.0]),
+                                                                                      np.zeros(2))}).qdot)
+    resolver = v7.make_resolver(robot)
+    resolver.step(q0, twist, {"shoulder": (pos, vel)})
+    kept = resolver._params.copy()
+    for bad, match in (((np.zeros(4), np.zeros(4)), "shoulder"), ((pos, np.zeros(3)), "shoulder"),
+                       ((np.array([np.nan, 0.0]), vel), "shoulder")):
+        with pytest.raises(v7.InputError, match=match):
+            resolver.step(q0, twist, {"shoulder": bad})
+        assert np.array_equal(resolver._params, kept)  # nothing written
+
+
 @pytest.mark.parametrize("kind", ["gp", "qp"])
 def test_a_float64_array_takes_no_python_copy(robot, q0, kind, monkeypatch):
     """The hot path: float64 arrays of the right length reach the compiled tick as they

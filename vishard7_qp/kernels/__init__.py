@@ -201,6 +201,7 @@ from .ticks import (
     remember,
     inputs_ok,
     put_shoulder,
+    put_shoulder_strict,
     max_abs_diff,
     L_K,
     L_NPAIRS,
@@ -257,7 +258,7 @@ __all__ = [
     "inputs_ok", "layout", "limit_bounds", "link4_state", "link_state_size", "manipulability_gradient",
     "max_abs_diff", "null_basis", "null_vector", "nullspace_solve", "pair_features", "point_jacobian",
     "preferred_velocity", "primitive_features", "prioritized", "project", "put_shoulder", "reduced_box", "reduced_problem",
-    "reduced_rows", "reduced_solve", "remember", "residuals", "return_velocity", "run_tick", "run_tick_strict",
+    "reduced_rows", "reduced_solve", "remember", "residuals", "return_velocity", "run_tick", "run_tick_strict", "put_shoulder_strict",
     "scaled_reduced_solve", "scaled_task_solve", "shape_closest", "singularity_row", "smooth_clip",
     "check_cache", "soft_solve", "structural_solve", "task_point", "task_residual", "tick", "unpack", "views", "warm_up",
 ]

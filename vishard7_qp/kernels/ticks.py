@@ -328,6 +328,21 @@ def put_shoulder(pos, vel, params, rows, keep_pos, keep_vel, limit):
     return True
 
 
+def _put_shoulder_checked(pos, vel, params, rows, keep_pos, keep_vel, limit):
+    """:func:`put_shoulder` after the shape checks the Python side made: pos and vel of
+    one length, 2 or 3, that of the kept state; False (nothing written) otherwise."""
+    n = pos.shape[0]
+    if vel.shape[0] != n or keep_pos.shape[0] != n or keep_vel.shape[0] != n or n < 2 or n > 3:
+        return False
+    return put_shoulder(pos, vel, params, rows, keep_pos, keep_vel, limit)
+
+
+#: :func:`put_shoulder` with its shape checks, by a dispatcher that compiles nothing after
+#: :func:`warm_up`: a shoulder of another type (a list, read-only, strided, ints, 2-D)
+#: raises TypeError at once, and ``Resolver.step`` checks and converts it in Python.
+put_shoulder_strict = _kernel(_put_shoulder_checked)
+
+
 @_kernel
 def max_abs_diff(a, b):
     """max |a − b| (the per-tick change of q̇)."""
@@ -508,6 +523,8 @@ def warm_up() -> float:
     max_abs_diff(q, q)
     one = np.zeros(1, dtype=np.int64)
     put_shoulder(np.zeros(2), np.zeros(2), params, one, np.zeros(2), np.zeros(2), 1e6)
+    put_shoulder_strict(np.zeros(2), np.zeros(2), params, one, np.zeros(2), np.zeros(2), 1e6)
+    put_shoulder_strict.disable_compile()
     remember(q, V, info)
     for qp in (True, False):
         lay = layout([10, 8], nv, 19)

@@ -222,6 +222,7 @@ _frame_jacobian = pin.computeFrameJacobian
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _run_tick, _run_tick_strict = K.run_tick, K.run_tick_strict
 _put_limbs_strict = KL.put_limbs_strict
+_put_shoulder_strict = K.put_shoulder_strict
 
 
 class _Unchecked(Exception):
@@ -473,14 +474,14 @@ class Resolver(ABC):
                     pass
             slots = self._obstacle_slots.get(name)
             if name == "shoulder" and slots is not None and type(value) is tuple and len(value) == 2:
-                pos, vel = value  # the hot path: one compiled call checks and writes
+                pos, vel = value  # the hot path: one compiled call checks shapes and entries, writes
                 kept = self._obstacle_state.get(name)
-                if (type(pos) is np.ndarray and type(vel) is np.ndarray and pos.dtype == np.float64
-                        and vel.dtype == np.float64 and pos.ndim == 1 and pos.shape == vel.shape
-                        and 2 <= pos.shape[0] <= 3 and pos.flags.c_contiguous and vel.flags.c_contiguous
-                        and kept is not None and kept[0].shape == pos.shape
-                        and K.put_shoulder(pos, vel, self._params, self._shoulder_rows, kept[0], kept[1], MAX_INPUT)):
-                    continue
+                try:
+                    if kept is not None and _put_shoulder_strict(pos, vel, self._params, self._shoulder_rows,
+                                                                 kept[0], kept[1], MAX_INPUT):
+                        continue
+                except TypeError:  # not float64 C vectors (a list, read-only, strided, ints): checked below
+                    pass
             if slots is None:
                 known = ", ".join(repr(n) for n in self._obstacle_slots) or "none for these pairs"
                 raise InputError(f"obstacles[{name!r}]", f"unknown obstacle; known: {known}")
