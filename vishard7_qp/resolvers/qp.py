@@ -68,6 +68,7 @@ _BAD_INPUT = K.CODE_BAD_INPUT
 _CODE, _SOLVED, _EQ, _INEQ, _BND, _ACTIVE, _CHANGE = (K.I_CODE, K.CODE_SOLVED, K.I_EQ, K.I_INEQ, K.I_BND,
                                                       K.I_ACTIVE, K.I_CHANGE)
 _DROPPED, _LAM = K.I_DROPPED, K.I_LAM
+_RELAXED, _DAMPED_SOFT = K.CODE_RELAXED, K.CODE_DAMPED_SOFT
 
 
 #: The levels of :data:`~vishard7_qp.kernels.PRIORITY_ORDER` that gave way, by
@@ -224,6 +225,11 @@ class QPResolver(Resolver):
         if code == _SOLVED:  # the hot path: no array read here
             return self._result(None, eq, _OK, self._solved[int(active) + 1], 0.0, _clock() - t0, violation,
                                 change, (), record)
+        if code == _RELAXED or code == _DAMPED_SOFT:  # settled by the priority order: ``active`` has its bits
+            mask = int(active)
+            status, texts = _SETTLED[code]
+            return self._result(None, eq, status, texts[mask], info[_LAM].item() if code == _DAMPED_SOFT else 0.0,
+                                _clock() - t0, violation, change, _GAVE_WAY[mask], record)
         if code == _BAD_INPUT:
             self._refuse_input(q, twist)
         q, twist = self._q, self._twist  # (the tick's copies)
