@@ -259,58 +259,82 @@ def random_operator(rng: np.random.Generator, robot: v7.Vishard7, q0: np.ndarray
     raise RuntimeError("no start clear of the arms")
 
 
+def random_run(seed: int, index: int) -> tuple[v7.Vishard7, v7.Config, Meter, scenarios.Scenario, Any, np.ndarray]:
+    """One random run's set-up (seed, index): robot, config, meter, scenario, resolver, start q."""
+    from vishard7_qp.scenarios import random_moving_operator
+
+    robot = v7.Vishard7()
+    rng = np.random.default_rng([seed, index])
+    config = v7.Config.from_dict(TRACKED)
+    meter = Meter(robot, config.operator)
+    base, q = random_moving_operator(rng, index, robot=robot, max_speed=0.2)
+    scenario = random_operator(rng, robot, q, base, meter)
+    return robot, config, meter, scenario, v7.make_resolver(robot, config), q
+
+
+def closed_loop(robot: v7.Vishard7, config: v7.Config, scenario: scenarios.Scenario, resolver: Any, q: np.ndarray,
+                speed: float = KEYPOINT_SPEED):
+    """The runs' closed loop, a tick at a time: yields (k, q, q_next, twist, points, vel,
+    out) — the posture the tick was solved at and the next (q + dt q̇), the command, the
+    tracked keypoints (no faster than ``speed`` m/s but the held ones, :func:`follow`;
+    inf: as the motion makes them) and their velocities by finite difference (zero on
+    the first tick), and the step's result. ``twist`` is one array, rewritten each tick."""
+    import pinocchio as pin
+
+    model, data, fid = robot.model, robot.model.createData(), robot.frame_id
+    pin.framesForwardKinematics(model, data, q)
+    p0, r0 = data.oMf[fid].translation.copy(), data.oMf[fid].rotation.copy()
+    dt, gain = resolver.dt, config.simulation.pose_gain
+    twist = np.empty(6)
+    last_pts = None
+    for k in range(int(round(scenario.duration / dt))):
+        t = k * dt
+        ref = scenario.reference(t, p0, r0)
+        pin.framesForwardKinematics(model, data, q)
+        pose = data.oMf[fid]
+        twist[:3] = ref.linear + _capped(gain * (ref.position - pose.translation), FEEDBACK_LINEAR)
+        twist[3:] = ref.angular + _capped(gain * pin.log3(ref.rotation @ pose.rotation.T), FEEDBACK_ANGULAR)
+        points, _ = scenario.operator_state(t, robot.geometry.shoulder, pose.translation.copy(), ref.linear,
+                                            float(p0[2]))
+        if last_pts is not None and math.isfinite(speed):
+            turn = scenario.operator.swivel_at(t) - scenario.operator.swivel_at(t - dt)
+            points = follow(last_pts, points, speed, dt, turn)
+        vel = np.zeros((6, 3)) if last_pts is None else (points - last_pts) / dt  # a tracker's
+        last_pts = points
+        out = resolver.step(q, twist, {"operator": (points, vel)})
+        q_next = q + dt * out.qdot
+        yield k, q, q_next, twist, points, vel, out
+        q = q_next
+
+
 def run_case(args: tuple[int, int] | tuple[int, int, float]) -> dict[str, Any]:
     """One random run: (seed, index[, keypoint speed limit m/s, default KEYPOINT_SPEED;
     inf: the motion's keypoints as they are])."""
     import pinocchio as pin
 
-    from vishard7_qp.scenarios import random_moving_operator
     from vishard7_qp.simulation import off_segment
 
     seed, index = args[0], args[1]
     speed = args[2] if len(args) > 2 else KEYPOINT_SPEED
-    robot = v7.Vishard7()
-    rng = np.random.default_rng([seed, index])
-    config = v7.Config.from_dict(TRACKED)
-    meter = Meter(robot, config.operator)
     row: dict[str, Any] = {"index": index, "exception": None}
     try:
-        base, q = random_moving_operator(rng, index, robot=robot, max_speed=0.2)
-        scenario = random_operator(rng, robot, q, base, meter)
+        robot, config, meter, scenario, resolver, q = random_run(seed, index)
         row["name"] = scenario.name
-        resolver = v7.make_resolver(robot, config)
         model, data, fid = robot.model, robot.model.createData(), robot.frame_id
-        pin.framesForwardKinematics(model, data, q)
-        p0, r0 = data.oMf[fid].translation.copy(), data.oMf[fid].rotation.copy()
-        dt, gain, safety = resolver.dt, config.simulation.pose_gain, config.damper.safety
-        shoulder = robot.geometry.shoulder
+        safety = config.damper.safety
         rows = sum(p.witness_count for p in resolver.pairs)
-        ticks = int(round(scenario.duration / dt))
-        twist = np.empty(6)
+        ticks = int(round(scenario.duration / resolver.dt))
         changes = np.zeros(ticks)
         statuses: collections.Counter = collections.Counter()
         min_coal, worst_tick = math.inf, -1
         unsafe = infeasible = unverified = recovering = 0
         forced = False  # this stretch below d_s - 1 mm began where no q̇ could keep it
         off_lin = off_ang = fastest = 0.0
-        last_qd = last_pts = None
+        last_qd = None
         nan = False
-        for k in range(ticks):
-            t = k * dt
-            ref = scenario.reference(t, p0, r0)
-            pin.framesForwardKinematics(model, data, q)
-            pose = data.oMf[fid]
-            twist[:3] = ref.linear + _capped(gain * (ref.position - pose.translation), FEEDBACK_LINEAR)
-            twist[3:] = ref.angular + _capped(gain * pin.log3(ref.rotation @ pose.rotation.T), FEEDBACK_ANGULAR)
-            points, _ = scenario.operator_state(t, shoulder, pose.translation.copy(), ref.linear, float(p0[2]))
-            if last_pts is not None and math.isfinite(speed):
-                turn = scenario.operator.swivel_at(t) - scenario.operator.swivel_at(t - dt)
-                points = follow(last_pts, points, speed, dt, turn)
-            vel = np.zeros((6, 3)) if last_pts is None else (points - last_pts) / dt  # a tracker's
-            if last_pts is not None:
+        for k, q, q_next, twist, points, vel, out in closed_loop(robot, config, scenario, resolver, q, speed):
+            if k > 0:
                 fastest = max(fastest, float(np.linalg.norm(np.delete(vel, 2, axis=0), axis=1).max()))
-            last_pts = points
-            out = resolver.step(q, twist, {"operator": (points, vel)})
             qd = out.qdot
             if not np.all(np.isfinite(qd)):
                 nan = True
@@ -323,10 +347,9 @@ def run_case(args: tuple[int, int] | tuple[int, int, float]) -> dict[str, Any]:
                 handle = pin.computeFrameJacobian(model, data, q, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED) @ qd
                 off_lin = max(off_lin, off_segment(handle[:3], twist[:3]))
                 off_ang = max(off_ang, off_segment(handle[3:], twist[3:]))
-            q = q + dt * qd
             near = min(out.distances[1:]) < 0.08 or k % 10 == 0
             if near:
-                d = meter.clearance(q, points)
+                d = meter.clearance(q_next, points)
                 if d < min_coal:
                     min_coal, worst_tick = d, k
                 if d < safety - SAFETY_TOLERANCE:

@@ -3,11 +3,11 @@ classified by an LP of its own (SciPy's HiGHS) on the tick's built problem.
 
     python benchmarks/probes/jump_causes.py 30:1024 30:1777 30:661 [--limit 0.5]
 
-A run is ``seed:index`` of ``bench_operator.py runs`` (the same generator, config and
-closed loop as ``bench_operator.run_case``). For every tick with max |q̇ − q̇_last| above
-``--limit`` [rad/s] it prints the status, then, over the clearance rows G q̇ ≤ h that q̇ = 0
-breaks (the others and the limit bounds kept), the least total shortfall Σ max(0, G q̇ − h)
-[m/s] (an L1 LP)
+A run is ``seed:index`` of ``bench_operator.py runs`` (its set-up and closed loop,
+``bench_operator.random_run`` and ``closed_loop``, as ``run_case`` runs them). For every
+tick with max |q̇ − q̇_last| above ``--limit`` [rad/s] it prints the status, then, over
+the clearance rows G q̇ ≤ h that q̇ = 0 breaks (the others and the limit bounds kept), the
+least total shortfall Σ max(0, G q̇ − h) [m/s] (an L1 LP)
 
 * ``free``: within the speed limits alone — 0 means a q̇ meets every row (safety can be
   kept), and the jump is safety's, which stands above smoothness in the order;
@@ -33,8 +33,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import bench_operator as bo  # noqa: E402
 
-import vishard7_qp as v7  # noqa: E402
-from vishard7_qp.scenarios import REACH_SHARE, random_moving_operator  # noqa: E402
+from vishard7_qp.scenarios import REACH_SHARE  # noqa: E402
 
 
 def least_shortfall(G: np.ndarray, h: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> float:
@@ -59,38 +58,13 @@ def least_shortfall(G: np.ndarray, h: np.ndarray, lb: np.ndarray, ub: np.ndarray
 
 def trace(seed: int, index: int, limit: float) -> list[str]:
     """The classified jumps of one run."""
-    import pinocchio as pin
-
-    robot = v7.Vishard7()
-    rng = np.random.default_rng([seed, index])
-    config = v7.Config.from_dict(bo.TRACKED)
-    meter = bo.Meter(robot, config.operator)
-    base, q = random_moving_operator(rng, index, robot=robot, max_speed=0.2)
-    scenario = bo.random_operator(rng, robot, q, base, meter)
-    resolver = v7.make_resolver(robot, config)
-    model, data, fid = robot.model, robot.model.createData(), robot.frame_id
-    pin.framesForwardKinematics(model, data, q)
-    p0, r0 = data.oMf[fid].translation.copy(), data.oMf[fid].rotation.copy()
-    dt, gain, box = resolver.dt, config.simulation.pose_gain, config.qp.max_qdot_change
+    robot, config, _meter, scenario, resolver, q = bo.random_run(seed, index)
+    box = config.qp.max_qdot_change
     reach = scenario.operator.upper + scenario.operator.fore
     rows = sum(p.witness_count for p in resolver.pairs)
-    twist = np.empty(6)
-    last_pts = last_qd = None
+    last_qd = None
     lines = []
-    for k in range(int(round(scenario.duration / dt))):
-        t = k * dt
-        ref = scenario.reference(t, p0, r0)
-        pin.framesForwardKinematics(model, data, q)
-        pose = data.oMf[fid]
-        twist[:3] = ref.linear + bo._capped(gain * (ref.position - pose.translation), bo.FEEDBACK_LINEAR)
-        twist[3:] = ref.angular + bo._capped(gain * pin.log3(ref.rotation @ pose.rotation.T), bo.FEEDBACK_ANGULAR)
-        points, _ = scenario.operator_state(t, robot.geometry.shoulder, pose.translation.copy(), ref.linear, float(p0[2]))
-        if last_pts is not None:
-            turn = scenario.operator.swivel_at(t) - scenario.operator.swivel_at(t - dt)
-            points = bo.follow(last_pts, points, bo.KEYPOINT_SPEED, dt, turn)
-        vel = np.zeros((6, 3)) if last_pts is None else (points - last_pts) / dt
-        last_pts = points
-        out = resolver.step(q, twist, {"operator": (points, vel)})
+    for k, q, _q_next, _twist, points, vel, out in bo.closed_loop(robot, config, scenario, resolver, q):
         qd = out.qdot.copy()
         if last_qd is not None and np.abs(qd - last_qd).max() > limit:
             problem = resolver._problem(rate_box=False)
@@ -108,7 +82,6 @@ def trace(seed: int, index: int, limit: float) -> list[str]:
                          f"{share:.3f}{' (the operator steps after the handle)' if share >= REACH_SHARE - 1e-6 else ''}"
                          f" | keypoint speeds {np.array2string(speeds, precision=3)}")
         last_qd = qd
-        q = q + dt * qd
     return lines
 
 
