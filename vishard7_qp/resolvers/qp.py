@@ -226,10 +226,7 @@ class QPResolver(Resolver):
             return self._result(None, eq, _OK, self._solved[int(active) + 1], 0.0, _clock() - t0, violation,
                                 change, (), record)
         if code == _RELAXED or code == _DAMPED_SOFT:  # settled by the priority order: ``active`` has its bits
-            mask = int(active)
-            status, texts = _SETTLED[code]
-            return self._result(None, eq, status, texts[mask], info[_LAM].item() if code == _DAMPED_SOFT else 0.0,
-                                _clock() - t0, violation, change, _GAVE_WAY[mask], record)
+            return self._settled_as(code, int(active), eq, violation, change, _clock() - t0, record)
         if code == _BAD_INPUT:
             self._refuse_input(q, twist)
         q, twist = self._q, self._twist  # (the tick's copies)
@@ -242,13 +239,19 @@ class QPResolver(Resolver):
         """The result of a tick the kernel settled relaxed or damped (``i``: its info as a
         list; :data:`_SETTLED`; ``record``: the kernel's copy of it), or None for any
         other code."""
-        settled = _SETTLED.get(i[_CODE])
-        if settled is None:
+        if i[_CODE] not in _SETTLED:
             return None
-        status, texts = settled
-        mask = int(i[_DROPPED])
-        return self._result(None, i[_EQ], status, texts[mask], i[_LAM] if status is Status.DAMPED else 0.0,
-                            solve_time, max(i[_INEQ], i[_BND]), i[_CHANGE], _GAVE_WAY[mask], record)
+        return self._settled_as(i[_CODE], int(i[_DROPPED]), i[_EQ], max(i[_INEQ], i[_BND]), i[_CHANGE], solve_time,
+                                record)
+
+    def _settled_as(self, code: float, mask: int, eq: float, violation: float, change: float, solve_time: float,
+                    record: np.ndarray | None) -> StepResult:
+        """The result of a tick the kernel settled with ``code`` (a key of
+        :data:`_SETTLED`), ``mask`` the bits of the levels that gave way."""
+        status, texts = _SETTLED[code]
+        damping = self._info[_LAM].item() if status is Status.DAMPED else 0.0
+        return self._result(None, eq, status, texts[mask], damping, solve_time, violation, change, _GAVE_WAY[mask],
+                            record)
 
     def _resolve_hard_case(self, code: int, q: np.ndarray, twist: np.ndarray, jac: np.ndarray,
                            solve_time: float) -> StepResult:
