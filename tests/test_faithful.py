@@ -561,7 +561,7 @@ def test_wrist_level_in_closed_form_keeps_what_its_slack_qp_keeps():
         closed, w_closed = GK.copy(), w.copy()
         gave = R._wrist(GH, nrows, closed, lb, ub, W, ref, w_closed)
         x = np.empty(nv + 1)  # the slack QP, as the level was solved before
-        assert R._slack_level(GK, lb, ub, GH[nrows:, :nv], GH[nrows:, nv], W, ref, x)
+        assert R._level_qp(GK, lb, ub, GH[nrows:, :nv], GH[nrows:, nv], W, ref, R.EPS, K.ACCEPT_TOL, x)
         qp_kept, w_qp = GK.copy(), x[:nv].copy()
         assert R._keep_rows(GH, np.full(1, nrows), qp_kept, w_qp, 0.0, 0.0) == gave
         # the slack QP's optimum is O(ε) off the exact one (a slack of ~1e-10 where the row

@@ -11,7 +11,8 @@
 One line per run: the scenario, the resolver, and the SHA-256 of its q̇ log (every tick,
 float64 bytes). The runs: the paper's scenarios with qp, gp and gp-sa at the defaults, and
 the first ``--random`` cases of the sweep's stream (``--seed``) with qp, moving shoulders
-included, cut to ``--seconds`` each.
+included, cut to ``--seconds`` each; and ``--moving`` runs of bench_moving's generator
+(seed ``--seed``, whole: most of the priority order's hard ticks are in these).
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ def main() -> int:
     parser.add_argument("--random", type=int, default=40, help="random cases (default 40)")
     parser.add_argument("--seed", type=int, default=7)
     parser.add_argument("--seconds", type=float, default=2.0, help="duration of a random case [s]")
+    parser.add_argument("--moving", type=int, default=20, help="moving-operator runs (default 20)")
     parser.add_argument("--save", help="also write every run's q̇ log to this .npz")
     parser.add_argument("--against", help="print max |q̇ − q̇ of this .npz| per run instead of the digests")
     args = parser.parse_args()
@@ -66,6 +68,10 @@ def main() -> int:
         res = v7.simulate(robot, v7.make_resolver(robot, config), scenario, config=config, q0=q0,
                           duration=min(args.seconds, scenario.duration))
         report(f"{scenario.name} qp", res)
+    for i in range(args.moving):
+        scenario, q0 = v7.scenarios.random_moving_operator(np.random.default_rng([args.seed, i]), i, robot=robot)
+        res = v7.simulate(robot, v7.make_resolver(robot, config), scenario, config=config, q0=q0)
+        report(f"moving_{i:04d} {scenario.name} qp", res)
     if args.save:
         np.savez(args.save, **logs)
     if before is not None:

@@ -13,7 +13,7 @@ import numpy as np
 
 from .common import ACCEPT_TOL, V_GP, V_LB, V_QP0, V_UB, V_W, V_WINV, _kernel
 from .projection import _column_solve, residuals, task_point
-from .active_set import dual_active_set
+from .active_set import _scaled_qp, dual_active_set
 
 @_kernel
 def scaled_reduced_solve(jac, twist, V, GH, lb, ub, Lf, rho, out):
@@ -72,14 +72,9 @@ def scaled_reduced_solve(jac, twist, V, GH, lb, ub, Lf, rho, out):
             B[c, a] = A[c, a]
         for j in range(k):
             B[c, parts + j] = N[c, j]
-    C_s = np.zeros((2 * parts, n))
-    b_s = np.zeros(2 * parts)
-    for a in range(parts):
-        C_s[2 * a, a] = 1.0  # s ≥ 0
-        C_s[2 * a + 1, a] = -1.0  # −s ≥ −1
-        b_s[2 * a + 1] = -1.0
+    C_s, b_s = unit_rows(parts, n)
     x = np.zeros(n)
-    status = _affine_qp(H, f, c0, B, GH, lb, ub, C_s, b_s, x, out)
+    status = _affine_qp(H, f, c0, B, GH, lb, ub, C_s, b_s, x, out, False)
     ok = status == 0
     for c in range(nv):
         ok = ok and math.isfinite(out[c])
@@ -183,10 +178,24 @@ def reduced_box(w, lb, ub, qgp):
 
 
 @_kernel
-def _affine_qp(H, f, base, B, GH, lb, ub, C_extra, b_extra, x, out):
+def unit_rows(parts, n):
+    """0 ≤ s_p ≤ 1 for the first ``parts`` of n variables (the task's scales) as rows
+    C x ≥ b: (C (2·parts, n), b)."""
+    C = np.zeros((2 * parts, n))
+    b = np.zeros(2 * parts)
+    for p in range(parts):
+        C[2 * p, p] = 1.0  # s ≥ 0
+        C[2 * p + 1, p] = -1.0  # −s ≥ −1
+        b[2 * p + 1] = -1.0
+    return C, b
+
+
+@_kernel
+def _affine_qp(H, f, base, B, GH, lb, ub, C_extra, b_extra, x, out, scaled):
     """min ½ xᵀHx + fᵀx over q̇ = base + B x subject to the rows and bounds
-    (:func:`reduced_rows`) and C_extra x ≥ b_extra, by :func:`dual_active_set` (H is
-    overwritten); out = base + B x. Returns the solver's status (0: solved)."""
+    (:func:`reduced_rows`) and C_extra x ≥ b_extra, by :func:`dual_active_set` — with
+    Jacobi scaling and unit rows where ``scaled`` (:func:`.active_set._scaled_qp`) — (H,
+    f are overwritten); out = base + B x. Returns the solver's status (0: solved)."""
     nv, n = B.shape
     total = GH.shape[0] + 2 * nv
     Gt = np.empty((total, n))
@@ -206,10 +215,13 @@ def _affine_qp(H, f, base, B, GH, lb, ub, C_extra, b_extra, x, out):
             C[nc, j] = C_extra[r, j]
         b[nc] = b_extra[r]
         nc += 1
-    u = np.zeros(n + 1)
-    active = np.zeros(n + 1, dtype=np.int64)
-    work = np.empty(n)
-    status, _ = dual_active_set(H, f, C, b, nc, x, u, active, work)
+    if scaled:
+        status = _scaled_qp(H, f, C, b, nc, x)
+    else:
+        u = np.zeros(n + 1)
+        active = np.zeros(n + 1, dtype=np.int64)
+        work = np.empty(n)
+        status, _ = dual_active_set(H, f, C, b, nc, x, u, active, work)
     for c in range(nv):
         s = base[c]
         for j in range(n):
@@ -252,5 +264,5 @@ def reduced_solve(jac, qgp, w_inv, w, Lf, GH, lb, ub, out):
     N = np.empty((nv, k))
     null_basis(jac, w_inv, w, Lf, N)
     t = np.zeros(k)
-    status = _affine_qp(np.eye(k), np.zeros(k), qgp, N, GH, lb, ub, np.zeros((0, k)), np.zeros(0), t, out)
+    status = _affine_qp(np.eye(k), np.zeros(k), qgp, N, GH, lb, ub, np.zeros((0, k)), np.zeros(0), t, out, False)
     return status == 0

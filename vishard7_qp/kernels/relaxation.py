@@ -46,7 +46,7 @@ from .common import (
 from .constraints import limit_bounds
 from .projection import _gram, residuals, task_point
 from .active_set import _put_bounds, _put_rows, _scaled_qp, _task_block, soft_solve
-from .reduced import reduced_rows, scaled_reduced_solve
+from .reduced import _affine_qp, scaled_reduced_solve, unit_rows
 
 #: The strict priority order, highest first: (level, what it keeps, how it gives way).
 #: No level relaxes what a level above it met; bit i of info[I_DROPPED] is set when level
@@ -102,17 +102,21 @@ def _violation(GK, lb, ub, x):
 
 
 @_kernel
-def _slack_level(GK, lb, ub, SG, sh, W, ref, x):
-    """One level: min ½|y|² + ½ε|q̇ − ref|²_W over (q̇, y), y ∈ R^ns, s.t. the level's rows
-    SG[j] q̇ ≤ sh[j] + y_j and what the levels above keep (GK's rows, lb ≤ q̇ ≤ ub).
-    x (nv + ns) gets (q̇, y); True when solved within ACCEPT_TOL."""
+def _level_qp(GK, lb, ub, SG, sh, W, ref, weight, tol, x):
+    """One level as a QP over (q̇, y), y ∈ R^ns: min ½|y|² + ½·weight·|q̇ − ref|²_W s.t. the
+    level's rows SG[j] q̇ ≤ sh[j] + y_j and what the levels above keep (GK's rows with
+    finite h, lb ≤ q̇ ≤ ub). weight = EPS: the slack QP (:data:`EPS`); no rows (ns = 0)
+    and weight 1: a level met without slack, the point nearest ref of what is kept (nv
+    variables: the slack QP's optimum where its slack is zero, within O(ε)). x (nv + ns)
+    gets (q̇, y); True when solved (:func:`_accepted`, within ``tol``); False too where
+    what is kept is empty: then the slack QP says by how much."""
     nv, ns = lb.shape[0], SG.shape[0]
     n = nv + ns
     H = np.zeros((n, n))
     f = np.zeros(n)
     for k in range(nv):
-        H[k, k] = EPS * W[k]
-        f[k] = -EPS * W[k] * ref[k]
+        H[k, k] = weight * W[k]
+        f[k] = -weight * W[k] * ref[k]
     for j in range(ns):
         H[nv + j, nv + j] = 1.0
     C = np.zeros((GK.shape[0] + ns + 2 * nv, n))
@@ -125,33 +129,18 @@ def _slack_level(GK, lb, ub, SG, sh, W, ref, x):
         b[nc] = -sh[j]
         nc += 1
     nc = _put_bounds(lb, ub, C, b, nc)
-    status = _scaled_qp(H, f, C, b, nc, x)
-    ok = status == 0 or status == 2
-    for i in range(n):
-        ok = ok and math.isfinite(x[i])
-    return ok and _violation(GK, lb, ub, x[:nv]) <= ACCEPT_TOL
+    return _accepted(_scaled_qp(H, f, C, b, nc, x), x, GK, lb, ub, tol)
 
 
 @_kernel
-def _nearest(GK, lb, ub, W, ref, x):
-    """A level met without slack: min ½|q̇ − ref|²_W over what is kept (GK's rows with
-    finite h, lb ≤ q̇ ≤ ub), nv variables instead of the slack QP's nv + ns — the slack
-    QP's optimum where its slack is zero, within O(ε). x gets q̇; False when that set is
-    empty (or the solve failed): then the slack QP says by how much."""
-    nv = lb.shape[0]
-    H = np.zeros((nv, nv))
-    f = np.empty(nv)
-    for k in range(nv):
-        H[k, k] = W[k]
-        f[k] = -W[k] * ref[k]
-    C = np.zeros((GK.shape[0] + 2 * nv, nv))
-    b = np.empty(GK.shape[0] + 2 * nv)
-    nc = _put_bounds(lb, ub, C, b, _put_rows(GK, C, b, 0))
-    status = _scaled_qp(H, f, C, b, nc, x)
+def _accepted(status, x, GK, lb, ub, tol):
+    """A solve kept: status 0, or 2 (the iteration cap, seen on ill-scaled damped ticks
+    with the iterate feasible; 1 and 3 never are), every entry of x finite, and x's first
+    nv entries within ``tol`` of GK's rows (finite h) and lb ≤ q̇ ≤ ub."""
     ok = status == 0 or status == 2
-    for k in range(nv):
-        ok = ok and math.isfinite(x[k])
-    return ok and _violation(GK, lb, ub, x) <= FIX_TOL
+    for i in range(x.shape[0]):
+        ok = ok and math.isfinite(x[i])
+    return ok and _violation(GK, lb, ub, x[:lb.shape[0]]) <= tol
 
 
 @_kernel
@@ -194,7 +183,7 @@ def _safety(GH, nfeat, GK, lb, ub, W, ref, w):
         return False
     rows = viol[:nviol]
     x = np.empty(nv + nviol)
-    if _slack_level(GK, lb, ub, GH[rows, :nv], GH[rows, nv], W, ref, x):
+    if _level_qp(GK, lb, ub, GH[rows, :nv], GH[rows, nv], W, ref, EPS, ACCEPT_TOL, x):
         w[:] = x[:nv]
     # (unsolved: q̇ = 0, each violated row held no worse)
     return _keep_rows(GH, rows, GK, w, SHORTFALL_REL, SHORTFALL_ABS)
@@ -215,7 +204,7 @@ def _smoothness(GK, lb, ub, last, c, W, w):
     if fits and _violation(GK, lb, ub, p) <= 0.0:
         w[:] = p  # the box's point nearest the last q̇ meets level 1: no excess
     elif np.abs(w - last).max() > c:
-        if fits and _nearest(GK, lo, hi, W, last, p):
+        if fits and _level_qp(GK, lo, hi, np.empty((0, nv)), np.empty(0), W, last, 1.0, FIX_TOL, p):
             w[:] = p  # the box meets level 1 elsewhere: no excess (nv variables)
         else:
             SG = np.zeros((2 * nv, nv))
@@ -224,7 +213,7 @@ def _smoothness(GK, lb, ub, last, c, W, w):
                 SG[2 * k, k], sh[2 * k] = 1.0, last[k] + c
                 SG[2 * k + 1, k], sh[2 * k + 1] = -1.0, c - last[k]
             x = np.empty(3 * nv)
-            if _slack_level(GK, lb, ub, SG, sh, W, last, x):
+            if _level_qp(GK, lb, ub, SG, sh, W, last, EPS, ACCEPT_TOL, x):
                 w[:] = x[:nv]
     gave = False
     for k in range(nv):  # the box, widened to the witness where it must be
@@ -248,7 +237,7 @@ def _wrist(GH, r, GK, lb, ub, W, ref, w):
         g += GH[r, k] * w[k]
     if g > GH[r, nv] and not _one_joint(GH, r, GK, lb, ub, ref, w):
         x = np.empty(nv + 1)
-        if _slack_level(GK, lb, ub, GH[rows, :nv], GH[rows, nv], W, ref, x):
+        if _level_qp(GK, lb, ub, GH[rows, :nv], GH[rows, nv], W, ref, EPS, ACCEPT_TOL, x):
             w[:] = x[:nv]
     return _keep_rows(GH, rows, GK, w, 0.0, 0.0)
 
@@ -405,12 +394,9 @@ def _deviation_solve(jac, twist, V, GK, lb, ub, out):
     x = np.empty(n)
     status = _scaled_qp(H, f, C, b, nc, x)
     out[:] = x[:nv]
-    ok = status == 0 or status == 2
-    for k in range(nv):
-        ok = ok and math.isfinite(out[k])
     s_lin = min(1.0, max(0.0, x[nv]))
     s_ang = min(1.0, max(0.0, x[nv + 1])) if parts == 2 else 1.0
-    return ok and _violation(GK, lb, ub, out) <= ACCEPT_TOL, s_lin, s_ang
+    return _accepted(status, out, GK, lb, ub, ACCEPT_TOL), s_lin, s_ang
 
 
 @_kernel
@@ -457,38 +443,12 @@ def scaled_task_solve(jac, twist, V, GH, lb, ub, Lf, rho, out):
                 H[p, j] = H[j, p] = 0.0
             H[p, p] = 1.0
             f[p] = -1.0
-    total = GH.shape[0] + 2 * nv
-    Gt = np.empty((total, nx))
-    ht = np.empty(total)
-    reduced_rows(GH, lb, ub, c0, B.T.copy(), Gt, ht)  # the rows and bounds in x: Gt x ≤ ht
-    C = np.zeros((total + 2 * parts, nx))
-    b = np.empty(total + 2 * parts)
-    nc = 0
-    for r in range(total):
-        if ht[r] < math.inf:
-            for i in range(nx):
-                C[nc, i] = -Gt[r, i]
-            b[nc] = -ht[r]
-            nc += 1
-    for p in range(parts):  # 0 ≤ s_p ≤ 1
-        C[nc, p], b[nc] = 1.0, 0.0
-        C[nc + 1, p], b[nc + 1] = -1.0, -1.0
-        nc += 2
-    x = np.empty(nx)
-    status = _scaled_qp(H, f, C, b, nc, x)
-    for k in range(nv):
-        s = c0[k]
-        for i in range(nx):
-            s += B[i, k] * x[i]
-        out[k] = s
-    # status 2 (the iteration cap, seen on ill-scaled damped ticks with the iterate
-    # feasible) is kept if it meets every row and bound; 1 and 3 never are
-    ok = status == 0 or status == 2
-    for k in range(nv):
-        ok = ok and math.isfinite(out[k])
+    C_s, b_s = unit_rows(parts, nx)
+    x = np.empty(nx)  # the rows and bounds in x, and 0 ≤ s ≤ 1
+    status = _affine_qp(H, f, c0, B.T.copy(), GH, lb, ub, C_s, b_s, x, out, True)
     s_lin = min(1.0, max(0.0, x[0]))
     s_ang = min(1.0, max(0.0, x[1])) if parts == 2 else 1.0
-    return ok and _violation(GH, lb, ub, out) <= ACCEPT_TOL, s_lin, s_ang
+    return _accepted(status, out, GH, lb, ub, ACCEPT_TOL), s_lin, s_ang
 
 
 @_kernel

@@ -448,9 +448,9 @@ def run_tick(qp, q_given, twist_given, jac6, model, kinds, params, ws, lay, reco
     ``record``: where to copy the workspace's record (``ws[:lay[L_GH]]``, what a step
     result keeps), or an empty array for none. Returns (code, equality residual, largest
     row or bound violation, active row, change of q̇): what a settled tick's result needs,
-    so that the caller reads no array on the hot path; for a tick the priority order
-    settled (CODE_RELAXED, CODE_DAMPED_SOFT) the active row's place holds the bits of the
-    levels that gave way (info[I_DROPPED]) instead. A refused q or twist returns
+    so that the caller reads no array on the hot path; for a tick settled relaxed or
+    damped (CODE_RELAXED, CODE_DAMPED_SOFT, CODE_DAMPED) the active row's place holds the
+    bits of the priority order's levels that gave way (info[I_DROPPED]) instead. A refused q or twist returns
     CODE_BAD_INPUT and writes nothing but info[I_CODE]."""
     FE, feat, aux, L, V, c_ca, info, GH, Lf, scratch, prm, offsets, q, twist = views(ws, lay)
     if q_given.shape[0] != q.shape[0] or twist_given.shape[0] != twist.shape[0] \
@@ -470,7 +470,7 @@ def run_tick(qp, q_given, twist_given, jac6, model, kinds, params, ws, lay, reco
         remember(q, V, info)
     for k in range(record.shape[0]):
         record[k] = ws[k]
-    settled = code == CODE_RELAXED or code == CODE_DAMPED_SOFT
+    settled = code == CODE_RELAXED or code == CODE_DAMPED_SOFT or code == CODE_DAMPED
     return code, info[I_EQ], max(info[I_INEQ], info[I_BND]), info[I_DROPPED] if settled else info[I_ACTIVE], \
         info[I_CHANGE]
 

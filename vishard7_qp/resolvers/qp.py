@@ -65,10 +65,7 @@ ACCEPT_TOL = K.ACCEPT_TOL
 _clock = time.perf_counter
 _empty = np.empty
 _BAD_INPUT = K.CODE_BAD_INPUT
-_CODE, _SOLVED, _EQ, _INEQ, _BND, _ACTIVE, _CHANGE = (K.I_CODE, K.CODE_SOLVED, K.I_EQ, K.I_INEQ, K.I_BND,
-                                                      K.I_ACTIVE, K.I_CHANGE)
-_DROPPED, _LAM = K.I_DROPPED, K.I_LAM
-_RELAXED, _DAMPED_SOFT = K.CODE_RELAXED, K.CODE_DAMPED_SOFT
+_SOLVED, _LAM = K.CODE_SOLVED, K.I_LAM
 
 
 #: The levels of :data:`~vishard7_qp.kernels.PRIORITY_ORDER` that gave way, by
@@ -216,7 +213,6 @@ class QPResolver(Resolver):
                          self._GH[:, :nv].copy(), self._GH[:, nv].copy(), lb, ub, self.row_names)
 
     def _resolve(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray) -> StepResult:
-        info = self._info
         self._problem_cache = None
         self._has_problem = True
         t0 = _clock()
@@ -225,29 +221,17 @@ class QPResolver(Resolver):
         if code == _SOLVED:  # the hot path: no array read here
             return self._result(None, eq, _OK, self._solved[int(active) + 1], 0.0, _clock() - t0, violation,
                                 change, (), record)
-        if code == _RELAXED or code == _DAMPED_SOFT:  # settled by the priority order: ``active`` has its bits
+        if code in _SETTLED:  # relaxed or damped in the tick: ``active`` has the gave-way bits
             return self._settled_as(code, int(active), eq, violation, change, _clock() - t0, record)
         if code == _BAD_INPUT:
             self._refuse_input(q, twist)
-        q, twist = self._q, self._twist  # (the tick's copies)
-        settled = self._settled(info.tolist(), _clock() - t0, record)
-        if settled is not None:
-            return settled
-        return self._resolve_hard_case(int(code), q, twist, jac, _clock() - t0)
-
-    def _settled(self, i: list[float], solve_time: float, record: np.ndarray | None = None) -> StepResult | None:
-        """The result of a tick the kernel settled relaxed or damped (``i``: its info as a
-        list; :data:`_SETTLED`; ``record``: the kernel's copy of it), or None for any
-        other code."""
-        if i[_CODE] not in _SETTLED:
-            return None
-        return self._settled_as(i[_CODE], int(i[_DROPPED]), i[_EQ], max(i[_INEQ], i[_BND]), i[_CHANGE], solve_time,
-                                record)
+        return self._resolve_hard_case(int(code), self._q, self._twist, jac, _clock() - t0)  # (the tick's copies)
 
     def _settled_as(self, code: float, mask: int, eq: float, violation: float, change: float, solve_time: float,
                     record: np.ndarray | None) -> StepResult:
         """The result of a tick the kernel settled with ``code`` (a key of
-        :data:`_SETTLED`), ``mask`` the bits of the levels that gave way."""
+        :data:`_SETTLED`), ``mask`` the bits of the levels that gave way (``record``: the
+        kernel's copy of its workspace)."""
         status, texts = _SETTLED[code]
         damping = self._info[_LAM].item() if status is Status.DAMPED else 0.0
         return self._result(None, eq, status, texts[mask], damping, solve_time, violation, change, _GAVE_WAY[mask],
@@ -370,18 +354,19 @@ class QPResolver(Resolver):
         backend missed, or the scaled task where there is none. None when the kernel
         leaves it to Python (``info[I_CODE]`` says how: CODE_NEED_SOFT, NEED_GENERAL, ...)."""
         t0 = _clock()
-        prm, info = self._prm, self._info
+        prm = self._prm
         prm[K.P_NULLSPACE], prm[K.P_DEFER] = 1.0, 0.0
         try:
             record = _empty(self._record_size) if self._keep_record else self._no_record
-            code, eq, violation, _active, change = self._tick(True, q, twist, record)
+            code, eq, violation, active, change = self._tick(True, q, twist, record)
         finally:
             prm[K.P_NULLSPACE], prm[K.P_DEFER] = 0.0, 1.0
         solve_time += _clock() - t0
         if code == _SOLVED:  # the exact task: a damped tick's, or one the backend missed
             return self._result(None, eq, _OK, detail("solved after", why=failed), 0.0, solve_time, violation,
                                 change, (), record)
-        return self._settled(info.tolist(), solve_time, record)
+        return self._settled_as(code, int(active), eq, violation, change, solve_time, record) if code in _SETTLED \
+            else None
 
     def _reduced(self, jac: np.ndarray) -> tuple[QPProblem, np.ndarray, np.ndarray]:
         """The tick's hard QP in t (q̇ = q̇_gp + N t, N W-orthonormal, so P_t = I and
