@@ -72,9 +72,8 @@ def scaled_reduced_solve(jac, twist, V, GH, lb, ub, Lf, rho, out):
             B[c, a] = A[c, a]
         for j in range(k):
             B[c, parts + j] = N[c, j]
-    C_s, b_s = unit_rows(parts, n)
     x = np.zeros(n)
-    status = _affine_qp(H, f, c0, B, GH, lb, ub, C_s, b_s, x, out, False)
+    status = _affine_qp(H, f, c0, B, GH, lb, ub, parts, x, out, False)
     ok = status == 0
     for c in range(nv):
         ok = ok and math.isfinite(out[c])
@@ -178,31 +177,19 @@ def reduced_box(w, lb, ub, qgp):
 
 
 @_kernel
-def unit_rows(parts, n):
-    """0 ≤ s_p ≤ 1 for the first ``parts`` of n variables (the task's scales) as rows
-    C x ≥ b: (C (2·parts, n), b)."""
-    C = np.zeros((2 * parts, n))
-    b = np.zeros(2 * parts)
-    for p in range(parts):
-        C[2 * p, p] = 1.0  # s ≥ 0
-        C[2 * p + 1, p] = -1.0  # −s ≥ −1
-        b[2 * p + 1] = -1.0
-    return C, b
-
-
-@_kernel
-def _affine_qp(H, f, base, B, GH, lb, ub, C_extra, b_extra, x, out, scaled):
+def _affine_qp(H, f, base, B, GH, lb, ub, parts, x, out, scaled):
     """min ½ xᵀHx + fᵀx over q̇ = base + B x subject to the rows and bounds
-    (:func:`reduced_rows`) and C_extra x ≥ b_extra, by :func:`dual_active_set` — with
-    Jacobi scaling and unit rows where ``scaled`` (:func:`.active_set._scaled_qp`) — (H,
-    f are overwritten); out = base + B x. Returns the solver's status (0: solved)."""
+    (:func:`reduced_rows`) and 0 ≤ x_p ≤ 1 for the first ``parts`` variables (the task's
+    scales), by :func:`dual_active_set` — with Jacobi scaling and unit rows where
+    ``scaled`` (:func:`.active_set._scaled_qp`) — (H, f are overwritten); out = base + B x.
+    Returns the solver's status (0: solved)."""
     nv, n = B.shape
     total = GH.shape[0] + 2 * nv
     Gt = np.empty((total, n))
     ht = np.empty(total)
     reduced_rows(GH, lb, ub, base, B, Gt, ht)
-    C = np.empty((total + C_extra.shape[0], n))
-    b = np.empty(total + C_extra.shape[0])
+    C = np.zeros((total + 2 * parts, n))
+    b = np.empty(total + 2 * parts)
     nc = 0
     for r in range(total):
         if ht[r] < math.inf:  # C x ≥ b: −Gt x ≥ −ht
@@ -210,11 +197,10 @@ def _affine_qp(H, f, base, B, GH, lb, ub, C_extra, b_extra, x, out, scaled):
                 C[nc, j] = -Gt[r, j]
             b[nc] = -ht[r]
             nc += 1
-    for r in range(C_extra.shape[0]):
-        for j in range(n):
-            C[nc, j] = C_extra[r, j]
-        b[nc] = b_extra[r]
-        nc += 1
+    for p in range(parts):  # s ≥ 0, −s ≥ −1
+        C[nc, p], b[nc] = 1.0, 0.0
+        C[nc + 1, p], b[nc + 1] = -1.0, -1.0
+        nc += 2
     if scaled:
         status = _scaled_qp(H, f, C, b, nc, x)
     else:
@@ -264,5 +250,5 @@ def reduced_solve(jac, qgp, w_inv, w, Lf, GH, lb, ub, out):
     N = np.empty((nv, k))
     null_basis(jac, w_inv, w, Lf, N)
     t = np.zeros(k)
-    status = _affine_qp(np.eye(k), np.zeros(k), qgp, N, GH, lb, ub, np.zeros((0, k)), np.zeros(0), t, out, False)
+    status = _affine_qp(np.eye(k), np.zeros(k), qgp, N, GH, lb, ub, 0, t, out, False)
     return status == 0

@@ -46,7 +46,7 @@ from .common import (
 from .constraints import limit_bounds
 from .projection import _gram, residuals, task_point
 from .active_set import _put_bounds, _put_rows, _scaled_qp, _task_block, soft_solve
-from .reduced import _affine_qp, scaled_reduced_solve, unit_rows
+from .reduced import _affine_qp, scaled_reduced_solve
 
 #: The strict priority order, highest first: (level, what it keeps, how it gives way).
 #: No level relaxes what a level above it met; bit i of info[I_DROPPED] is set when level
@@ -443,9 +443,8 @@ def scaled_task_solve(jac, twist, V, GH, lb, ub, Lf, rho, out):
                 H[p, j] = H[j, p] = 0.0
             H[p, p] = 1.0
             f[p] = -1.0
-    C_s, b_s = unit_rows(parts, nx)
     x = np.empty(nx)  # the rows and bounds in x, and 0 ≤ s ≤ 1
-    status = _affine_qp(H, f, c0, B.T.copy(), GH, lb, ub, C_s, b_s, x, out, True)
+    status = _affine_qp(H, f, c0, B.T.copy(), GH, lb, ub, parts, x, out, True)
     s_lin = min(1.0, max(0.0, x[0]))
     s_ang = min(1.0, max(0.0, x[1])) if parts == 2 else 1.0
     return _accepted(status, out, GH, lb, ub, ACCEPT_TOL), s_lin, s_ang
