@@ -762,7 +762,7 @@ class Resolver(ABC):
         if not self._keep_record:  # step_into: q̇ is in V[V_QDOT]; the status is all it returns
             return status  # type: ignore[return-value]
         if change is None:
-            change = self._info[K.I_CHANGE].item()
+            change = self._info.item(K.I_CHANGE)
         if record is None:
             record = self._ws[:self._record_size].copy()
         out = _new_result(StepResult)

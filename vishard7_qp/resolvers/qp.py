@@ -233,7 +233,7 @@ class QPResolver(Resolver):
         :data:`_SETTLED`), ``mask`` the bits of the levels that gave way (``record``: the
         kernel's copy of its workspace)."""
         status, texts = _SETTLED[code]
-        damping = self._info[_LAM].item() if status is Status.DAMPED else 0.0
+        damping = self._info.item(_LAM) if status is Status.DAMPED else 0.0
         return self._result(None, eq, status, texts[mask], damping, solve_time, violation, change, _GAVE_WAY[mask],
                             record)
 
