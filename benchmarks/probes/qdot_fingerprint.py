@@ -12,7 +12,9 @@ One line per run: the scenario, the resolver, and the SHA-256 of its q̇ log (ev
 float64 bytes). The runs: the paper's scenarios with qp, gp and gp-sa at the defaults, and
 the first ``--random`` cases of the sweep's stream (``--seed``) with qp, moving shoulders
 included, cut to ``--seconds`` each; and ``--moving`` runs of bench_moving's generator
-(seed ``--seed``, whole: most of the priority order's hard ticks are in these).
+(seed ``--seed``, whole: most of the priority order's hard ticks are in these); and
+every operator_* scenario with qp on the 3-D operator models (``[operator] model`` "tracked" and
+"estimated", the defaults otherwise).
 """
 
 from __future__ import annotations
@@ -62,6 +64,10 @@ def main() -> int:
         for kind in ("qp", "gp", "gp-sa"):
             res = v7.simulate(robot, v7.make_resolver(robot, config, kind=kind), v7.scenarios.get(name), config=config)
             report(f"{name} {kind}", res)
+        for model in ("tracked", "estimated") if name.startswith("operator_") else ():
+            cfg = v7.Config.from_dict({"operator": {"model": model}})
+            res = v7.simulate(robot, v7.make_resolver(robot, cfg), v7.scenarios.get(name), config=cfg)
+            report(f"{name} qp operator={model}", res)
     for i, (scenario, q0) in enumerate(bc.candidates(args.seed, robot)):
         if i >= args.random:
             break

@@ -354,6 +354,33 @@ def place_estimate(q, model, twist, shoulder, v_shoulder, upper, fore, hand_leng
     place_limbs(points, vels, spec, obstacles, rows, work, hand_v)
 
 
+@_kernel
+def _place_estimate_checked(q, model, twist, task, limit, shoulder, v_shoulder, upper, fore, hand_length, swivel,
+                            down, head, spec, obstacles, rows, work, jac6, last_qdot, info, has_last, hand, hand_v,
+                            points, vels):
+    """:func:`place_estimate` on the caller's q and twist, for ``Resolver.step``'s hot
+    path: False (nothing written) unless q has ``last_qdot``'s length, the twist
+    ``task`` entries, and every entry of both is finite and within ±limit (what the
+    compiled tick then checks again, to raise)."""
+    if q.shape[0] != last_qdot.shape[0] or twist.shape[0] != task:
+        return False
+    for i in range(q.shape[0]):
+        if not abs(q[i]) <= limit:  # (NaN too)
+            return False
+    for i in range(task):
+        if not abs(twist[i]) <= limit:
+            return False
+    place_estimate(q, model, twist, shoulder, v_shoulder, upper, fore, hand_length, swivel, down, head, spec,
+                   obstacles, rows, work, jac6, last_qdot, info, has_last, hand, hand_v, points, vels)
+    return True
+
+
+#: :func:`_place_estimate_checked` by a dispatcher that compiles nothing after
+#: :func:`~vishard7_qp.kernels.warm_up` (compiled there for a writable and a read-only
+#: head): a q or twist of another type raises TypeError at once, and ``Resolver.step``
+#: takes its checked path.
+place_estimate_strict = _kernel(_place_estimate_checked.py_func)
+
 #: :func:`put_limbs` by a dispatcher that compiles nothing after
 #: :func:`~vishard7_qp.kernels.warm_up`: keypoints of another type (a list, read-only,
 #: strided, ints) raise TypeError at once, and ``Resolver.step`` checks and copies them.

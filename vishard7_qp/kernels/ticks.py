@@ -580,4 +580,13 @@ def warm_up() -> float:
     down = np.array((0.0, 0.0, -1.0))
     place_estimate(q, np.zeros((3, PACK_COLS)), np.zeros(6), pts[0], hand, 0.3, 0.27, 0.08, 0.0, down, np.zeros(3), spec,
                    obstacles, rows, work, jac, q, info, 0, np.zeros(3), np.zeros(3), np.zeros((3, 3)), np.zeros((3, 3)))
+    from .limbs import place_estimate_strict
+
+    fixed = np.full(3, np.nan)
+    fixed.setflags(write=False)  # (ArmEstimate's head of none)
+    for head in (np.zeros(3), fixed):
+        place_estimate_strict(q, np.zeros((3, PACK_COLS)), np.zeros(6), 6, 1e6, pts[0], hand, 0.3, 0.27, 0.08, 0.0,
+                              down, head, spec, obstacles, rows, work, jac, V[V_LASTQD], info, 0, np.zeros(3),
+                              np.zeros(3), np.zeros((3, 3)), np.zeros((3, 3)))
+    place_estimate_strict.disable_compile()
     return time.perf_counter() - t0

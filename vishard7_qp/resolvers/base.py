@@ -221,6 +221,7 @@ _set_lazy = StepResult.__dict__["_lazy"].__set__
 _frame_jacobian = pin.computeFrameJacobian
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _run_tick, _run_tick_strict = K.run_tick, K.run_tick_strict
+_place_estimate_strict = KL.place_estimate_strict
 _put_limbs_strict = KL.put_limbs_strict
 _put_shoulder_strict = K.put_shoulder_strict
 
@@ -405,8 +406,10 @@ class Resolver(ABC):
             self._V[K.V_LOW], self._V[K.V_HIGH], self._V[K.V_VMAX] = robot.q_min, robot.q_max, robot.v_max
         #: A step gives the caller's q and twist to the compiled tick as they are (it
         #: checks and copies them; obstacles are set first): where it computes the
-        #: Jacobian and the features, and no arm is estimated from q before it
-        self._hot = self._features.compiled and self._tick_jmodel.shape[0] > 0 and not self._estimated
+        #: Jacobian and the features, and every estimated arm is placed by a compiled call
+        #: that checks q and the twist too (:meth:`_place_estimates_hot`)
+        self._hot = self._features.compiled and self._tick_jmodel.shape[0] > 0 and all(
+            found is not None for _, found in self._estimated)
 
     def _allocate_rows(self) -> None:
         """Remake what depends on the number of rows (the QP's); nothing here."""
@@ -655,10 +658,11 @@ class Resolver(ABC):
             if obstacles is not None:  # checked and kept first (they stay if q is refused)
                 self._set_obstacles(obstacles)
                 obstacles = None
-            try:  # the caller's arrays as they are: the compiled tick checks and copies them
-                return self._resolve(q, twist, self._jac)
-            except _Unchecked:  # (nothing was written): checked and copied, the tick again
-                pass
+            if not self._estimated or self._place_estimates_hot(q, twist):
+                try:  # the caller's arrays as they are: the compiled tick checks and copies them
+                    return self._resolve(q, twist, self._jac)
+                except _Unchecked:  # (nothing was written): checked and copied, the tick again
+                    pass
         kin = self._kin
         # into the kernels' own buffers: a caller's read-only or strided array would make
         # numba compile another version in the middle of the loop
@@ -675,6 +679,7 @@ class Resolver(ABC):
         if obstacles is not None:
             self._set_obstacles(obstacles)
         if self._estimated:
+            self._check(q, twist)  # (refused by name before an arm is placed from them)
             self._place_estimates(q, twist)
         fs = self._features
         if fs.compiled:  # the compiled tick checks q and twist, computes the Jacobian
@@ -691,11 +696,31 @@ class Resolver(ABC):
             fs.evaluate(q, kin)
         return self._resolve(q, twist, self._jac)
 
+    def _place_estimates_hot(self, q: np.ndarray, twist: np.ndarray) -> bool:
+        """:meth:`_place_estimates` on the caller's q and twist as they are, one compiled
+        call per arm (:data:`~vishard7_qp.kernels.limbs.place_estimate_strict`); False
+        where q or the twist is not a float64 array of its length with finite entries
+        within ±MAX_INPUT (what is placed by then, the checked path places again)."""
+        points, vels = self._keys
+        for body, found in self._estimated:
+            e = body.estimate
+            try:
+                if not _place_estimate_strict(q, self._jmodel, twist, self.task_size, MAX_INPUT, e.shoulder,
+                                              e.shoulder_velocity, float(e.upper), float(e.fore),
+                                              float(e.hand_length), float(e.swivel), e.down, e.head_reference,
+                                              found[0], self._features.primitive.packed, found[1], self._est_work,
+                                              self._jac6, self._V[K.V_LASTQD], self._info, int(K.I_HAS_LAST),
+                                              self._hand, self._hand_velocity, points, vels):
+                    return False
+            except TypeError:  # another type (a list, read-only, strided, another dtype): checked path
+                return False
+        return True
+
     def _place_estimates(self, q: np.ndarray, twist: np.ndarray) -> None:
         """Place the estimated arms from the shoulder and the handle at q (moving at the
         twist's linear part: the hand goes where the handle is commanded); one compiled
-        call per arm where the compiled pairs watch it. (A non-finite q or twist is
-        refused by the tick that follows; the next step places the arm anew.)"""
+        call per arm where the compiled pairs watch it. (``_step`` checks q and the
+        twist first: a refused one places nothing.)"""
         points, vels = self._keys
         for body, found in self._estimated:
             e = body.estimate
