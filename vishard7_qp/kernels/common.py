@@ -1,6 +1,6 @@
 """What every compiled module of the tick shares: the decorator, the feature layout, the
-pair kinds, the index families of the workspace arrays (``V``, ``prm``, ``info``) and
-the codes and tolerances a tick reports with."""
+pair kinds, the index families of the workspace arrays (``V``, ``prm``, ``info``), the
+codes and tolerances a tick reports with, and the check of a tick's q and twist."""
 
 from __future__ import annotations
 
@@ -67,6 +67,19 @@ def check_cache() -> None:
     before any kernel is loaded (importing the package touches no file)."""
     if not _CACHE_CHECKED:
         _CACHE_CHECKED.append(drop_stale_cache())
+
+@_kernel
+def inputs_ok(q, twist, limit):
+    """True when every entry of q and twist is finite and within ±limit (the compiled
+    tick's check of its inputs, and of anything placed from them before it)."""
+    for x in q:
+        if not abs(x) <= limit:
+            return False
+    for x in twist:
+        if not abs(x) <= limit:
+            return False
+    return True
+
 
 #: Columns of ``feat``; F_K: obstacle factor k, F_DU: du/dr, F_DRIFT: ḋ_o [m/s].
 FEAT_COLS, F_K, F_DU, F_DRIFT = 10, 7, 8, 9

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from .common import _kernel
+from .common import _kernel, inputs_ok
 from .shapes import O_ATTACH, O_EA, O_EB, O_END, O_POS, O_RADIUS, O_VEL, O_VEND, frame_position
 
 #: Keypoints a body may have (two arms: shoulder, elbow, wrist each).
@@ -362,14 +362,8 @@ def _place_estimate_checked(q, model, twist, task, limit, shoulder, v_shoulder, 
     path: False (nothing written) unless q has ``last_qdot``'s length, the twist
     ``task`` entries, and every entry of both is finite and within ±limit (what the
     compiled tick then checks again, to raise)."""
-    if q.shape[0] != last_qdot.shape[0] or twist.shape[0] != task:
+    if q.shape[0] != last_qdot.shape[0] or twist.shape[0] != task or not inputs_ok(q, twist, limit):
         return False
-    for i in range(q.shape[0]):
-        if not abs(q[i]) <= limit:  # (NaN too)
-            return False
-    for i in range(task):
-        if not abs(twist[i]) <= limit:
-            return False
     place_estimate(q, model, twist, shoulder, v_shoulder, upper, fore, hand_length, swivel, down, head, spec,
                    obstacles, rows, work, jac6, last_qdot, info, has_last, hand, hand_v, points, vels)
     return True

@@ -20,6 +20,7 @@ from .common import (
     PP_SHOULDER_X,
     PP_SHOULDER_Y,
     check_cache,
+    inputs_ok,
     CODE_BAD_INPUT,
     CODE_DAMPED,
     CODE_DAMPED_SOFT,
@@ -294,18 +295,6 @@ def _reduced_tick(q, twist, jac, offsets, prm, V, GH, info, Lf, lam):
     info[I_RHO] = rho
     prioritized(q, twist, jac, offsets, prm, V, GH, info, Lf, rho, CODE_DAMPED_SOFT if lam != 0.0 else CODE_RELAXED,
                 True)
-
-
-@_kernel
-def inputs_ok(q, twist, limit):
-    """True when every entry of q and twist is finite and within ±limit."""
-    for x in q:
-        if not abs(x) <= limit:
-            return False
-    for x in twist:
-        if not abs(x) <= limit:
-            return False
-    return True
 
 
 @_kernel

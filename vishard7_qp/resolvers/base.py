@@ -701,20 +701,24 @@ class Resolver(ABC):
         call per arm (:data:`~vishard7_qp.kernels.limbs.place_estimate_strict`); False
         where q or the twist is not a float64 array of its length with finite entries
         within ±MAX_INPUT (what is placed by then, the checked path places again)."""
-        points, vels = self._keys
         for body, found in self._estimated:
-            e = body.estimate
             try:
-                if not _place_estimate_strict(q, self._jmodel, twist, self.task_size, MAX_INPUT, e.shoulder,
-                                              e.shoulder_velocity, float(e.upper), float(e.fore),
-                                              float(e.hand_length), float(e.swivel), e.down, e.head_reference,
-                                              found[0], self._features.primitive.packed, found[1], self._est_work,
-                                              self._jac6, self._V[K.V_LASTQD], self._info, int(K.I_HAS_LAST),
-                                              self._hand, self._hand_velocity, points, vels):
+                if not _place_estimate_strict(q, self._jmodel, twist, self.task_size, MAX_INPUT,
+                                              *self._estimate_args(body.estimate, found)):
                     return False
             except TypeError:  # another type (a list, read-only, strided, another dtype): checked path
                 return False
         return True
+
+    def _estimate_args(self, e, found: tuple) -> tuple:
+        """What :func:`~vishard7_qp.kernels.limbs.place_estimate` takes after q, the chain
+        and the twist, for the arm estimated by ``e`` (an ArmEstimate, read anew every
+        tick) whose limbs are the compiled pairs' ``found`` (spec, packed rows)."""
+        points, vels = self._keys
+        return (e.shoulder, e.shoulder_velocity, float(e.upper), float(e.fore), float(e.hand_length),
+                float(e.swivel), e.down, e.head_reference, found[0], self._features.primitive.packed, found[1],
+                self._est_work, self._jac6, self._V[K.V_LASTQD], self._info, int(K.I_HAS_LAST), self._hand,
+                self._hand_velocity, points, vels)
 
     def _place_estimates(self, q: np.ndarray, twist: np.ndarray) -> None:
         """Place the estimated arms from the shoulder and the handle at q (moving at the
@@ -725,16 +729,11 @@ class Resolver(ABC):
         for body, found in self._estimated:
             e = body.estimate
             if found is not None:
-                KL.place_estimate(q, self._jmodel, twist, e.shoulder, e.shoulder_velocity, float(e.upper),
-                                  float(e.fore), float(e.hand_length), float(e.swivel), e.down, e.head_reference,
-                                  found[0], self._features.primitive.packed, found[1], self._est_work, self._jac6,
-                                  self._V[K.V_LASTQD], self._info, int(K.I_HAS_LAST), self._hand,
-                                  self._hand_velocity, points, vels)
+                KL.place_estimate(q, self._jmodel, twist, *self._estimate_args(e, found))
                 continue
             if self._jmodel.shape[0] > 0:
                 K.frame_position(q, self._jmodel, self._hand)
             else:
-                self._check(q, twist)  # (pinocchio's kinematics below must not see NaN)
                 self._kin.update(q)
                 self._hand[:] = self._kin.position()
             e.keypoints(self._hand, twist[:3], points, vels)
