@@ -35,76 +35,87 @@ import vishard7_qp as v7  # noqa: E402
 from vishard7_qp import kernels as K  # noqa: E402
 
 
+def _least(repeats: int, restore, call) -> float:
+    """The least time [s] of ``call()`` over ``repeats`` runs, each after ``restore()``
+    (untimed)."""
+    best = np.inf
+    for _ in range(repeats):
+        restore()
+        t0 = time.perf_counter()
+        call()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def replay(r: v7.Resolver, step, before: np.ndarray, q, twist, obstacles, out, repeats: int,
+           states: list | None) -> tuple[float, float, float]:
+    """One hard tick replayed from ``before`` (the workspace before the step that gave
+    ``out``; ``step``: the resolver's own step): the least times [µs] of the compiled
+    tick, the whole step and the priority order alone (NaN where its q̇ is not the
+    step's); the workspace is left as the step left it."""
+    ws, params = r._ws, r._params
+    after, kept = ws.copy(), params.copy()
+    q_in, twist_in = np.array(q, dtype=float), np.array(twist, dtype=float)
+
+    def from_before():
+        ws[:] = before
+        params[:] = kept
+
+    tick = _least(repeats, from_before, lambda: K.run_tick_strict(
+        True, q_in, twist_in, r._jac6, r._tick_jmodel, r._kinds, params, ws, r._lay, np.empty(0)))
+    if not np.array_equal(r._V[K.V_QDOT], out.qdot):
+        raise SystemExit("the replay's q̇ differs from the step's")
+    again = []
+    whole = _least(repeats, from_before, lambda: again.append(step(q, twist, obstacles)))
+    if not np.array_equal(again[-1].qdot, out.qdot):
+        raise SystemExit("the replayed step's q̇ differs from the step's")
+    # the priority order alone: the tick's arrays as prioritized found them (remember()
+    # moved the last q and q̇ on: put them back)
+    v, last = K.views(ws, r._lay), K.views(before, r._lay).V
+    tick_state = ws.copy()
+
+    def as_found():
+        ws[:] = tick_state
+        v.V[K.V_LASTQ], v.V[K.V_LASTQD] = last[K.V_LASTQ], last[K.V_LASTQD]
+
+    code = K.CODE_DAMPED_SOFT if out.status is v7.Status.DAMPED else K.CODE_RELAXED
+    reduced = r.robot.nv > twist_in.shape[0] + 1
+    alone = _least(repeats, as_found, lambda: K.prioritized(
+        v.q, v.twist, r._jac6[:twist_in.shape[0]], v.offsets, v.prm, v.V, v.GH, v.info, v.Lf, v.info[K.I_RHO], code,
+        reduced))
+    same = np.array_equal(v.V[K.V_QDOT], out.qdot)
+    if states is not None:
+        as_found()
+        states.append((r, ws.copy(), code, reduced))
+    ws[:] = after
+    return tick * 1e6, whole * 1e6, alone * 1e6 if same else np.nan
+
+
 def collect(robot: v7.Vishard7, config: v7.Config, cases: int, seed: int, repeats: int,
             states: list | None = None) -> dict[str, np.ndarray]:
     """Every hard tick of the sweep: its least replay time [µs], the whole step's, the priority order's
     alone (NaN where its q̇ did not come out as the step's), its status and gave-way bits.
     ``states``: where to append each hard tick's (resolver, workspace as prioritized found
     it, code, reduced) for a closer look."""
-    times, steps, order, kinds, masks = [], [], [], [], []
+    rows = []
+    levels = [level for level, _k, _g in K.PRIORITY_ORDER[:4]]
     for scenario, q0 in bench_tick.hard_sweep(robot, config, cases, seed):
         resolver = v7.make_resolver(robot, config)
-        step = resolver.step
-        ws, params = resolver._ws, resolver._params
-        empty = np.empty(0)
 
-        def replaying(q, twist, obstacles=None, _step=step, _ws=ws, _params=params, _r=resolver):
-            before = _ws.copy()
+        def replaying(q, twist, obstacles=None, _r=resolver, _step=resolver.step):
+            before = _r._ws.copy()
             out = _step(q, twist, obstacles)
             if out.status in (v7.Status.RELAXED, v7.Status.DAMPED):
-                after, kept = _ws.copy(), _params.copy()
-                q_in, twist_in = np.array(q, dtype=float), np.array(twist, dtype=float)
-                best = np.inf
-                for _ in range(repeats):
-                    _ws[:] = before
-                    _params[:] = kept
-                    t0 = time.perf_counter()
-                    K.run_tick_strict(True, q_in, twist_in, _r._jac6, _r._tick_jmodel, _r._kinds, _params, _ws,
-                                      _r._lay, empty)
-                    best = min(best, time.perf_counter() - t0)
-                if not np.array_equal(_r._V[K.V_QDOT], out.qdot):
-                    raise SystemExit(f"{scenario.name}: the replay's q̇ differs from the step's")
-                whole = np.inf  # the whole step, replayed the same way
-                for _ in range(repeats):
-                    _ws[:] = before
-                    t0 = time.perf_counter()
-                    again = _step(q, twist, obstacles)
-                    whole = min(whole, time.perf_counter() - t0)
-                if not np.array_equal(again.qdot, out.qdot):
-                    raise SystemExit(f"{scenario.name}: the replayed step's q̇ differs from the step's")
-                # the priority order alone: the tick's arrays as prioritized found them
-                # (remember() moved the last q and q̇ on: put them back)
-                v = K.views(_ws, _r._lay)
-                V_before = K.views(before, _r._lay).V
-                tick_state = _ws.copy()
-                code = K.CODE_DAMPED_SOFT if out.status is v7.Status.DAMPED else K.CODE_RELAXED
-                reduced = robot.nv > twist_in.shape[0] + 1
-                alone = np.inf
-                for _ in range(repeats):
-                    _ws[:] = tick_state
-                    v.V[K.V_LASTQ], v.V[K.V_LASTQD] = V_before[K.V_LASTQ], V_before[K.V_LASTQD]
-                    t0 = time.perf_counter()
-                    K.prioritized(v.q, v.twist, _r._jac6[:twist_in.shape[0]], v.offsets, v.prm, v.V, v.GH, v.info,
-                                  v.Lf, v.info[K.I_RHO], code, reduced)
-                    alone = min(alone, time.perf_counter() - t0)
-                same = np.array_equal(v.V[K.V_QDOT], out.qdot)
-                if states is not None:
-                    _ws[:] = tick_state
-                    v.V[K.V_LASTQ], v.V[K.V_LASTQD] = V_before[K.V_LASTQ], V_before[K.V_LASTQD]
-                    states.append((_r, _ws.copy(), code, reduced))
-                _ws[:] = after
-                times.append(best * 1e6)
-                steps.append(whole * 1e6)
-                order.append(alone * 1e6 if same else np.nan)
-                kinds.append(out.status.value)
-                masks.append(sum(1 << i for i, (level, _k, _g) in enumerate(K.PRIORITY_ORDER[:4])
-                                 if level in out.gave_way))
+                times = replay(_r, _step, before, q, twist, obstacles, out, repeats, states)
+                mask = sum(1 << i for i, level in enumerate(levels) if level in out.gave_way)
+                rows.append((*times, out.status.value, mask))
             return out
 
         resolver.step = replaying
         v7.simulate(robot, resolver, scenario, config=config, q0=q0)
-    return {"us": np.array(times), "step_us": np.array(steps), "order_us": np.array(order), "status": np.array(kinds),
-            "mask": np.array(masks, dtype=int)}
+    us, step_us, order_us, status, mask = zip(*rows)
+    return {"us": np.array(us), "step_us": np.array(step_us), "order_us": np.array(order_us),
+            "status": np.array(status), "mask": np.array(mask, dtype=int)}
 
 
 def jacobian_us(robot: v7.Vishard7) -> float:
