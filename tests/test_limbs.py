@@ -446,6 +446,25 @@ def test_estimated_resolver_takes_the_shoulder_in_3d(robot):
     assert any(n.endswith("/forearm") for n in names)
 
 
+@pytest.mark.parametrize("kind", ["float64", "list"])
+def test_estimated_arm_follows_a_moving_shoulder(robot, kind):
+    """Every step's shoulder places the estimated arm, not the first one's alone: after
+    shoulders s1, s2, s3 the limbs (their distances) are where a fresh resolver given s3
+    alone puts them, and they moved between the steps (float64 arrays take the compiled
+    fast path of the shoulder; lists the checked one)."""
+    config = v7.Config.from_dict({"operator": {"model": "estimated"}})
+    q, twist = robot.posture_from_handle((0.45, 0.1), 0.3), np.zeros(6)
+    make = (lambda a: np.array(a, dtype=float)) if kind == "float64" else list
+    resolver = v7.make_resolver(robot, config)
+    seen = []
+    for x in (0.80, 0.74, 0.68):
+        shoulder = (make((x, 0.05, 0.75)), make((-0.2, 0.0, 0.0)))
+        seen.append(np.array(resolver.step(q, twist, {"shoulder": shoulder}).distances))
+        fresh = np.array(v7.make_resolver(robot, config).step(q, twist, {"shoulder": shoulder}).distances)
+        np.testing.assert_array_equal(seen[-1], fresh)
+    assert not np.array_equal(seen[0], seen[-1])
+
+
 def test_planar_stays_the_default(robot):
     resolver = v7.make_resolver(robot)
     assert resolver.pair_names == ("machine", "human")

@@ -387,6 +387,9 @@ class Resolver(ABC):
         self._est_work = np.zeros((KL.WORK_ROWS, 3))
         shoulder = [s for s in self._obstacle_slots.get("shoulder", []) if s[0] == "shoulder"]
         self._shoulder_rows = np.array([j for _, j, _ in shoulder], dtype=np.int64)
+        #: The shoulder's compiled fast path writes VISHARD7's planar arm pairs alone: an
+        #: estimated arm takes its shoulder on the checked path
+        self._shoulder_fast = bool(shoulder) and not self._estimated
         for name, state in getattr(self, "_obstacle_state", {}).items():
             if name in self._obstacle_slots and self._obstacle_slots[name][0][0] == "estimate":
                 for b, _ in self._estimated:
@@ -476,7 +479,7 @@ class Resolver(ABC):
                 except TypeError:  # not float64 C arrays (a list, read-only, strided, ints): checked below
                     pass
             slots = self._obstacle_slots.get(name)
-            if name == "shoulder" and slots is not None and type(value) is tuple and len(value) == 2:
+            if name == "shoulder" and self._shoulder_fast and type(value) is tuple and len(value) == 2:
                 pos, vel = value  # the hot path: one compiled call checks shapes and entries, writes
                 kept = self._obstacle_state.get(name)
                 try:
