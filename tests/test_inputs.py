@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import vishard7_qp as v7
+from vishard7_qp import kernels as K
 
 
 @pytest.fixture(scope="module")
@@ -201,15 +202,12 @@ def test_any_shoulder_state_gives_the_same_tick_and_compiles_nothing(robot, q0):
 
 
 @pytest.mark.parametrize("law", ["palm_to_head", "fixed"])
-def test_an_estimated_arm_takes_the_hot_path_and_refuses_what_the_checked_one_refuses(robot, q0, law):
-    """An estimated arm is placed from the caller's q and twist by one compiled call that
-    checks them (``kernels.limbs.place_estimate_strict``), then the tick: float64 arrays
-    of the right length take it (a writable head or none, read-only); a list, a read-only,
-    strided or int array takes the checked path — the same q̇ and keypoints either way, no
-    version of the placement compiled in the loop; a non-finite or wrong-length q or twist
-    is refused by name before anything is placed."""
-    from vishard7_qp.kernels import limbs as KL
-
+def test_an_estimated_arm_is_placed_by_the_tick_and_refused_input_places_nothing(robot, q0, law):
+    """An estimated arm is placed inside the compiled tick, after it has checked q and
+    the twist (``kernels.limbs.place_estimates``): float64 arrays of the right length
+    take the hot path; a list, a read-only, strided or int array the checked one — the
+    same q̇ and the same limbs either way, no version of the tick compiled in the loop;
+    a non-finite or wrong-length q or twist is refused by name with nothing placed."""
     config = v7.Config.from_dict({"operator": {"model": "estimated", "swivel_law": law}})
     twist = np.array([0.0, 0.05, 0.0, 0.0, 0.0, -0.3])
     shoulder = {"shoulder": (np.array([0.68, 0.02, 0.35]), np.array([-0.1, 0.05, 0.0]))}
@@ -220,8 +218,8 @@ def test_an_estimated_arm_takes_the_hot_path_and_refuses_what_the_checked_one_re
         return resolver, resolver.step(q, tw, shoulder)
 
     hot, expected = run(q0, twist)
-    assert hot._hot and hot._place_estimates_hot(q0, twist)
-    keypoints = tuple(k.copy() for k in hot._keys)
+    assert hot._hot and all(row is not None for _, row in hot._estimated)  # placed by the tick
+    limbs = hot._features.primitive.packed.copy()
 
     def read_only(a):
         a = np.array(a, dtype=float)
@@ -230,21 +228,20 @@ def test_an_estimated_arm_takes_the_hot_path_and_refuses_what_the_checked_one_re
 
     variants = {"list": lambda a: list(a), "read-only": read_only, "strided": lambda a: np.repeat(a, 2)[::2]}
     for name, make in variants.items():
-        compiled = len(KL.place_estimate_strict.overloads)
+        compiled = len(K.run_tick_strict.overloads), len(K.run_tick.overloads)
         resolver, out = run(make(q0), make(twist))
         assert np.array_equal(out.qdot, expected.qdot), name
-        assert all(np.array_equal(a, b) for a, b in zip(resolver._keys, keypoints)), name
-        assert len(KL.place_estimate_strict.overloads) == compiled, name
+        assert np.array_equal(resolver._features.primitive.packed, limbs, equal_nan=True), name  # (NaN: no head)
+        assert (len(K.run_tick_strict.overloads), len(K.run_tick.overloads)) == compiled, name
     bad_q, bad_twist = q0.copy(), twist.copy()
     bad_q[2], bad_twist[4] = np.nan, np.inf
     for q, tw, match in ((bad_q, twist, "q"), (q0, bad_twist, "twist"), (q0[:6], twist, "q"), (q0, twist[:5], "twist")):
         resolver = v7.make_resolver(robot, config)
         resolver.step(q0, twist, shoulder)
-        kept = tuple(k.copy() for k in resolver._keys), resolver._features.primitive.packed.copy()
+        kept = resolver._features.primitive.packed.copy()
         with pytest.raises(v7.InputError, match=match):
             resolver.step(q, tw)
-        assert all(np.array_equal(a, b) for a, b in zip(resolver._keys, kept[0]))  # nothing placed
-        assert np.array_equal(resolver._features.primitive.packed, kept[1])
+        assert np.array_equal(resolver._features.primitive.packed, kept, equal_nan=True)  # nothing placed
 
 
 @pytest.mark.parametrize("kind", ["gp", "qp"])

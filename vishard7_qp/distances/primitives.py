@@ -51,19 +51,22 @@ class PrimitiveSet:
     """
 
     def __init__(self, packed: np.ndarray, obstacle_rows: dict[int, int], nv: int,
-                 bodies: Sequence[tuple[object, dict[int, int]]] = ()) -> None:
+                 bodies: Sequence[tuple[object, np.ndarray, np.ndarray]] = ()) -> None:
         self.packed = packed
         self.obstacle_rows = obstacle_rows
         self.nv = nv
-        nj, npairs = int(packed[0, 0]), int(packed[0, 1])
-        first = 1 + nj + npairs
         #: Per body (:class:`~vishard7_qp.distances.limbs.Body`) whose limbs the pairs
         #: watch: (body, its limbs' spec rows, their packed obstacle rows).
-        self.bodies: list[tuple[object, np.ndarray, np.ndarray]] = []
-        for body, by_limb in bodies:
-            limbs = sorted(by_limb)
-            self.bodies.append((body, np.ascontiguousarray(body.spec[limbs]),  # type: ignore[attr-defined]
-                                np.array([first + by_limb[i] for i in limbs], dtype=np.int64)))
+        self.bodies: list[tuple[object, np.ndarray, np.ndarray]] = list(bodies)
+        #: id of each estimated body (``body.estimate`` set) -> the first row of its
+        #: block in ``packed``, which the compiled tick places it from
+        #: (:func:`~vishard7_qp.kernels.limbs.place_estimates`).
+        self.estimate_rows: dict[int, int] = {}
+        r = int(packed[0, S.H_EST])
+        for body, spec, _ in self.bodies:
+            if getattr(body, "estimate", None) is not None:
+                self.estimate_rows[id(body)] = r
+                r += KL.estimate_block_rows(spec.shape[0])
         self._work = np.zeros((KL.WORK_ROWS, 3))
         self._still = np.zeros(3)
 
@@ -222,10 +225,18 @@ def primitive_set(robot, pairs: Sequence, row0: int = 0, pair0: int = 0) -> Prim
                 row[S.O_RADIUS] = float(obst.geometry.radius)
             obstacles.append(row)
         shapes[j, S.S_OBST] = obstacle_index[key]
+    first = 1 + nj + len(pairs)
+    watched = []  # (body, its watched limbs' spec rows, their obstacle rows in packed)
+    for body, by_limb in limb_rows.values():
+        limbs = sorted(by_limb)
+        watched.append((body, np.ascontiguousarray(body.spec[limbs]),  # type: ignore[attr-defined]
+                        np.array([first + by_limb[i] for i in limbs], dtype=np.int64)))
+    blocks = [KL.estimate_block(body.estimate, spec, rows)  # type: ignore[attr-defined]
+              for body, spec, rows in watched if getattr(body, "estimate", None) is not None]
     header = np.zeros((1, S.PACK_COLS))
     header[0, :3] = nj, len(pairs), len(obstacles)
     header[0, S.H_ROW0], header[0, S.H_PAIR0] = row0, pair0
-    packed = np.ascontiguousarray(np.vstack([header, chain, shapes, np.array(obstacles)]))
-    first = 1 + nj + len(pairs)
+    header[0, S.H_EST], header[0, S.H_NEST] = first + len(obstacles), len(blocks)
+    packed = np.ascontiguousarray(np.vstack([header, chain, shapes, np.array(obstacles), *blocks]))
     rows = {k: first + r for k, r in obstacle_index.items() if not isinstance(k, tuple)}
-    return PrimitiveSet(packed, rows, model.nv, list(limb_rows.values()))
+    return PrimitiveSet(packed, rows, model.nv, watched)

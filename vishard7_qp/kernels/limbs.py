@@ -11,8 +11,8 @@ import math
 
 import numpy as np
 
-from .common import _kernel, inputs_ok
-from .shapes import O_ATTACH, O_EA, O_EB, O_END, O_POS, O_RADIUS, O_VEL, O_VEND, frame_position
+from .common import _kernel
+from .shapes import H_EST, H_NEST, O_ATTACH, O_EA, O_EB, O_END, O_POS, O_RADIUS, O_VEL, O_VEND, PACK_COLS
 
 #: Keypoints a body may have (two arms: shoulder, elbow, wrist each).
 N_KEYPOINTS = 6
@@ -28,6 +28,48 @@ LIMB_COLS = 25
 LIMB_MIN = 1e-6
 #: Rows of :func:`place_limbs`' work array.
 WORK_ROWS = 13
+# An estimated arm's block of rows in the packed array (PACK_COLS wide; the header's
+# H_EST its first row, H_NEST how many), placed by :func:`place_estimates` in the tick:
+# row 0 the estimate (shoulder [m], its velocity [m/s], upper arm, forearm and hand
+# lengths [m], swivel [rad], the swivel's reference ``down``, the head's centre
+# relative to the shoulder [m] (NaN: none), how many limbs the pairs watch and their
+# obstacle rows in the packed array); then those limbs' spec rows; then place_limbs'
+# work rows (columns 0-2); then the keypoints (columns 0-2) and their velocities
+# (columns 3-5), three rows; then the handle (columns 0-2) and its velocity over the
+# last tick (columns 3-5)
+E_SHOULDER, E_VSHOULDER, E_UPPER, E_FORE, E_HAND, E_SWIVEL, E_DOWN, E_HEAD, E_NLIMBS, E_ROWS = \
+    0, 3, 6, 7, 8, 9, 10, 13, 16, 17
+#: The most limbs one estimated arm's block holds.
+E_MAX_LIMBS = PACK_COLS - E_ROWS
+
+
+@_kernel
+def estimate_block_rows(n_limbs):
+    """Rows of an estimated arm's block whose pairs watch ``n_limbs`` limbs."""
+    return 1 + n_limbs + WORK_ROWS + 3 + 1
+
+
+def estimate_block(estimate, spec: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """An estimated arm's block (see E_SHOULDER): from ``estimate`` (an
+    :class:`~vishard7_qp.distances.limbs.ArmEstimate`), the watched limbs' ``spec`` rows
+    and their obstacle rows ``rows`` in the packed array."""
+    n = spec.shape[0]
+    if n > E_MAX_LIMBS:
+        raise ValueError(f"an estimated arm's pairs watch {n} limbs; at most {E_MAX_LIMBS}")
+    block = np.zeros((estimate_block_rows(n), PACK_COLS))
+    head = block[0]
+    head[E_SHOULDER:E_SHOULDER + 3] = estimate.shoulder
+    head[E_VSHOULDER:E_VSHOULDER + 3] = estimate.shoulder_velocity
+    head[E_UPPER], head[E_FORE], head[E_HAND] = estimate.upper, estimate.fore, estimate.hand_length
+    head[E_SWIVEL] = estimate.swivel
+    head[E_DOWN:E_DOWN + 3] = estimate.down
+    head[E_HEAD:E_HEAD + 3] = estimate.head_reference
+    head[E_NLIMBS] = n
+    head[E_ROWS:E_ROWS + n] = rows
+    block[1:1 + n, :LIMB_COLS] = spec
+    return block
+
+
 #: The largest rate [m/m] at which the elbow's circle shrinks as the wrist moves away
 #: (it grows without bound at full stretch, where the shoulder, not the elbow, gives).
 RADIUS_RATE_MAX = 5.0
@@ -157,7 +199,7 @@ def place_limbs(points, vels, spec, obstacles, rows, work, hand_velocity):
         e0, e1, e2 = b0[0] - a0[0], b0[1] - a0[1], b0[2] - a0[2]
         length = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
         ta, tb = spec[i, LS_TRIMA], spec[i, LS_TRIMB]
-        o = obstacles[rows[i]]
+        o = obstacles[int(rows[i])]
         o[O_RADIUS] = spec[i, LS_RADIUS]
         o[O_ATTACH] = spec[i, LS_HELD]
         u0, u1, u2 = (e0 / length, e1 / length, e2 / length) if length > 0.0 else (0.0, 0.0, 0.0)
@@ -273,18 +315,18 @@ def palm_to_head(shoulder, wrist, head, out):
 
 
 @_kernel
-def _arm_points(shoulder, hand, upper, fore, hand_length, swivel, down, head, out):
+def _arm_points(shoulder, hand, upper, fore, hand_length, swivel, down, head, out, ref):
     """Shoulder, elbow and wrist (rows of ``out`` (3, 3)) of the arm whose hand is at
     ``hand``: the wrist ``hand_length`` from the hand towards the shoulder; the swivel
     from ``down`` or, where ``head`` (3,) [m] is finite, from the palm-to-head
-    reference (:func:`palm_to_head`; the head's centre relative to the shoulder)."""
+    reference (:func:`palm_to_head`; the head's centre relative to the shoulder).
+    ``ref`` (3,): scratch."""
     e0, e1, e2 = shoulder[0] - hand[0], shoulder[1] - hand[1], shoulder[2] - hand[2]
     dist = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
     k = hand_length / dist if dist > hand_length else 0.0
     for r in range(3):
         out[0, r] = shoulder[r]
         out[2, r] = hand[r] + k * (shoulder[r] - hand[r])
-    ref = np.empty(3)
     if not (math.isfinite(head[0]) and palm_to_head(out[0], out[2], head, ref)):
         ref[:] = down
     elbow_position(out[0], out[2], upper, fore, swivel, ref, out[1])
@@ -296,17 +338,22 @@ def estimate_arm(shoulder, v_shoulder, hand, v_hand, upper, fore, hand_length, s
     (the handle) into ``points`` (3, 3) [m], their velocities into ``vels`` (3, 3) [m/s]:
     the derivative of the estimate along (v_shoulder, v_hand), by central differences
     over 1 ms. The swivel's reference: :func:`_arm_points` (``head`` NaN: ``down``)."""
+    _estimate_arm(shoulder, v_shoulder, hand, v_hand, upper, fore, hand_length, swivel, down, head, points, vels,
+                  np.empty((9, 3)))
+
+
+@_kernel
+def _estimate_arm(shoulder, v_shoulder, hand, v_hand, upper, fore, hand_length, swivel, down, head, points, vels, work):
+    """:func:`estimate_arm` with its scratch ``work`` (9, 3)."""
     h = 5e-4
-    _arm_points(shoulder, hand, upper, fore, hand_length, swivel, down, head, points)
-    s2, h2 = np.empty(3), np.empty(3)
-    a = np.empty((3, 3))
-    b = np.empty((3, 3))
+    s2, h2, ref, a, b = work[0], work[1], work[2], work[3:6], work[6:9]
+    _arm_points(shoulder, hand, upper, fore, hand_length, swivel, down, head, points, ref)
     for r in range(3):
         s2[r], h2[r] = shoulder[r] + h * v_shoulder[r], hand[r] + h * v_hand[r]
-    _arm_points(s2, h2, upper, fore, hand_length, swivel, down, head, a)
+    _arm_points(s2, h2, upper, fore, hand_length, swivel, down, head, a, ref)
     for r in range(3):
         s2[r], h2[r] = shoulder[r] - h * v_shoulder[r], hand[r] - h * v_hand[r]
-    _arm_points(s2, h2, upper, fore, hand_length, swivel, down, head, b)
+    _arm_points(s2, h2, upper, fore, hand_length, swivel, down, head, b, ref)
     for i in range(3):
         for r in range(3):
             vels[i, r] = (a[i, r] - b[i, r]) / (2.0 * h)
@@ -342,38 +389,40 @@ def put_limbs(points, vels, spec, obstacles, rows, work, keep_points, keep_vels,
 
 
 @_kernel
-def place_estimate(q, model, twist, shoulder, v_shoulder, upper, fore, hand_length, swivel, down, head, spec, obstacles,
-                   rows, work, jac6, last_qdot, info, has_last, hand, hand_v, points, vels):
-    """The estimated arm of one tick in one call: the handle at q (``model``:
-    :func:`.shapes.frame_position`'s), the keypoints from the shoulder and the handle
-    moving at the twist's linear part (:func:`estimate_arm`), the handle's last velocity
-    (:func:`hand_velocity`) and the limbs placed (:func:`place_limbs`)."""
-    frame_position(q, model, hand)
-    hand_velocity(jac6, last_qdot, info[has_last], hand_v)
-    estimate_arm(shoulder, v_shoulder, hand, twist[:3], upper, fore, hand_length, swivel, down, head, points, vels)
-    place_limbs(points, vels, spec, obstacles, rows, work, hand_v)
+def estimates_hand_velocity(packed, jac6, last_qdot, has_last):
+    """Into each estimated arm's block of ``packed`` (see E_SHOULDER): the handle's
+    velocity over the last tick (:func:`hand_velocity`), from that tick's Jacobian
+    ``jac6``: before the tick replaces it. Returns how many arms there are."""
+    n = int(packed[0, H_NEST]) if packed.shape[0] > 0 else 0
+    r = int(packed[0, H_EST]) if n > 0 else 0
+    for _ in range(n):
+        last = r + estimate_block_rows(int(packed[r, E_NLIMBS])) - 1
+        hand_velocity(jac6, last_qdot, has_last, packed[last, 3:6])
+        r = last + 1
+    return n
 
 
 @_kernel
-def _place_estimate_checked(q, model, twist, task, limit, shoulder, v_shoulder, upper, fore, hand_length, swivel,
-                            down, head, spec, obstacles, rows, work, jac6, last_qdot, info, has_last, hand, hand_v,
-                            points, vels):
-    """:func:`place_estimate` on the caller's q and twist, for ``Resolver.step``'s hot
-    path: False (nothing written) unless q has ``last_qdot``'s length, the twist
-    ``task`` entries, and every entry of both is finite and within ±limit (what the
-    compiled tick then checks again, to raise)."""
-    if q.shape[0] != last_qdot.shape[0] or twist.shape[0] != task or not inputs_ok(q, twist, limit):
-        return False
-    place_estimate(q, model, twist, shoulder, v_shoulder, upper, fore, hand_length, swivel, down, head, spec,
-                   obstacles, rows, work, jac6, last_qdot, info, has_last, hand, hand_v, points, vels)
-    return True
+def place_estimates(hand, twist, packed):
+    """Each estimated arm of one tick (its block in ``packed``, see E_SHOULDER, after
+    :func:`estimates_hand_velocity`): the keypoints from the shoulder and the handle at
+    ``hand`` [m] (the task frame's origin at the tick's q) moving at the twist's linear
+    part (:func:`estimate_arm`) and the limbs placed (:func:`place_limbs`) into their
+    obstacle rows of ``packed``."""
+    r = int(packed[0, H_EST])
+    for _ in range(int(packed[0, H_NEST])):
+        e = packed[r]
+        n = int(e[E_NLIMBS])
+        k = r + 1 + n + WORK_ROWS
+        points, vels, at, hand_v = packed[k:k + 3, 0:3], packed[k:k + 3, 3:6], packed[k + 3, 0:3], packed[k + 3, 3:6]
+        at[:] = hand
+        work = packed[r + 1 + n:k]  # columns 0-2 place_limbs', 3-5 the estimate's
+        _estimate_arm(e[E_SHOULDER:E_SHOULDER + 3], e[E_VSHOULDER:E_VSHOULDER + 3], at, twist[:3], e[E_UPPER],
+                      e[E_FORE], e[E_HAND], e[E_SWIVEL], e[E_DOWN:E_DOWN + 3], e[E_HEAD:E_HEAD + 3], points, vels,
+                      work[:9, 3:6])
+        place_limbs(points, vels, packed[r + 1:r + 1 + n], packed, e[E_ROWS:E_ROWS + n], work[:, 0:3], hand_v)
+        r = k + 4
 
-
-#: :func:`_place_estimate_checked` by a dispatcher that compiles nothing after
-#: :func:`~vishard7_qp.kernels.warm_up` (compiled there for a writable and a read-only
-#: head): a q or twist of another type raises TypeError at once, and ``Resolver.step``
-#: takes its checked path.
-place_estimate_strict = _kernel(_place_estimate_checked.py_func)
 
 #: :func:`put_limbs` by a dispatcher that compiles nothing after
 #: :func:`~vishard7_qp.kernels.warm_up`: keypoints of another type (a list, read-only,

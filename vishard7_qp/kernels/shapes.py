@@ -22,11 +22,15 @@ JOINT_REVOLUTE, JOINT_PRISMATIC = 0, 1
 
 #: Width of the packed array: a header row (joints, pairs, obstacles, the broad phase's
 #: damper gain, d_s and C_CA's d_max, and the first feature row and pair index the pairs
-#: take in the tick's arrays), then one row per joint of the model (row 0 the universe),
-#: per pair (its shape) and per obstacle.
+#: take in the tick's arrays, where the estimated arms' blocks start and how many), then
+#: one row per joint of the model (row 0 the universe), per pair (its shape) and per
+#: obstacle, then a block of rows per estimated arm (:data:`.limbs.E_SHOULDER`).
 PACK_COLS = 32
 # columns of the header row after the three counts (:func:`primitive_features`)
 H_GAIN, H_SAFETY, H_DMAX, H_ROW0, H_PAIR0 = 3, 4, 5, 6, 7
+# the header's first row and count of the estimated arms' blocks (after the obstacles;
+# :func:`.limbs.place_estimates`)
+H_EST, H_NEST = 8, 9
 # columns of a joint's row
 C_PARENT, C_KIND, C_IDX, C_AXIS, C_ROT, C_POS = 0, 1, 2, 3, 6, 15
 # columns of a pair's row (the link shape's joint, kind, sizes, placement in the joint
@@ -98,11 +102,17 @@ def task_jacobian(q, model, J):
     in that joint's frame). A revolute joint's column is a × (p_frame − p_joint) and a, a
     prismatic one's a and 0, a the joint's axis in the world (:func:`point_jacobian` for
     the linear rows)."""
+    task_frame_jacobian(q, model, J, np.empty(3))
+
+
+@_kernel
+def task_frame_jacobian(q, model, J, fp):
+    """:func:`task_jacobian` into J, and the task frame's world origin [m] into fp (3,)
+    (:func:`frame_position`'s, from the same placements)."""
     nj = model.shape[0] - 1
     chain = model[:nj]
     R = np.empty((nj, 3, 3))
     p = np.empty((nj, 3))
-    fp = np.empty(3)
     f = _frame_origin(q, model, R, p, fp)
     point_jacobian(chain, R, p, f, fp, J[:3])  # the linear rows: the frame's origin as a point
     J[3:, :] = 0.0

@@ -104,7 +104,8 @@ from .common import (
     V_WORK,
     _kernel,
 )
-from .shapes import L_Q, PACK_COLS, primitive_features, task_jacobian
+from .shapes import L_Q, PACK_COLS, primitive_features, task_frame_jacobian, task_jacobian
+from .limbs import E_SHOULDER, E_VSHOULDER, estimates_hand_velocity, place_estimates
 from .pairs import pair_features
 from .criteria import preferred_velocity
 from .constraints import _rate_box, damper_rows, limit_bounds, return_velocity, singularity_row
@@ -298,11 +299,13 @@ def _reduced_tick(q, twist, jac, offsets, prm, V, GH, info, Lf, lam):
 
 
 @_kernel
-def put_shoulder(pos, vel, params, rows, keep_pos, keep_vel, limit):
-    """The operator's shoulder (position [m], velocity [m/s], 2 or 3 entries, z unused)
-    into the pair parameters (columns PP_SHOULDER_X/Y and PP_SHOULDER_VX/VY of
-    ``params[rows[i]]``), and into the kept state; False (nothing written) unless
-    every entry is finite and within ±limit."""
+def put_shoulder(pos, vel, params, rows, est_rows, keep_pos, keep_vel, limit):
+    """The operator's shoulder (position [m], velocity [m/s], 2 or 3 entries) into the
+    planar pairs' parameters (columns PP_SHOULDER_X/Y and PP_SHOULDER_VX/VY of
+    ``params[rows[i]]``, z unused), into each estimated arm's block (its first row
+    ``params[est_rows[i]]``, columns :data:`.limbs.E_SHOULDER` and E_VSHOULDER: 3
+    entries) and into the kept state; False (nothing written) unless every entry is
+    finite and within ±limit."""
     for k in range(pos.shape[0]):
         if not (abs(pos[k]) <= limit and abs(vel[k]) <= limit):
             return False
@@ -311,19 +314,25 @@ def put_shoulder(pos, vel, params, rows, keep_pos, keep_vel, limit):
         params[rows[i], PP_SHOULDER_Y] = pos[1]
         params[rows[i], PP_SHOULDER_VX] = vel[0]
         params[rows[i], PP_SHOULDER_VY] = vel[1]
+    for i in range(est_rows.shape[0]):
+        for k in range(3):
+            params[est_rows[i], E_SHOULDER + k] = pos[k]
+            params[est_rows[i], E_VSHOULDER + k] = vel[k]
     if keep_pos.shape[0] == pos.shape[0]:
         keep_pos[:] = pos
         keep_vel[:] = vel
     return True
 
 
-def _put_shoulder_checked(pos, vel, params, rows, keep_pos, keep_vel, limit):
+def _put_shoulder_checked(pos, vel, params, rows, est_rows, keep_pos, keep_vel, limit):
     """:func:`put_shoulder` after the shape checks the Python side made: pos and vel of
-    one length, 2 or 3, that of the kept state; False (nothing written) otherwise."""
+    one length, 2 or 3 (3 where an arm is estimated), that of the kept state; False
+    (nothing written) otherwise."""
     n = pos.shape[0]
-    if vel.shape[0] != n or keep_pos.shape[0] != n or keep_vel.shape[0] != n or n < 2 or n > 3:
+    if vel.shape[0] != n or keep_pos.shape[0] != n or keep_vel.shape[0] != n or n < 2 or n > 3 \
+            or (est_rows.shape[0] > 0 and n != 3):
         return False
-    return put_shoulder(pos, vel, params, rows, keep_pos, keep_vel, limit)
+    return put_shoulder(pos, vel, params, rows, est_rows, keep_pos, keep_vel, limit)
 
 
 #: :func:`put_shoulder` with its shape checks, by a dispatcher that compiles nothing after
@@ -424,13 +433,24 @@ def features(q, kinds, params, offsets, FE, feat, aux, L):
 
 
 @_kernel
+def _packed_block(kinds, params):
+    """The primitive pairs' packed block of ``params`` (:func:`features`); empty: none."""
+    if kinds.shape[0] == 0:
+        return params[:0]
+    if kinds[0] == PAIR_PRIMITIVE:
+        return params
+    return params[kinds.shape[0]:]
+
+
+@_kernel
 def run_tick(qp, q_given, twist_given, jac6, model, kinds, params, ws, lay, record):
     """One whole tick in one call: ``q_given`` and ``twist_given`` checked (their lengths
     the layout's, every entry finite and within ±MAX_INPUT) and copied into the
     workspace's q and twist (the caller's arrays are not kept nor written; they may be
     those very arrays), the task Jacobian (into ``jac6`` (6, nv), from ``model``,
     :func:`.shapes.task_jacobian`; an empty ``model``: the caller's, already in
-    ``jac6``), the compiled pairs' features (when ``kinds`` is not empty; else FE was
+    ``jac6``; with ``model``, every estimated arm of the packed block placed first,
+    :func:`.limbs.place_estimates`), the compiled pairs' features (when ``kinds`` is not empty; else FE was
     filled by the caller), :func:`tick` on the twist's rows of the Jacobian, and the q and
     q̇ kept for the next tick when it is settled here.
 
@@ -449,7 +469,14 @@ def run_tick(qp, q_given, twist_given, jac6, model, kinds, params, ws, lay, reco
     q[:] = q_given
     twist[:] = twist_given
     if model.shape[0] > 0:
-        task_jacobian(q, model, jac6)
+        packed = _packed_block(kinds, params)
+        # the estimated arms: the handle's velocity from the last tick's Jacobian, before it is replaced
+        if estimates_hand_velocity(packed, jac6, V[V_LASTQD], info[I_HAS_LAST]) > 0:
+            hand = np.empty(3)
+            task_frame_jacobian(q, model, jac6, hand)
+            place_estimates(hand, twist, packed)
+        else:
+            task_jacobian(q, model, jac6)
     if kinds.shape[0] > 0:
         features(q, kinds, params, offsets, FE, feat, aux, L)
     tick(qp, q, twist, jac6[:twist.shape[0]], FE, feat, offsets, prm, V, GH, c_ca, info, Lf, scratch)
@@ -515,8 +542,8 @@ def warm_up() -> float:
     inputs_ok(q, np.zeros(6), 1e6)
     max_abs_diff(q, q)
     one = np.zeros(1, dtype=np.int64)
-    put_shoulder(np.zeros(2), np.zeros(2), params, one, np.zeros(2), np.zeros(2), 1e6)
-    put_shoulder_strict(np.zeros(2), np.zeros(2), params, one, np.zeros(2), np.zeros(2), 1e6)
+    put_shoulder(np.zeros(2), np.zeros(2), params, one, one[:0], np.zeros(2), np.zeros(2), 1e6)
+    put_shoulder_strict(np.zeros(2), np.zeros(2), params, one, one[:0], np.zeros(2), np.zeros(2), 1e6)
     put_shoulder_strict.disable_compile()
     remember(q, V, info)
     for qp in (True, False):
@@ -543,7 +570,7 @@ def warm_up() -> float:
     chain_placements(q, chain, R, p)
     point_jacobian(chain, R, p, 1, np.zeros(3), np.zeros((3, nv)))
     # the operator's limbs (kernels.limbs) and the task frame's position
-    from .limbs import LIMB_COLS, WORK_ROWS, elbow_coupling, estimate_arm, hand_velocity, limbs_ok, place_estimate, place_limbs, put_limbs
+    from .limbs import LIMB_COLS, WORK_ROWS, elbow_coupling, estimate_arm, hand_velocity, limbs_ok, place_limbs, put_limbs
     from .shapes import frame_position
 
     pts, vels = np.zeros((3, 3)), np.zeros((3, 3))
@@ -566,16 +593,4 @@ def warm_up() -> float:
     estimate_arm(pts[0], hand, np.zeros(3), hand, 0.3, 0.27, 0.08, 0.0, np.array((0.0, 0.0, -1.0)), np.full(3, np.nan), pts,
                  vels)
     frame_position(q, np.zeros((3, PACK_COLS)), hand)
-    down = np.array((0.0, 0.0, -1.0))
-    place_estimate(q, np.zeros((3, PACK_COLS)), np.zeros(6), pts[0], hand, 0.3, 0.27, 0.08, 0.0, down, np.zeros(3), spec,
-                   obstacles, rows, work, jac, q, info, 0, np.zeros(3), np.zeros(3), np.zeros((3, 3)), np.zeros((3, 3)))
-    from .limbs import place_estimate_strict
-
-    fixed = np.full(3, np.nan)
-    fixed.setflags(write=False)  # (ArmEstimate's head of none)
-    for head in (np.zeros(3), fixed):
-        place_estimate_strict(q, np.zeros((3, PACK_COLS)), np.zeros(6), 6, 1e6, pts[0], hand, 0.3, 0.27, 0.08, 0.0,
-                              down, head, spec, obstacles, rows, work, jac, V[V_LASTQD], info, 0, np.zeros(3),
-                              np.zeros(3), np.zeros((3, 3)), np.zeros((3, 3)))
-    place_estimate_strict.disable_compile()
     return time.perf_counter() - t0

@@ -221,7 +221,6 @@ _set_lazy = StepResult.__dict__["_lazy"].__set__
 _frame_jacobian = pin.computeFrameJacobian
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _run_tick, _run_tick_strict = K.run_tick, K.run_tick_strict
-_place_estimate_strict = KL.place_estimate_strict
 _put_limbs_strict = KL.put_limbs_strict
 _put_shoulder_strict = K.put_shoulder_strict
 
@@ -372,28 +371,31 @@ class Resolver(ABC):
         self._hand_velocity = np.zeros(3)  # the handle's over the last tick [m/s]
         prim = self._features.primitive
         #: Bodies placed on every step from the shoulder and the handle (ArmEstimate), each
-        #: with its (spec, packed rows) in the compiled pairs, or None (placed in Python).
+        #: with the first row of its block in the params (the compiled tick places it:
+        #: kernels.limbs.place_estimates), or None (placed in Python, from its estimate).
         self._estimated: list[tuple] = []
+        first = self._params.shape[0] - prim.packed.shape[0] if prim is not None else 0
         for name, body in self._bodies.items():
             found = prim.limbs_of(body) if prim is not None else None
             if body.estimate is not None:
-                self._estimated.append((body, found if self._jmodel.shape[0] > 0 else None))
+                row = prim.estimate_rows.get(id(body)) if found is not None and self._jmodel.shape[0] > 0 else None
+                self._estimated.append((body, None if row is None else first + row))
             elif found is not None:
                 kept = self._obstacle_state.setdefault(name, (body.points.copy(), body.velocities.copy()))
                 self._body_fast[name] = (body.shape, found[0], prim.packed, found[1], np.zeros((KL.WORK_ROWS, 3)), *kept,
                                          MAX_INPUT, self._jac6, self._V[K.V_LASTQD], self._info,
                                          int(K.I_HAS_LAST), self._hand_velocity)
         self._hand, self._keys = np.zeros(3), (np.zeros((3, 3)), np.zeros((3, 3)))
-        self._est_work = np.zeros((KL.WORK_ROWS, 3))
         shoulder = [s for s in self._obstacle_slots.get("shoulder", []) if s[0] == "shoulder"]
         self._shoulder_rows = np.array([j for _, j, _ in shoulder], dtype=np.int64)
-        #: The shoulder's compiled fast path writes VISHARD7's planar arm pairs alone: an
-        #: estimated arm takes its shoulder on the checked path
-        self._shoulder_fast = bool(shoulder) and not self._estimated
+        self._estimate_rows = np.array([row for _, row in self._estimated if row is not None], dtype=np.int64)
+        #: The shoulder's compiled fast path writes the planar arm pairs' rows and the
+        #: estimated arms' blocks; an arm placed in Python takes it on the checked path
+        self._shoulder_fast = (bool(shoulder) or bool(self._estimated)) and all(
+            row is not None for _, row in self._estimated)
         for name, state in getattr(self, "_obstacle_state", {}).items():
             if name in self._obstacle_slots and self._obstacle_slots[name][0][0] == "estimate":
-                for b, _ in self._estimated:
-                    b.estimate.shoulder[:], b.estimate.shoulder_velocity[:] = state
+                self._shoulder_to_estimates(*state)
             elif name in self._bodies:
                 self._place_body(name, self._bodies[name], state)
             elif name in self._obstacle_slots:
@@ -409,10 +411,9 @@ class Resolver(ABC):
             self._V[K.V_LOW], self._V[K.V_HIGH], self._V[K.V_VMAX] = robot.q_min, robot.q_max, robot.v_max
         #: A step gives the caller's q and twist to the compiled tick as they are (it
         #: checks and copies them; obstacles are set first): where it computes the
-        #: Jacobian and the features, and every estimated arm is placed by a compiled call
-        #: that checks q and the twist too (:meth:`_place_estimates_hot`)
+        #: Jacobian and the features and places every estimated arm
         self._hot = self._features.compiled and self._tick_jmodel.shape[0] > 0 and all(
-            found is not None for _, found in self._estimated)
+            row is not None for _, row in self._estimated)
 
     def _allocate_rows(self) -> None:
         """Remake what depends on the number of rows (the QP's); nothing here."""
@@ -484,7 +485,7 @@ class Resolver(ABC):
                 kept = self._obstacle_state.get(name)
                 try:
                     if kept is not None and _put_shoulder_strict(pos, vel, self._params, self._shoulder_rows,
-                                                                 kept[0], kept[1], MAX_INPUT):
+                                                                 self._estimate_rows, kept[0], kept[1], MAX_INPUT):
                         continue
                 except TypeError:  # not float64 C vectors (a list, read-only, strided, ints): checked below
                     pass
@@ -503,9 +504,7 @@ class Resolver(ABC):
                 if pos.shape[0] != 3:
                     raise InputError(f"obstacles[{name!r}] position", "has 2 entries; the estimated arm "
                                      "needs the shoulder in 3-D, (x, y, z) [m]")
-                for b, _ in self._estimated:
-                    b.estimate.shoulder[:] = pos
-                    b.estimate.shoulder_velocity[:] = vel
+                self._shoulder_to_estimates(pos, vel)
                 self._obstacle_state[name] = (pos, vel)
                 continue
             pos = vel = None
@@ -661,11 +660,10 @@ class Resolver(ABC):
             if obstacles is not None:  # checked and kept first (they stay if q is refused)
                 self._set_obstacles(obstacles)
                 obstacles = None
-            if not self._estimated or self._place_estimates_hot(q, twist):
-                try:  # the caller's arrays as they are: the compiled tick checks and copies them
-                    return self._resolve(q, twist, self._jac)
-                except _Unchecked:  # (nothing was written): checked and copied, the tick again
-                    pass
+            try:  # the caller's arrays as they are: the compiled tick checks and copies them
+                return self._resolve(q, twist, self._jac)
+            except _Unchecked:  # (nothing was written): checked and copied, the tick again
+                pass
         kin = self._kin
         # into the kernels' own buffers: a caller's read-only or strided array would make
         # numba compile another version in the middle of the loop
@@ -699,47 +697,32 @@ class Resolver(ABC):
             fs.evaluate(q, kin)
         return self._resolve(q, twist, self._jac)
 
-    def _place_estimates_hot(self, q: np.ndarray, twist: np.ndarray) -> bool:
-        """:meth:`_place_estimates` on the caller's q and twist as they are, one compiled
-        call per arm (:data:`~vishard7_qp.kernels.limbs.place_estimate_strict`); False
-        where q or the twist is not a float64 array of its length with finite entries
-        within ±MAX_INPUT (what is placed by then, the checked path places again)."""
-        for body, found in self._estimated:
-            try:
-                if not _place_estimate_strict(q, self._jmodel, twist, self.task_size, MAX_INPUT,
-                                              *self._estimate_args(body.estimate, found)):
-                    return False
-            except TypeError:  # another type (a list, read-only, strided, another dtype): checked path
-                return False
-        return True
-
-    def _estimate_args(self, e, found: tuple) -> tuple:
-        """What :func:`~vishard7_qp.kernels.limbs.place_estimate` takes after q, the chain
-        and the twist, for the arm estimated by ``e`` (an ArmEstimate, read anew every
-        tick) whose limbs are the compiled pairs' ``found`` (spec, packed rows)."""
-        points, vels = self._keys
-        return (e.shoulder, e.shoulder_velocity, float(e.upper), float(e.fore), float(e.hand_length),
-                float(e.swivel), e.down, e.head_reference, found[0], self._features.primitive.packed, found[1],
-                self._est_work, self._jac6, self._V[K.V_LASTQD], self._info, int(K.I_HAS_LAST), self._hand,
-                self._hand_velocity, points, vels)
+    def _shoulder_to_estimates(self, pos: np.ndarray, vel: np.ndarray) -> None:
+        """A checked 3-D shoulder [m] and its velocity [m/s] to every estimated arm: the
+        blocks the compiled tick places from, the ArmEstimate of an arm placed in Python."""
+        for body, row in self._estimated:
+            if row is None:
+                body.estimate.shoulder[:] = pos
+                body.estimate.shoulder_velocity[:] = vel
+            else:
+                self._params[row, KL.E_SHOULDER:KL.E_SHOULDER + 3] = pos
+                self._params[row, KL.E_VSHOULDER:KL.E_VSHOULDER + 3] = vel
 
     def _place_estimates(self, q: np.ndarray, twist: np.ndarray) -> None:
-        """Place the estimated arms from the shoulder and the handle at q (moving at the
-        twist's linear part: the hand goes where the handle is commanded); one compiled
-        call per arm where the compiled pairs watch it. (``_step`` checks q and the
-        twist first: a refused one places nothing.)"""
+        """Place the estimated arms that the compiled tick does not (those of coal pairs
+        or of a chain it has no model of) from the shoulder and the handle at q (moving
+        at the twist's linear part: the hand goes where the handle is commanded).
+        (``_step`` checks q and the twist first: a refused one places nothing.)"""
         points, vels = self._keys
-        for body, found in self._estimated:
-            e = body.estimate
-            if found is not None:
-                KL.place_estimate(q, self._jmodel, twist, *self._estimate_args(e, found))
+        for body, row in self._estimated:
+            if row is not None:  # (the compiled tick's: kernels.limbs.place_estimates)
                 continue
             if self._jmodel.shape[0] > 0:
                 K.frame_position(q, self._jmodel, self._hand)
             else:
                 self._kin.update(q)
                 self._hand[:] = self._kin.position()
-            e.keypoints(self._hand, twist[:3], points, vels)
+            body.estimate.keypoints(self._hand, twist[:3], points, vels)
             body.place(points, vels, self._last_hand_velocity())
 
     def _check(self, q: np.ndarray, twist: np.ndarray) -> None:
