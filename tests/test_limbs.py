@@ -463,6 +463,11 @@ def test_estimated_arm_follows_a_moving_shoulder(robot, kind):
         fresh = np.array(v7.make_resolver(robot, config).step(q, twist, {"shoulder": shoulder}).distances)
         np.testing.assert_array_equal(seen[-1], fresh)
     assert not np.array_equal(seen[0], seen[-1])
+    # once a shoulder is kept, a planar (2-entry) one is still refused, nothing written
+    kept = resolver._params.copy()
+    with pytest.raises(InputError, match="2 entries"):
+        resolver.step(q, twist, {"shoulder": (make((0.7, 0.0)), make((0.0, 0.0)))})
+    np.testing.assert_array_equal(resolver._params, kept)
 
 
 def test_planar_stays_the_default(robot):
