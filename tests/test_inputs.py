@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -260,3 +262,54 @@ def test_a_float64_array_takes_no_python_copy(robot, q0, kind, monkeypatch):
             resolver.step(q0.tolist(), twist)
     with pytest.raises(v7.InputError, match="expected shape"):
         resolver.step(q0[:6], twist)
+
+
+_OPERATOR_MODELS = {
+    "planar": ({}, "shoulder2"),
+    "tracked, 1 arm": ({"operator": {"model": "tracked"}}, 3),
+    "tracked, 2 arms + torso": ({"operator": {"model": "tracked", "arms": 2}}, 6),
+    "estimated": ({"operator": {"model": "estimated"}}, "shoulder3"),
+    "estimated, fixed swivel": ({"operator": {"model": "estimated", "swivel_law": "fixed"}}, "shoulder3"),
+}
+
+
+@pytest.mark.parametrize("kind", ["qp", "gp"])
+@pytest.mark.parametrize("model", list(_OPERATOR_MODELS))
+def test_a_moving_operator_is_the_same_on_the_fast_and_the_checked_path(robot, model, kind):
+    """Every operator model, its obstacles moving on every step: float64 arrays (the
+    compiled fast paths of the shoulder and the keypoints) and lists (the checked path)
+    give the same q̇ and distances on every tick, bit for bit, and both follow the
+    motion (a fast path that kept the first state alone would still pass the first tick)."""
+    from vishard7_qp.distances.limbs import ArmEstimate
+
+    cfg, what = _OPERATOR_MODELS[model]
+    config = v7.Config.from_dict(cfg)
+    q0 = robot.posture_from_handle((0.42, 0.05), 0.4)
+    est = ArmEstimate()
+    hand = robot.closed_form_handle_position(q0)
+
+    def obstacles(k, make):
+        shoulder = np.array((0.72 - 0.004 * k, 0.01 * math.sin(0.3 * k), hand[2] + 0.35))
+        v = np.array((-4.0, 3.0 * math.cos(0.3 * k), 0.0))
+        if isinstance(what, str):
+            n = int(what[-1])
+            return {"shoulder": (make(shoulder[:n]), make(v[:n]))}
+        est.shoulder[:], est.shoulder_velocity[:] = shoulder, v
+        points, vels = est.keypoints(hand, np.zeros(3))
+        if what == 6:  # the other arm 38 cm beside, the same motion
+            points = np.vstack([points, points + (0.0, 0.38, 0.0)])
+            vels = np.vstack([vels, vels])
+        return {"operator": (make(points), make(vels))}
+
+    logs = []
+    for make in (lambda a: np.ascontiguousarray(a, dtype=float), lambda a: np.asarray(a).tolist()):
+        resolver = v7.make_resolver(robot, config, kind=kind)
+        q, log = q0.copy(), []
+        for k in range(30):
+            out = resolver.step(q, np.array([0.0, 0.05, 0.0, 0.0, 0.0, -0.3]), obstacles(k, make))
+            log.append(np.concatenate([out.qdot, out.distances]))
+            q = q + resolver.dt * out.qdot
+        logs.append(np.array(log))
+    np.testing.assert_array_equal(logs[0], logs[1])
+    n = robot.nv
+    assert not np.array_equal(logs[0][1, n:], logs[0][-1, n:])  # the distances followed the motion
