@@ -1,5 +1,5 @@
 """The 3-D operator's overhead at equal QP work: one posture, the operator far (every tick
-solved in the null space), step_into with and without keypoints per tick and the compiled
+solved in the null space), step_into with and without obstacles per tick (the shoulder or the keypoints) and the compiled
 features alone, per model (medians of 5 x 30,000 calls). python benchmarks/probes/operator_overhead.py"""
 import numpy as np, time
 import vishard7_qp as v7
@@ -17,7 +17,7 @@ def tm(f,n=30000):
     return np.median(best)
 qd=np.zeros(7)
 out={}
-for label,cfg,obs in (("planar",{},None),("tracked 1",{"operator":{"model":"tracked"}},{"operator":(far[:3].copy(),np.zeros((3,3)))}),
+for label,cfg,obs in (("planar",{},{"shoulder":(np.array([0.9,0.0]),np.zeros(2))}),("tracked 1",{"operator":{"model":"tracked"}},{"operator":(far[:3].copy(),np.zeros((3,3)))}),
                       ("tracked 2",{"operator":{"model":"tracked","arms":2}},{"operator":(far.copy(),np.zeros((6,3)))}),
                       ("estimated",{"operator":{"model":"estimated"}},{"shoulder":(np.array([0.9,0,0.8]),np.zeros(3))})):
     r=v7.make_resolver(robot,v7.Config.from_dict(cfg))
