@@ -33,10 +33,9 @@ WORK_ROWS = 13
 # row 0 the estimate (shoulder [m], its velocity [m/s], upper arm, forearm and hand
 # lengths [m], swivel [rad], the swivel's reference ``down``, the head's centre
 # relative to the shoulder [m] (NaN: none), how many limbs the pairs watch and their
-# obstacle rows in the packed array); then those limbs' spec rows; then place_limbs'
-# work rows (columns 0-2); then the keypoints (columns 0-2) and their velocities
-# (columns 3-5), three rows; then the handle (columns 0-2) and its velocity over the
-# last tick (columns 3-5)
+# obstacle rows in the packed array); then those limbs' spec rows; then scratch rows
+# (columns 0-2 place_limbs' work, 3-5 the estimate's); then the keypoints (columns 0-2)
+# and their velocities (columns 3-5), three rows
 E_SHOULDER, E_VSHOULDER, E_UPPER, E_FORE, E_HAND, E_SWIVEL, E_DOWN, E_HEAD, E_NLIMBS, E_ROWS = \
     0, 3, 6, 7, 8, 9, 10, 13, 16, 17
 #: The most limbs one estimated arm's block holds.
@@ -46,7 +45,7 @@ E_MAX_LIMBS = PACK_COLS - E_ROWS
 @_kernel
 def estimate_block_rows(n_limbs):
     """Rows of an estimated arm's block whose pairs watch ``n_limbs`` limbs."""
-    return 1 + n_limbs + WORK_ROWS + 3 + 1
+    return 1 + n_limbs + WORK_ROWS + 3
 
 
 def estimate_block(estimate, spec: np.ndarray, rows: np.ndarray) -> np.ndarray:
@@ -389,39 +388,30 @@ def put_limbs(points, vels, spec, obstacles, rows, work, keep_points, keep_vels,
 
 
 @_kernel
-def estimates_hand_velocity(packed, jac6, last_qdot, has_last):
-    """Into each estimated arm's block of ``packed`` (see E_SHOULDER): the handle's
-    velocity over the last tick (:func:`hand_velocity`), from that tick's Jacobian
-    ``jac6``: before the tick replaces it. Returns how many arms there are."""
-    n = int(packed[0, H_NEST]) if packed.shape[0] > 0 else 0
-    r = int(packed[0, H_EST]) if n > 0 else 0
-    for _ in range(n):
-        last = r + estimate_block_rows(int(packed[r, E_NLIMBS])) - 1
-        hand_velocity(jac6, last_qdot, has_last, packed[last, 3:6])
-        r = last + 1
-    return n
+def estimated_arms(packed):
+    """How many estimated arms the packed array ``packed`` holds (empty: none)."""
+    return int(packed[0, H_NEST]) if packed.shape[0] > 0 else 0
 
 
 @_kernel
-def place_estimates(hand, twist, packed):
-    """Each estimated arm of one tick (its block in ``packed``, see E_SHOULDER, after
-    :func:`estimates_hand_velocity`): the keypoints from the shoulder and the handle at
-    ``hand`` [m] (the task frame's origin at the tick's q) moving at the twist's linear
-    part (:func:`estimate_arm`) and the limbs placed (:func:`place_limbs`) into their
-    obstacle rows of ``packed``."""
+def place_estimates(hand, hand_v, twist, packed):
+    """Each estimated arm of one tick (its block in ``packed``, see E_SHOULDER): the
+    keypoints from the shoulder and the handle at ``hand`` [m] (the task frame's origin
+    at the tick's q) moving at the twist's linear part (:func:`estimate_arm`) and the
+    limbs placed (:func:`place_limbs`) into their obstacle rows of ``packed``;
+    ``hand_v``: the handle's velocity over the last tick [m/s] (:func:`hand_velocity`)."""
     r = int(packed[0, H_EST])
-    for _ in range(int(packed[0, H_NEST])):
+    for _ in range(estimated_arms(packed)):
         e = packed[r]
         n = int(e[E_NLIMBS])
         k = r + 1 + n + WORK_ROWS
-        points, vels, at, hand_v = packed[k:k + 3, 0:3], packed[k:k + 3, 3:6], packed[k + 3, 0:3], packed[k + 3, 3:6]
-        at[:] = hand
         work = packed[r + 1 + n:k]  # columns 0-2 place_limbs', 3-5 the estimate's
-        _estimate_arm(e[E_SHOULDER:E_SHOULDER + 3], e[E_VSHOULDER:E_VSHOULDER + 3], at, twist[:3], e[E_UPPER],
+        points, vels = packed[k:k + 3, 0:3], packed[k:k + 3, 3:6]
+        _estimate_arm(e[E_SHOULDER:E_SHOULDER + 3], e[E_VSHOULDER:E_VSHOULDER + 3], hand, twist[:3], e[E_UPPER],
                       e[E_FORE], e[E_HAND], e[E_SWIVEL], e[E_DOWN:E_DOWN + 3], e[E_HEAD:E_HEAD + 3], points, vels,
                       work[:9, 3:6])
         place_limbs(points, vels, packed[r + 1:r + 1 + n], packed, e[E_ROWS:E_ROWS + n], work[:, 0:3], hand_v)
-        r = k + 4
+        r += estimate_block_rows(n)
 
 
 #: :func:`put_limbs` by a dispatcher that compiles nothing after

@@ -105,7 +105,7 @@ from .common import (
     _kernel,
 )
 from .shapes import L_Q, PACK_COLS, primitive_features, task_frame_jacobian, task_jacobian
-from .limbs import E_SHOULDER, E_VSHOULDER, estimates_hand_velocity, place_estimates
+from .limbs import E_SHOULDER, E_VSHOULDER, estimated_arms, hand_velocity, place_estimates
 from .pairs import pair_features
 from .criteria import preferred_velocity
 from .constraints import _rate_box, damper_rows, limit_bounds, return_velocity, singularity_row
@@ -417,22 +417,6 @@ def views(ws, lay):
 
 
 @_kernel
-def features(q, kinds, params, offsets, FE, feat, aux, L):
-    """The compiled pairs' features: VISHARD7's (:func:`pair_features`), or the
-    primitive shapes of any serial arm (kinds all PAIR_PRIMITIVE, params packed by
-    :class:`~vishard7_qp.distances.primitives.PrimitiveSet`: :func:`.shapes.primitive_features`),
-    or both: VISHARD7's pairs first, then primitive ones (kind PAIR_PRIMITIVE, skipped by
-    :func:`pair_features`), params their rows (PACK_COLS wide) and then the packed block."""
-    if kinds[0] == PAIR_PRIMITIVE:
-        primitive_features(q, params, FE, feat, aux, L)
-    else:
-        npairs = kinds.shape[0]
-        pair_features(q, kinds, params[:npairs], offsets, FE, feat, aux, L)
-        if params.shape[0] > npairs:  # the primitive pairs after them: their packed block
-            primitive_features(q, params[npairs:], FE, feat, aux, L)
-
-
-@_kernel
 def _packed_block(kinds, params):
     """The primitive pairs' packed block of ``params`` (:func:`features`); empty: none."""
     if kinds.shape[0] == 0:
@@ -440,6 +424,20 @@ def _packed_block(kinds, params):
     if kinds[0] == PAIR_PRIMITIVE:
         return params
     return params[kinds.shape[0]:]
+
+
+@_kernel
+def features(q, kinds, params, offsets, FE, feat, aux, L):
+    """The compiled pairs' features: VISHARD7's (:func:`pair_features`), or the
+    primitive shapes of any serial arm (kinds all PAIR_PRIMITIVE, params packed by
+    :class:`~vishard7_qp.distances.primitives.PrimitiveSet`: :func:`.shapes.primitive_features`),
+    or both: VISHARD7's pairs first, then primitive ones (kind PAIR_PRIMITIVE, skipped by
+    :func:`pair_features`), params their rows (PACK_COLS wide) and then the packed block."""
+    if kinds[0] != PAIR_PRIMITIVE:
+        pair_features(q, kinds, params[:kinds.shape[0]], offsets, FE, feat, aux, L)
+    packed = _packed_block(kinds, params)
+    if packed.shape[0] > 0:
+        primitive_features(q, packed, FE, feat, aux, L)
 
 
 @_kernel
@@ -470,11 +468,11 @@ def run_tick(qp, q_given, twist_given, jac6, model, kinds, params, ws, lay, reco
     twist[:] = twist_given
     if model.shape[0] > 0:
         packed = _packed_block(kinds, params)
-        # the estimated arms: the handle's velocity from the last tick's Jacobian, before it is replaced
-        if estimates_hand_velocity(packed, jac6, V[V_LASTQD], info[I_HAS_LAST]) > 0:
-            hand = np.empty(3)
+        if estimated_arms(packed) > 0:  # placed from the handle at q and its last velocity
+            hand, hand_v = np.empty(3), np.empty(3)
+            hand_velocity(jac6, V[V_LASTQD], info[I_HAS_LAST], hand_v)  # (the last tick's Jacobian)
             task_frame_jacobian(q, model, jac6, hand)
-            place_estimates(hand, twist, packed)
+            place_estimates(hand, hand_v, twist, packed)
         else:
             task_jacobian(q, model, jac6)
     if kinds.shape[0] > 0:
@@ -570,7 +568,7 @@ def warm_up() -> float:
     chain_placements(q, chain, R, p)
     point_jacobian(chain, R, p, 1, np.zeros(3), np.zeros((3, nv)))
     # the operator's limbs (kernels.limbs) and the task frame's position
-    from .limbs import LIMB_COLS, WORK_ROWS, elbow_coupling, estimate_arm, hand_velocity, limbs_ok, place_limbs, put_limbs
+    from .limbs import LIMB_COLS, WORK_ROWS, elbow_coupling, estimate_arm, limbs_ok, place_limbs, put_limbs
     from .shapes import frame_position
 
     pts, vels = np.zeros((3, 3)), np.zeros((3, 3))
