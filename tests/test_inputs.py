@@ -11,6 +11,13 @@ import vishard7_qp as v7
 from vishard7_qp import kernels as K
 
 
+def _read_only(a):
+    """A read-only float64 copy of ``a``."""
+    a = np.array(a, dtype=float)
+    a.flags.writeable = False
+    return a
+
+
 @pytest.fixture(scope="module")
 def resolver(robot):
     return v7.make_resolver(robot, kind="gp")
@@ -136,17 +143,10 @@ def test_any_array_the_caller_passes_gives_the_same_tick_and_compiles_nothing(ro
     other (a list, read-only, strided, of ints) is checked and copied first: the same q̇
     either way, no version of the tick compiled in the loop, and the caller's arrays
     neither written nor kept."""
-    from vishard7_qp import kernels as K
-
     twist = np.array([0.0, 0.05, 0.0, 0.0, 0.0, -0.3])
     expected = v7.make_resolver(robot, kind=kind).step(q0, twist).qdot.copy()
 
-    def read_only(a):
-        a = np.array(a, dtype=float)
-        a.flags.writeable = False
-        return a
-
-    variants = {"list": lambda a: list(a), "read-only": read_only, "strided": lambda a: np.repeat(a, 2)[::2],
+    variants = {"list": lambda a: list(a), "read-only": _read_only, "strided": lambda a: np.repeat(a, 2)[::2],
                 "ints": lambda a: np.round(a).astype(int) if a is twist else a}
     for name, make in variants.items():
         resolver = v7.make_resolver(robot, kind=kind)
@@ -171,19 +171,12 @@ def test_any_shoulder_state_gives_the_same_tick_and_compiles_nothing(robot, q0):
     read-only, strided or int array is checked and converted in Python — the same q̇
     either way and no version of the shoulder's kernel compiled in the loop; a wrong
     shape or a non-finite entry is still refused by name and keeps nothing."""
-    from vishard7_qp import kernels as K
-
     twist = np.array([0.0, 0.05, 0.0, 0.0, 0.0, -0.3])
     pos, vel = np.array([0.62, 0.05]), np.array([-0.3, 0.1])
     expected = v7.make_resolver(robot).step(q0, twist, {"shoulder": (pos, vel)}).qdot.copy()
 
-    def read_only(a):
-        a = np.array(a, dtype=float)
-        a.flags.writeable = False
-        return a
-
     variants = {"float64": lambda a: a.copy(), "3-D": lambda a: np.append(a, 0.4), "list": lambda a: list(a),
-                "read-only": read_only, "strided": lambda a: np.repeat(a, 2)[::2]}
+                "read-only": _read_only, "strided": lambda a: np.repeat(a, 2)[::2]}
     for name, make in variants.items():
         resolver = v7.make_resolver(robot)
         compiled = (len(K.put_shoulder.overloads), len(K.put_shoulder_strict.overloads))
@@ -223,12 +216,7 @@ def test_an_estimated_arm_is_placed_by_the_tick_and_refused_input_places_nothing
     assert hot._hot and all(row is not None for _, row in hot._estimated)  # placed by the tick
     limbs = hot._features.primitive.packed.copy()
 
-    def read_only(a):
-        a = np.array(a, dtype=float)
-        a.flags.writeable = False
-        return a
-
-    variants = {"list": lambda a: list(a), "read-only": read_only, "strided": lambda a: np.repeat(a, 2)[::2]}
+    variants = {"list": lambda a: list(a), "read-only": _read_only, "strided": lambda a: np.repeat(a, 2)[::2]}
     for name, make in variants.items():
         compiled = len(K.run_tick_strict.overloads), len(K.run_tick.overloads)
         resolver, out = run(make(q0), make(twist))
