@@ -74,7 +74,7 @@ def profile(robot: v7.Robot, config: v7.Config, qs: np.ndarray, ws: np.ndarray, 
     kin = resolver._kin
     model, data, fid = kin.model, kin.data, kin.frame_id
     fs = resolver._features
-    args = (resolver._tick_jmodel, resolver._kinds, resolver._params, resolver._ws, resolver._lay)
+    table = resolver._tick_table.table
     jmodel, J6 = resolver._jmodel, np.zeros((6, robot.nv))
     FE, feat, aux, L = fs.FE, fs.feat, fs.aux, fs.link4
     names = ("step", "step_into", "compiled tick", "jacobian", "distances", "result", "pinocchio jacobian")
@@ -95,7 +95,7 @@ def profile(robot: v7.Robot, config: v7.Config, qs: np.ndarray, ws: np.ndarray, 
         K.task_jacobian(qs[i], jmodel, J6)
 
     def tick(i):  # as step calls it: the caller's arrays, which the tick checks and copies in
-        K.run_tick_strict(True, qs[i], ws[i], resolver._jac6, *args, record)
+        K.run_tick_strict(True, qs[i], ws[i], table, record)
 
     def distances(i):
         if fs.primitive is None:

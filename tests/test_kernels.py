@@ -209,3 +209,58 @@ def test_importing_the_package_compiles_and_deletes_nothing():
             "vishard7_qp.Vishard7()\n"
             "assert common._CACHE_CHECKED\n")
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, timeout=120)
+
+
+def test_an_array_table_lists_writable_c_arrays_and_the_compiled_views_are_those_arrays():
+    """kernels.table: the compiled side reads and writes the very arrays a table lists
+    (by address and shape), and a table refuses any array those views could not be."""
+    from numba import njit
+
+    from vishard7_qp.kernels.table import ArrayTable, f64_matrix, f64_vector, i64_vector
+
+    @njit(cache=False)
+    def touch(table):
+        m, v, iv = f64_matrix(table, 0), f64_vector(table, 1), i64_vector(table, 2)
+        m[1, 2] += 1.0
+        v[3] = m[0, 1] + iv[1]
+        iv[0] = m.shape[0] * 100 + m.shape[1]
+        return v.shape[0]
+
+    m, v, iv = np.arange(12.0).reshape(3, 4), np.zeros(5), np.array([0, 7], dtype=np.int64)
+    t = ArrayTable((m, v, iv))
+    assert t.arrays[0] is m and t.table.dtype == np.int64 and t.table.shape == (9,)
+    assert touch(t.table) == 5
+    assert m[1, 2] == 7.0 and v[3] == 1.0 + 7 and iv[0] == 304
+    read_only = np.zeros(3)
+    read_only.flags.writeable = False
+    for i, bad in enumerate((np.zeros(4, np.float32), np.zeros((4, 4))[:, 1], read_only, np.zeros((2, 2, 2)),
+                             [0.0, 1.0], np.zeros(3, np.int32))):
+        with pytest.raises(TypeError, match="table entry 1"):
+            ArrayTable((v, bad))
+
+
+def test_the_resolver_tables_follow_its_arrays(robot):
+    """The tick's table lists the resolver's current arrays after its pairs are
+    replaced (a new workspace), and the shoulder's fast path its current kept state
+    after the shoulder changes from 2 to 3 entries and back: the same q̇ and kept state
+    as the checked path (lists) on every step."""
+    q = robot.posture_from_handle((0.3, 0.0), -1.5)
+    twist = np.array([0.02, -0.01, 0.0, 0.0, 0.0, 0.1])
+    fast, checked = v7.make_resolver(robot), v7.make_resolver(robot)
+    for k in range(12):
+        x = 0.62 + 0.004 * k
+        pos = np.array([x, 0.03, 0.4]) if (k // 3) % 2 else np.array([x, 0.03])
+        vel = np.full(pos.shape, -0.2)
+        a = fast.step(q, twist, {"shoulder": (pos, vel)})
+        b = checked.step(q, twist, {"shoulder": (pos.tolist(), vel.tolist())})
+        assert np.array_equal(a.qdot, b.qdot) and np.array_equal(a.distances, b.distances), k
+        kept = fast.obstacles["shoulder"]
+        assert np.array_equal(kept[0], pos) and np.array_equal(kept[1], vel), k
+        assert fast._shoulder_table is not None
+    pairs = fast.pairs
+    fast.pairs = pairs  # a new workspace: the tick's table must list it
+    assert fast._tick_table.arrays[4] is fast._ws and fast._tick_table.arrays[3] is fast._params
+    fresh = v7.make_resolver(robot)
+    shoulder = {"shoulder": (np.array([0.66, 0.02]), np.array([-0.1, 0.0]))}
+    for _ in range(3):
+        assert np.array_equal(fast.step(q, twist, shoulder).qdot, fresh.step(q, twist, shoulder).qdot)

@@ -12,6 +12,7 @@ import math
 import numpy as np
 
 from .common import _kernel
+from .table import ArrayTable, f64_matrix, f64_vector, i64_vector
 from .shapes import H_EST, H_NEST, O_ATTACH, O_EA, O_EB, O_END, O_POS, O_RADIUS, O_VEL, O_VEND, PACK_COLS
 
 #: Keypoints a body may have (two arms: shoulder, elbow, wrist each).
@@ -369,15 +370,31 @@ def hand_velocity(jac6, last_qdot, has_last, out):
         out[r] = v
 
 
+#: The slots of :func:`put_limbs`'s table (:func:`limbs_table`).
+(LT_SPEC, LT_OBSTACLES, LT_ROWS, LT_WORK, LT_KEEP_POINTS, LT_KEEP_VELS, LT_JAC, LT_LAST_QDOT, LT_INFO,
+ LT_HAND) = range(10)
+
+
+def limbs_table(spec, obstacles, rows, work, keep_points, keep_vels, jac6, last_qdot, info, hand) -> ArrayTable:
+    """The arrays :func:`put_limbs` reads, as one table (slots ``LT_*``): a body's limb
+    specs, the packed obstacle rows and which of them are its limbs (int64), the work
+    rows of :func:`place_limbs`, the kept keypoints and velocities (k, 3), the task
+    Jacobian (6, nv), the last q̇, the tick's info and the handle's velocity (3,)."""
+    return ArrayTable((spec, obstacles, rows, work, keep_points, keep_vels, jac6, last_qdot, info, hand))
+
+
 @_kernel
-def put_limbs(points, vels, spec, obstacles, rows, work, keep_points, keep_vels, limit, jac6, last_qdot, info,
-              has_last, hand):
+def put_limbs(points, vels, table, limit, has_last):
     """:func:`place_limbs` after :func:`limbs_ok`, and the keypoints kept: one call per
-    tick for ``Resolver.step``'s ``obstacles={"operator": ...}``; False (nothing
-    written) unless every entry is finite and within ±limit. The handle's last velocity
-    (:func:`hand_velocity`, ``info[has_last]`` whether there was a last tick) into
-    ``hand``. Nothing is written either when ``points`` or ``vels`` is not of the kept
-    keypoints' shape."""
+    tick for ``Resolver.step``'s ``obstacles={"operator": ...}``, on the resolver's
+    arrays of ``table`` (:func:`limbs_table`); False (nothing written) unless every entry
+    is finite and within ±limit. The handle's last velocity (:func:`hand_velocity`,
+    ``info[has_last]`` whether there was a last tick) into ``hand``. Nothing is written
+    either when ``points`` or ``vels`` is not of the kept keypoints' shape."""
+    spec, obstacles, rows = f64_matrix(table, LT_SPEC), f64_matrix(table, LT_OBSTACLES), i64_vector(table, LT_ROWS)
+    work, keep_points = f64_matrix(table, LT_WORK), f64_matrix(table, LT_KEEP_POINTS)
+    keep_vels, jac6 = f64_matrix(table, LT_KEEP_VELS), f64_matrix(table, LT_JAC)
+    last_qdot, info, hand = f64_vector(table, LT_LAST_QDOT), f64_vector(table, LT_INFO), f64_vector(table, LT_HAND)
     if points.shape != keep_points.shape or vels.shape != keep_points.shape or not limbs_ok(points, vels, limit):
         return False
     hand_velocity(jac6, last_qdot, info[has_last], hand)

@@ -112,6 +112,7 @@ from .constraints import _rate_box, damper_rows, limit_bounds, return_velocity, 
 from .projection import null_vector, project, residuals, structural_solve, task_point, task_residual
 from .reduced import reduced_problem, reduced_solve
 from .relaxation import _soft, prioritized
+from .table import ArrayTable, f64_matrix, f64_vector, i64_vector
 
 #: Largest |entry| of q or of a twist (as :data:`vishard7_qp.robot.MAX_INPUT`).
 MAX_INPUT = 1e6
@@ -298,15 +299,33 @@ def _reduced_tick(q, twist, jac, offsets, prm, V, GH, info, Lf, lam):
                 True)
 
 
+#: The slots of :func:`put_shoulder`'s table (:func:`shoulder_table`).
+ST_PARAMS, ST_ROWS, ST_EST_ROWS, ST_KEEP_POS, ST_KEEP_VEL = range(5)
+
+
+def shoulder_table(params, rows, est_rows, keep_pos, keep_vel) -> ArrayTable:
+    """The arrays :func:`put_shoulder` writes, as one table (slots ``ST_*``): the pair
+    parameters, the planar arm pairs' rows of them and each estimated arm's first row
+    (int64 each), and the kept shoulder state (position, velocity: 2 or 3 entries)."""
+    return ArrayTable((params, rows, est_rows, keep_pos, keep_vel))
+
+
 @_kernel
-def put_shoulder(pos, vel, params, rows, est_rows, keep_pos, keep_vel, limit):
+def put_shoulder(pos, vel, table, limit):
     """The operator's shoulder (position [m], velocity [m/s], 2 or 3 entries) into the
-    planar pairs' parameters (columns PP_SHOULDER_X/Y and PP_SHOULDER_VX/VY of
-    ``params[rows[i]]``, z unused), into each estimated arm's block (its first row
-    ``params[est_rows[i]]``, columns :data:`.limbs.E_SHOULDER` and E_VSHOULDER: 3
-    entries) and into the kept state; False (nothing written) unless every entry is
-    finite and within ±limit."""
-    for k in range(pos.shape[0]):
+    arrays of ``table`` (:func:`shoulder_table`): the planar pairs' parameters (columns
+    PP_SHOULDER_X/Y and PP_SHOULDER_VX/VY of ``params[rows[i]]``, z unused), each
+    estimated arm's block (its first row ``params[est_rows[i]]``, columns
+    :data:`.limbs.E_SHOULDER` and E_VSHOULDER: 3 entries) and the kept state; False
+    (nothing written) unless pos and vel have one length, 2 or 3 (3 where an arm is
+    estimated), that of the kept state, and every entry is finite and within ±limit."""
+    params, rows, est_rows = f64_matrix(table, ST_PARAMS), i64_vector(table, ST_ROWS), i64_vector(table, ST_EST_ROWS)
+    keep_pos, keep_vel = f64_vector(table, ST_KEEP_POS), f64_vector(table, ST_KEEP_VEL)
+    n = pos.shape[0]
+    if vel.shape[0] != n or keep_pos.shape[0] != n or keep_vel.shape[0] != n or n < 2 or n > 3 \
+            or (est_rows.shape[0] > 0 and n != 3):
+        return False
+    for k in range(n):
         if not (abs(pos[k]) <= limit and abs(vel[k]) <= limit):
             return False
     for i in range(rows.shape[0]):
@@ -318,27 +337,15 @@ def put_shoulder(pos, vel, params, rows, est_rows, keep_pos, keep_vel, limit):
         for k in range(3):
             params[est_rows[i], E_SHOULDER + k] = pos[k]
             params[est_rows[i], E_VSHOULDER + k] = vel[k]
-    if keep_pos.shape[0] == pos.shape[0]:
-        keep_pos[:] = pos
-        keep_vel[:] = vel
+    keep_pos[:] = pos
+    keep_vel[:] = vel
     return True
 
 
-def _put_shoulder_checked(pos, vel, params, rows, est_rows, keep_pos, keep_vel, limit):
-    """:func:`put_shoulder` after the shape checks the Python side made: pos and vel of
-    one length, 2 or 3 (3 where an arm is estimated), that of the kept state; False
-    (nothing written) otherwise."""
-    n = pos.shape[0]
-    if vel.shape[0] != n or keep_pos.shape[0] != n or keep_vel.shape[0] != n or n < 2 or n > 3 \
-            or (est_rows.shape[0] > 0 and n != 3):
-        return False
-    return put_shoulder(pos, vel, params, rows, est_rows, keep_pos, keep_vel, limit)
-
-
-#: :func:`put_shoulder` with its shape checks, by a dispatcher that compiles nothing after
-#: :func:`warm_up`: a shoulder of another type (a list, read-only, strided, ints, 2-D)
-#: raises TypeError at once, and ``Resolver.step`` checks and converts it in Python.
-put_shoulder_strict = _kernel(_put_shoulder_checked)
+#: :func:`put_shoulder` by a dispatcher that compiles nothing after :func:`warm_up`: a
+#: shoulder of another type (a list, read-only, strided, ints, 2-D) raises TypeError at
+#: once, and ``Resolver.step`` checks and converts it in Python.
+put_shoulder_strict = _kernel(put_shoulder.py_func)
 
 
 @_kernel
@@ -440,9 +447,24 @@ def features(q, kinds, params, offsets, FE, feat, aux, L):
         primitive_features(q, packed, FE, feat, aux, L)
 
 
+#: The slots of :func:`run_tick`'s table (:func:`tick_table`).
+T_JAC, T_MODEL, T_KINDS, T_PARAMS, T_WS, T_LAY = range(6)
+
+
+def tick_table(jac6, model, kinds, params, ws, lay) -> ArrayTable:
+    """The table of a resolver's arrays that :func:`run_tick` reads (slots ``T_*``):
+    the Jacobian (6, nv), the chain ``model`` (rows, PACK_COLS; empty: the Jacobian is
+    given), the pair kinds (int64), the pair parameters, the workspace and its layout
+    (int64)."""
+    return ArrayTable((jac6, model, kinds, params, ws, lay))
+
+
 @_kernel
-def run_tick(qp, q_given, twist_given, jac6, model, kinds, params, ws, lay, record):
-    """One whole tick in one call: ``q_given`` and ``twist_given`` checked (their lengths
+def run_tick(qp, q_given, twist_given, table, record):
+    """One whole tick in one call, on the resolver's arrays listed in ``table``
+    (:func:`tick_table`: one argument where nine cost ~1 µs to pass): ``jac6``,
+    ``model``, ``kinds``, ``params``, the workspace ``ws`` and its layout ``lay``.
+    ``q_given`` and ``twist_given`` checked (their lengths
     the layout's, every entry finite and within ±MAX_INPUT) and copied into the
     workspace's q and twist (the caller's arrays are not kept nor written; they may be
     those very arrays), the task Jacobian (into ``jac6`` (6, nv), from ``model``,
@@ -459,6 +481,8 @@ def run_tick(qp, q_given, twist_given, jac6, model, kinds, params, ws, lay, reco
     damped (CODE_RELAXED, CODE_DAMPED_SOFT, CODE_DAMPED) the active row's place holds the
     bits of the priority order's levels that gave way (info[I_DROPPED]) instead. A refused q or twist returns
     CODE_BAD_INPUT and writes nothing but info[I_CODE]."""
+    jac6, model, kinds = f64_matrix(table, T_JAC), f64_matrix(table, T_MODEL), i64_vector(table, T_KINDS)
+    params, ws, lay = f64_matrix(table, T_PARAMS), f64_vector(table, T_WS), i64_vector(table, T_LAY)
     FE, feat, aux, L, V, c_ca, info, GH, Lf, scratch, prm, offsets, q, twist = views(ws, lay)
     if q_given.shape[0] != q.shape[0] or twist_given.shape[0] != twist.shape[0] \
             or not inputs_ok(q_given, twist_given, MAX_INPUT):
@@ -540,8 +564,9 @@ def warm_up() -> float:
     inputs_ok(q, np.zeros(6), 1e6)
     max_abs_diff(q, q)
     one = np.zeros(1, dtype=np.int64)
-    put_shoulder(np.zeros(2), np.zeros(2), params, one, one[:0], np.zeros(2), np.zeros(2), 1e6)
-    put_shoulder_strict(np.zeros(2), np.zeros(2), params, one, one[:0], np.zeros(2), np.zeros(2), 1e6)
+    table = shoulder_table(params, one, one[:0], np.zeros(2), np.zeros(2)).table
+    put_shoulder(np.zeros(2), np.zeros(2), table, 1e6)
+    put_shoulder_strict(np.zeros(2), np.zeros(2), table, 1e6)
     put_shoulder_strict.disable_compile()
     remember(q, V, info)
     for qp in (True, False):
@@ -550,8 +575,9 @@ def warm_up() -> float:
         ws[lay[L_V] + V_W * nv:lay[L_V] + (V_WINV + 1) * nv] = 1.0
         none = np.zeros((0, PACK_COLS))
         for fn in (run_tick, run_tick_strict):
-            fn(qp, q, np.zeros(6), jac, none, kinds[:2], params[:2], ws, lay, np.empty(int(lay[L_GH])))
-            fn(qp, q, np.zeros(6), jac, none, kinds[:0], params[:0], ws, lay, np.empty(0))
+            for table, record in ((tick_table(jac, none, kinds[:2], params[:2], ws, lay), np.empty(int(lay[L_GH]))),
+                                  (tick_table(jac, none, kinds[:0], params[:0], ws, lay), np.empty(0))):
+                fn(qp, q, np.zeros(6), table.table, record)
     run_tick_strict.disable_compile()
     # what the Python side calls directly: features (FeatureSet.evaluate), the reduced
     # problem for the general backends, a primitive pair's Jacobian (its proximity)
@@ -581,11 +607,11 @@ def warm_up() -> float:
     elbow_coupling(pts[0], pts[1], pts[2], np.zeros((3, 3)))
     limbs_ok(pts, vels, 1e6)
     place_limbs(pts, vels, spec, obstacles, rows, work, hand)
-    from .limbs import put_limbs_strict
+    from .limbs import limbs_table, put_limbs_strict
 
+    table = limbs_table(spec, obstacles, rows, work, np.zeros((3, 3)), np.zeros((3, 3)), jac, V[V_LASTQD], info, hand)
     for fn in (put_limbs, put_limbs_strict):
-        fn(pts, vels, spec, obstacles, rows, work, np.zeros((3, 3)), np.zeros((3, 3)), 1e6, jac, V[V_LASTQD], info, 0,
-           hand)
+        fn(pts, vels, table.table, 1e6, 0)
     put_limbs_strict.disable_compile()
     hand_velocity(jac, q, 0.0, hand)
     estimate_arm(pts[0], hand, np.zeros(3), hand, 0.3, 0.27, 0.08, 0.0, np.array((0.0, 0.0, -1.0)), np.full(3, np.nan), pts,

@@ -223,6 +223,7 @@ _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _run_tick, _run_tick_strict = K.run_tick, K.run_tick_strict
 _put_limbs_strict = KL.put_limbs_strict
 _put_shoulder_strict = K.put_shoulder_strict
+_HAS_LAST = int(K.I_HAS_LAST)
 
 
 class _Unchecked(Exception):
@@ -359,14 +360,17 @@ class Resolver(ABC):
         self._qdot_end = self._qdot_at + nv
         self._nv = nv
         self._kinds, self._params = self._features.kinds, self._features.params
+        #: The arrays above as the compiled tick takes them: one table of addresses
+        #: (kernels.tick_table; it keeps them alive; rebuilt with them, here only)
+        self._tick_table = K.tick_table(self._jac6, self._tick_jmodel, self._kinds, self._params, self._ws, self._lay)
         self._result_context = (self._features, self._lay)  # StepResult._lazy[_CTX]
         self._obstacle_slots = self._obstacle_registry()
         #: lengths of (position, velocity) each name accepts
         self._obstacle_sizes = {name: ((2, 3) if slots[0][0] == "shoulder" else (3,))
                                 for name, slots in self._obstacle_slots.items() if slots[0][0] != "body"}
         self._coal_moves: dict[int, np.ndarray] = {}
-        #: Per tracked body watched by compiled pairs: (shape, spec, packed, rows, work,
-        #: kept points, kept velocities), the arguments of kernels.limbs.put_limbs.
+        #: Per tracked body watched by compiled pairs: the table of the arrays
+        #: kernels.limbs.put_limbs places its limbs with (kernels.limbs.limbs_table).
         self._body_fast: dict[str, tuple] = {}
         self._hand_velocity = np.zeros(3)  # the handle's over the last tick [m/s]
         prim = self._features.primitive
@@ -382,9 +386,9 @@ class Resolver(ABC):
                 self._estimated.append((body, None if row is None else first + row))
             elif found is not None:
                 kept = self._obstacle_state.setdefault(name, (body.points.copy(), body.velocities.copy()))
-                self._body_fast[name] = (body.shape, found[0], prim.packed, found[1], np.zeros((KL.WORK_ROWS, 3)), *kept,
-                                         MAX_INPUT, self._jac6, self._V[K.V_LASTQD], self._info,
-                                         int(K.I_HAS_LAST), self._hand_velocity)
+                self._body_fast[name] = KL.limbs_table(found[0], prim.packed, found[1], np.zeros((KL.WORK_ROWS, 3)),
+                                                       *kept, self._jac6, self._V[K.V_LASTQD], self._info,
+                                                       self._hand_velocity).table
         self._hand, self._keys = np.zeros(3), (np.zeros((3, 3)), np.zeros((3, 3)))
         shoulder = [s for s in self._obstacle_slots.get("shoulder", []) if s[0] == "shoulder"]
         self._shoulder_rows = np.array([j for _, j, _ in shoulder], dtype=np.int64)
@@ -393,6 +397,7 @@ class Resolver(ABC):
         #: estimated arms' blocks; an arm placed in Python takes it on the checked path
         self._shoulder_fast = (bool(shoulder) or bool(self._estimated)) and all(
             row is not None for _, row in self._estimated)
+        self._bind_shoulder()
         for name, state in getattr(self, "_obstacle_state", {}).items():
             if name in self._obstacle_slots and self._obstacle_slots[name][0][0] == "estimate":
                 self._shoulder_to_estimates(*state)
@@ -475,17 +480,16 @@ class Resolver(ABC):
             if fast is not None and type(value) is tuple and len(value) == 2:
                 pos, vel = value  # the hot path of a tracked body: one compiled call checks, places, keeps
                 try:
-                    if _put_limbs_strict(pos, vel, *fast[1:]):
+                    if _put_limbs_strict(pos, vel, fast, MAX_INPUT, _HAS_LAST):
                         continue
                 except TypeError:  # not float64 C arrays (a list, read-only, strided, ints): checked below
                     pass
             slots = self._obstacle_slots.get(name)
             if name == "shoulder" and self._shoulder_fast and type(value) is tuple and len(value) == 2:
                 pos, vel = value  # the hot path: one compiled call checks shapes and entries, writes
-                kept = self._obstacle_state.get(name)
+                table = self._shoulder_table
                 try:
-                    if kept is not None and _put_shoulder_strict(pos, vel, self._params, self._shoulder_rows,
-                                                                 self._estimate_rows, kept[0], kept[1], MAX_INPUT):
+                    if table is not None and _put_shoulder_strict(pos, vel, table, MAX_INPUT):
                         continue
                 except TypeError:  # not float64 C vectors (a list, read-only, strided, ints): checked below
                     pass
@@ -505,7 +509,7 @@ class Resolver(ABC):
                     raise InputError(f"obstacles[{name!r}] position", "has 2 entries; the estimated arm "
                                      "needs the shoulder in 3-D, (x, y, z) [m]")
                 self._shoulder_to_estimates(pos, vel)
-                self._obstacle_state[name] = (pos, vel)
+                self._keep_state(name, pos, vel)
                 continue
             pos = vel = None
             if type(value) is tuple and len(value) == 2:
@@ -518,12 +522,27 @@ class Resolver(ABC):
             if pos is None:
                 pos, vel = self._checked_obstacle(name, value)
             self._apply_obstacle(name, pos, vel)
-            state = self._obstacle_state.get(name)
-            if state is not None and state[0].shape == pos.shape:
-                state[0][:] = pos
-                state[1][:] = vel
-            else:
-                self._obstacle_state[name] = (pos.copy(), vel.copy())
+            self._keep_state(name, pos, vel)
+
+    def _keep_state(self, name: str, pos: np.ndarray, vel: np.ndarray) -> None:
+        """Keep an obstacle's checked state (copies; into the kept arrays where they
+        have its shape); a new shoulder state gets the shoulder's fast path a new table."""
+        state = self._obstacle_state.get(name)
+        if state is not None and state[0].shape == pos.shape:
+            state[0][:] = pos
+            state[1][:] = vel
+            return
+        self._obstacle_state[name] = (pos.copy(), vel.copy())
+        if name == "shoulder":
+            self._bind_shoulder()
+
+    def _bind_shoulder(self) -> None:
+        """The table of the shoulder's fast path (kernels.put_shoulder): this
+        resolver's pair parameters, the rows the shoulder goes to and its kept state;
+        None until a shoulder is kept, or where the fast path does not write everything."""
+        kept = self._obstacle_state.get("shoulder")
+        self._shoulder_table = None if kept is None or not self._shoulder_fast else K.shoulder_table(
+            self._params, self._shoulder_rows, self._estimate_rows, *kept).table
 
     def _place_body(self, name: str, body, value: object) -> None:
         """Check a body's keypoints (points, velocities), (k, 3) each, place its limbs
@@ -740,13 +759,11 @@ class Resolver(ABC):
         compiling a tick; the resolver's own arrays always pass (by the compiling one
         should a type differ)."""
         try:
-            return _run_tick_strict(qp, q, twist, self._jac6, self._tick_jmodel, self._kinds, self._params, self._ws,
-                                    self._lay, record)
+            return _run_tick_strict(qp, q, twist, self._tick_table.table, record)
         except TypeError:
             if q is not self._q or twist is not self._twist:
                 raise _Unchecked from None
-            return _run_tick(qp, q, twist, self._jac6, self._tick_jmodel, self._kinds, self._params, self._ws,
-                             self._lay, record)
+            return _run_tick(qp, q, twist, self._tick_table.table, record)
 
     def _refuse_input(self, q: np.ndarray, twist: np.ndarray) -> NoReturn:
         """The compiled tick refused q or twist (CODE_BAD_INPUT): raise in every case,

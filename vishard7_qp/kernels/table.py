@@ -1,0 +1,98 @@
+"""A resolver's own arrays handed to a compiled entry point as one int64 table of their
+addresses and shapes (:class:`ArrayTable`), and the compiled side that reads them back
+(:func:`f64_vector`, :func:`f64_matrix`, :func:`i64_vector`).
+
+Why: numba's dispatcher unboxes every array argument of a call, about 0.1-0.2 µs each
+on this project's machines (a call with 9 arrays 1.4-2.2 µs, with 3 arrays 0.6 µs:
+``benchmarks/probes/call_cost.py``). The arrays a resolver owns (its workspace, pair
+parameters, Jacobian, kept obstacle states) keep their memory for its life, so the hot
+entry points take them as one table built at allocation, and the caller's q, twist or
+obstacle state, which change every tick, as arrays.
+
+The table holds raw addresses: an :class:`ArrayTable` keeps a reference to every array
+it lists, and whoever replaces one of those arrays must build a new table (the
+resolvers do it in one place per table).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numba import carray, njit, types
+from numba.extending import intrinsic
+
+#: int64 entries per array in a table: address, rows, columns (1 for a vector).
+SLOT = 3
+
+
+@intrinsic
+def _f64_at(typingctx, address):
+    """The float64 pointer at an integer address."""
+    sig = types.CPointer(types.float64)(types.int64)
+
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.float64)))
+
+    return sig, codegen
+
+
+@intrinsic
+def _i64_at(typingctx, address):
+    """The int64 pointer at an integer address."""
+    sig = types.CPointer(types.int64)(types.int64)
+
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.int64)))
+
+    return sig, codegen
+
+
+@njit(cache=True, inline="always")
+def f64_vector(table, slot):
+    """The float64 vector of ``slot`` of ``table`` (a view of the array listed there)."""
+    k = SLOT * slot
+    return carray(_f64_at(table[k]), (table[k + 1],))
+
+
+@njit(cache=True, inline="always")
+def f64_matrix(table, slot):
+    """The C-ordered float64 matrix of ``slot`` of ``table``."""
+    k = SLOT * slot
+    return carray(_f64_at(table[k]), (table[k + 1], table[k + 2]))
+
+
+@njit(cache=True, inline="always")
+def i64_vector(table, slot):
+    """The int64 vector of ``slot`` of ``table``."""
+    k = SLOT * slot
+    return carray(_i64_at(table[k]), (table[k + 1],))
+
+
+class ArrayTable:
+    """The addresses and shapes of ``arrays``, in order, as an int64 vector
+    (:attr:`table`, what the compiled entry points take), and a reference to each so
+    that they live as long as the table.
+
+    Raises:
+        TypeError: an entry is not a writable C-contiguous float64 or int64 array of
+            one or two dimensions (what the compiled readers can view).
+    """
+
+    __slots__ = ("arrays", "table")
+
+    def __init__(self, arrays: Sequence[np.ndarray]) -> None:
+        rows = []
+        for i, a in enumerate(arrays):
+            if not (type(a) is np.ndarray and a.dtype in (np.float64, np.int64) and a.ndim in (1, 2)
+                    and a.flags.c_contiguous and a.flags.writeable):
+                raise TypeError(f"table entry {i}: expected a writable C-contiguous float64 or int64 array of "
+                                f"1 or 2 dimensions, got {type(a).__name__} {getattr(a, 'dtype', '')} "
+                                f"{getattr(a, 'shape', '')}")
+            rows.append((a.ctypes.data, a.shape[0], a.shape[1] if a.ndim == 2 else 1))
+        #: The arrays listed, kept alive with the table.
+        self.arrays = tuple(arrays)
+        #: (SLOT × len(arrays),) int64: per array its address, rows and columns.
+        self.table = np.array(rows, dtype=np.int64).reshape(-1)
+        if self.table.size == 0:
+            self.table = np.zeros(0, dtype=np.int64)
