@@ -312,3 +312,34 @@ def test_the_broad_phase_keeps_every_pair_c_ca_sees(panda):
         np.testing.assert_array_equal(skipped, expected)
         inside += int(((d < d_max) & (gain * (d - safety) >= np.linalg.norm(velocity))).sum())
     assert inside > 20  # pairs the speed rule alone would have skipped
+
+
+@pytest.mark.parametrize("arm", ["panda", "vishard7 tracked"])
+def test_the_tick_places_one_chain_once_for_the_jacobian_and_the_features(panda, robot, arm):
+    """Where the primitive pairs' chain is the task Jacobian's (header H_TASK_CHAIN), the
+    compiled tick computes their features from the Jacobian's placements: the features
+    are bit for bit those of the features kernel alone, the Jacobian pinocchio's, on
+    every tick of a moving run."""
+    if arm == "panda":
+        arm_robot, pairs, q, _ = panda
+        resolver = v7.make_resolver(arm_robot, v7.Config(), kind="qp", pairs=pairs)
+        twist = np.array((0.0, 0.05, 0.0, 0.0, 0.0, 0.1))
+        obstacles = None
+    else:
+        arm_robot = robot
+        resolver = v7.make_resolver(robot, v7.Config.from_dict({"operator": {"model": "tracked"}}))
+        q = robot.posture_from_handle((0.45, 0.1), 0.3)
+        twist = np.array((0.0, 0.05, 0.0, 0.0, 0.0, 0.2))
+        points = np.array([[0.75, 0.05, 1.05], [0.55, 0.25, 0.80], [0.45, 0.1, 0.78]])
+        obstacles = {"operator": (points, np.zeros((3, 3)))}
+    fs = resolver._features
+    assert fs.primitive.packed[0, S.H_TASK_CHAIN] == 1.0
+    kin = arm_robot.fork()
+    for _ in range(40):
+        out = resolver.step(q, twist, obstacles)
+        FE, feat = fs.FE.copy(), fs.feat.copy()
+        K.features(q, fs.kinds, fs.params, fs.offsets, fs.FE, fs.feat, fs.aux, fs.link4)
+        assert np.array_equal(FE, fs.FE) and np.array_equal(feat, fs.feat)
+        kin.update(q)
+        np.testing.assert_allclose(resolver._jac6, kin.jacobian(), atol=1e-12)
+        q = q + 1e-3 * out.qdot

@@ -69,6 +69,15 @@ def check_cache() -> None:
         _CACHE_CHECKED.append(drop_stale_cache())
 
 @_kernel
+def copy_into(dst, src):
+    """dst[k] = src[k] for every k of the vector ``dst``: what ``dst[:] = src`` does,
+    without numba's general slice assignment (its broadcasting and overlap checks cost
+    ~40 ns a call here, this loop ~2 ns for a 7-vector)."""
+    for k in range(dst.shape[0]):
+        dst[k] = src[k]
+
+
+@_kernel
 def inputs_ok(q, twist, limit):
     """True when every entry of q and twist is finite and within ±limit (the compiled
     tick's check of its inputs, and of anything placed from them before it)."""

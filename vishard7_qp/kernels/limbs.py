@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from .common import _kernel
+from .common import _kernel, copy_into
 from .table import ArrayTable, f64_matrix, f64_vector, i64_vector
 from .shapes import H_EST, H_NEST, O_ATTACH, O_EA, O_EB, O_END, O_POS, O_RADIUS, O_VEL, O_VEND, PACK_COLS
 
@@ -328,7 +328,7 @@ def _arm_points(shoulder, hand, upper, fore, hand_length, swivel, down, head, ou
         out[0, r] = shoulder[r]
         out[2, r] = hand[r] + k * (shoulder[r] - hand[r])
     if not (math.isfinite(head[0]) and palm_to_head(out[0], out[2], head, ref)):
-        ref[:] = down
+        copy_into(ref, down)
     elbow_position(out[0], out[2], upper, fore, swivel, ref, out[1])
 
 
@@ -399,8 +399,9 @@ def put_limbs(points, vels, table, limit, has_last):
         return False
     hand_velocity(jac6, last_qdot, info[has_last], hand)
     place_limbs(points, vels, spec, obstacles, rows, work, hand)
-    keep_points[:, :] = points
-    keep_vels[:, :] = vels
+    for i in range(points.shape[0]):
+        copy_into(keep_points[i], points[i])
+        copy_into(keep_vels[i], vels[i])
     return True
 
 

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from .common import ACCEPT_TOL, V_GP, V_LB, V_QP0, V_UB, V_W, V_WINV, _kernel
+from .common import ACCEPT_TOL, V_GP, V_LB, V_QP0, V_UB, V_W, V_WINV, _kernel, copy_into
 from .projection import _column_solve, residuals, task_point
 from .active_set import _scaled_qp, dual_active_set
 
@@ -245,7 +245,7 @@ def reduced_solve(jac, qgp, w_inv, w, Lf, GH, lb, ub, out):
     m, nv = jac.shape
     k = nv - m
     if _meets(GH, lb, ub, qgp):  # t = 0, the unconstrained optimum, is feasible: no basis needed
-        out[:] = qgp
+        copy_into(out, qgp)
         return True
     N = np.empty((nv, k))
     null_basis(jac, w_inv, w, Lf, N)

@@ -15,6 +15,7 @@ import numpy as np
 
 from .common import (
     ACCEPT_TOL,
+    copy_into,
     I_ALPHA_ANG,
     I_ALPHA_LIN,
     I_BND,
@@ -184,7 +185,7 @@ def _safety(GH, nfeat, GK, lb, ub, W, ref, w):
     rows = viol[:nviol]
     x = np.empty(nv + nviol)
     if _level_qp(GK, lb, ub, GH[rows, :nv], GH[rows, nv], W, ref, EPS, ACCEPT_TOL, x):
-        w[:] = x[:nv]
+        copy_into(w, x[:nv])
     # (unsolved: q̇ = 0, each violated row held no worse)
     return _keep_rows(GH, rows, GK, w, SHORTFALL_REL, SHORTFALL_ABS)
 
@@ -202,10 +203,10 @@ def _smoothness(GK, lb, ub, last, c, W, w):
         fits = fits and lo[k] <= hi[k]
         p[k] = min(hi[k], max(lo[k], last[k]))
     if fits and _violation(GK, lb, ub, p) <= 0.0:
-        w[:] = p  # the box's point nearest the last q̇ meets level 1: no excess
+        copy_into(w, p)  # the box's point nearest the last q̇ meets level 1: no excess
     elif np.abs(w - last).max() > c:
         if fits and _level_qp(GK, lo, hi, np.empty((0, nv)), np.empty(0), W, last, 1.0, FIX_TOL, p):
-            w[:] = p  # the box meets level 1 elsewhere: no excess (nv variables)
+            copy_into(w, p)  # the box meets level 1 elsewhere: no excess (nv variables)
         else:
             SG = np.zeros((2 * nv, nv))
             sh = np.empty(2 * nv)
@@ -214,7 +215,7 @@ def _smoothness(GK, lb, ub, last, c, W, w):
                 SG[2 * k + 1, k], sh[2 * k + 1] = -1.0, c - last[k]
             x = np.empty(3 * nv)
             if _level_qp(GK, lb, ub, SG, sh, W, last, EPS, ACCEPT_TOL, x):
-                w[:] = x[:nv]
+                copy_into(w, x[:nv])
     gave = False
     for k in range(nv):  # the box, widened to the witness where it must be
         box_lo, box_hi = last[k] - c, last[k] + c
@@ -238,7 +239,7 @@ def _wrist(GH, r, GK, lb, ub, W, ref, w):
     if g > GH[r, nv] and not _one_joint(GH, r, GK, lb, ub, ref, w):
         x = np.empty(nv + 1)
         if _level_qp(GK, lb, ub, GH[rows, :nv], GH[rows, nv], W, ref, EPS, ACCEPT_TOL, x):
-            w[:] = x[:nv]
+            copy_into(w, x[:nv])
     return _keep_rows(GH, rows, GK, w, 0.0, 0.0)
 
 
@@ -332,12 +333,12 @@ def _hand(twist, jac, prm, V, GK, lb, ub, Lf, rho, motion, reduced, info, w):
         ok, s_lin, s_ang = _deviation_solve(jac, twist, V, GK, lb, ub, out)
         if ok:
             off = _off_segment(jac, twist, out, s_lin, s_ang) > GAVE_TOL
-    V[V_QP0] = keep
+    copy_into(V[V_QP0], keep)
     if not ok:  # (no solve succeeded: the witness meets every level above)
-        out[:] = w
+        copy_into(out, w)
         s_lin = s_ang = math.nan
         off = _off_segment(jac, twist, out, 0.0, 0.0) > GAVE_TOL
-    V[V_QDOT] = out
+    copy_into(V[V_QDOT], out)
     info[I_ALPHA_LIN], info[I_ALPHA_ANG] = s_lin, s_ang
     return off
 
@@ -393,7 +394,7 @@ def _deviation_solve(jac, twist, V, GK, lb, ub, out):
         nc += 2
     x = np.empty(n)
     status = _scaled_qp(H, f, C, b, nc, x)
-    out[:] = x[:nv]
+    copy_into(out, x[:nv])
     s_lin = min(1.0, max(0.0, x[nv]))
     s_ang = min(1.0, max(0.0, x[nv + 1])) if parts == 2 else 1.0
     return _accepted(status, out, GK, lb, ub, ACCEPT_TOL), s_lin, s_ang

@@ -31,6 +31,9 @@ H_GAIN, H_SAFETY, H_DMAX, H_ROW0, H_PAIR0 = 3, 4, 5, 6, 7
 # the header's first row and count of the estimated arms' blocks (after the obstacles;
 # :func:`.limbs.place_estimates`)
 H_EST, H_NEST = 8, 9
+# the header's flag that the chain rows are the tick's task chain (``model[:-1]`` of
+# :func:`task_jacobian`, set by the resolver): the tick computes the placements once
+H_TASK_CHAIN = 10
 # columns of a joint's row
 C_PARENT, C_KIND, C_IDX, C_AXIS, C_ROT, C_POS = 0, 1, 2, 3, 6, 15
 # columns of a pair's row (the link shape's joint, kind, sizes, placement in the joint
@@ -110,9 +113,16 @@ def task_frame_jacobian(q, model, J, fp):
     """:func:`task_jacobian` into J, and the task frame's world origin [m] into fp (3,)
     (:func:`frame_position`'s, from the same placements)."""
     nj = model.shape[0] - 1
+    placed_frame_jacobian(q, model, np.empty((nj, 3, 3)), np.empty((nj, 3)), J, fp)
+
+
+@_kernel
+def placed_frame_jacobian(q, model, R, p, J, fp):
+    """:func:`task_frame_jacobian` with the chain's placements kept in R (nj, 3, 3)
+    and p (nj, 3) (:func:`chain_placements`' of ``model[:nj]``), for the features of
+    a packed block of the same chain (:func:`placed_primitive_features`)."""
+    nj = model.shape[0] - 1
     chain = model[:nj]
-    R = np.empty((nj, 3, 3))
-    p = np.empty((nj, 3))
     f = _frame_origin(q, model, R, p, fp)
     point_jacobian(chain, R, p, f, fp, J[:3])  # the linear rows: the frame's origin as a point
     J[3:, :] = 0.0
@@ -325,17 +335,25 @@ def primitive_features(q, packed, FE, feat, aux, L):
     centre) less both radii: where that already passes, the exact distance is not
     computed and the pair reports the bound (a distance ≥ d_max, smaller than or equal
     to the true one) and the bounding sphere's witnesses."""
+    nj = int(packed[0, 0])
+    R = np.empty((nj, 3, 3))
+    p = np.empty((nj, 3))
+    chain_placements(q, packed[1:1 + nj], R, p)
+    placed_primitive_features(q, packed, R, p, FE, feat, aux, L)
+
+
+@_kernel
+def placed_primitive_features(q, packed, R, p, FE, feat, aux, L):
+    """:func:`primitive_features` from the chain's placements R, p at q, already
+    computed (:func:`chain_placements`; the tick's, with the task Jacobian's, where the
+    header's H_TASK_CHAIN says the chains are one)."""
     nv = q.shape[0]
     chain, shapes, obstacles = unpack(packed)
     gain, safety, d_max = packed[0, H_GAIN], packed[0, H_SAFETY], packed[0, H_DMAX]
     row0, pair0 = int(packed[0, H_ROW0]), int(packed[0, H_PAIR0])
-    nj = chain.shape[0]
-    R = np.empty((nj, 3, 3))
-    p = np.empty((nj, 3))
     jp = np.empty((3, nv))
     work = np.empty((8, 3))
     c, w, n, x, pg, nn, ea, eb = work[0], work[1], work[2], work[3], work[4], work[5], work[6], work[7]
-    chain_placements(q, chain, R, p)
     for j in range(shapes.shape[0]):
         i = row0 + j
         joint = int(shapes[j, S_JOINT])

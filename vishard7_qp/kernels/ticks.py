@@ -20,6 +20,7 @@ from .common import (
     PP_SHOULDER_X,
     PP_SHOULDER_Y,
     check_cache,
+    copy_into,
     inputs_ok,
     CODE_BAD_INPUT,
     CODE_DAMPED,
@@ -104,7 +105,7 @@ from .common import (
     V_WORK,
     _kernel,
 )
-from .shapes import L_Q, PACK_COLS, primitive_features, task_frame_jacobian, task_jacobian
+from .shapes import H_TASK_CHAIN, L_Q, PACK_COLS, placed_frame_jacobian, placed_primitive_features, primitive_features
 from .limbs import E_SHOULDER, E_VSHOULDER, estimated_arms, hand_velocity, place_estimates
 from .pairs import pair_features
 from .criteria import preferred_velocity
@@ -140,7 +141,7 @@ def tick(qp, q, twist, jac, FE, feat, offsets, prm, V, GH, c_ca, info, Lf, scrat
     info[I_ALPHA_LIN] = info[I_ALPHA_ANG] = info[I_STILL] = 1.0
     info[I_HARD] = math.nan
     qp0 = V[V_QP0]
-    qp0[:] = V[V_QDOT0]
+    copy_into(qp0, V[V_QDOT0])
     if qp:
         joint = int(prm[P_SING_JOINT])
         if prm[P_SDAMP] != 0.0 and joint >= 0 and not (0.0 <= q[joint] <= math.pi):
@@ -161,7 +162,7 @@ def tick(qp, q, twist, jac, FE, feat, offsets, prm, V, GH, c_ca, info, Lf, scrat
     info[I_LAM] = lam
     info[I_MANIP] = manip
     info[I_RHO] = rho
-    V[V_QDOT] = V[V_GP]
+    copy_into(V[V_QDOT], V[V_GP])
     if not qp:
         info[I_CODE] = CODE_SINGULAR if math.isnan(lam) else CODE_GP
         info[I_EQ] = task_residual(jac, twist, V[V_QDOT])
@@ -193,8 +194,8 @@ def remember(q, V, info):
     """The step's q and q̇ kept for the next (the per-tick bound, the change of q̇):
     info[I_CHANGE] = max |q̇ − previous q̇| (NaN after a reset)."""
     info[I_CHANGE] = max_abs_diff(V[V_QDOT], V[V_LASTQD]) if info[I_HAS_LAST] != 0.0 else math.nan
-    V[V_LASTQ] = q
-    V[V_LASTQD] = V[V_QDOT]
+    copy_into(V[V_LASTQ], q)
+    copy_into(V[V_LASTQD], V[V_QDOT])
     info[I_HAS_LAST] = 1.0
 
 
@@ -337,8 +338,8 @@ def put_shoulder(pos, vel, table, limit):
         for k in range(3):
             params[est_rows[i], E_SHOULDER + k] = pos[k]
             params[est_rows[i], E_VSHOULDER + k] = vel[k]
-    keep_pos[:] = pos
-    keep_vel[:] = vel
+    copy_into(keep_pos, pos)
+    copy_into(keep_vel, vel)
     return True
 
 
@@ -471,7 +472,8 @@ def run_tick(qp, q_given, twist_given, table, record):
     :func:`.shapes.task_jacobian`; an empty ``model``: the caller's, already in
     ``jac6``; with ``model``, every estimated arm of the packed block placed first,
     :func:`.limbs.place_estimates`), the compiled pairs' features (when ``kinds`` is not empty; else FE was
-    filled by the caller), :func:`tick` on the twist's rows of the Jacobian, and the q and
+    filled by the caller; the primitive pairs from the Jacobian's chain placements where
+    the packed block's header has H_TASK_CHAIN), :func:`tick` on the twist's rows of the Jacobian, and the q and
     q̇ kept for the next tick when it is settled here.
 
     ``record``: where to copy the workspace's record (``ws[:lay[L_GH]]``, what a step
@@ -488,19 +490,27 @@ def run_tick(qp, q_given, twist_given, table, record):
             or not inputs_ok(q_given, twist_given, MAX_INPUT):
         info[I_CODE] = CODE_BAD_INPUT  # the caller raises, naming the entries
         return float(CODE_BAD_INPUT), 0.0, 0.0, 0.0, 0.0
-    q[:] = q_given
-    twist[:] = twist_given
+    copy_into(q, q_given)
+    copy_into(twist, twist_given)
+    packed = _packed_block(kinds, params)
+    nj = max(model.shape[0] - 1, 0)
+    R, p = np.empty((nj, 3, 3)), np.empty((nj, 3))  # the chain's placements, for the features too
     if model.shape[0] > 0:
-        packed = _packed_block(kinds, params)
+        hand = np.empty(3)
         if estimated_arms(packed) > 0:  # placed from the handle at q and its last velocity
-            hand, hand_v = np.empty(3), np.empty(3)
+            hand_v = np.empty(3)
             hand_velocity(jac6, V[V_LASTQD], info[I_HAS_LAST], hand_v)  # (the last tick's Jacobian)
-            task_frame_jacobian(q, model, jac6, hand)
+            placed_frame_jacobian(q, model, R, p, jac6, hand)
             place_estimates(hand, hand_v, twist, packed)
         else:
-            task_jacobian(q, model, jac6)
+            placed_frame_jacobian(q, model, R, p, jac6, hand)
     if kinds.shape[0] > 0:
-        features(q, kinds, params, offsets, FE, feat, aux, L)
+        if model.shape[0] > 0 and packed.shape[0] > 0 and packed[0, H_TASK_CHAIN] != 0.0:
+            if kinds[0] != PAIR_PRIMITIVE:  # the primitive pairs from the Jacobian's placements
+                pair_features(q, kinds, params[:kinds.shape[0]], offsets, FE, feat, aux, L)
+            placed_primitive_features(q, packed, R, p, FE, feat, aux, L)
+        else:
+            features(q, kinds, params, offsets, FE, feat, aux, L)
     tick(qp, q, twist, jac6[:twist.shape[0]], FE, feat, offsets, prm, V, GH, c_ca, info, Lf, scratch)
     code = info[I_CODE]
     if code == CODE_GP or code == CODE_SOLVED or code == CODE_DAMPED or code == CODE_RELAXED \

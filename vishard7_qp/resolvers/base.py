@@ -19,6 +19,7 @@ from ..distances.features import FeatureSet, Snapshot
 from ..distances.pair import DistancePair, Proximity
 from ..errors import ConcurrentUseError, ConfigError, InputError
 from ..kernels import limbs as KL
+from ..kernels import shapes as S
 from ..robot import MAX_INPUT, Robot, check_vector, task_model
 from .criteria import Preference, PreferredVelocity
 from .status import Status
@@ -352,6 +353,11 @@ class Resolver(ABC):
         self._features = FeatureSet(self._pairs, nv, self._ws[:int(lay[K.L_V])], robot=self._kin)
         #: What the compiled tick computes the Jacobian from (empty: it is given)
         self._tick_jmodel = self._jmodel if self._features.compiled else self._no_jmodel
+        prim = self._features.primitive
+        if prim is not None:  # one chain: the tick places it once, for the Jacobian and the features
+            chain = S.unpack(prim.packed)[0]
+            jm = self._tick_jmodel
+            prim.packed[0, S.H_TASK_CHAIN] = float(jm.shape[0] > 0 and np.array_equal(jm[:-1], chain))
         v = K.views(self._ws, lay)
         self._V, self._c_ca, self._info, self._GH, self._Lf, self._prm = v.V, v.c_ca, v.info, v.GH, v.Lf, v.prm
         #: The tick's q and twist, in the workspace: the compiled tick copies the caller's there
