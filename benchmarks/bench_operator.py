@@ -634,11 +634,13 @@ def cost(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
     variants = {"planar": ({}, None), "tracked, 1 arm": ({"operator": {"model": "tracked"}}, 3),
                 "tracked, 2 arms + torso": (TRACKED, 6), "estimated": ({"operator": {"model": "estimated"}}, "shoulder")}
     clock = time.perf_counter_ns
-    for label, (cfg, rows) in variants.items():
-        resolver = v7.make_resolver(robot, v7.Config.from_dict(cfg))
-        qd = np.zeros(robot.nv)
-        samples = []
-        for _round in range(args.rounds):
+    resolvers = {label: v7.make_resolver(robot, v7.Config.from_dict(cfg)) for label, (cfg, _rows) in variants.items()}
+    ticks = sum(len(recs) for recs in inputs.values())
+    samples = {label: np.empty((args.rounds, ticks)) for label in variants}
+    qd = np.zeros(robot.nv)
+    for rnd in range(args.rounds):  # the models alternate round by round: a slow spell of the VM hits them all
+        for label, (_cfg, rows) in variants.items():
+            resolver, row, i = resolvers[label], samples[label][rnd], 0
             for name, recs in inputs.items():
                 resolver.reset()
                 for q, tw, pts, vel in recs:
@@ -650,17 +652,26 @@ def cost(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
                         obstacles = {"operator": (np.ascontiguousarray(pts[:rows]), np.ascontiguousarray(vel[:rows]))}
                     t0 = clock()
                     resolver.step_into(q, tw, qd, obstacles)
-                    samples.append((clock() - t0) / 1e3)
-        x = np.array(samples[len(samples) // args.rounds:])  # the first round warms up
+                    row[i] = (clock() - t0) / 1e3
+                    i += 1
+    for label in variants:
+        x = samples[label][1:]  # the first round warms up
+        least = x.min(axis=0)  # each tick's least time over the rounds: the runs are deterministic
         out[label] = {"ticks": int(x.size), "median_us": float(np.median(x)), "p99_us": float(np.percentile(x, 99)),
-                      "p999_us": float(np.percentile(x, 99.9)), "pairs": len(resolver.pairs)}
+                      "p999_us": float(np.percentile(x, 99.9)), "least_median_us": float(np.median(least)),
+                      "least_p99_us": float(np.percentile(least, 99)), "pairs": len(resolvers[label].pairs)}
+    base = out["planar"]["least_median_us"]
     lines = ["# The tick's cost with the operator in 3-D", "", common.environment_markdown(common.environment()), "",
              f"`step_into` on the recorded inputs of 4 scenarios (the 3 of the 3-D operator and man_machine_yaw, "
-             f"{args.rounds} rounds, the first dropped), obstacles given every tick.", "",
-             "| model | pairs | ticks | median [µs] | p99 [µs] | p99.9 [µs] |", "|---|---|---|---|---|---|"]
+             f"{args.rounds} rounds, the first dropped; the models alternate round by round), obstacles given every "
+             f"tick. \"least\": each tick's least time over the rounds (the runs are deterministic: the tick's own "
+             f"cost with the machine's interruptions taken out).", "",
+             "| model | pairs | ticks | median [µs] | p99 [µs] | p99.9 [µs] | least: median [µs] | least: p99 [µs] "
+             "| least median over planar [µs] |", "|---|---|---|---|---|---|---|---|---|"]
     for label, r in out.items():
         lines.append(f"| {label} | {r['pairs']} | {r['ticks']} | {r['median_us']:.2f} | {r['p99_us']:.2f} | "
-                     f"{r['p999_us']:.2f} |")
+                     f"{r['p999_us']:.2f} | {r['least_median_us']:.2f} | {r['least_p99_us']:.2f} | "
+                     f"{r['least_median_us'] - base:+.2f} |")
     return out, "\n".join(lines) + "\n"
 
 
