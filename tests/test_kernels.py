@@ -4,6 +4,7 @@ structural solve as a backend, the workspace layout."""
 from __future__ import annotations
 
 import math
+import os
 import subprocess
 import sys
 
@@ -264,3 +265,55 @@ def test_the_resolver_tables_follow_its_arrays(robot):
     shoulder = {"shoulder": (np.array([0.66, 0.02]), np.array([-0.1, 0.0]))}
     for _ in range(3):
         assert np.array_equal(fast.step(q, twist, shoulder).qdot, fresh.step(q, twist, shoulder).qdot)
+
+
+def test_dual_active_set_in_its_work_space_solves_the_same_and_allocates_nothing():
+    """With das_work_size floats of work the dual active set takes its arrays from it:
+    the same status and x, bit for bit, as with its own allocations (work of n), and no
+    allocation in the call (counted by numba's runtime in a fresh process)."""
+    rng = np.random.default_rng(11)
+    for _ in range(300):
+        H, f, G, h, lb, ub = _random_problem(rng, bool(rng.integers(2)))
+        n = f.shape[0]
+        C = np.vstack((-G, np.eye(n), -np.eye(n)))
+        b = np.concatenate((-h, lb, -ub))
+        out = []
+        for size in (n, K.das_work_size(n, C.shape[0])):
+            x = np.zeros(n)
+            status, iters = K.dual_active_set(H.copy(), f, C, b, C.shape[0], x, np.zeros(n + 1),
+                                              np.zeros(n + 1, np.int64), np.full(size, np.nan))
+            out.append((status, iters, x))
+        assert out[0][:2] == out[1][:2] and np.array_equal(out[0][2], out[1][2])
+    code = """
+import numpy as np
+from numba import njit
+from numba.core.runtime import rtsys
+from vishard7_qp import kernels as K
+
+@njit
+def solve(times, H, f, C, b, x, u, active, work):
+    for _ in range(times):
+        Hc = H.copy()
+        K.dual_active_set(Hc, f, C, b, C.shape[0], x, u, active, work)
+
+n = 7
+rng = np.random.default_rng(1)
+A = rng.normal(size=(n, n))
+H, f = A @ A.T + np.eye(n), rng.normal(size=n)
+C, b = np.vstack((np.eye(n), -np.eye(n))), np.full(2 * n, -0.1)
+args = (H, f, C, b, np.zeros(n), np.zeros(n + 1), np.zeros(n + 1, np.int64))
+for size in (n, K.das_work_size(n, 2 * n)):
+    work = np.zeros(size)
+    solve(1, *args, work)
+    counts = []
+    for times in (1, 11):
+        before = rtsys.get_allocation_stats().alloc
+        solve(times, *args, work)
+        counts.append(rtsys.get_allocation_stats().alloc - before)
+    print((counts[1] - counts[0]) // 10)  # per call, less the copy of H
+"""
+    env = dict(os.environ, NUMBA_NRT_STATS="1")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600)
+    assert run.returncode == 0, run.stderr
+    own, in_work = (int(x) for x in run.stdout.split())
+    assert own == 1 + 6 and in_work == 1  # (the copy of H in the loop is the one left)

@@ -171,7 +171,7 @@ from .projection import (
     structural_solve,
     task_point,
 )
-from .active_set import FEAS_MARGIN, dual_active_set, soft_solve
+from .active_set import FEAS_MARGIN, das_work_size, dual_active_set, soft_solve
 from .reduced import (
     scaled_reduced_solve,
     null_basis,
@@ -262,7 +262,7 @@ __all__ = [
     "PRIORITY_ORDER", "P_SXI", "P_THRESH", "RHO_MIN", "V_AVAIL", "V_COLL", "V_GP",
     "V_HIGH", "V_LASTQ", "V_LASTQD", "V_LB", "V_LOW", "V_N", "V_QDOT", "V_QDOT0", "V_QP0", "V_SING", "V_UB",
     "V_VMAX", "V_W", "V_WINV", "V_WORK", "Views", "arm_ends", "availability", "chain_placements", "task_jacobian",
-    "collision_weight", "damper_rows", "damping", "dual_active_set", "features",
+    "collision_weight", "damper_rows", "damping", "das_work_size", "dual_active_set", "features",
     "inputs_ok", "layout", "limit_bounds", "link4_state", "link_state_size", "manipulability_gradient",
     "max_abs_diff", "null_basis", "null_vector", "nullspace_solve", "pair_features", "point_jacobian",
     "preferred_velocity", "primitive_features", "prioritized", "project", "put_shoulder", "reduced_box", "reduced_problem",

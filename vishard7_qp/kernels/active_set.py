@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 
-from .common import ACCEPT_TOL, V_QP0, V_W, _kernel
+from .common import ACCEPT_TOL, V_QP0, V_W, _kernel, copy_into
 from .projection import _cholesky, residuals
 
 #: How far [in the rows' own units, after scaling] a retried solve may step over a row.
@@ -25,6 +25,14 @@ def _givens(a, b):
     return a / r, b / r, r
 
 @_kernel
+def das_work_size(n, nc):
+    """Floats of ``work`` with which :func:`dual_active_set` of n variables and nc
+    constraints allocates nothing: its own n, then J and R (n x n each), d, z, r (n
+    each) and the constraints' inactive marks (nc)."""
+    return 4 * n + 2 * n * n + nc
+
+
+@_kernel
 def dual_active_set(Hf, f, C, b, nc, x, u, active, work):
     """min ½ xᵀHx + fᵀx s.t. C[i]·x ≥ b[i] (i < nc), H symmetric positive definite
     (n x n): the dual active-set method of Goldfarb and Idnani (Math. Prog. 27, 1983),
@@ -33,13 +41,27 @@ def dual_active_set(Hf, f, C, b, nc, x, u, active, work):
     the upper triangular R kept by Givens rotations; it ends in finitely many steps and
     proves infeasibility when a violated constraint can be met by no step. Hf: H,
     overwritten by its Cholesky factor; u, active (n + 1,): multipliers and indices of
-    the active constraints; work (n,). Returns (status, iterations): 0 solved,
-    1 infeasible, 2 iteration limit, 3 H not positive definite."""
+    the active constraints; work (n,) at least, and with :func:`das_work_size` floats
+    the method's other arrays are views of it (no allocation: ~45 ns each here, five
+    of them a call otherwise). Returns (status, iterations): 0 solved, 1 infeasible,
+    2 iteration limit, 3 H not positive definite."""
     n = x.shape[0]
     if not _cholesky(Hf, Hf):  # H = L Lᵀ in place (it reads only what it has not yet written)
         return 3, 0
+    if work.shape[0] >= das_work_size(n, nc):
+        a = 4 * n + 2 * n * n
+        J, R = work[n:n + n * n].reshape((n, n)), work[n + n * n:n + 2 * n * n].reshape((n, n))
+        d, z, r, inactive = work[a - 3 * n:a - 2 * n], work[a - 2 * n:a - n], work[a - n:a], work[a:a + nc]
+    else:
+        J, R = np.empty((n, n)), np.empty((n, n))
+        d, z, r, inactive = np.empty(n), np.empty(n), np.empty(n), np.empty(nc)
+    J[:, :] = 0.0
+    R[:, :] = 0.0
+    d[:] = 0.0
+    z[:] = 0.0
+    r[:] = 0.0
+    inactive[:] = 1.0  # 1: not in the active set
     # J = L^-T (upper triangular): solve Lᵀ J = I
-    J = np.zeros((n, n))
     for c in range(n):
         for i in range(n - 1, -1, -1):
             s = 1.0 if i == c else 0.0
@@ -57,18 +79,13 @@ def dual_active_set(Hf, f, C, b, nc, x, u, active, work):
         for k in range(n):
             s += J[i, k] * work[k]
         x[i] = -s
-    R = np.zeros((n, n))
     q = 0
-    d = np.zeros(n)
-    z = np.zeros(n)
-    r = np.zeros(n)
     iters = 0
-    inactive = np.ones(nc, dtype=np.bool_)
     while True:
         # most violated constraint
         p, worst = -1, 0.0
         for i in range(nc):
-            if inactive[i]:
+            if inactive[i] != 0.0:
                 s = -b[i]
                 for k in range(n):
                     s += C[i, k] * x[k]
@@ -145,7 +162,7 @@ def dual_active_set(Hf, f, C, b, nc, x, u, active, work):
                 for i in range(q + 1):
                     R[i, q] = d[i]
                 active[q] = p
-                inactive[p] = False
+                inactive[p] = 0.0
                 q += 1
                 break
             # partial step: drop l, keep p
@@ -158,7 +175,7 @@ def dual_active_set(Hf, f, C, b, nc, x, u, active, work):
 @_kernel
 def _drop(J, R, u, active, inactive, l, q, n):
     """Remove active constraint l (of q) from the factorisation (R upper q x q, J)."""
-    inactive[active[l]] = True
+    inactive[active[l]] = 1.0
     for j in range(l, q - 1):
         active[j] = active[j + 1]
         u[j] = u[j + 1]
@@ -246,7 +263,7 @@ def soft_solve(jac, twist, V, GH, lb, ub, rho, out):
     nc = _put_bounds(lb, ub, C, b, nc)
     u = np.zeros(nv + 1)
     active = np.zeros(nv + 1, dtype=np.int64)
-    work = np.empty(nv)
+    work = np.empty(das_work_size(nv, nc))
     status, _ = dual_active_set(H, f, C, b, nc, out, u, active, work)
     eq, ineq, bnd = residuals(jac, twist, GH, lb, ub, out)
     ok = status == 0 and ineq <= ACCEPT_TOL and bnd <= ACCEPT_TOL
@@ -262,7 +279,9 @@ def _scaled_qp(H, f, C, b, nc, x):
     which otherwise reads as infeasible — and once more with FEAS_MARGIN where it does
     (two bounds leaving one point). H, f, C, b are overwritten. Returns the status."""
     n = x.shape[0]
-    d = np.empty(n)
+    # one buffer: the scaling d, the copy H0, the multipliers u and dual_active_set's work
+    buf = np.empty(n + n * n + n + 1 + das_work_size(n, nc))
+    d, H0, u, work = buf[:n], buf[n:n + n * n].reshape((n, n)), buf[n + n * n:2 * n + n * n + 1], buf[2 * n + n * n + 1:]
     for i in range(n):
         d[i] = math.sqrt(H[i, i]) if H[i, i] > 0.0 else 1.0
     for i in range(n):
@@ -279,15 +298,16 @@ def _scaled_qp(H, f, C, b, nc, x):
             for i in range(n):
                 C[r, i] /= norm
             b[r] /= norm
-    H0 = H.copy()
-    u = np.zeros(n + 1)
+    for i in range(n):
+        copy_into(H0[i], H[i])
+    u[:] = 0.0
     active = np.zeros(n + 1, dtype=np.int64)
-    work = np.empty(n)
     status, _ = dual_active_set(H, f, C, b, nc, x, u, active, work)
     if status == 1:
         for r in range(nc):
             b[r] -= FEAS_MARGIN
-        H[:, :] = H0
+        for i in range(n):
+            copy_into(H[i], H0[i])
         u[:] = 0.0
         active[:] = 0
         status, _ = dual_active_set(H, f, C, b, nc, x, u, active, work)

@@ -386,8 +386,8 @@ def task_point(jac, twist, qdot0, w_inv, Lf, s_lin, s_ang, out):
     with its linear part scaled by ``s_lin`` and its angular part by ``s_ang``: the
     task-only optimum for the scaled twist."""
     m, nv = jac.shape
-    rhs = np.empty(m)
-    y = np.empty(m)
+    buf = np.empty(2 * m)  # (one allocation for the two)
+    rhs, y = buf[:m], buf[m:]
     for i in range(m):
         s = (s_lin if i < 3 else s_ang) * twist[i]
         for k in range(nv):

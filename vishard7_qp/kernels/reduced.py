@@ -13,7 +13,7 @@ import numpy as np
 
 from .common import ACCEPT_TOL, V_GP, V_LB, V_QP0, V_UB, V_W, V_WINV, _kernel, copy_into
 from .projection import _column_solve, residuals, task_point
-from .active_set import _scaled_qp, dual_active_set
+from .active_set import _scaled_qp, das_work_size, dual_active_set
 
 @_kernel
 def scaled_reduced_solve(jac, twist, V, GH, lb, ub, Lf, rho, out):
@@ -185,11 +185,13 @@ def _affine_qp(H, f, base, B, GH, lb, ub, parts, x, out, scaled):
     Returns the solver's status (0: solved)."""
     nv, n = B.shape
     total = GH.shape[0] + 2 * nv
-    Gt = np.empty((total, n))
-    ht = np.empty(total)
+    rows = total + 2 * parts
+    buf = np.zeros(total * n + total + rows * n + rows)  # (one allocation for Gt, ht, C, b)
+    a = total * n
+    Gt, ht = buf[:a].reshape((total, n)), buf[a:a + total]
+    a += total
+    C, b = buf[a:a + rows * n].reshape((rows, n)), buf[a + rows * n:]
     reduced_rows(GH, lb, ub, base, B, Gt, ht)
-    C = np.zeros((total + 2 * parts, n))
-    b = np.empty(total + 2 * parts)
     nc = 0
     for r in range(total):
         if ht[r] < math.inf:  # C x ≥ b: −Gt x ≥ −ht
@@ -206,7 +208,7 @@ def _affine_qp(H, f, base, B, GH, lb, ub, parts, x, out, scaled):
     else:
         u = np.zeros(n + 1)
         active = np.zeros(n + 1, dtype=np.int64)
-        work = np.empty(n)
+        work = np.empty(das_work_size(n, nc))
         status, _ = dual_active_set(H, f, C, b, nc, x, u, active, work)
     for c in range(nv):
         s = base[c]

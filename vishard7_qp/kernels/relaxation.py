@@ -103,6 +103,15 @@ def _violation(GK, lb, ub, x):
 
 
 @_kernel
+def _qp_arrays(n, rows):
+    """H (n x n), f (n), C (rows x n), all zero, and b (rows) of a level's QP: views of
+    one allocation (four before: ~45 ns each here)."""
+    buf = np.zeros(n * n + n + rows * n + rows)
+    a, c = n * n, n * n + n + rows * n
+    return buf[:a].reshape((n, n)), buf[a:a + n], buf[a + n:c].reshape((rows, n)), buf[c:c + rows]
+
+
+@_kernel
 def _level_qp(GK, lb, ub, SG, sh, W, ref, weight, tol, x):
     """One level as a QP over (q̇, y), y ∈ R^ns: min ½|y|² + ½·weight·|q̇ − ref|²_W s.t. the
     level's rows SG[j] q̇ ≤ sh[j] + y_j and what the levels above keep (GK's rows with
@@ -113,15 +122,12 @@ def _level_qp(GK, lb, ub, SG, sh, W, ref, weight, tol, x):
     what is kept is empty: then the slack QP says by how much."""
     nv, ns = lb.shape[0], SG.shape[0]
     n = nv + ns
-    H = np.zeros((n, n))
-    f = np.zeros(n)
+    H, f, C, b = _qp_arrays(n, GK.shape[0] + ns + 2 * nv)
     for k in range(nv):
         H[k, k] = weight * W[k]
         f[k] = -weight * W[k] * ref[k]
     for j in range(ns):
         H[nv + j, nv + j] = 1.0
-    C = np.zeros((GK.shape[0] + ns + 2 * nv, n))
-    b = np.empty(GK.shape[0] + ns + 2 * nv)
     nc = _put_rows(GK, C, b, 0)
     for j in range(ns):  # −SG q̇ + y ≥ −sh
         for k in range(nv):
@@ -288,14 +294,15 @@ def prioritized(q, twist, jac, offsets, prm, V, GH, info, Lf, rho, code, reduced
     limit bounds."""
     nv = V.shape[1]
     nfeat = offsets[offsets.shape[0] - 1]
-    lb, ub = np.empty(nv), np.empty(nv)
+    buf = np.empty(5 * nv)  # (one allocation for lb, ub, their copies and w)
+    lb, ub, lb0, ub0, w = buf[:nv], buf[nv:2 * nv], buf[2 * nv:3 * nv], buf[3 * nv:4 * nv], buf[4 * nv:]
     limit_bounds(q, V[V_LOW], V[V_HIGH], V[V_VMAX], prm[P_LGAIN], lb, ub)
-    lb0, ub0 = lb.copy(), ub.copy()
+    copy_into(lb0, lb)
+    copy_into(ub0, ub)
     motion = info[I_MOTION] != 0.0
     ref = V[V_LASTQD] if motion else np.zeros(nv)
     GK = GH.copy()
     GK[:, nv] = math.inf
-    w = np.empty(nv)
     gave = GAVE_SAFETY if _safety(GH, nfeat, GK, lb, ub, V[V_W], ref, w) else 0
     if motion and prm[P_MAXCHANGE] > 0.0 and _smoothness(GK, lb, ub, V[V_LASTQD], prm[P_MAXCHANGE], V[V_W], w):
         gave |= GAVE_SMOOTH
@@ -365,8 +372,7 @@ def _deviation_solve(jac, twist, V, GK, lb, ub, out):
     m, nv = jac.shape
     parts = 2 if m == 6 else 1
     n = nv + parts
-    H = np.zeros((n, n))
-    f = np.zeros(n)
+    H, f, C, b = _qp_arrays(n, GK.shape[0] + 2 * nv + 2 * parts)
     big = 1.0 / EPS_TAIL  # the cost divided by ε: (1/ε)½|J q̇ − S ω|² + ½|q̇ − q̇₀|²_W + …
     _task_block(jac, V, big, H, f)
     for p in range(parts):
@@ -385,8 +391,6 @@ def _deviation_solve(jac, twist, V, GK, lb, ub, out):
         else:  # no command in this part: its factor is moot, pinned at 1
             H[nv + p, nv + p] = 1.0
             f[nv + p] = -1.0
-    C = np.zeros((GK.shape[0] + 2 * nv + 2 * parts, n))
-    b = np.empty(GK.shape[0] + 2 * nv + 2 * parts)
     nc = _put_bounds(lb, ub, C, b, _put_rows(GK, C, b, 0))
     for p in range(parts):
         C[nc, nv + p], b[nc] = 1.0, 0.0
@@ -415,18 +419,20 @@ def scaled_task_solve(jac, twist, V, GH, lb, ub, Lf, rho, out):
     parts = 2 if m == 6 else 1
     nx = parts + 1
     qd0, w, w_inv, n = V[V_QP0], V[V_W], V[V_WINV], V[V_N]
-    B = np.zeros((nx, nv))  # columns of q̇ per variable: a, b, n
-    c0 = np.empty(nv)
+    buf = np.zeros(2 * nx * nv + 2 * nv + 2 + nx * nx + 2 * nx)  # (one allocation for all below)
+    B = buf[:nx * nv].reshape((nx, nv))  # columns of q̇ per variable: a, b, n
+    a = nx * nv
+    Bt = buf[a:a + nx * nv].reshape((nv, nx))  # (B's transpose, filled below)
+    a += nx * nv
+    c0, zero, norms = buf[a:a + nv], buf[a + nv:a + 2 * nv], buf[a + 2 * nv:a + 2 * nv + 2]
+    a += 2 * nv + 2
+    H, f, x = buf[a:a + nx * nx].reshape((nx, nx)), buf[a + nx * nx:a + nx * nx + nx], buf[a + nx * nx + nx:]
     task_point(jac, twist, qd0, w_inv, Lf, 0.0, 0.0, c0)
-    norms = np.zeros(2)
-    zero = np.zeros(nv)
     for p in range(parts):  # a (p = 0) and b (p = 1): the task-only optimum per unit of s_p
         task_point(jac, twist, zero, w_inv, Lf, 1.0 - p, float(p), B[p])
         for i in range(3 * p, min(m, 3 * p + 3)):
             norms[p] += twist[i] * twist[i]
-    B[parts] = n
-    H = np.empty((nx, nx))
-    f = np.empty(nx)
+    copy_into(B[parts], n)
     _gram(B, w, H)  # BᵀWB: the cost's Hessian in (s_v, s_w, t)
     for i in range(nx):
         s = 0.0
@@ -444,8 +450,10 @@ def scaled_task_solve(jac, twist, V, GH, lb, ub, Lf, rho, out):
                 H[p, j] = H[j, p] = 0.0
             H[p, p] = 1.0
             f[p] = -1.0
-    x = np.empty(nx)  # the rows and bounds in x, and 0 ≤ s ≤ 1
-    status = _affine_qp(H, f, c0, B.T.copy(), GH, lb, ub, parts, x, out, True)
+    for k in range(nv):
+        for j in range(nx):
+            Bt[k, j] = B[j, k]
+    status = _affine_qp(H, f, c0, Bt, GH, lb, ub, parts, x, out, True)  # x: the rows and bounds, 0 ≤ s ≤ 1
     s_lin = min(1.0, max(0.0, x[0]))
     s_ang = min(1.0, max(0.0, x[1])) if parts == 2 else 1.0
     return _accepted(status, out, GH, lb, ub, ACCEPT_TOL), s_lin, s_ang
