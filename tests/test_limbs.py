@@ -9,7 +9,6 @@ import math
 
 import coal
 import numpy as np
-import pinocchio as pin
 import pytest
 
 import vishard7_qp as v7

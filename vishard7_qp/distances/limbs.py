@@ -22,7 +22,6 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from .. import kernels as K
 from ..errors import InputError, ModelError
 from ..kernels import limbs as KL
 from ..kernels import shapes as S
