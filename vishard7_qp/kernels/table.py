@@ -26,26 +26,22 @@ from numba.extending import intrinsic
 SLOT = 3
 
 
-@intrinsic
-def _f64_at(typingctx, address):
-    """The float64 pointer at an integer address."""
-    sig = types.CPointer(types.float64)(types.int64)
+def _pointer_at(dtype):
+    """An intrinsic that makes the ``dtype`` pointer at an integer address."""
 
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.float64)))
+    def at(typingctx, address):
+        sig = types.CPointer(dtype)(types.int64)
 
-    return sig, codegen
+        def codegen(context, builder, signature, args):
+            return builder.inttoptr(args[0], context.get_value_type(types.CPointer(dtype)))
+
+        return sig, codegen
+
+    at.__name__ = at.__qualname__ = f"pointer_at_{dtype}"  # (one name per intrinsic)
+    return intrinsic(at)
 
 
-@intrinsic
-def _i64_at(typingctx, address):
-    """The int64 pointer at an integer address."""
-    sig = types.CPointer(types.int64)(types.int64)
-
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.int64)))
-
-    return sig, codegen
+_f64_at, _i64_at = _pointer_at(types.float64), _pointer_at(types.int64)
 
 
 @njit(cache=True, inline="always")
