@@ -317,3 +317,31 @@ for size in (n, K.das_work_size(n, 2 * n)):
     assert run.returncode == 0, run.stderr
     own, in_work = (int(x) for x in run.stdout.split())
     assert own == 1 + 6 and in_work == 1  # (the copy of H in the loop is the one left)
+
+
+def test_an_array_table_alone_keeps_its_arrays_alive():
+    """A caller may keep only ``ArrayTable(...).table`` (the resolver's tables did, and a
+    work array listed nowhere else was freed and then written by the tick: the bridge
+    test caught it): the table array itself holds the arrays it points to."""
+    import gc
+    import weakref
+
+    from numba import njit
+
+    from vishard7_qp.kernels.table import ArrayTable, f64_matrix
+
+    @njit(cache=False)
+    def total(table):
+        m = f64_matrix(table, 0)
+        return m.sum()
+
+    work = np.arange(12.0).reshape(4, 3)
+    alive = weakref.ref(work)
+    table = ArrayTable((work,)).table
+    del work
+    gc.collect()
+    churn = [np.full((4, 3), -1.0) for _ in range(1000)]  # would reuse freed memory
+    assert alive() is not None and total(table) == 66.0
+    del table, churn
+    gc.collect()
+    assert alive() is None  # and nothing leaks once the table goes

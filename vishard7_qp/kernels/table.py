@@ -9,9 +9,10 @@ parameters, Jacobian, kept obstacle states) keep their memory for its life, so t
 entry points take them as one table built at allocation, and the caller's q, twist or
 obstacle state, which change every tick, as arrays.
 
-The table holds raw addresses: an :class:`ArrayTable` keeps a reference to every array
-it lists, and whoever replaces one of those arrays must build a new table (the
-resolvers do it in one place per table).
+The table holds raw addresses: it keeps a reference to every array it lists (the table
+array's ``base`` owns them, so holding the table alone is safe), and whoever replaces one
+of those arrays in the resolver must build a new table (the resolvers do it in one place
+per table), or the tick works on the old one.
 """
 
 from __future__ import annotations
@@ -65,10 +66,22 @@ def i64_vector(table, slot):
     return carray(_i64_at(table[k]), (table[k + 1],))
 
 
+class _Keeper:
+    """The owner of a table's int64 buffer and of the arrays it lists: the table is a
+    view of it (its ``base``), so the table alone keeps them alive."""
+
+    __slots__ = ("arrays", "buffer", "__array_interface__")
+
+    def __init__(self, arrays: tuple, buffer: np.ndarray) -> None:
+        self.arrays, self.buffer = arrays, buffer
+        self.__array_interface__ = buffer.__array_interface__
+
+
 class ArrayTable:
     """The addresses and shapes of ``arrays``, in order, as an int64 vector
-    (:attr:`table`, what the compiled entry points take), and a reference to each so
-    that they live as long as the table.
+    (:attr:`table`, what the compiled entry points take). The table holds a reference
+    to each array (it is a view of an owner of them): while anyone holds the table, the
+    memory it points to is theirs — keeping ``.table`` alone is enough.
 
     Raises:
         TypeError: an entry is not a writable C-contiguous float64 or int64 array of
@@ -86,9 +99,9 @@ class ArrayTable:
                                 f"1 or 2 dimensions, got {type(a).__name__} {getattr(a, 'dtype', '')} "
                                 f"{getattr(a, 'shape', '')}")
             rows.append((a.ctypes.data, a.shape[0], a.shape[1] if a.ndim == 2 else 1))
-        #: The arrays listed, kept alive with the table.
+        #: The arrays listed.
         self.arrays = tuple(arrays)
-        #: (SLOT × len(arrays),) int64: per array its address, rows and columns.
-        self.table = np.array(rows, dtype=np.int64).reshape(-1)
-        if self.table.size == 0:
-            self.table = np.zeros(0, dtype=np.int64)
+        buffer = np.array(rows, dtype=np.int64).reshape(-1) if rows else np.zeros(0, dtype=np.int64)
+        #: (SLOT × len(arrays),) int64: per array its address, rows and columns; its
+        #: ``base`` holds the arrays.
+        self.table = np.asarray(_Keeper(self.arrays, buffer))
