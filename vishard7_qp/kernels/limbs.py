@@ -227,7 +227,7 @@ def place_limbs(points, vels, spec, obstacles, rows, work, hand_velocity):
                 o[O_POS + r] = o[O_END + r] = a0[r] + s * (u0, u1, u2)[r]
                 o[O_VEL + r] = o[O_VEND + r] = va0[r] + s * (du0, du1, du2)[r]
             _put_coupling(o, O_EA, CA, CB, s / length, u0, u1, u2)
-            o[O_EB:O_EB + 9] = o[O_EA:O_EA + 9]
+            copy_into(o[O_EB:O_EB + 9], o[O_EA:O_EA + 9])
             continue
         for r in range(3):
             u, du = (u0, u1, u2)[r], (du0, du1, du2)[r]

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 
 from .common import (
+    copy_into,
     F_DRIFT,
     F_DU,
     F_K,
@@ -90,7 +91,7 @@ def _obstacle_rate(L, mx, my, nv, FE, i):
     """rate row = link row − mᵀ J_P5 (the obstacle point moves with the handle)."""
     r5x, r5y = L[2] - L[0], L[3] - L[1]
     spin5 = my * r5x - mx * r5y
-    FE[i, 1 + nv:] = FE[i, 1:1 + nv]
+    copy_into(FE[i, 1 + nv:], FE[i, 1:1 + nv])
     FE[i, 2 + nv] -= mx * L[6] + my * L[8] + spin5
     FE[i, 3 + nv] -= mx * L[7] + my * L[9] + spin5
     FE[i, 4 + nv] -= spin5
@@ -251,7 +252,7 @@ def _column_pair(L, p, FE, feat, o):
     for k in range(10):
         i = o + k
         _body_row(L, feat[i, 0], feat[i, 1], feat[i, 4], feat[i, 5], FE[i, 1:1 + nv])
-        FE[i, 1 + nv:] = FE[i, 1:1 + nv]
+        copy_into(FE[i, 1 + nv:], FE[i, 1:1 + nv])
         feat[i, 6] = ((feat[i, 0] - L[0]) * L[4] + (feat[i, 1] - L[1]) * L[5]) / length
 
 
@@ -323,7 +324,7 @@ def _arm_rates(L, FE, feat, i, ex, ey, r, vx, vy):
     nx, ny = feat[i, 4], feat[i, 5]
     u, du = feat[i, F_K], feat[i, F_DU]
     if r < _ARM_MIN:  # hand on the shoulder: X is P_op
-        FE[i, 1 + nv:] = FE[i, 1:1 + nv]
+        copy_into(FE[i, 1 + nv:], FE[i, 1:1 + nv])
         feat[i, F_K] = -1.0
         feat[i, F_DRIFT] = -(nx * vx + ny * vy)
         return
@@ -412,7 +413,7 @@ def _point_feature(L, ox, oy, FE, feat, i):
     feat[i, 6] = s
     nv = (FE.shape[1] - 1) // 2
     _body_row(L, px, py, nx, ny, FE[i, 1:1 + nv])
-    FE[i, 1 + nv:] = FE[i, 1:1 + nv]
+    copy_into(FE[i, 1 + nv:], FE[i, 1:1 + nv])
 
 
 @_kernel

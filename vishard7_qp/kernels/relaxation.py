@@ -476,7 +476,7 @@ def _soft(q, twist, jac, prm, V, GH, info, rho, code):
             info[I_DROPPED] = GAVE_SMOOTH
         ok, eq, ineq, bnd = soft_solve(jac, twist, V, GH, lb, ub, rho, V[V_WORK])
         if ok:
-            V[V_QDOT] = V[V_WORK]
+            copy_into(V[V_QDOT], V[V_WORK])
             info[I_EQ], info[I_INEQ], info[I_BND] = eq, ineq, bnd
             info[I_CODE] = code
             return
