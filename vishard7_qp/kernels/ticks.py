@@ -105,7 +105,7 @@ from .common import (
     V_WORK,
     _kernel,
 )
-from .shapes import H_TASK_CHAIN, L_Q, PACK_COLS, placed_frame_jacobian, placed_primitive_features, primitive_features
+from .shapes import H_TASK_CHAIN, L_Q, PACK_COLS, chain_placements, placed_frame_jacobian, placed_primitive_features
 from .limbs import E_SHOULDER, E_VSHOULDER, estimated_arms, hand_velocity, place_estimates
 from .pairs import pair_features
 from .criteria import preferred_velocity
@@ -441,11 +441,24 @@ def features(q, kinds, params, offsets, FE, feat, aux, L):
     :class:`~vishard7_qp.distances.primitives.PrimitiveSet`: :func:`.shapes.primitive_features`),
     or both: VISHARD7's pairs first, then primitive ones (kind PAIR_PRIMITIVE, skipped by
     :func:`pair_features`), params their rows (PACK_COLS wide) and then the packed block."""
+    packed = _packed_block(kinds, params)
+    nj = int(packed[0, 0]) if packed.shape[0] > 0 else 0
+    R, p = np.empty((nj, 3, 3)), np.empty((nj, 3))
+    if nj > 0:
+        chain_placements(q, packed[1:1 + nj], R, p)
+    placed_features(q, kinds, params, offsets, FE, feat, aux, L, R, p)
+
+
+@_kernel
+def placed_features(q, kinds, params, offsets, FE, feat, aux, L, R, p):
+    """:func:`features` with the primitive pairs' chain placements at q given in R
+    (nj, 3, 3) and p (nj, 3) (:func:`.shapes.chain_placements`; not read where there
+    are no primitive pairs)."""
     if kinds[0] != PAIR_PRIMITIVE:
         pair_features(q, kinds, params[:kinds.shape[0]], offsets, FE, feat, aux, L)
     packed = _packed_block(kinds, params)
     if packed.shape[0] > 0:
-        primitive_features(q, packed, FE, feat, aux, L)
+        placed_primitive_features(q, packed, R, p, FE, feat, aux, L)
 
 
 #: The slots of :func:`run_tick`'s table (:func:`tick_table`).
@@ -496,20 +509,17 @@ def run_tick(qp, q_given, twist_given, table, record):
     nj = max(model.shape[0] - 1, 0)
     R, p = np.empty((nj, 3, 3)), np.empty((nj, 3))  # the chain's placements, for the features too
     if model.shape[0] > 0:
-        hand = np.empty(3)
-        if estimated_arms(packed) > 0:  # placed from the handle at q and its last velocity
-            hand_v = np.empty(3)
-            hand_velocity(jac6, V[V_LASTQD], info[I_HAS_LAST], hand_v)  # (the last tick's Jacobian)
-            placed_frame_jacobian(q, model, R, p, jac6, hand)
-            place_estimates(hand, hand_v, twist, packed)
-        else:
-            placed_frame_jacobian(q, model, R, p, jac6, hand)
+        estimated = estimated_arms(packed) > 0
+        hands = np.empty(6)  # the handle's position [m] and its velocity over the last tick [m/s]
+        if estimated:  # (from the last tick's Jacobian, before it is overwritten)
+            hand_velocity(jac6, V[V_LASTQD], info[I_HAS_LAST], hands[3:])
+        placed_frame_jacobian(q, model, R, p, jac6, hands[:3])
+        if estimated:  # placed from the handle at q and its last velocity
+            place_estimates(hands[:3], hands[3:], twist, packed)
     if kinds.shape[0] > 0:
-        if model.shape[0] > 0 and packed.shape[0] > 0 and packed[0, H_TASK_CHAIN] != 0.0:
-            if kinds[0] != PAIR_PRIMITIVE:  # the primitive pairs from the Jacobian's placements
-                pair_features(q, kinds, params[:kinds.shape[0]], offsets, FE, feat, aux, L)
-            placed_primitive_features(q, packed, R, p, FE, feat, aux, L)
-        else:
+        if packed.shape[0] == 0 or (model.shape[0] > 0 and packed[0, H_TASK_CHAIN] != 0.0):
+            placed_features(q, kinds, params, offsets, FE, feat, aux, L, R, p)  # (the Jacobian's placements)
+        else:  # the primitive pairs' chain is not the Jacobian's (or there is no Jacobian model)
             features(q, kinds, params, offsets, FE, feat, aux, L)
     tick(qp, q, twist, jac6[:twist.shape[0]], FE, feat, offsets, prm, V, GH, c_ca, info, Lf, scratch)
     code = info[I_CODE]
@@ -597,7 +607,7 @@ def warm_up() -> float:
     Gt = np.zeros((GH.shape[0] + 2 * nv, 1))
     ht = np.zeros(GH.shape[0] + 2 * nv)
     reduced_problem(jac, V, Lf, GH, N, Gt, ht)
-    from .shapes import chain_placements, point_jacobian
+    from .shapes import point_jacobian
 
     chain = np.zeros((2, PACK_COLS))
     R, p = np.zeros((2, 3, 3)), np.zeros((2, 3))

@@ -377,9 +377,8 @@ class Resolver(ABC):
         self._coal_moves: dict[int, np.ndarray] = {}
         #: Per tracked body watched by compiled pairs: the table of the arrays
         #: kernels.limbs.put_limbs places its limbs with (kernels.limbs.limbs_table).
-        self._body_fast: dict[str, tuple] = {}
+        self._body_fast: dict[str, np.ndarray] = {}
         self._hand_velocity = np.zeros(3)  # the handle's over the last tick [m/s]
-        prim = self._features.primitive
         #: Bodies placed on every step from the shoulder and the handle (ArmEstimate), each
         #: with the first row of its block in the params (the compiled tick places it:
         #: kernels.limbs.place_estimates), or None (placed in Python, from its estimate).
