@@ -35,7 +35,7 @@ WORK_ROWS = 13
 # lengths [m], swivel [rad], the swivel's reference ``down``, the head's centre
 # relative to the shoulder [m] (NaN: none), how many limbs the pairs watch and their
 # obstacle rows in the packed array); then those limbs' spec rows; then scratch rows
-# (columns 0-2 place_limbs' work, 3-5 the estimate's); then the keypoints (columns 0-2)
+# (columns 0-2 place_limbs' work); then the keypoints (columns 0-2)
 # and their velocities (columns 3-5), three rows
 E_SHOULDER, E_VSHOULDER, E_UPPER, E_FORE, E_HAND, E_SWIVEL, E_DOWN, E_HEAD, E_NLIMBS, E_ROWS = \
     0, 3, 6, 7, 8, 9, 10, 13, 16, 17
@@ -259,24 +259,32 @@ def elbow_position(shoulder, wrist, upper, fore, swivel, down, out):
     from the wrist to the shoulder. A wrist beyond reach (or closer than |upper − fore|)
     puts the elbow on the axis, the upper arm's length from the shoulder. Into ``out``
     (3,); returns the circle's radius [m] (0 on the axis)."""
-    a0, a1, a2 = wrist[0] - shoulder[0], wrist[1] - shoulder[1], wrist[2] - shoulder[2]
+    out[0], out[1], out[2], rad = _elbow(shoulder[0], shoulder[1], shoulder[2], wrist[0], wrist[1], wrist[2], upper,
+                                         fore, math.cos(swivel), math.sin(swivel), down[0], down[1], down[2])
+    return rad
+
+
+@_kernel
+def _elbow(s0, s1, s2, w0, w1, w2, upper, fore, c, s, down0, down1, down2):
+    """:func:`elbow_position` on scalars: the shoulder (s0, s1, s2) and the wrist (w0, w1,
+    w2) [m], the swivel's cosine ``c`` and sine ``s``, ``down`` (down0, down1, down2);
+    returns the elbow's x, y, z [m] and the circle's radius [m]. (On scalars: the
+    estimate places an arm three times a tick, and views of arrays cost more here than
+    the arithmetic.)"""
+    a0, a1, a2 = w0 - s0, w1 - s1, w2 - s2
     dist = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
     if dist < 1e-9:
-        for r in range(3):
-            out[r] = shoulder[r] + upper * down[r]
-        return 0.0
+        return s0 + upper * down0, s1 + upper * down1, s2 + upper * down2, 0.0
     n0, n1, n2 = a0 / dist, a1 / dist, a2 / dist
     along = (upper * upper - fore * fore + dist * dist) / (2.0 * dist)
     rad2 = upper * upper - along * along
     if rad2 <= 0.0:
         along = min(upper, max(-upper, along))
-        for r in range(3):
-            out[r] = shoulder[r] + along * (n0, n1, n2)[r]
-        return 0.0
+        return s0 + along * n0, s1 + along * n1, s2 + along * n2, 0.0
     rad = math.sqrt(rad2)
     # the circle's lowest direction: down minus its part along the axis
-    dn = down[0] * n0 + down[1] * n1 + down[2] * n2
-    d0, d1, d2 = down[0] - dn * n0, down[1] - dn * n1, down[2] - dn * n2
+    dn = down0 * n0 + down1 * n1 + down2 * n2
+    d0, d1, d2 = down0 - dn * n0, down1 - dn * n1, down2 - dn * n2
     dl = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
     if dl < 1e-9:  # the arm points along gravity: any horizontal direction; take x
         d0, d1, d2 = 1.0 - n0 * n0, -n0 * n1, -n0 * n2
@@ -285,14 +293,11 @@ def elbow_position(shoulder, wrist, upper, fore, swivel, down, out):
             d0, d1, d2, dl = -n1 * n0, 1.0 - n1 * n1, -n1 * n2, math.sqrt((1.0 - n1 * n1))
     d0, d1, d2 = d0 / dl, d1 / dl, d2 / dl
     # side direction: axis (wrist→shoulder, −n) × lowest direction
-    s0 = -(n1 * d2 - n2 * d1)
-    s1 = -(n2 * d0 - n0 * d2)
-    s2 = -(n0 * d1 - n1 * d0)
-    c, s = math.cos(swivel), math.sin(swivel)
-    out[0] = shoulder[0] + along * n0 + rad * (c * d0 + s * s0)
-    out[1] = shoulder[1] + along * n1 + rad * (c * d1 + s * s1)
-    out[2] = shoulder[2] + along * n2 + rad * (c * d2 + s * s2)
-    return rad
+    x0 = -(n1 * d2 - n2 * d1)
+    x1 = -(n2 * d0 - n0 * d2)
+    x2 = -(n0 * d1 - n1 * d0)
+    return (s0 + along * n0 + rad * (c * d0 + s * x0), s1 + along * n1 + rad * (c * d1 + s * x1),
+            s2 + along * n2 + rad * (c * d2 + s * x2), rad)
 
 
 @_kernel
@@ -304,32 +309,42 @@ def palm_to_head(shoulder, wrist, head, out):
     elbow's circle point farthest along it (:func:`elbow_position` at swivel 0) puts
     the arm's plane through the head with the elbow away from it. False (``out``
     untouched) where the head is at that midpoint."""
-    d0 = 0.5 * (wrist[0] - shoulder[0]) - head[0]
-    d1 = 0.5 * (wrist[1] - shoulder[1]) - head[1]
-    d2 = 0.5 * (wrist[2] - shoulder[2]) - head[2]
-    norm = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-    if norm < 1e-9:
-        return False
-    out[0], out[1], out[2] = d0 / norm, d1 / norm, d2 / norm
-    return True
+    ok, out0, out1, out2 = _palm_to_head(shoulder[0], shoulder[1], shoulder[2], wrist[0], wrist[1], wrist[2], head)
+    if ok:
+        out[0], out[1], out[2] = out0, out1, out2
+    return ok
 
 
 @_kernel
-def _arm_points(shoulder, hand, upper, fore, hand_length, swivel, down, head, out, ref):
-    """Shoulder, elbow and wrist (rows of ``out`` (3, 3)) of the arm whose hand is at
-    ``hand``: the wrist ``hand_length`` from the hand towards the shoulder; the swivel
-    from ``down`` or, where ``head`` (3,) [m] is finite, from the palm-to-head
-    reference (:func:`palm_to_head`; the head's centre relative to the shoulder).
-    ``ref`` (3,): scratch."""
-    e0, e1, e2 = shoulder[0] - hand[0], shoulder[1] - hand[1], shoulder[2] - hand[2]
+def _palm_to_head(s0, s1, s2, w0, w1, w2, head):
+    """:func:`palm_to_head` on scalars: (found, x, y, z)."""
+    d0 = 0.5 * (w0 - s0) - head[0]
+    d1 = 0.5 * (w1 - s1) - head[1]
+    d2 = 0.5 * (w2 - s2) - head[2]
+    norm = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    if norm < 1e-9:
+        return False, 0.0, 0.0, 0.0
+    return True, d0 / norm, d1 / norm, d2 / norm
+
+
+@_kernel
+def _arm_points(s0, s1, s2, h0, h1, h2, upper, fore, hand_length, c, s, down, head):
+    """The elbow and the wrist (x, y, z each) [m] of the arm whose shoulder is at (s0, s1,
+    s2) and hand at (h0, h1, h2) [m]: the wrist ``hand_length`` from the hand towards
+    the shoulder; the swivel's cosine ``c`` and sine ``s``; its reference ``down`` or,
+    where ``head`` (3,) [m] is finite, the palm-to-head reference (:func:`palm_to_head`;
+    the head's centre relative to the shoulder)."""
+    e0, e1, e2 = s0 - h0, s1 - h1, s2 - h2
     dist = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
     k = hand_length / dist if dist > hand_length else 0.0
-    for r in range(3):
-        out[0, r] = shoulder[r]
-        out[2, r] = hand[r] + k * (shoulder[r] - hand[r])
-    if not (math.isfinite(head[0]) and palm_to_head(out[0], out[2], head, ref)):
-        copy_into(ref, down)
-    elbow_position(out[0], out[2], upper, fore, swivel, ref, out[1])
+    w0, w1, w2 = h0 + k * (s0 - h0), h1 + k * (s1 - h1), h2 + k * (s2 - h2)
+    r0, r1, r2 = down[0], down[1], down[2]
+    if math.isfinite(head[0]):
+        ok, p0, p1, p2 = _palm_to_head(s0, s1, s2, w0, w1, w2, head)
+        if ok:
+            r0, r1, r2 = p0, p1, p2
+    x0, x1, x2, _ = _elbow(s0, s1, s2, w0, w1, w2, upper, fore, c, s, r0, r1, r2)
+    return x0, x1, x2, w0, w1, w2
 
 
 @_kernel
@@ -338,25 +353,22 @@ def estimate_arm(shoulder, v_shoulder, hand, v_hand, upper, fore, hand_length, s
     (the handle) into ``points`` (3, 3) [m], their velocities into ``vels`` (3, 3) [m/s]:
     the derivative of the estimate along (v_shoulder, v_hand), by central differences
     over 1 ms. The swivel's reference: :func:`_arm_points` (``head`` NaN: ``down``)."""
-    _estimate_arm(shoulder, v_shoulder, hand, v_hand, upper, fore, hand_length, swivel, down, head, points, vels,
-                  np.empty((9, 3)))
-
-
-@_kernel
-def _estimate_arm(shoulder, v_shoulder, hand, v_hand, upper, fore, hand_length, swivel, down, head, points, vels, work):
-    """:func:`estimate_arm` with its scratch ``work`` (9, 3)."""
     h = 5e-4
-    s2, h2, ref, a, b = work[0], work[1], work[2], work[3:6], work[6:9]
-    _arm_points(shoulder, hand, upper, fore, hand_length, swivel, down, head, points, ref)
+    c, s = math.cos(swivel), math.sin(swivel)
+    p = _arm_points(shoulder[0], shoulder[1], shoulder[2], hand[0], hand[1], hand[2], upper, fore, hand_length, c, s,
+                    down, head)
+    f = _arm_points(shoulder[0] + h * v_shoulder[0], shoulder[1] + h * v_shoulder[1],
+                    shoulder[2] + h * v_shoulder[2], hand[0] + h * v_hand[0], hand[1] + h * v_hand[1],
+                    hand[2] + h * v_hand[2], upper, fore, hand_length, c, s, down, head)
+    b = _arm_points(shoulder[0] - h * v_shoulder[0], shoulder[1] - h * v_shoulder[1],
+                    shoulder[2] - h * v_shoulder[2], hand[0] - h * v_hand[0], hand[1] - h * v_hand[1],
+                    hand[2] - h * v_hand[2], upper, fore, hand_length, c, s, down, head)
     for r in range(3):
-        s2[r], h2[r] = shoulder[r] + h * v_shoulder[r], hand[r] + h * v_hand[r]
-    _arm_points(s2, h2, upper, fore, hand_length, swivel, down, head, a, ref)
-    for r in range(3):
-        s2[r], h2[r] = shoulder[r] - h * v_shoulder[r], hand[r] - h * v_hand[r]
-    _arm_points(s2, h2, upper, fore, hand_length, swivel, down, head, b, ref)
-    for i in range(3):
-        for r in range(3):
-            vels[i, r] = (a[i, r] - b[i, r]) / (2.0 * h)
+        points[0, r] = shoulder[r]
+        vels[0, r] = ((shoulder[r] + h * v_shoulder[r]) - (shoulder[r] - h * v_shoulder[r])) / (2.0 * h)
+    points[1, 0], points[1, 1], points[1, 2], points[2, 0], points[2, 1], points[2, 2] = p
+    vels[1, 0], vels[1, 1], vels[1, 2] = (f[0] - b[0]) / (2.0 * h), (f[1] - b[1]) / (2.0 * h), (f[2] - b[2]) / (2.0 * h)
+    vels[2, 0], vels[2, 1], vels[2, 2] = (f[3] - b[3]) / (2.0 * h), (f[4] - b[4]) / (2.0 * h), (f[5] - b[5]) / (2.0 * h)
 
 
 @_kernel
@@ -423,11 +435,10 @@ def place_estimates(hand, hand_v, twist, packed):
         e = packed[r]
         n = int(e[E_NLIMBS])
         k = r + 1 + n + WORK_ROWS
-        work = packed[r + 1 + n:k]  # columns 0-2 place_limbs', 3-5 the estimate's
+        work = packed[r + 1 + n:k]  # columns 0-2: place_limbs'
         points, vels = packed[k:k + 3, 0:3], packed[k:k + 3, 3:6]
-        _estimate_arm(e[E_SHOULDER:E_SHOULDER + 3], e[E_VSHOULDER:E_VSHOULDER + 3], hand, twist[:3], e[E_UPPER],
-                      e[E_FORE], e[E_HAND], e[E_SWIVEL], e[E_DOWN:E_DOWN + 3], e[E_HEAD:E_HEAD + 3], points, vels,
-                      work[:9, 3:6])
+        estimate_arm(e[E_SHOULDER:E_SHOULDER + 3], e[E_VSHOULDER:E_VSHOULDER + 3], hand, twist[:3], e[E_UPPER],
+                     e[E_FORE], e[E_HAND], e[E_SWIVEL], e[E_DOWN:E_DOWN + 3], e[E_HEAD:E_HEAD + 3], points, vels)
         place_limbs(points, vels, packed[r + 1:r + 1 + n], packed, e[E_ROWS:E_ROWS + n], work[:, 0:3], hand_v)
         r += estimate_block_rows(n)
 
