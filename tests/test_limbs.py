@@ -82,6 +82,40 @@ def test_segment_distance_equals_coal_outside(kind, dim):
     assert checked > 250
 
 
+def test_the_box_closed_form_finds_the_least_distance_on_parallel_and_grazing_segments():
+    """_segment_box (segment_closest's closed form for a box it stays outside of): the
+    least distance over the segment, to rounding, where the iteration's stopping rule
+    bites hardest: segments parallel to a face (a flat stretch of minima), nearly
+    parallel, short, and passing close by an edge; it gives the case back (False) where
+    the segment meets the box, and segment_closest then reports the depth."""
+    rng = np.random.default_rng(29)
+    c, w, n = np.empty(3), np.empty(3), np.empty(3)
+    ts = np.linspace(0.0, 1.0, 4001)
+    sw, sn = np.empty(3), np.empty(3)
+    found = met = 0
+    for i in range(600):
+        dim = rng.uniform(0.01, 0.2, 3)
+        a, b = rng.uniform(-0.35, 0.35, 3), rng.uniform(-0.35, 0.35, 3)
+        if i % 3 == 0:
+            b[i % 2] = a[i % 2]  # parallel to two faces
+        elif i % 3 == 1:
+            b[2] = a[2] + 1e-7 * (b[2] - a[2])  # nearly parallel
+        d, t, ok = S._segment_box(dim, a, b, c, w, n)
+        dense = min(S.shape_closest(S.SHAPE_BOX, dim, a + s * (b - a), sw, sn) for s in ts)
+        if not ok:
+            met += 1
+            assert dense <= 1e-3 * np.linalg.norm(b - a) or np.all(np.abs(a) <= dim) or np.all(np.abs(b) <= dim)
+            assert S.segment_closest(S.SHAPE_BOX, dim, a, b, c, w, n)[0] <= 1e-12
+            continue
+        found += 1
+        assert d <= dense + 1e-12  # no sample nearer
+        assert d >= dense - 0.5 * np.linalg.norm(b - a) / 4000 - 1e-12  # and the samples bracket it
+        np.testing.assert_allclose(c, a + t * (b - a), atol=1e-12)
+        np.testing.assert_allclose(c - w, d * n, atol=1e-12)
+        assert d == pytest.approx(_coal_segment(S.SHAPE_BOX, dim, a, b), abs=2e-6)
+    assert found > 300 and met > 20
+
+
 def test_segment_inside_a_box_reports_its_depth():
     dim = np.array((0.1, 0.05, 0.02))
     c, w, n = np.empty(3), np.empty(3), np.empty(3)

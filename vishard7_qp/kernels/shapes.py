@@ -247,6 +247,69 @@ def shape_closest(kind, dim, c, w, n):
 
 
 @_kernel
+def _box_slope(h0, h1, h2, e0, e1, e2, x0, x1, x2):
+    """Half the slope of the squared distance to the box of half sizes (h0, h1, h2) at
+    the point (x0, x1, x2) as it moves along (e0, e1, e2): Σ_k e_k (x_k − clamp(x_k, ±h_k))."""
+    return e0 * (x0 - min(max(x0, -h0), h0)) + e1 * (x1 - min(max(x1, -h1), h1)) + e2 * (x2 - min(max(x2, -h2), h2))
+
+
+@_kernel
+def _segment_box(dim, a, b, c, w, n):
+    """:func:`segment_closest` for a box the segment a-b stays outside of, in closed form:
+    the squared distance f²(t) of c(t) = a + t (b − a) is a convex quadratic between the
+    (at most six) values of t where a coordinate crosses a face's plane, so its slope is
+    piecewise linear and non-decreasing; its zero lies between the last of those points
+    (or 0) where the slope is negative and the first (or 1) where it is positive, and
+    on that piece it is found by one linear interpolation, exact to rounding (a flat
+    stretch, the segment parallel to a face: its least breakpoint). Returns (distance,
+    t, True), or (0, 0, False) where an end is inside or on the box, or the segment
+    meets it (the signed depth inside: the caller's iteration). On scalars: a chain
+    of dependent loads and stores through the arrays costs more here than the
+    arithmetic."""
+    h0, h1, h2 = dim[0], dim[1], dim[2]
+    a0, a1, a2, b0, b1, b2 = a[0], a[1], a[2], b[0], b[1], b[2]
+    if (abs(a0) <= h0 and abs(a1) <= h1 and abs(a2) <= h2) or (abs(b0) <= h0 and abs(b1) <= h1 and abs(b2) <= h2):
+        return 0.0, 0.0, False
+    e0, e1, e2 = b0 - a0, b1 - a1, b2 - a2
+    lo, slo = 0.0, _box_slope(h0, h1, h2, e0, e1, e2, a0, a1, a2)
+    if slo >= 0.0:  # moving away from a: a is nearest
+        t, c0, c1, c2 = 0.0, a0, a1, a2
+    else:
+        hi, shi = 1.0, _box_slope(h0, h1, h2, e0, e1, e2, b0, b1, b2)
+        if shi <= 0.0:  # still approaching at b
+            t, c0, c1, c2 = 1.0, b0, b1, b2
+        else:
+            zero = 2.0  # the least breakpoint where the slope is 0
+            for k in range(6):  # the faces' planes: −h0, +h0, −h1, ...
+                ek = e0 if k < 2 else (e1 if k < 4 else e2)
+                if ek == 0.0:
+                    continue
+                hk = h0 if k < 2 else (h1 if k < 4 else h2)
+                ak = a0 if k < 2 else (a1 if k < 4 else a2)
+                tk = ((hk if k % 2 == 1 else -hk) - ak) / ek
+                if lo < tk < hi:
+                    sk = _box_slope(h0, h1, h2, e0, e1, e2, a0 + tk * e0, a1 + tk * e1, a2 + tk * e2)
+                    if sk < 0.0:
+                        lo, slo = tk, sk
+                    elif sk > 0.0:
+                        hi, shi = tk, sk
+                    else:
+                        zero = min(zero, tk)
+            t = zero if zero < 2.0 else lo - slo * (hi - lo) / (shi - slo)
+            c0, c1, c2 = a0 + t * e0, a1 + t * e1, a2 + t * e2
+    if abs(c0) <= h0 and abs(c1) <= h1 and abs(c2) <= h2:  # the segment meets the box
+        return 0.0, 0.0, False
+    # shape_closest's outside case: the clamped point, the normal from it
+    w0, w1, w2 = min(max(c0, -h0), h0), min(max(c1, -h1), h1), min(max(c2, -h2), h2)
+    n0, n1, n2 = c0 - w0, c1 - w1, c2 - w2
+    d = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+    c[0], c[1], c[2] = c0, c1, c2
+    w[0], w[1], w[2] = w0, w1, w2
+    n[0], n[1], n[2] = n0 / d, n1 / d, n2 / d
+    return d, t, True
+
+
+@_kernel
 def segment_closest(kind, dim, a, b, c, w, n):
     """Signed distance from the segment a-b to a shape in the shape's frame
     (:func:`shape_closest`'s shapes); c: the segment's closest point, w, n: the shape's
@@ -257,9 +320,14 @@ def segment_closest(kind, dim, a, b, c, w, n):
     changes sign, found by regula falsi with the Illinois rule on the bracket [0, 1]
     (superlinear where f is smooth, never leaves the bracket), stopped when t moves
     less than SEGMENT_TOL [m] along the segment; a parallel segment (slope 0 over an
-    interval) stops at the first point of that interval reached."""
+    interval) stops at the first point of that interval reached. A box that the segment
+    stays outside of: in closed form (:func:`_segment_box`)."""
     e0, e1, e2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
     length2 = e0 * e0 + e1 * e1 + e2 * e2
+    if kind == SHAPE_BOX and length2 >= 1e-24:
+        d, t, found = _segment_box(dim, a, b, c, w, n)
+        if found:
+            return d, t
     for r in range(3):
         c[r] = a[r]
     d0 = shape_closest(kind, dim, c, w, n)
@@ -351,7 +419,9 @@ def placed_primitive_features(q, packed, R, p, FE, feat, aux, L):
     chain, shapes, obstacles = unpack(packed)
     gain, safety, d_max = packed[0, H_GAIN], packed[0, H_SAFETY], packed[0, H_DMAX]
     row0, pair0 = int(packed[0, H_ROW0]), int(packed[0, H_PAIR0])
-    jp = np.empty((3, nv))
+    jps = np.empty((6, nv))
+    jp, jh = jps[:3], jps[3:]  # the witness point's Jacobian; the holding joint origin's (once per tick)
+    jh_joint = -1
     work = np.empty((8, 3))
     c, w, n, x, pg, nn, ea, eb = work[0], work[1], work[2], work[3], work[4], work[5], work[6], work[7]
     for j in range(shapes.shape[0]):
@@ -405,7 +475,12 @@ def placed_primitive_features(q, packed, R, p, FE, feat, aux, L):
             out = ea if e == 0 else eb
             for r in range(3):
                 out[r] = shapes[j, S_ROT + r] * x[0] + shapes[j, S_ROT + 3 + r] * x[1] + shapes[j, S_ROT + 6 + r] * x[2]
-        d, t = segment_closest(int(shapes[j, S_KIND]), shapes[j, S_DIM:S_DIM + 3], ea, eb, c, w, n)
+        kind, dim = int(shapes[j, S_KIND]), shapes[j, S_DIM:S_DIM + 3]
+        found = False
+        if kind == SHAPE_BOX:  # (segment_closest's first try, called here: ~100 ns less a pair)
+            d, t, found = _segment_box(dim, ea, eb, c, w, n)
+        if not found:
+            d, t = segment_closest(kind, dim, ea, eb, c, w, n)
         d -= rad
         # to the world (v_world = R_joint Rs v): witness on the link x, normal from the obstacle to the link
         for r in range(3):
@@ -446,9 +521,12 @@ def placed_primitive_features(q, packed, R, p, FE, feat, aux, L):
                     v += ((1.0 - t) * obstacles[o, O_EA + 3 * cc + r] + t * obstacles[o, O_EB + 3 * cc + r]) * \
                         feat[i, 6 + cc]
                 nn[r] = v
-                pg[r] = p[held, r]
-            point_jacobian(chain, R, p, held, pg, jp)  # the holding joint's origin: the wrist translates with it
+            if held != jh_joint:  # the holding joint's origin: the wrist translates with it
+                for r in range(3):
+                    pg[r] = p[held, r]
+                point_jacobian(chain, R, p, held, pg, jh)
+                jh_joint = held
             for k in range(nv):
-                FE[i, 1 + nv + k] -= nn[0] * jp[0, k] + nn[1] * jp[1, k] + nn[2] * jp[2, k]
+                FE[i, 1 + nv + k] -= nn[0] * jh[0, k] + nn[1] * jh[1, k] + nn[2] * jh[2, k]
     for k in range(nv):
         L[L_Q + k] = q[k]
