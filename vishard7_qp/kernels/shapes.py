@@ -475,12 +475,21 @@ def placed_primitive_features(q, packed, R, p, FE, feat, aux, L):
             out = ea if e == 0 else eb
             for r in range(3):
                 out[r] = shapes[j, S_ROT + r] * x[0] + shapes[j, S_ROT + 3 + r] * x[1] + shapes[j, S_ROT + 6 + r] * x[2]
+        # segment_closest's cases called here, where they are cheap (~100 ns less a pair
+        # than through segment_closest: measured on VISHARD7's boxes): a point obstacle
+        # (a sphere), a box the segment stays outside of, then the iteration
         kind, dim = int(shapes[j, S_KIND]), shapes[j, S_DIM:S_DIM + 3]
-        found = False
-        if kind == SHAPE_BOX:  # (segment_closest's first try, called here: ~100 ns less a pair)
-            d, t, found = _segment_box(dim, ea, eb, c, w, n)
-        if not found:
-            d, t = segment_closest(kind, dim, ea, eb, c, w, n)
+        e0, e1, e2 = eb[0] - ea[0], eb[1] - ea[1], eb[2] - ea[2]
+        if e0 * e0 + e1 * e1 + e2 * e2 < 1e-24:
+            for r in range(3):
+                c[r] = ea[r]
+            d, t = shape_closest(kind, dim, c, w, n), 0.0
+        else:
+            found = False
+            if kind == SHAPE_BOX:
+                d, t, found = _segment_box(dim, ea, eb, c, w, n)
+            if not found:
+                d, t = segment_closest(kind, dim, ea, eb, c, w, n)
         d -= rad
         # to the world (v_world = R_joint Rs v): witness on the link x, normal from the obstacle to the link
         for r in range(3):
