@@ -187,63 +187,59 @@ def shape_closest(kind, dim, c, w, n):
     radius dim[0]; capsule and cylinder of radius dim[0] and half length dim[1] along
     z; box of half sizes dim[0:3]); w: the closest surface point, n: the outward unit
     normal there (towards c when c is outside)."""
+    d, w[0], w[1], w[2], n[0], n[1], n[2] = _closest(kind, dim[0], dim[1], dim[2], c[0], c[1], c[2])
+    return d
+
+
+@_kernel
+def _closest(kind, h0, h1, h2, c0, c1, c2):
+    """:func:`shape_closest` on scalars: the shape's dim (h0, h1, h2), the point (c0, c1,
+    c2); returns (distance, w0, w1, w2, n0, n1, n2). (On scalars: the segment's
+    iteration calls it up to a few times a pair, and its arrays' loads and stores made a
+    dependent chain of their own.)"""
     if kind == SHAPE_SPHERE or kind == SHAPE_CAPSULE:
         az = 0.0
         if kind == SHAPE_CAPSULE:
-            az = min(max(c[2], -dim[1]), dim[1])
-        v0, v1, v2 = c[0], c[1], c[2] - az
+            az = min(max(c2, -h1), h1)
+        v0, v1, v2 = c0, c1, c2 - az
         rho = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
         if rho > 1e-12:
-            n[0], n[1], n[2] = v0 / rho, v1 / rho, v2 / rho
+            n0, n1, n2 = v0 / rho, v1 / rho, v2 / rho
         else:
-            n[0], n[1], n[2] = 0.0, 0.0, 1.0
-        w[0], w[1], w[2] = dim[0] * n[0], dim[0] * n[1], az + dim[0] * n[2]
-        return rho - dim[0]
+            n0, n1, n2 = 0.0, 0.0, 1.0
+        return rho - h0, h0 * n0, h0 * n1, az + h0 * n2, n0, n1, n2
     if kind == SHAPE_CYLINDER:
-        rad, hl = dim[0], dim[1]
-        rho = math.sqrt(c[0] * c[0] + c[1] * c[1])
-        ux, uy = (c[0] / rho, c[1] / rho) if rho > 1e-12 else (1.0, 0.0)
-        sz = 1.0 if c[2] >= 0.0 else -1.0
-        dr, dz = rho - rad, abs(c[2]) - hl
+        rad, hl = h0, h1
+        rho = math.sqrt(c0 * c0 + c1 * c1)
+        ux, uy = (c0 / rho, c1 / rho) if rho > 1e-12 else (1.0, 0.0)
+        sz = 1.0 if c2 >= 0.0 else -1.0
+        dr, dz = rho - rad, abs(c2) - hl
         if dr > 0.0 and dz > 0.0:  # beyond the rim
             d = math.sqrt(dr * dr + dz * dz)
-            n[0], n[1], n[2] = dr * ux / d, dr * uy / d, dz * sz / d
-            w[0], w[1], w[2] = rad * ux, rad * uy, sz * hl
-            return d
+            return d, rad * ux, rad * uy, sz * hl, dr * ux / d, dr * uy / d, dz * sz / d
         if dr > dz:  # the side is nearest (outside it, or the shallower way out)
-            n[0], n[1], n[2] = ux, uy, 0.0
-            w[0], w[1], w[2] = rad * ux, rad * uy, c[2]
-            return dr
-        n[0], n[1], n[2] = 0.0, 0.0, sz
-        w[0], w[1], w[2] = c[0], c[1], sz * hl
-        return dz
+            return dr, rad * ux, rad * uy, c2, ux, uy, 0.0
+        return dz, c0, c1, sz * hl, 0.0, 0.0, sz
     # box
-    inside = True
-    for k in range(3):
-        if abs(c[k]) > dim[k]:
-            inside = False
-    if inside:  # the shallowest face
-        best, kb = -math.inf, 0
-        for k in range(3):
-            g = abs(c[k]) - dim[k]
-            if g > best:
-                best, kb = g, k
-        for k in range(3):
-            w[k] = c[k]
-            n[k] = 0.0
-        sk = 1.0 if c[kb] >= 0.0 else -1.0
-        w[kb] = sk * dim[kb]
-        n[kb] = sk
-        return best
-    s = 0.0
-    for k in range(3):
-        w[k] = min(max(c[k], -dim[k]), dim[k])
-        n[k] = c[k] - w[k]
-        s += n[k] * n[k]
-    d = math.sqrt(s)
-    for k in range(3):
-        n[k] /= d
-    return d
+    if abs(c0) <= h0 and abs(c1) <= h1 and abs(c2) <= h2:  # inside: the shallowest face
+        g0, g1, g2 = abs(c0) - h0, abs(c1) - h1, abs(c2) - h2
+        best, kb = g0, 0  # (the first of equal ones, as a loop over k with g > best)
+        if g1 > best:
+            best, kb = g1, 1
+        if g2 > best:
+            best, kb = g2, 2
+        if kb == 0:
+            sk = 1.0 if c0 >= 0.0 else -1.0
+            return best, sk * h0, c1, c2, sk, 0.0, 0.0
+        if kb == 1:
+            sk = 1.0 if c1 >= 0.0 else -1.0
+            return best, c0, sk * h1, c2, 0.0, sk, 0.0
+        sk = 1.0 if c2 >= 0.0 else -1.0
+        return best, c0, c1, sk * h2, 0.0, 0.0, sk
+    w0, w1, w2 = min(max(c0, -h0), h0), min(max(c1, -h1), h1), min(max(c2, -h2), h2)
+    n0, n1, n2 = c0 - w0, c1 - w1, c2 - w2
+    d = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+    return d, w0, w1, w2, n0 / d, n1 / d, n2 / d
 
 
 @_kernel
@@ -322,25 +318,24 @@ def segment_closest(kind, dim, a, b, c, w, n):
     less than SEGMENT_TOL [m] along the segment; a parallel segment (slope 0 over an
     interval) stops at the first point of that interval reached. A box that the segment
     stays outside of: in closed form (:func:`_segment_box`)."""
-    e0, e1, e2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    a0, a1, a2, b0, b1, b2 = a[0], a[1], a[2], b[0], b[1], b[2]
+    e0, e1, e2 = b0 - a0, b1 - a1, b2 - a2
     length2 = e0 * e0 + e1 * e1 + e2 * e2
     if kind == SHAPE_BOX and length2 >= 1e-24:
         d, t, found = _segment_box(dim, a, b, c, w, n)
         if found:
             return d, t
-    for r in range(3):
-        c[r] = a[r]
-    d0 = shape_closest(kind, dim, c, w, n)
-    if length2 < 1e-24:
+    h0, h1, h2 = dim[0], dim[1], dim[2]
+    # on scalars (:func:`_closest`); c, w, n written once, from the last evaluation
+    d0, w0, w1, w2, n0, n1, n2 = _closest(kind, h0, h1, h2, a0, a1, a2)
+    g0 = n0 * e0 + n1 * e1 + n2 * e2
+    if length2 < 1e-24 or g0 >= 0.0:
+        _put_closest(c, w, n, a0, a1, a2, w0, w1, w2, n0, n1, n2)
         return d0, 0.0
-    g0 = n[0] * e0 + n[1] * e1 + n[2] * e2
-    if g0 >= 0.0:
-        return d0, 0.0
-    for r in range(3):
-        c[r] = b[r]
-    d1 = shape_closest(kind, dim, c, w, n)
-    g1 = n[0] * e0 + n[1] * e1 + n[2] * e2
+    d1, w0, w1, w2, n0, n1, n2 = _closest(kind, h0, h1, h2, b0, b1, b2)
+    g1 = n0 * e0 + n1 * e1 + n2 * e2
     if g1 <= 0.0:
+        _put_closest(c, w, n, b0, b1, b2, w0, w1, w2, n0, n1, n2)
         return d1, 1.0
     lo, hi, glo, ghi = 0.0, 1.0, g0, g1
     tol = SEGMENT_TOL / math.sqrt(length2)
@@ -349,14 +344,14 @@ def segment_closest(kind, dim, a, b, c, w, n):
     t = 0.5
     last = -1.0
     d = d0
+    c0, c1, c2 = a0, a1, a2
     for _ in range(SEGMENT_ITERATIONS):
         t = lo - glo * (hi - lo) / (ghi - glo)
         if not (lo < t < hi):
             t = 0.5 * (lo + hi)
-        for r in range(3):
-            c[r] = a[r] + t * (b[r] - a[r])
-        d = shape_closest(kind, dim, c, w, n)
-        g = n[0] * e0 + n[1] * e1 + n[2] * e2
+        c0, c1, c2 = a0 + t * (b0 - a0), a1 + t * (b1 - a1), a2 + t * (b2 - a2)
+        d, w0, w1, w2, n0, n1, n2 = _closest(kind, h0, h1, h2, c0, c1, c2)
+        g = n0 * e0 + n1 * e1 + n2 * e2
         if abs(g) <= flat or abs(t - last) <= tol:
             break
         last = t
@@ -372,7 +367,16 @@ def segment_closest(kind, dim, a, b, c, w, n):
             side = 1
         if hi - lo <= tol:
             break
+    _put_closest(c, w, n, c0, c1, c2, w0, w1, w2, n0, n1, n2)
     return d, t
+
+
+@_kernel
+def _put_closest(c, w, n, c0, c1, c2, w0, w1, w2, n0, n1, n2):
+    """c, w, n (3,) of :func:`segment_closest` from scalars."""
+    c[0], c[1], c[2] = c0, c1, c2
+    w[0], w[1], w[2] = w0, w1, w2
+    n[0], n[1], n[2] = n0, n1, n2
 
 
 @_kernel
@@ -481,9 +485,9 @@ def placed_primitive_features(q, packed, R, p, FE, feat, aux, L):
         kind, dim = int(shapes[j, S_KIND]), shapes[j, S_DIM:S_DIM + 3]
         e0, e1, e2 = eb[0] - ea[0], eb[1] - ea[1], eb[2] - ea[2]
         if e0 * e0 + e1 * e1 + e2 * e2 < 1e-24:
-            for r in range(3):
-                c[r] = ea[r]
-            d, t = shape_closest(kind, dim, c, w, n), 0.0
+            d, w0, w1, w2, n0, n1, n2 = _closest(kind, dim[0], dim[1], dim[2], ea[0], ea[1], ea[2])
+            _put_closest(c, w, n, ea[0], ea[1], ea[2], w0, w1, w2, n0, n1, n2)
+            t = 0.0
         else:
             found = False
             if kind == SHAPE_BOX:
