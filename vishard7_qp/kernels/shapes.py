@@ -293,15 +293,10 @@ def _segment_box(dim, a, b, c, w, n):
                         zero = min(zero, tk)
             t = zero if zero < 2.0 else lo - slo * (hi - lo) / (shi - slo)
             c0, c1, c2 = a0 + t * e0, a1 + t * e1, a2 + t * e2
-    if abs(c0) <= h0 and abs(c1) <= h1 and abs(c2) <= h2:  # the segment meets the box
+    d, w0, w1, w2, n0, n1, n2 = _closest(SHAPE_BOX, h0, h1, h2, c0, c1, c2)
+    if d <= 0.0:  # the segment meets the box
         return 0.0, 0.0, False
-    # shape_closest's outside case: the clamped point, the normal from it
-    w0, w1, w2 = min(max(c0, -h0), h0), min(max(c1, -h1), h1), min(max(c2, -h2), h2)
-    n0, n1, n2 = c0 - w0, c1 - w1, c2 - w2
-    d = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
-    c[0], c[1], c[2] = c0, c1, c2
-    w[0], w[1], w[2] = w0, w1, w2
-    n[0], n[1], n[2] = n0 / d, n1 / d, n2 / d
+    _put_closest(c, w, n, c0, c1, c2, w0, w1, w2, n0, n1, n2)
     return d, t, True
 
 
@@ -318,13 +313,22 @@ def segment_closest(kind, dim, a, b, c, w, n):
     less than SEGMENT_TOL [m] along the segment; a parallel segment (slope 0 over an
     interval) stops at the first point of that interval reached. A box that the segment
     stays outside of: in closed form (:func:`_segment_box`)."""
+    if kind == SHAPE_BOX:
+        e0, e1, e2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+        if e0 * e0 + e1 * e1 + e2 * e2 >= 1e-24:
+            d, t, found = _segment_box(dim, a, b, c, w, n)
+            if found:
+                return d, t
+    return _segment_iterate(kind, dim, a, b, c, w, n)
+
+
+@_kernel
+def _segment_iterate(kind, dim, a, b, c, w, n):
+    """:func:`segment_closest` by its iteration alone (any shape, and a segment of no
+    length: the distance of its point)."""
     a0, a1, a2, b0, b1, b2 = a[0], a[1], a[2], b[0], b[1], b[2]
     e0, e1, e2 = b0 - a0, b1 - a1, b2 - a2
     length2 = e0 * e0 + e1 * e1 + e2 * e2
-    if kind == SHAPE_BOX and length2 >= 1e-24:
-        d, t, found = _segment_box(dim, a, b, c, w, n)
-        if found:
-            return d, t
     h0, h1, h2 = dim[0], dim[1], dim[2]
     # on scalars (:func:`_closest`); c, w, n written once, from the last evaluation
     d0, w0, w1, w2, n0, n1, n2 = _closest(kind, h0, h1, h2, a0, a1, a2)
@@ -492,8 +496,8 @@ def placed_primitive_features(q, packed, R, p, FE, feat, aux, L):
             found = False
             if kind == SHAPE_BOX:
                 d, t, found = _segment_box(dim, ea, eb, c, w, n)
-            if not found:
-                d, t = segment_closest(kind, dim, ea, eb, c, w, n)
+            if not found:  # (the iteration alone: _segment_box has been tried)
+                d, t = _segment_iterate(kind, dim, ea, eb, c, w, n)
         d -= rad
         # to the world (v_world = R_joint Rs v): witness on the link x, normal from the obstacle to the link
         for r in range(3):
