@@ -633,7 +633,7 @@ def _damping(sigmas, twist, rate_lin, rate_ang):
     lf = np.linalg.cholesky(jac @ jac.T)
     manip = float(np.prod(np.diag(lf)))
     return K.damping(jac, np.asarray(twist, float), np.ones(7), np.ones(7), manip, True, lf, 0.0, 0.05,
-                     rate_lin, rate_ang, np.empty(6))
+                     rate_lin, rate_ang, np.empty(2 * 36 + 7))
 
 
 def test_scaled_task_weight_of_the_discrete_time_bound_by_hand():

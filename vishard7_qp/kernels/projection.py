@@ -96,22 +96,35 @@ def _gram(jac, w, out):
 
 
 @_kernel
-def _inverse_trace(Lf, col):
-    """tr (L Lᵀ)⁻¹ = |L⁻¹|²_F, column by column (``col``: m floats of work space)."""
+def _inverse_trace(Lf, X):
+    """tr (L Lᵀ)⁻¹ = |L⁻¹|²_F; X (m x m): work space, its lower triangle left holding
+    L⁻¹. Row by row (a row's entries are independent, so their divisions overlap), then
+    summed column by column: the same operations, in the same order, as one column of
+    L⁻¹ at a time."""
     m = Lf.shape[0]
+    for i in range(m):
+        d = Lf[i, i]
+        for j in range(i + 1):
+            s = 1.0 if i == j else 0.0
+            for k in range(j, i):
+                s -= Lf[i, k] * X[k, j]
+            X[i, j] = s / d
     total = 0.0
     for j in range(m):
         for i in range(j, m):
-            s = 1.0 if i == j else 0.0
-            for k in range(j, i):
-                s -= Lf[i, k] * col[k]
-            col[i] = s / Lf[i, i]
-            total += col[i] * col[i]
+            total += X[i, j] * X[i, j]
     return total
 
 
 @_kernel
-def damping(jac, twist, w_inv, avail, manip, ok, Lf, threshold, lam_max, rate_lin, rate_ang, col):
+def scratch_size(nv):
+    """Floats of work space of :func:`project` (a task of ≤ 6 rows) and of
+    :func:`null_vector` for nv joints."""
+    return max(3 * 36 + 12 + nv, 6 * nv + 12)
+
+
+@_kernel
+def damping(jac, twist, w_inv, avail, manip, ok, Lf, threshold, lam_max, rate_lin, rate_ang, work):
     """The DLS factor λ of a tick: the larger of
 
     - λ_w = λ_max (1 − w/w₀) while the manipulability w = Π L_ii is below w₀, and
@@ -127,7 +140,7 @@ def damping(jac, twist, w_inv, avail, manip, ok, Lf, threshold, lam_max, rate_li
       (``avail``, continuous in q; all 1 gives JW⁻¹Jᵀ's own factor Lf).
 
     ``ok``: whether Lf is the Cholesky factor of JW⁻¹Jᵀ (False: singular, λ = λ_max
-    or λ_r from s² = 0). ``col``: m floats of work space.
+    or λ_r from s² = 0). ``work``: 2 m² + nv floats of work space.
 
     Returns (λ, ρ): ρ the largest weight of the scaled task (:func:`scaled_task_solve`)
     that the discrete-time bound allows for a task that is shortened but never turned
@@ -160,14 +173,18 @@ def damping(jac, twist, w_inv, avail, manip, ok, Lf, threshold, lam_max, rate_li
         a_min = 1.0
         for k in range(avail.shape[0]):
             a_min = min(a_min, avail[k])
-        s2 = 1.0 / _inverse_trace(Lf, col) if ok else 0.0
+        X = work[:m * m].reshape((m, m))
+        s2 = 1.0 / _inverse_trace(Lf, X) if ok else 0.0
         # J diag(a²) W⁻¹ Jᵀ ⪰ a_min² JW⁻¹Jᵀ, so its s² ≥ a_min² s²: when that already
         # exceeds the need, the reduced matrix cannot ask for damping (most ticks)
         if a_min < 1.0 and need > a_min * a_min * s2:
-            gram = np.empty((m, m))
-            _gram(jac, w_inv * avail * avail, gram)
-            Le = np.empty((m, m))
-            s2 = 1.0 / _inverse_trace(Le, col) if _cholesky(gram, Le) else 0.0
+            nv = avail.shape[0]
+            wa = work[2 * m * m:2 * m * m + nv]
+            for k in range(nv):
+                wa[k] = w_inv[k] * avail[k] * avail[k]
+            Le = work[m * m:2 * m * m].reshape((m, m))
+            _gram(jac, wa, Le)
+            s2 = 1.0 / _inverse_trace(Le, X) if _cholesky(Le, Le) else 0.0  # (in place: it reads ahead of its writes)
         if need > s2:
             lam = max(lam, math.sqrt(need - s2))
             # the scaled task's weight: its q̇ along a singular direction is s e/σ, and
@@ -187,7 +204,7 @@ def project(jac, twist, qdot0, w_inv, avail, threshold, lam_max, rate_lin, rate_
     of JW⁻¹Jᵀ (undamped); λ from :func:`damping` (manipulability w = Π L_ii below w₀,
     or the discrete-time bound). Returns (λ, w); λ = NaN when even the damped matrix
     is singular (the caller then takes least squares). ``scratch``: at least
-    m² + 2m floats of work space."""
+    :func:`scratch_size` floats of work space (nothing is allocated)."""
     m, nv = jac.shape
     gram = scratch[:m * m].reshape((m, m))
     _gram(jac, w_inv, gram)
@@ -205,14 +222,16 @@ def project(jac, twist, qdot0, w_inv, avail, threshold, lam_max, rate_lin, rate_
     else:
         manip = 0.0
     y = scratch[m * m + m:m * m + 2 * m]
+    work = scratch[m * m + 2 * m:]
     # (Lf holds a 6 x 6 factor; a task of m < 6 rows uses its leading m x m block)
-    lam, rho = damping(jac, twist, w_inv, avail, manip, ok, Lf[:m, :m], threshold, lam_max, rate_lin, rate_ang, y)
+    lam, rho = damping(jac, twist, w_inv, avail, manip, ok, Lf[:m, :m], threshold, lam_max, rate_lin, rate_ang, work)
     if lam > 0.0 or not ok:
-        damped = gram.copy()
+        Ld = work[:m * m].reshape((m, m))  # the damped matrix, factored in place
         for i in range(m):
-            damped[i, i] += lam * lam
-        Ld = np.empty((m, m))
-        if not _cholesky(damped, Ld):
+            for j in range(m):
+                Ld[i, j] = gram[i, j]
+            Ld[i, i] += lam * lam
+        if not _cholesky(Ld, Ld):
             return math.nan, manip, rho
         _chol_solve(Ld, rhs, y)
     else:
@@ -227,13 +246,14 @@ def null_vector(jac, w_inv, Lf, n, scratch):
     JW⁻¹Jᵀ): the largest column of the W-projector I − W⁻¹Jᵀ(JW⁻¹Jᵀ)⁻¹J, projected
     once more to clean its task component (|J n| ~ 1e-16)."""
     m, nv = jac.shape
-    Z = scratch[:m * nv].reshape((m, nv))  # L⁻¹ J
-    for c in range(nv):
-        for i in range(m):
+    Z = scratch[:m * nv].reshape((m, nv))  # L⁻¹ J, row by row: a row's nv divisions are
+    for i in range(m):  # independent of each other, so they overlap (column by column
+        d = Lf[i, i]  # each waited for the one before; the same operations either way)
+        for c in range(nv):
             s = jac[i, c]
             for k in range(i):
                 s -= Lf[i, k] * Z[k, c]
-            Z[i, c] = s / Lf[i, i]
+            Z[i, c] = s / d
     best, col = -1.0, 0
     for c in range(nv):
         s = 0.0

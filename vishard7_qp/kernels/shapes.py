@@ -415,22 +415,29 @@ def primitive_features(q, packed, FE, feat, aux, L):
     R = np.empty((nj, 3, 3))
     p = np.empty((nj, 3))
     chain_placements(q, packed[1:1 + nj], R, p)
-    placed_primitive_features(q, packed, R, p, FE, feat, aux, L)
+    placed_primitive_features(q, packed, R, p, FE, feat, aux, L, np.empty(primitive_work_size(q.shape[0])))
 
 
 @_kernel
-def placed_primitive_features(q, packed, R, p, FE, feat, aux, L):
+def primitive_work_size(nv):
+    """Floats of work space of :func:`placed_primitive_features` for nv joints."""
+    return 6 * nv + 24
+
+
+@_kernel
+def placed_primitive_features(q, packed, R, p, FE, feat, aux, L, tmp):
     """:func:`primitive_features` from the chain's placements R, p at q, already
     computed (:func:`chain_placements`; the tick's, with the task Jacobian's, where the
-    header's H_TASK_CHAIN says the chains are one)."""
+    header's H_TASK_CHAIN says the chains are one). ``tmp``: work space of
+    :func:`primitive_work_size` floats (the tick's own: no allocation a tick)."""
     nv = q.shape[0]
     chain, shapes, obstacles = unpack(packed)
     gain, safety, d_max = packed[0, H_GAIN], packed[0, H_SAFETY], packed[0, H_DMAX]
     row0, pair0 = int(packed[0, H_ROW0]), int(packed[0, H_PAIR0])
-    jps = np.empty((6, nv))
+    jps = tmp[:6 * nv].reshape((6, nv))
     jp, jh = jps[:3], jps[3:]  # the witness point's Jacobian; the holding joint origin's (once per tick)
     jh_joint = -1
-    work = np.empty((8, 3))
+    work = tmp[6 * nv:6 * nv + 24].reshape((8, 3))
     c, w, n, x, pg, nn, ea, eb = work[0], work[1], work[2], work[3], work[4], work[5], work[6], work[7]
     for j in range(shapes.shape[0]):
         i = row0 + j

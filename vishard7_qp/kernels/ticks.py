@@ -105,12 +105,13 @@ from .common import (
     V_WORK,
     _kernel,
 )
-from .shapes import H_TASK_CHAIN, L_Q, PACK_COLS, chain_placements, placed_frame_jacobian, placed_primitive_features
+from .shapes import (H_TASK_CHAIN, L_Q, PACK_COLS, chain_placements, placed_frame_jacobian, placed_primitive_features,
+                     primitive_work_size)
 from .limbs import E_SHOULDER, E_VSHOULDER, estimated_arms, hand_velocity, place_estimates
 from .pairs import pair_features
 from .criteria import preferred_velocity
 from .constraints import _rate_box, damper_rows, limit_bounds, return_velocity, singularity_row
-from .projection import null_vector, project, residuals, structural_solve, task_point, task_residual
+from .projection import null_vector, project, scratch_size, residuals, structural_solve, task_point, task_residual
 from .reduced import reduced_problem, reduced_solve
 from .relaxation import _soft, prioritized
 from .table import ArrayTable, f64_matrix, f64_vector, i64_vector
@@ -361,8 +362,9 @@ def max_abs_diff(a, b):
 # layout of a resolver's workspace (``lay``, int64)
 (L_K, L_NPAIRS, L_NV, L_M, L_FE, L_FEAT, L_AUX, L_LINK4, L_V, L_CCA, L_INFO, L_GH, L_LF, L_SCRATCH, L_PRM,
  L_Q_IN, L_TWIST_IN, L_END, L_OFFSETS) = range(19)
-#: Floats of work space of :func:`project` and :func:`null_vector` (6-D task, ≤ 9 joints).
-N_SCRATCH = 72
+#: Floats of work space of :func:`project` and :func:`null_vector` (6-D task, ≤ 9 joints;
+#: :func:`.projection.scratch_size` for nv joints).
+N_SCRATCH = scratch_size(9)
 
 
 def link_state_size(nv: int) -> int:
@@ -379,7 +381,7 @@ def layout(counts: list[int], nv: int, m: int, task: int = 6) -> np.ndarray:
     caller's there)."""
     k, npairs = sum(counts), len(counts)
     sizes = [k * (1 + 2 * nv), FEAT_COLS * k, 4 * npairs, link_state_size(nv), NV_ROWS * nv, npairs, N_INFO, m * (nv + 1), 36,
-             max(N_SCRATCH, 6 * nv + 12), N_PRM, nv, task]
+             max(N_SCRATCH, scratch_size(nv)), N_PRM, nv, task]
     offsets = np.concatenate(([0], np.cumsum(sizes)))
     pair_offsets = np.concatenate(([0], np.cumsum(counts))).astype(np.int64)
     return np.array([k, npairs, nv, m, *offsets, *pair_offsets], dtype=np.int64)
@@ -446,38 +448,58 @@ def features(q, kinds, params, offsets, FE, feat, aux, L):
     R, p = np.empty((nj, 3, 3)), np.empty((nj, 3))
     if nj > 0:
         chain_placements(q, packed[1:1 + nj], R, p)
-    placed_features(q, kinds, params, offsets, FE, feat, aux, L, R, p)
+    placed_features(q, kinds, params, offsets, FE, feat, aux, L, R, p, np.empty(primitive_work_size(q.shape[0])))
 
 
 @_kernel
-def placed_features(q, kinds, params, offsets, FE, feat, aux, L, R, p):
+def placed_features(q, kinds, params, offsets, FE, feat, aux, L, R, p, tmp):
     """:func:`features` with the primitive pairs' chain placements at q given in R
     (nj, 3, 3) and p (nj, 3) (:func:`.shapes.chain_placements`; not read where there
-    are no primitive pairs)."""
+    are no primitive pairs); ``tmp``: their work space
+    (:func:`.shapes.primitive_work_size` floats)."""
     if kinds[0] != PAIR_PRIMITIVE:
         pair_features(q, kinds, params[:kinds.shape[0]], offsets, FE, feat, aux, L)
     packed = _packed_block(kinds, params)
     if packed.shape[0] > 0:
-        placed_primitive_features(q, packed, R, p, FE, feat, aux, L)
+        placed_primitive_features(q, packed, R, p, FE, feat, aux, L, tmp)
 
 
 #: The slots of :func:`run_tick`'s table (:func:`tick_table`).
-T_JAC, T_MODEL, T_KINDS, T_PARAMS, T_WS, T_LAY = range(6)
+T_JAC, T_MODEL, T_KINDS, T_PARAMS, T_WS, T_LAY, T_PLACE = range(7)
+
+
+def place_size(nj: int, nv: int) -> int:
+    """Floats of :func:`run_tick`'s own work space for a chain of nj joint rows and nv
+    velocities: the placements R (nj, 3, 3) and p (nj, 3), the handle's position and
+    velocity (6), the primitive pairs' work (:func:`.shapes.primitive_work_size`)."""
+    return 12 * nj + 6 + primitive_work_size(nv)
+
+
+@_kernel
+def _place_views(place, nj, nv):
+    """R (nj, 3, 3), p (nj, 3), hands (6,), tmp: views of ``place`` (:func:`place_size`)."""
+    a, b = 9 * nj, 12 * nj
+    return (place[:a].reshape((nj, 3, 3)), place[a:b].reshape((nj, 3)), place[b:b + 6],
+            place[b + 6:b + 6 + primitive_work_size(nv)])
 
 
 def tick_table(jac6, model, kinds, params, ws, lay) -> ArrayTable:
     """The table of a resolver's arrays that :func:`run_tick` reads (slots ``T_*``):
     the Jacobian (6, nv), the chain ``model`` (rows, PACK_COLS; empty: the Jacobian is
     given), the pair kinds (int64), the pair parameters, the workspace and its layout
-    (int64)."""
-    return ArrayTable((jac6, model, kinds, params, ws, lay))
+    (int64), and the tick's own work space (made here, :func:`place_size`: so that a
+    tick allocates nothing for the chain's placements)."""
+    place = np.zeros(place_size(max(model.shape[0] - 1, 0), jac6.shape[1]))
+    return ArrayTable((jac6, model, kinds, params, ws, lay, place))
 
 
 @_kernel
 def run_tick(qp, q_given, twist_given, table, record):
     """One whole tick in one call, on the resolver's arrays listed in ``table``
     (:func:`tick_table`: one argument where nine cost ~1 µs to pass): ``jac6``,
-    ``model``, ``kinds``, ``params``, the workspace ``ws`` and its layout ``lay``.
+    ``model``, ``kinds``, ``params``, the workspace ``ws``, its layout ``lay`` and the
+    tick's own work space (the chain's placements: nothing is allocated on a tick the
+    hard problem settles).
     ``q_given`` and ``twist_given`` checked (their lengths
     the layout's, every entry finite and within ±MAX_INPUT) and copied into the
     workspace's q and twist (the caller's arrays are not kept nor written; they may be
@@ -507,10 +529,11 @@ def run_tick(qp, q_given, twist_given, table, record):
     copy_into(twist, twist_given)
     packed = _packed_block(kinds, params)
     nj = max(model.shape[0] - 1, 0)
-    R, p = np.empty((nj, 3, 3)), np.empty((nj, 3))  # the chain's placements, for the features too
+    # the chain's placements (for the features too), the handle's position [m] and its
+    # velocity over the last tick [m/s], the primitive pairs' work: the table's own space
+    R, p, hands, tmp = _place_views(f64_vector(table, T_PLACE), nj, q.shape[0])
     if model.shape[0] > 0:
         estimated = estimated_arms(packed) > 0
-        hands = np.empty(6)  # the handle's position [m] and its velocity over the last tick [m/s]
         if estimated:  # (from the last tick's Jacobian, before it is overwritten)
             hand_velocity(jac6, V[V_LASTQD], info[I_HAS_LAST], hands[3:])
         placed_frame_jacobian(q, model, R, p, jac6, hands[:3])
@@ -518,7 +541,7 @@ def run_tick(qp, q_given, twist_given, table, record):
             place_estimates(hands[:3], hands[3:], twist, packed)
     if kinds.shape[0] > 0:
         if packed.shape[0] == 0 or (model.shape[0] > 0 and packed[0, H_TASK_CHAIN] != 0.0):
-            placed_features(q, kinds, params, offsets, FE, feat, aux, L, R, p)  # (the Jacobian's placements)
+            placed_features(q, kinds, params, offsets, FE, feat, aux, L, R, p, tmp)  # (the Jacobian's placements)
         else:  # the primitive pairs' chain is not the Jacobian's (or there is no Jacobian model)
             features(q, kinds, params, offsets, FE, feat, aux, L)
     tick(qp, q, twist, jac6[:twist.shape[0]], FE, feat, offsets, prm, V, GH, c_ca, info, Lf, scratch)
