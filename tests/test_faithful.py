@@ -533,6 +533,43 @@ def test_safety_margin_keeps_a_wide_least_shortfall_from_jumping():
     np.testing.assert_allclose(w, last, atol=1e-9)
 
 
+def test_smoothness_slack_qp_with_one_slack_per_joint_finds_the_two_sided_optimum():
+    """Level 2 where the per-tick box cannot meet what level 1 keeps: its slack QP takes one
+    slack per joint, |q̇_k − last_k| ≤ c + y_k (at most one side of a joint's box is
+    broken, and min y_k² gives y_k = max(0, |q̇_k − last_k| − c)), where it took one per side.
+    On random kept sets that push q̇ out of the box, both give the same q̇ and the same
+    least excess, and the level widens the box to that q̇ and says it gave way."""
+    from vishard7_qp.kernels import relaxation as R
+
+    rng = np.random.default_rng(5)
+    nv, c, reached = 7, 0.05, 0
+    for trial in range(200):
+        lb, ub = -rng.uniform(1.0, 3.0, nv), rng.uniform(1.0, 3.0, nv)
+        last = rng.uniform(-0.5, 0.5, nv)
+        G = rng.normal(size=(3, nv))
+        h = G @ last - rng.uniform(0.2, 1.0, 3)  # broken at last, by more than the box can mend
+        GK = np.column_stack((G, h))
+        W = rng.uniform(0.5, 2.0, nv)
+        SG, sh = np.zeros((2 * nv, nv)), np.empty(2 * nv)
+        for k in range(nv):
+            SG[2 * k, k], sh[2 * k] = 1.0, last[k] + c
+            SG[2 * k + 1, k], sh[2 * k + 1] = -1.0, c - last[k]
+        two, one = np.empty(3 * nv), np.empty(2 * nv)
+        if not R._level_qp(GK, lb, ub, SG, sh, W, last, R.EPS, K.ACCEPT_TOL, two):
+            continue  # (level 1 itself unmet: not this level's case)
+        assert R._level_qp(GK, lb, ub, SG, sh, W, last, R.EPS, K.ACCEPT_TOL, one, 2), trial
+        np.testing.assert_allclose(one[:nv], two[:nv], atol=1e-7)
+        excess = np.maximum(0.0, np.abs(one[:nv] - last) - c)
+        np.testing.assert_allclose(one[nv:], excess, atol=1e-7)
+        assert np.sum(excess ** 2) == pytest.approx(np.sum(two[nv:] ** 2), rel=1e-6, abs=1e-12)
+        blo, bhi, w = lb.copy(), ub.copy(), np.zeros(nv)  # the level itself, from a witness off the box
+        assert R._smoothness(GK, blo, bhi, last, c, W, w), trial
+        np.testing.assert_allclose(w, one[:nv], atol=1e-12)
+        assert np.all(blo <= w) and np.all(w <= bhi)
+        reached += 1
+    assert reached > 100, reached
+
+
 def test_wrist_level_in_closed_form_keeps_what_its_slack_qp_keeps():
     """Level 3 where it separates (no kept row involves the wrist's joint): the closed
     form (kernels.relaxation._one_joint) against the slack QP it replaces, on random

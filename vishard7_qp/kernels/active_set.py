@@ -61,13 +61,15 @@ def dual_active_set(Hf, f, C, b, nc, x, u, active, work):
     z[:] = 0.0
     r[:] = 0.0
     inactive[:] = 1.0  # 1: not in the active set
-    # J = L^-T (upper triangular): solve Lᵀ J = I
-    for c in range(n):
-        for i in range(n - 1, -1, -1):
+    # J = L^-T (upper triangular): solve Lᵀ J = I, row by row from the last (a row's
+    # divisions are independent and overlap; the same operations as column by column)
+    for i in range(n - 1, -1, -1):
+        dii = Hf[i, i]
+        for c in range(n):
             s = 1.0 if i == c else 0.0
             for k in range(i + 1, n):
                 s -= Hf[k, i] * J[k, c]
-            J[i, c] = s / Hf[i, i]
+            J[i, c] = s / dii
     # unconstrained minimum x = −H⁻¹ f = −J Jᵀ f
     for i in range(n):
         s = 0.0

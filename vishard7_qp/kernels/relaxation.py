@@ -112,27 +112,30 @@ def _qp_arrays(n, rows):
 
 
 @_kernel
-def _level_qp(GK, lb, ub, SG, sh, W, ref, weight, tol, x):
+def _level_qp(GK, lb, ub, SG, sh, W, ref, weight, tol, x, share=1):
     """One level as a QP over (q̇, y), y ∈ R^ns: min ½|y|² + ½·weight·|q̇ − ref|²_W s.t. the
-    level's rows SG[j] q̇ ≤ sh[j] + y_j and what the levels above keep (GK's rows with
-    finite h, lb ≤ q̇ ≤ ub). weight = EPS: the slack QP (:data:`EPS`); no rows (ns = 0)
+    level's rows SG[j] q̇ ≤ sh[j] + y_{j // share} and what the levels above keep (GK's
+    rows with finite h, lb ≤ q̇ ≤ ub): ns = rows / ``share``, one slack for each ``share``
+    consecutive rows (2: the two sides of a joint's box, of which at most one is broken).
+    weight = EPS: the slack QP (:data:`EPS`); no rows (ns = 0)
     and weight 1: a level met without slack, the point nearest ref of what is kept (nv
     variables: the slack QP's optimum where its slack is zero, within O(ε)). x (nv + ns)
     gets (q̇, y); True when solved (:func:`_accepted`, within ``tol``); False too where
     what is kept is empty: then the slack QP says by how much."""
-    nv, ns = lb.shape[0], SG.shape[0]
+    nv, rows = lb.shape[0], SG.shape[0]
+    ns = rows // share
     n = nv + ns
-    H, f, C, b = _qp_arrays(n, GK.shape[0] + ns + 2 * nv)
+    H, f, C, b = _qp_arrays(n, GK.shape[0] + rows + 2 * nv)
     for k in range(nv):
         H[k, k] = weight * W[k]
         f[k] = -weight * W[k] * ref[k]
     for j in range(ns):
         H[nv + j, nv + j] = 1.0
     nc = _put_rows(GK, C, b, 0)
-    for j in range(ns):  # −SG q̇ + y ≥ −sh
+    for j in range(rows):  # −SG q̇ + y ≥ −sh
         for k in range(nv):
             C[nc, k] = -SG[j, k]
-        C[nc, nv + j] = 1.0
+        C[nc, nv + j // share] = 1.0
         b[nc] = -sh[j]
         nc += 1
     nc = _put_bounds(lb, ub, C, b, nc)
@@ -219,8 +222,8 @@ def _smoothness(GK, lb, ub, last, c, W, w):
             for k in range(nv):
                 SG[2 * k, k], sh[2 * k] = 1.0, last[k] + c
                 SG[2 * k + 1, k], sh[2 * k + 1] = -1.0, c - last[k]
-            x = np.empty(3 * nv)
-            if _level_qp(GK, lb, ub, SG, sh, W, last, EPS, ACCEPT_TOL, x):
+            x = np.empty(2 * nv)  # (q̇, one slack per joint: |q̇_k − last_k| ≤ c + y_k)
+            if _level_qp(GK, lb, ub, SG, sh, W, last, EPS, ACCEPT_TOL, x, 2):
                 copy_into(w, x[:nv])
     gave = False
     for k in range(nv):  # the box, widened to the witness where it must be
