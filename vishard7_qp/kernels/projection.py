@@ -401,6 +401,52 @@ def structural_solve(jac, twist, qgp, n, GH, lb, ub, out):
 
 
 @_kernel
+def scaled_task_points(jac, twist, qdot0, w_inv, Lf, parts, c0, B, work):
+    """The scaled task's points in one pass: c0 = :func:`task_point` at scales (0, 0) from
+    q̇₀, and B[p] at scales (1 − p, p) from q̇₀ = 0 for p < ``parts`` (the linear and the
+    angular part's unit of s), each the same operations as its own :func:`task_point`
+    call; their triangular solves run side by side (three independent chains of
+    divisions that overlap). ``work``: 6 m floats."""
+    m, nv = jac.shape
+    n = parts + 1
+    rhs, y = work[:3 * m].reshape((3, m)), work[3 * m:6 * m].reshape((3, m))
+    for i in range(m):
+        s = 0.0 * twist[i]
+        for k in range(nv):
+            s -= jac[i, k] * qdot0[k]
+        rhs[0, i] = s
+        for p in range(parts):
+            s = ((1.0 - p) if i < 3 else float(p)) * twist[i]
+            for k in range(nv):
+                s -= jac[i, k] * 0.0
+            rhs[1 + p, i] = s
+    for i in range(m):  # L z = rhs, then Lᵀ y = z (:func:`_chol_solve`'s order)
+        d = Lf[i, i]
+        for r in range(n):
+            s = rhs[r, i]
+            for k in range(i):
+                s -= Lf[i, k] * y[r, k]
+            y[r, i] = s / d
+    for i in range(m - 1, -1, -1):
+        d = Lf[i, i]
+        for r in range(n):
+            s = y[r, i]
+            for k in range(i + 1, m):
+                s -= Lf[k, i] * y[r, k]
+            y[r, i] = s / d
+    for k in range(nv):
+        s = 0.0
+        for i in range(m):
+            s += jac[i, k] * y[0, i]
+        c0[k] = qdot0[k] + w_inv[k] * s
+        for p in range(parts):
+            s = 0.0
+            for i in range(m):
+                s += jac[i, k] * y[1 + p, i]
+            B[p, k] = 0.0 + w_inv[k] * s
+
+
+@_kernel
 def task_point(jac, twist, qdot0, w_inv, Lf, s_lin, s_ang, out):
     """out = q̇₀ + W⁻¹JᵀM(S ω − J q̇₀), M = (JW⁻¹Jᵀ)⁻¹ (Lf its factor), S ω the twist
     with its linear part scaled by ``s_lin`` and its angular part by ``s_ang``: the

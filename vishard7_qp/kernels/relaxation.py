@@ -45,7 +45,7 @@ from .common import (
     _kernel,
 )
 from .constraints import limit_bounds
-from .projection import _gram, residuals, task_point
+from .projection import _gram, residuals, scaled_task_points
 from .active_set import _put_bounds, _put_rows, _scaled_qp, _task_block, soft_solve
 from .reduced import _affine_qp, scaled_reduced_solve
 
@@ -422,17 +422,19 @@ def scaled_task_solve(jac, twist, V, GH, lb, ub, Lf, rho, out):
     parts = 2 if m == 6 else 1
     nx = parts + 1
     qd0, w, w_inv, n = V[V_QP0], V[V_W], V[V_WINV], V[V_N]
-    buf = np.zeros(2 * nx * nv + 2 * nv + 2 + nx * nx + 2 * nx)  # (one allocation for all below)
+    buf = np.zeros(2 * nx * nv + nv + 2 + nx * nx + 2 * nx + 6 * m)  # (one allocation for all below)
     B = buf[:nx * nv].reshape((nx, nv))  # columns of q̇ per variable: a, b, n
     a = nx * nv
     Bt = buf[a:a + nx * nv].reshape((nv, nx))  # (B's transpose, filled below)
     a += nx * nv
-    c0, zero, norms = buf[a:a + nv], buf[a + nv:a + 2 * nv], buf[a + 2 * nv:a + 2 * nv + 2]
-    a += 2 * nv + 2
-    H, f, x = buf[a:a + nx * nx].reshape((nx, nx)), buf[a + nx * nx:a + nx * nx + nx], buf[a + nx * nx + nx:]
-    task_point(jac, twist, qd0, w_inv, Lf, 0.0, 0.0, c0)
-    for p in range(parts):  # a (p = 0) and b (p = 1): the task-only optimum per unit of s_p
-        task_point(jac, twist, zero, w_inv, Lf, 1.0 - p, float(p), B[p])
+    c0, norms = buf[a:a + nv], buf[a + nv:a + nv + 2]
+    a += nv + 2
+    H, f = buf[a:a + nx * nx].reshape((nx, nx)), buf[a + nx * nx:a + nx * nx + nx]
+    a += nx * nx + nx
+    x = buf[a:a + nx]
+    # c0, and a (p = 0) and b (p = 1): the task-only optimum per unit of s_p
+    scaled_task_points(jac, twist, qd0, w_inv, Lf, parts, c0, B, buf[a + nx:])
+    for p in range(parts):
         for i in range(3 * p, min(m, 3 * p + 3)):
             norms[p] += twist[i] * twist[i]
     copy_into(B[parts], n)
