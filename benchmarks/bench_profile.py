@@ -95,7 +95,7 @@ def profile(robot: v7.Robot, config: v7.Config, qs: np.ndarray, ws: np.ndarray, 
         K.task_jacobian(qs[i], jmodel, J6)
 
     def tick(i):  # as step calls it: the caller's arrays, which the tick checks and copies in
-        K.run_tick_strict(True, qs[i], ws[i], table, record)
+        K.run_tick_strict(qs[i], ws[i], table, record)
 
     def distances(i):
         if fs.primitive is None:

@@ -28,7 +28,7 @@ from vishard7_qp.kernels.table import f64_matrix, f64_vector, i64_vector
 def _whole(qs, ws_, table, record):
     s = 0.0
     for i in range(qs.shape[0]):
-        s += T.run_tick(True, qs[i], ws_[i], table, record)[0]
+        s += T.run_tick(qs[i], ws_[i], table, record)[0]
     return s
 
 
@@ -158,7 +158,7 @@ def main() -> None:
     jac_view, FE = f64_matrix(table, T.T_JAC), resolver._features.FE
     jacs, FEs = [], []
     for i in range(n):
-        K.run_tick_strict(True, qs[i], ws_[i], table, record)
+        K.run_tick_strict(qs[i], ws_[i], table, record)
         jacs.append(np.array(jac_view))
         FEs.append(FE.copy())
     jacs, FEs = np.array(jacs), np.array(FEs)

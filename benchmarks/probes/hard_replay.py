@@ -62,7 +62,7 @@ def replay(r: v7.Resolver, step, before: np.ndarray, q, twist, obstacles, out, r
         params[:] = kept
 
     tick = _least(repeats, from_before, lambda: K.run_tick_strict(
-        True, q_in, twist_in, r._tick_table.table, np.empty(0)))
+        q_in, twist_in, r._tick_table.table, np.empty(0)))
     if not np.array_equal(r._V[K.V_QDOT], out.qdot):
         raise SystemExit("the replay's q̇ differs from the step's")
     again = []

@@ -72,6 +72,7 @@ from .common import (
     P_LGAIN,
     P_MAXCHANGE,
     P_NULLSPACE,
+    P_QP,
     P_RADIUS,
     P_RATE_ANG,
     P_RATE_LIN,
@@ -494,12 +495,13 @@ def tick_table(jac6, model, kinds, params, ws, lay) -> ArrayTable:
 
 
 @_kernel
-def run_tick(qp, q_given, twist_given, table, record):
+def run_tick(q_given, twist_given, table, record):
     """One whole tick in one call, on the resolver's arrays listed in ``table``
     (:func:`tick_table`: one argument where nine cost ~1 µs to pass): ``jac6``,
     ``model``, ``kinds``, ``params``, the workspace ``ws``, its layout ``lay`` and the
     tick's own work space (the chain's placements: nothing is allocated on a tick the
-    hard problem settles).
+    hard problem settles); the QP's tick or gradient projection's, as the workspace's
+    ``prm[P_QP]`` says.
     ``q_given`` and ``twist_given`` checked (their lengths
     the layout's, every entry finite and within ±MAX_INPUT) and copied into the
     workspace's q and twist (the caller's arrays are not kept nor written; they may be
@@ -521,6 +523,7 @@ def run_tick(qp, q_given, twist_given, table, record):
     jac6, model, kinds = f64_matrix(table, T_JAC), f64_matrix(table, T_MODEL), i64_vector(table, T_KINDS)
     params, ws, lay = f64_matrix(table, T_PARAMS), f64_vector(table, T_WS), i64_vector(table, T_LAY)
     FE, feat, aux, L, V, c_ca, info, GH, Lf, scratch, prm, offsets, q, twist = views(ws, lay)
+    qp = prm[P_QP] != 0.0  # the QP's tick, or gradient projection's
     if q_given.shape[0] != q.shape[0] or twist_given.shape[0] != twist.shape[0] \
             or not inputs_ok(q_given, twist_given, MAX_INPUT):
         info[I_CODE] = CODE_BAD_INPUT  # the caller raises, naming the entries
@@ -612,15 +615,16 @@ def warm_up() -> float:
     put_shoulder_strict(np.zeros(2), np.zeros(2), table, 1e6)
     put_shoulder_strict.disable_compile()
     remember(q, V, info)
-    for qp in (True, False):
+    for qp in (1.0, 0.0):
         lay = layout([10, 8], nv, 19)
         ws = np.zeros(int(lay[L_END]))
         ws[lay[L_V] + V_W * nv:lay[L_V] + (V_WINV + 1) * nv] = 1.0
+        ws[lay[L_PRM] + P_QP] = qp
         none = np.zeros((0, PACK_COLS))
         for fn in (run_tick, run_tick_strict):
             for table, record in ((tick_table(jac, none, kinds[:2], params[:2], ws, lay), np.empty(int(lay[L_GH]))),
                                   (tick_table(jac, none, kinds[:0], params[:0], ws, lay), np.empty(0))):
-                fn(qp, q, np.zeros(6), table.table, record)
+                fn(q, np.zeros(6), table.table, record)
     run_tick_strict.disable_compile()
     # what the Python side calls directly: features (FeatureSet.evaluate), the reduced
     # problem for the general backends, a primitive pair's Jacobian (its proximity)

@@ -757,18 +757,18 @@ class Resolver(ABC):
             check_vector("twist", twist, twist.shape[0])
             raise InputError("q, twist", f"an entry is non-finite or beyond ±{MAX_INPUT:g}")
 
-    def _tick(self, qp: bool, q: np.ndarray, twist: np.ndarray, record: np.ndarray) -> tuple[float, ...]:
+    def _tick(self, q: np.ndarray, twist: np.ndarray, record: np.ndarray) -> tuple[float, ...]:
         """:func:`~vishard7_qp.kernels.run_tick` on this resolver's arrays: by the
         dispatcher that compiles nothing (:data:`~vishard7_qp.kernels.run_tick_strict`),
         so that a caller's array of another type raises :class:`_Unchecked` rather than
         compiling a tick; the resolver's own arrays always pass (by the compiling one
         should a type differ)."""
         try:
-            return _run_tick_strict(qp, q, twist, self._tick_table.table, record)
+            return _run_tick_strict(q, twist, self._tick_table.table, record)
         except TypeError:
             if q is not self._q or twist is not self._twist:
                 raise _Unchecked from None
-            return _run_tick(qp, q, twist, self._tick_table.table, record)
+            return _run_tick(q, twist, self._tick_table.table, record)
 
     def _refuse_input(self, q: np.ndarray, twist: np.ndarray) -> NoReturn:
         """The compiled tick refused q or twist (CODE_BAD_INPUT): raise in every case,

@@ -80,7 +80,7 @@ class GradientProjectionResolver(Resolver):
 
     def _resolve(self, q: np.ndarray, twist: np.ndarray, jac: np.ndarray) -> StepResult:
         record = np.empty(self._record_size) if self._keep_record else self._no_record
-        code, eq, _violation, _active, change = self._tick(False, q, twist, record)
+        code, eq, _violation, _active, change = self._tick(q, twist, record)
         if code == _BAD_INPUT:
             self._refuse_input(q, twist)
         twist = self._twist  # (the tick's copy)

@@ -136,6 +136,7 @@ class QPResolver(Resolver):
         self._P.flags.writeable = False
         # the kernel's constants
         prm, V = self._prm, self._V
+        prm[K.P_QP] = 1.0  # (the compiled tick's kind: gradient projection's stays 0)
         prm[K.P_THRESH], prm[K.P_LAMMAX] = r.damping_threshold, r.damping_max
         prm[K.P_RATE_LIN], prm[K.P_RATE_ANG] = discrete_time_rates(self.dt, r.damping_length)
         prm[K.P_DGAIN], prm[K.P_DSAFE] = self.damper.gain, self.damper.safety
@@ -217,7 +218,7 @@ class QPResolver(Resolver):
         self._has_problem = True
         t0 = _clock()
         record = _empty(self._record_size) if self._keep_record else self._no_record
-        code, eq, violation, active, change = self._tick(True, q, twist, record)
+        code, eq, violation, active, change = self._tick(q, twist, record)
         if code == _SOLVED:  # the hot path: no array read here
             return self._result(None, eq, _OK, self._solved[int(active) + 1], 0.0, _clock() - t0, violation,
                                 change, (), record)
@@ -358,7 +359,7 @@ class QPResolver(Resolver):
         prm[K.P_NULLSPACE], prm[K.P_DEFER] = 1.0, 0.0
         try:
             record = _empty(self._record_size) if self._keep_record else self._no_record
-            code, eq, violation, active, change = self._tick(True, q, twist, record)
+            code, eq, violation, active, change = self._tick(q, twist, record)
         finally:
             prm[K.P_NULLSPACE], prm[K.P_DEFER] = 0.0, 1.0
         solve_time += _clock() - t0
