@@ -286,19 +286,27 @@ def _scaled_qp(H, f, C, b, nc, x):
     d, H0, u, work = buf[:n], buf[n:n + n * n].reshape((n, n)), buf[n + n * n:2 * n + n * n + 1], buf[2 * n + n * n + 1:]
     for i in range(n):
         d[i] = math.sqrt(H[i, i]) if H[i, i] > 0.0 else 1.0
+    # (zero entries are skipped: ±0 divided stays ±0 and adds 0 to a norm, so the result
+    # is the same bit for bit; most of a level's rows are sparse — a bound has one entry,
+    # a link-4 damper row three or four of seven — and the divisions are most of the cost)
     for i in range(n):
         f[i] /= d[i]
         for j in range(n):
-            H[i, j] /= d[i] * d[j]
+            if H[i, j] != 0.0:
+                H[i, j] /= d[i] * d[j]
     for r in range(nc):
         norm = 0.0
         for i in range(n):
-            C[r, i] /= d[i]
-            norm += C[r, i] * C[r, i]
+            c = C[r, i]
+            if c != 0.0:
+                c /= d[i]
+                C[r, i] = c
+                norm += c * c
         if norm > 0.0:
             norm = math.sqrt(norm)
             for i in range(n):
-                C[r, i] /= norm
+                if C[r, i] != 0.0:
+                    C[r, i] /= norm
             b[r] /= norm
     for i in range(n):
         copy_into(H0[i], H[i])
