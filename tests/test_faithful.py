@@ -570,6 +570,56 @@ def test_smoothness_slack_qp_with_one_slack_per_joint_finds_the_two_sided_optimu
     assert reached > 100, reached
 
 
+def test_smoothness_box_in_closed_form_finds_the_box_qps_optimum():
+    """Level 2 where the box's point nearest the last q̇ breaks one kept row: the closed
+    form (kernels.relaxation._box_one_row: the W-projection clamp(last − λW⁻¹gᵀ, lo, hi)
+    with λ the root of a piecewise-linear function) against the QP it stands before, on
+    random boxes and rows: the same q̇ where it is accepted (the row then met, to
+    rounding, with λ ≥ 0 and the box kept), and declined where two rows are broken, the
+    row cannot be met within the box, or the root breaks another row."""
+    from vishard7_qp.kernels import relaxation as R
+
+    rng = np.random.default_rng(23)
+    nv = 7
+    seen = {"accepted": 0, "two broken": 0, "out of reach": 0, "another broken": 0}
+    for trial in range(600):
+        last = rng.uniform(-1.0, 1.0, nv)
+        c = rng.uniform(0.02, 0.3)
+        lo, hi = last - c, last + c
+        lo[rng.random(nv) < 0.2] += rng.uniform(0.0, c)  # a limit bound cuts some boxes
+        W = rng.uniform(0.5, 2.0, nv)
+        nrows = rng.integers(1, 5)
+        G = rng.normal(size=(nrows, nv)) * (rng.random((nrows, nv)) < 0.6)  # sparse, as the dampers are
+        G[:, 0] += 0.1  # (no empty row)
+        p = np.clip(last, lo, hi)
+        h = G @ p + rng.uniform(0.01, 0.5, nrows)  # met at the box's point nearest last ...
+        h[0] = G[0] @ p - rng.uniform(1e-4, 2.0) * np.abs(G[0]).sum() * c  # ... but the first
+        if rng.random() < 0.15:
+            h[1 % nrows] = G[1 % nrows] @ p - 0.01  # sometimes a second broken row
+        GK = np.column_stack((G, h))
+        x, y = np.empty(nv), np.empty(nv)
+        closed = R._box_one_row(GK, lo, hi, W, last, x)
+        qp = R._level_qp(GK, lo, hi, np.empty((0, nv)), np.empty(0), W, last, 1.0, R.FIX_TOL, y)
+        broken = int(np.sum(G @ p - h > 0.0))
+        if closed:
+            assert broken == 1 and qp, trial  # the QP finds the same point feasible
+            np.testing.assert_allclose(x, y, atol=1e-7)
+            assert np.all(lo <= x) and np.all(x <= hi)
+            assert G[0] @ x - h[0] == pytest.approx(0.0, abs=1e-12)  # the row met, not more
+            free = (x > lo + 1e-12) & (x < hi - 1e-12) & (np.abs(G[0]) > 1e-9)
+            lam = (last - x)[free] * W[free] / G[0][free]  # one λ ≥ 0 for every joint off its bounds
+            assert np.all(lam > 0.0) and (lam.size == 0 or np.ptp(lam) < 1e-9), trial
+            seen["accepted"] += 1
+        elif broken > 1:
+            seen["two broken"] += 1
+        elif not qp and np.sum(np.where(G[0] > 0, G[0] * lo, G[0] * hi)) > h[0]:
+            seen["out of reach"] += 1  # the row's least value in the box is above h
+        else:
+            assert np.any(G[1:] @ y - h[1:] > -1e-9) or not qp, trial  # another row binds at the optimum
+            seen["another broken"] += 1
+    assert min(seen.values()) > 10, seen
+
+
 def test_wrist_level_in_closed_form_keeps_what_its_slack_qp_keeps():
     """Level 3 where it separates (no kept row involves the wrist's joint): the closed
     form (kernels.relaxation._one_joint) against the slack QP it replaces, on random

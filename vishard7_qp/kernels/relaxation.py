@@ -214,7 +214,8 @@ def _smoothness(GK, lb, ub, last, c, W, w):
     if fits and _violation(GK, lb, ub, p) <= 0.0:
         copy_into(w, p)  # the box's point nearest the last q̇ meets level 1: no excess
     elif np.abs(w - last).max() > c:
-        if fits and _level_qp(GK, lo, hi, np.empty((0, nv)), np.empty(0), W, last, 1.0, FIX_TOL, p):
+        if fits and (_box_one_row(GK, lo, hi, W, last, p)
+                     or _level_qp(GK, lo, hi, np.empty((0, nv)), np.empty(0), W, last, 1.0, FIX_TOL, p)):
             copy_into(w, p)  # the box meets level 1 elsewhere: no excess (nv variables)
         else:
             SG = np.zeros((2 * nv, nv))
@@ -232,6 +233,67 @@ def _smoothness(GK, lb, ub, last, c, W, w):
         lb[k] = max(lb[k], box_lo if w[k] >= box_lo else w[k] - FIX_TOL)
         ub[k] = min(ub[k], box_hi if w[k] <= box_hi else w[k] + FIX_TOL)
     return gave
+
+
+@_kernel
+def _clamped_rate(g, h, lo, hi, W, ref, lam):
+    """g·q̇(λ) − h for q̇(λ) = clamp(ref − λ W⁻¹g, lo, hi) (:func:`_box_one_row`)."""
+    s = -h
+    for k in range(lo.shape[0]):
+        s += g[k] * min(hi[k], max(lo[k], ref[k] - lam * g[k] / W[k]))
+    return s
+
+
+@_kernel
+def _box_one_row(GK, lo, hi, W, ref, x):
+    """Level 2's box QP in closed form where one kept row is broken at the box's point
+    nearest ref (99 % of the ticks that need the QP on the hard sweep): min
+    ½|q̇ − ref|²_W over lo ≤ q̇ ≤ hi and the kept rows (GK, finite h) has, with that row
+    g q̇ ≤ h alone, the KKT point q̇(λ) = clamp(ref − λ W⁻¹gᵀ, lo, hi), λ ≥ 0 the root of
+    φ(λ) = g·q̇(λ) − h. φ is non-increasing and linear between the breakpoints where a
+    joint meets a bound, so the root lies between the largest breakpoint (or 0) where
+    φ > 0 and the smallest where φ ≤ 0, and is found by one interpolation. Accepted (x
+    gets q̇) where q̇ then meets every kept row and the box within FIX_TOL, as the QP's
+    optimum is; False (x unspecified) where another row is broken too, no λ meets the
+    row within the box, or the root breaks another row: then the QP."""
+    nv = x.shape[0]
+    for k in range(nv):
+        x[k] = min(hi[k], max(lo[k], ref[k]))
+    row = -1
+    for r in range(GK.shape[0]):
+        if GK[r, nv] < math.inf:
+            s = -GK[r, nv]
+            for k in range(nv):
+                s += GK[r, k] * x[k]
+            if s > 0.0:
+                if row >= 0:
+                    return False
+                row = r
+    if row < 0:
+        return False
+    g, h = GK[row, :nv], GK[row, nv]
+    lam_a, phi_a = 0.0, _clamped_rate(g, h, lo, hi, W, ref, 0.0)  # φ(0) > 0: broken
+    lam_b, phi_b = math.inf, 0.0
+    for k in range(nv):
+        a = g[k] / W[k]
+        if a == 0.0:
+            continue
+        for bound in (lo[k], hi[k]):  # where joint k's clamp meets a bound
+            lam = (ref[k] - bound) / a
+            if not lam > 0.0:
+                continue
+            phi = _clamped_rate(g, h, lo, hi, W, ref, lam)
+            if phi > 0.0:
+                if lam > lam_a:
+                    lam_a, phi_a = lam, phi
+            elif lam < lam_b:
+                lam_b, phi_b = lam, phi
+    if lam_b == math.inf:
+        return False  # no q̇ in the box meets the row
+    lam = lam_a + phi_a * (lam_b - lam_a) / (phi_a - phi_b)
+    for k in range(nv):
+        x[k] = min(hi[k], max(lo[k], ref[k] - lam * g[k] / W[k]))
+    return _violation(GK, lo, hi, x) <= FIX_TOL
 
 
 @_kernel
