@@ -256,20 +256,42 @@ def random_operator(rng: np.random.Generator, robot: v7.Vishard7, q0: np.ndarray
         points, _ = candidate.operator_state(0.0, robot.geometry.shoulder, hand, np.zeros(3), float(hand[2]))
         if meter.clearance(q0, points) >= 0.055:
             return candidate
-    raise RuntimeError("no start clear of the arms")
+    raise NoClearStart("no start clear of the arms")
+
+
+class NoClearStart(RuntimeError):
+    """The generator found no start clear of the arms (the run is drawn again)."""
+
+
+#: Draws of a run's set-up before the generator gives up (each from its own stream).
+START_DRAWS = 20
 
 
 def random_run(seed: int, index: int) -> tuple[v7.Vishard7, v7.Config, Meter, scenarios.Scenario, Any, np.ndarray]:
-    """One random run's set-up (seed, index): robot, config, meter, scenario, resolver, start q."""
+    """One random run's set-up (seed, index): robot, config, meter, scenario, resolver, start q
+    (:func:`drawn_run`'s)."""
+    return drawn_run(seed, index)[0]
+
+
+def drawn_run(seed: int, index: int) -> tuple[tuple[v7.Vishard7, v7.Config, Meter, scenarios.Scenario, Any, np.ndarray],
+                                               int]:
+    """(:func:`random_run`'s set-up, how many draws were discarded). Where the first draw
+    (stream [seed, index]) has no start clear of the arms, the set-up is drawn again from
+    [seed, index, 1], [seed, index, 2], ...: a generator's miss, not the resolver's."""
     from vishard7_qp.scenarios import random_moving_operator
 
     robot = v7.Vishard7()
-    rng = np.random.default_rng([seed, index])
     config = v7.Config.from_dict(TRACKED)
     meter = Meter(robot, config.operator)
-    base, q = random_moving_operator(rng, index, robot=robot, max_speed=0.2)
-    scenario = random_operator(rng, robot, q, base, meter)
-    return robot, config, meter, scenario, v7.make_resolver(robot, config), q
+    for draw in range(START_DRAWS):
+        rng = np.random.default_rng([seed, index] if draw == 0 else [seed, index, draw])
+        base, q = random_moving_operator(rng, index, robot=robot, max_speed=0.2)
+        try:
+            scenario = random_operator(rng, robot, q, base, meter)
+        except NoClearStart:
+            continue
+        return (robot, config, meter, scenario, v7.make_resolver(robot, config), q), draw
+    raise NoClearStart(f"no start clear of the arms in {START_DRAWS} draws")
 
 
 def closed_loop(robot: v7.Vishard7, config: v7.Config, scenario: scenarios.Scenario, resolver: Any, q: np.ndarray,
@@ -318,7 +340,7 @@ def run_case(args: tuple[int, int] | tuple[int, int, float]) -> dict[str, Any]:
     speed = args[2] if len(args) > 2 else KEYPOINT_SPEED
     row: dict[str, Any] = {"index": index, "exception": None}
     try:
-        robot, config, meter, scenario, resolver, q = random_run(seed, index)
+        (robot, config, meter, scenario, resolver, q), row["redraws"] = drawn_run(seed, index)
         row["name"] = scenario.name
         model, data, fid = robot.model, robot.model.createData(), robot.frame_id
         safety = config.damper.safety
@@ -383,6 +405,7 @@ def statistics(rows: list[dict[str, Any]], safety: float) -> dict[str, Any]:
     ok, changes, tail, above, statuses, worst = run_basics(rows)
     return {
         "runs": len(rows), "exceptions": len(rows) - len(ok), "nan_runs": sum(r["nan"] for r in ok),
+        "runs_redrawn": sum(r.get("redraws", 0) > 0 for r in ok),
         "min_clearance_coal": min(r["min_clearance_coal"] for r in ok),
         "runs_below_safety": sum(r["min_clearance_coal"] < safety - SAFETY_TOLERANCE for r in ok),
         "runs_below_safety_where_feasible": sum(r["ticks_below_safety_feasible"] > 0 for r in ok),
