@@ -45,12 +45,17 @@ def priority_order(resolver, q, last, rho):
     W = np.diag(problem.P).copy()
     lb, ub = resolver.limits.bounds(q)
     lb, ub = lb.copy(), ub.copy()
+    reach = resolver.config.qp.max_qdot_jump
+    if last is not None and reach > 0.0:  # the device's reach in one tick, where it overlaps the limits
+        lo, hi = np.maximum(lb, last - reach), np.minimum(ub, last + reach)
+        fits = lo <= hi
+        lb, ub = np.where(fits, lo, lb), np.where(fits, hi, ub)
     ref = np.zeros(lb.size) if last is None else last
     hk = np.full(h.size, np.inf)  # +inf: a row no level has reached
     hk[:nfeat] = h[:nfeat]
-    viol = np.flatnonzero(h[:nfeat] < 0.0)
+    w = np.clip(np.zeros(lb.size), lb, ub)  # the bounds' point nearest q̇ = 0
+    viol = np.flatnonzero(G[:nfeat] @ w > h[:nfeat])
     gave = 0
-    w = np.zeros(lb.size)
     if viol.size:
         hk[viol] = np.inf
         w, _ = slack_level(G, hk, lb, ub, G[viol], h[viol], W, ref)

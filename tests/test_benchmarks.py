@@ -241,3 +241,18 @@ def test_elbow_study_measures_the_swivel_it_is_given(tmp_path):
     assert st["elbow_gap_m"]["max"] <= 2.0 * st["circle_radius_m"]["max"] * math.sin(
         math.radians(st["swivel_law_minus_fixed_deg"]["max"]) / 2.0) + 1e-9
     assert st["elbow_gap_m"]["median"] > 0.0
+
+
+def test_tracked_operator_run_whose_least_shortfall_jumped_stays_within_the_reach():
+    """Run 31:520 of bench_operator's random runs, a regression case: the holding elbow
+    swings at up to 1.3 m/s, no q̇ keeps every clearance, and the exact least shortfall
+    within the speed limits alone moved q̇ by 3.8 rad/s in one tick for 18 mm/s less
+    shortfall. Within the device's reach (qp.max_qdot_jump) no tick changes q̇ by more,
+    every tick below d_s − 1 mm is one where no q̇ within the speed limits meets every
+    clearance row (or the damper's way back after one), and nothing is NaN."""
+    bench_operator = _load("bench_operator")
+    row = bench_operator.run_case((31, 520))
+    assert row["exception"] is None and not row["nan"]
+    assert row["max_qdot_change"] <= v7.Config().qp.max_qdot_jump * (1.0 + 1e-9), row["max_qdot_change"]
+    assert row["ticks_below_safety_feasible"] == 0
+    assert row["min_clearance_coal"] > 0.02, row["min_clearance_coal"]

@@ -90,6 +90,9 @@ pose_gain = 20.0
     ("[damper]\nxi = 200.0\n", "damper.xi", "xi * dt"),
     ("[qp]\nshortcut = true\n", "qp.shortcut", 'resolver.solver = "nullspace"'),
     ("[qp]\nrelaxed_solver = 'simplex'\n", "qp.relaxed_solver", "builtin"),
+    ("[qp]\nmax_qdot_jump = 0.01\n", "qp.max_qdot_jump", ">= qp.max_qdot_change"),
+    ("[qp]\nmax_qdot_jump = -0.5\n", "qp.max_qdot_jump", "(0: no bound)"),
+    ("[qp]\nmax_qdot_jump = inf\n", "qp.max_qdot_jump", "finite"),
 ])
 def test_bad_values_are_refused_with_the_key(tmp_path, text, key, fragment):
     with pytest.raises(v7.ConfigError) as info:

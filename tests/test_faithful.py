@@ -381,8 +381,11 @@ def test_handle_at_the_shoulder_follows_a_pull_away(robot, gap):
     hand) ask for more separation than the command gives: then the status says the hand
     gave way and every clearance row as built holds (the deviation is what they demand),
     or the LP finds no q̇ within the speed limits that meets them all (the safety level
-    gave way too: the overlapping start, shoulder at the handle)."""
+    gave way too: the overlapping start, shoulder at the handle) within the device's reach
+    in one tick about the last q̇ (qp.max_qdot_jump: no tick jumps by more)."""
     resolver = v7.make_resolver(robot, QP)
+    reach = resolver.config.qp.max_qdot_jump
+    last = None
     q = robot.posture_from_handle((0.30, 0.0), -math.pi / 2)
     hand = robot.closed_form_handle_position(q)[:2]
     away = np.array((-1.0, 0.0))
@@ -402,12 +405,19 @@ def test_handle_at_the_shoulder_follows_a_pull_away(robot, gap):
                 from scipy.optimize import linprog
 
                 G, h = problem.G[:rows], problem.h[:rows]
+                lb, ub = resolver.limits.bounds(q)
+                if last is not None:  # (within one motion: the reach where it overlaps the limits)
+                    lo, hi = np.maximum(lb, last - reach), np.minimum(ub, last + reach)
+                    lb, ub = np.where(lo <= hi, lo, lb), np.where(lo <= hi, hi, ub)
                 lp = linprog(np.zeros(7), A_ub=G[np.isfinite(h)], b_ub=h[np.isfinite(h)],
-                             bounds=list(zip(*resolver.limits.bounds(q))), method="highs")
+                             bounds=list(zip(lb, ub)), method="highs")
                 assert lp.status == 2, lp.status
             else:
                 assert (problem.G[:rows] @ out.qdot - problem.h[:rows]).max() <= 1e-6
+        if last is not None:
+            assert np.abs(out.qdot - last).max() <= reach * (1.0 + 1e-9)
         speeds.append(float(v @ away))
+        last = out.qdot.copy()
         q = q + 0.001 * out.qdot
     assert max(speeds[:200]) >= 0.05
     assert np.mean(speeds[200:]) >= 0.05
@@ -531,6 +541,46 @@ def test_safety_margin_keeps_a_wide_least_shortfall_from_jumping():
     assert GK[1, nv] == GH[1, nv]
     assert not R._smoothness(GK, lb, ub, last, 0.05, W, w)  # within the margin: no jump
     np.testing.assert_allclose(w, last, atol=1e-9)
+
+
+def test_safety_stays_within_the_devices_reach_in_one_tick():
+    """Level 1 within one motion: the bounds narrowed to |q̇ − last| ≤ qp.max_qdot_jump
+    (kernels.relaxation._reach), and the rows then judged at the bounds' point nearest
+    q̇ = 0, not at q̇ = 0 (which the reach may exclude). A row no q̇ meets wants q1 at the
+    lower speed limit, 3 rad/s from the last q̇ (a jump no drive makes): within the reach
+    the witness stops at its edge; a row met at q̇ = 0 but not at that edge gets its least
+    shortfall (not a hard row that no q̇ in the reach meets); a row met there stays at its h.
+    Where a joint's limit bounds lie wholly outside the reach, they win."""
+    from vishard7_qp.kernels import relaxation as R
+
+    nv, reach = 2, 0.5
+    GH = np.array([[1.0, 0.0, -3.0],   # q1 ≤ −3: no q̇ within the speed limits meets it
+                   [0.0, 1.0, 0.2],    # q2 ≤ 0.2: met at the reach's point nearest 0
+                   [1.0, 0.0, 0.2]])   # q1 ≤ 0.2: met at q̇ = 0, not within the reach
+    W, last = np.ones(nv), np.array((1.0, 0.4))
+    for bounded in (False, True):
+        lb, ub = np.full(nv, -2.0), np.full(nv, 2.0)
+        if bounded:
+            assert R._reach(last, reach, lb, ub, np.zeros(nv))  # q̇ = 0 is beyond the reach
+            np.testing.assert_array_equal(lb, last - reach)
+            np.testing.assert_array_equal(ub, last + reach)
+        GK = GH.copy()
+        GK[:, nv] = np.inf
+        w = np.empty(nv)
+        assert R._safety(GH, 3, GK, lb, ub, W, last, w)  # safety gave way
+        assert (lb - 1e-12 <= w).all() and (w <= ub + 1e-12).all()
+        if not bounded:  # the speed limits alone: the least shortfall 3 rad/s away
+            assert w[0] == pytest.approx(-2.0, abs=1e-6)
+            continue
+        assert w[0] == pytest.approx(0.5, abs=1e-6)  # the reach's edge
+        assert GK[1, nv] == GH[1, nv]
+        short = w[0] - 0.2
+        assert GK[2, nv] == pytest.approx(0.2 + short + K.SHORTFALL_REL * short + K.SHORTFALL_ABS, abs=1e-8)
+        assert w[1] <= GK[1, nv] and w[0] <= GK[2, nv]
+    lb, ub = np.array((1.6, -2.0)), np.array((2.0, 2.0))  # joint 1 must speed up beyond the reach
+    assert not R._reach(last, reach, lb, ub, np.array((1.8, 0.0)))
+    np.testing.assert_array_equal(lb, (1.6, last[1] - reach))
+    np.testing.assert_array_equal(ub, (2.0, last[1] + reach))
 
 
 def test_smoothness_slack_qp_with_one_slack_per_joint_finds_the_two_sided_optimum():

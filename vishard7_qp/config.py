@@ -241,6 +241,14 @@ class QPConfig:
     #: order, given way to only where the safety level needs more (then by the least
     #: excess); 0 turns it off.
     max_qdot_change: float = setting(0.05, "bound on the per-tick change of q̇ [rad/s per tick]")
+    #: The device's reach in one tick [rad/s or m/s per tick] (500 rad/s² at 1 kHz, beyond
+    #: what a haptic device's drives follow): within one motion no level of the priority
+    #: order, safety included, moves q̇ further from the last tick's; where a joint's limit
+    #: bounds lie wholly outside it, they win. Where the person outruns the device, safety
+    #: minimizes its shortfall within this reach rather than by a jump the drives could not
+    #: make (measured: 4.1 rad/s in one tick for 6 mm/s less shortfall). 0 turns it off.
+    max_qdot_jump: float = setting(0.5, "the device's reach in one tick: largest per-tick change of q̇ "
+                                        "any priority level may take [rad/s per tick]")
     #: On a tick that the damping rule marks (λ > 0), solve the exact task first and keep
     #: it when the hard QP is feasible; false: damp every such tick (the scaled task).
     exact_when_feasible: bool = setting(True, "damped ticks: the exact task first when the hard QP is feasible")
@@ -256,6 +264,12 @@ class QPConfig:
         if not self.max_qdot_change >= 0.0:
             raise ConfigError("qp.max_qdot_change", f"got {self.max_qdot_change!r}",
                               "a change >= 0 [rad/s or m/s per tick] (0: no bound)")
+        if not (self.max_qdot_jump >= 0.0 and math.isfinite(self.max_qdot_jump)):
+            raise ConfigError("qp.max_qdot_jump", f"got {self.max_qdot_jump!r}",
+                              "a finite change >= 0 [rad/s or m/s per tick] (0: no bound)")
+        if 0.0 < self.max_qdot_jump < self.max_qdot_change:
+            raise ConfigError("qp.max_qdot_jump", f"got {self.max_qdot_jump!r}, below qp.max_qdot_change "
+                              f"{self.max_qdot_change!r}", "0 (no bound) or a change >= qp.max_qdot_change")
         solvers = available_solvers()
         if self.relaxed_solver not in ("same", "builtin") and self.relaxed_solver not in solvers:
             raise UnknownSolverError(self.relaxed_solver, ("builtin", "same") + solvers, key="qp.relaxed_solver")

@@ -126,11 +126,12 @@ PAIR_COLUMN, PAIR_ARM, PAIR_POINT, PAIR_ARM_POINT, PAIR_PRIMITIVE = 0, 1, 2, 3, 
 # left to the caller, which runs them again with the structural solve; P_QP: 1 for the
 # QP's tick (rows, bounds, the structural solve), 0 for gradient projection — a constant
 # of the resolver, not an argument of each call: numba's dispatcher types a Python bool
-# argument on a slow path, ~100-150 ns a call here)
+# argument on a slow path, ~100-150 ns a call here; P_MAXJUMP: the device's reach in one
+# tick, qp.max_qdot_jump, which bounds every level of the priority order, safety's too)
 (P_SING_JOINT, P_K_SA, P_ESCAPE, P_RADIUS, P_K_CA, P_DMIN, P_DMAX, P_THRESH, P_LAMMAX, P_DGAIN, P_DSAFE,
  P_SDAMP, P_SINF, P_SSAFE, P_SXI, P_LGAIN, P_RETURN, P_MAXCHANGE, P_SAME_MOTION, P_NULLSPACE, P_SOFT,
  P_SHORTFALL, P_RATE_LIN, P_RATE_ANG, P_RECOVER, P_EXACT, P_DT, P_CHANGE, P_MANIP, P_DEFER, P_QP,
- N_PRM) = range(32)
+ P_MAXJUMP, N_PRM) = range(33)
 
 # info (outputs of a tick)
 # (I_MOTION: within one motion, where the least-change term and the per-tick bound apply;

@@ -28,6 +28,7 @@ from .common import (
     P_CHANGE,
     P_LGAIN,
     P_MAXCHANGE,
+    P_MAXJUMP,
     P_SDAMP,
     P_SOFT,
     V_HIGH,
@@ -54,9 +55,10 @@ from .reduced import _affine_qp, scaled_reduced_solve
 #: i gave way (the status names it).
 PRIORITY_ORDER = (
     ("safety", "every clearance row G q̇ ≤ h (h counts the obstacle's own rate at its witness point) "
-     "and the joint-limit bounds within the speed limits",
-     "the least-squares shortfall over the rows q̇ = 0 breaks: the person is outrun as well as the "
-     "device can (each such row kept within 1 % + 0.1 mm/s of its least shortfall)"),
+     "and the joint-limit bounds within the speed limits and, within one motion, the device's reach "
+     "in one tick |q̇ − q̇_last| ≤ qp.max_qdot_jump",
+     "the least-squares shortfall over the rows the bounds' point nearest q̇ = 0 breaks: the person is "
+     "outrun as well as the device can (each such row kept within 1 % + 0.1 mm/s of its least shortfall)"),
     ("smoothness", "|q̇ − q̇_last| ≤ qp.max_qdot_change per joint, within one motion",
      "the least-squares excess per joint"),
     ("wrist margin", "the singularity row of q6", "its least shortfall"),
@@ -176,26 +178,51 @@ def _keep_rows(GH, rows, GK, w, rel, tol):
 
 
 @_kernel
+def _reach(last, c, lb, ub, w):
+    """lb, ub narrowed to the device's reach in one tick, |q̇ − last| ≤ c
+    (qp.max_qdot_jump), on every joint where the two overlap (elsewhere the limit bounds
+    win: a joint beyond its limit is driven back). Returns whether w is outside them."""
+    out = False
+    for k in range(lb.shape[0]):
+        lo, hi = max(lb[k], last[k] - c), min(ub[k], last[k] + c)
+        if lo <= hi:
+            lb[k], ub[k] = lo, hi
+            out = out or w[k] < lo or w[k] > hi
+    return out
+
+
+@_kernel
 def _safety(GH, nfeat, GK, lb, ub, W, ref, w):
-    """Level 1 into GK (the clearance rows kept) and the witness w: the rows q̇ = 0 breaks
-    get a slack, minimized in least squares; the others and the bounds hold."""
+    """Level 1 into GK (the clearance rows kept) and the witness w: the rows that the
+    bounds' point nearest q̇ = 0 breaks get a slack, minimized in least squares; the
+    others and the bounds hold. (That point is q̇ = 0 but where the device's reach in one
+    tick, :func:`_reach`, keeps q̇ from stopping.)"""
     nv = w.shape[0]
+    for r in range(nfeat):  # (what a solve of this level before kept goes)
+        GK[r, nv] = math.inf
+    moved = False
+    for k in range(nv):  # w: the bounds' point nearest 0, which meets every row it does not break
+        w[k] = min(ub[k], max(lb[k], 0.0))
+        moved = moved or w[k] != 0.0
     viol = np.empty(nfeat, dtype=np.int64)
     nviol = 0
     for r in range(nfeat):
-        if GH[r, nv] < 0.0:
+        g = 0.0
+        if moved:
+            for k in range(nv):
+                g += GH[r, k] * w[k]
+        if GH[r, nv] < g:
             viol[nviol] = r
             nviol += 1
         else:
             GK[r, nv] = GH[r, nv]
-    w[:] = 0.0  # q̇ = 0 meets every other clearance row and the bounds (lb ≤ 0 ≤ ub)
     if nviol == 0:
         return False
     rows = viol[:nviol]
     x = np.empty(nv + nviol)
     if _level_qp(GK, lb, ub, GH[rows, :nv], GH[rows, nv], W, ref, EPS, ACCEPT_TOL, x):
         copy_into(w, x[:nv])
-    # (unsolved: q̇ = 0, each violated row held no worse)
+    # (unsolved: w as it was, each violated row held no worse)
     return _keep_rows(GH, rows, GK, w, SHORTFALL_REL, SHORTFALL_ABS)
 
 
@@ -369,6 +396,11 @@ def prioritized(q, twist, jac, offsets, prm, V, GH, info, Lf, rho, code, reduced
     GK = GH.copy()
     GK[:, nv] = math.inf
     gave = GAVE_SAFETY if _safety(GH, nfeat, GK, lb, ub, V[V_W], ref, w) else 0
+    # within one motion every level keeps to the device's reach in one tick; level 1 is
+    # solved again within it where its witness lies beyond (an optimum inside the reach
+    # is the optimum within it: nothing to solve again)
+    if motion and prm[P_MAXJUMP] > 0.0 and _reach(V[V_LASTQD], prm[P_MAXJUMP], lb, ub, w):
+        gave = GAVE_SAFETY if _safety(GH, nfeat, GK, lb, ub, V[V_W], ref, w) else 0
     if motion and prm[P_MAXCHANGE] > 0.0 and _smoothness(GK, lb, ub, V[V_LASTQD], prm[P_MAXCHANGE], V[V_W], w):
         gave |= GAVE_SMOOTH
     if prm[P_SDAMP] != 0.0 and GH.shape[0] > nfeat and _wrist(GH, nfeat, GK, lb, ub, V[V_W], ref, w):
@@ -540,6 +572,8 @@ def _soft(q, twist, jac, prm, V, GH, info, rho, code):
                 return
             lb, ub = np.empty(lb.shape[0]), np.empty(lb.shape[0])
             limit_bounds(q, V[V_LOW], V[V_HIGH], V[V_VMAX], prm[P_LGAIN], lb, ub)
+            if prm[P_MAXJUMP] > 0.0:  # (the per-tick bound was in: within one motion)
+                _reach(V[V_LASTQD], prm[P_MAXJUMP], lb, ub, V[V_LASTQD])
             info[I_DROPPED] = GAVE_SMOOTH
         ok, eq, ineq, bnd = soft_solve(jac, twist, V, GH, lb, ub, rho, V[V_WORK])
         if ok:

@@ -145,6 +145,7 @@ class QPResolver(Resolver):
             prm[K.P_SDAMP], prm[K.P_SINF], prm[K.P_SSAFE], prm[K.P_SXI] = 1.0, sd.influence, sd.safety, sd.xi
         prm[K.P_LGAIN], prm[K.P_RETURN] = lim.gain, lim.return_rate
         prm[K.P_MAXCHANGE] = config.qp.max_qdot_change
+        prm[K.P_MAXJUMP] = config.qp.max_qdot_jump
         prm[K.P_SAME_MOTION] = 2.0 * self.dt * float(np.max(robot.v_max)) + 1e-12
         prm[K.P_NULLSPACE] = 1.0 if self.structural else 0.0
         prm[K.P_SOFT] = 1.0 if self.builtin_soft else 0.0
