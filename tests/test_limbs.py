@@ -303,36 +303,6 @@ def test_holding_arm_rows_match_finite_differences(robot):
     assert checked > 60 and coupled > 10
 
 
-def test_holding_wrist_velocity_is_the_handles_not_the_trackers():
-    """The holding arm's wrist is at the handle: a tracker's velocity for it beyond the
-    handle's is the hand turning on the grip as the device moves it, and is not counted
-    (counted as the person's own motion it fed the last q̇ back into the rows: q̇
-    chattered at the per-tick bound, 2,185 of 4,000 ticks of bench_operator's run 31:646).
-    So the held limbs' end velocities do not change with the wrist's reported velocity,
-    do change with the elbow's and the shoulder's, and a body whose arm holds nothing
-    counts its wrist's velocity as given."""
-    limbs = [Limb("upper_arm", 0.05, ((0, 1.0),), ((1, 1.0),), held_by=4),
-             Limb("forearm", 0.04, ((1, 1.0),), ((2, 1.0),), trim_b=0.1, held_by=4)]
-    holding = Body(("shoulder", "elbow", "wrist"), limbs, holding=(0, 1, 2))
-    free = Body(("shoulder", "elbow", "wrist"), [Limb("upper_arm", 0.05, ((0, 1.0),), ((1, 1.0),)),
-                                                 Limb("forearm", 0.04, ((1, 1.0),), ((2, 1.0),), trim_b=0.1)])
-    pts = np.array([[0.75, 0.05, 0.75], [0.6, 0.2, 0.55], [0.45, 0.05, 0.45]])
-    hand = np.array((0.1, -0.2, 0.05))
-    vel_cols = np.r_[S.O_VEL:S.O_VEL + 3, S.O_VEND:S.O_VEND + 3]
-    rng = np.random.default_rng(4)
-    for _ in range(20):
-        vel = rng.normal(size=(3, 3)) * 0.2
-        base = holding.place(pts, vel, hand)[:, vel_cols].copy()
-        turned = vel.copy()
-        turned[2] += rng.normal(size=3) * 0.2  # the wrist's reported velocity alone changed
-        np.testing.assert_array_equal(holding.place(pts, turned, hand)[:, vel_cols], base)
-        for k in (0, 1):  # the shoulder's or the elbow's own motion is counted
-            other = vel.copy()
-            other[k] += 0.1
-            assert np.abs(holding.place(pts, other, hand)[:, vel_cols] - base).max() > 1e-3
-        assert np.abs(free.place(pts, turned)[1, vel_cols] - free.place(pts, vel)[1, vel_cols]).max() > 1e-3
-
-
 def test_holding_is_checked():
     limbs = [Limb("l", 0.03, ((0, 1.0),), ((1, 1.0),))]
     for bad in ((0, 1), (0, 0, 1), (0, 1, 5), "abc"):

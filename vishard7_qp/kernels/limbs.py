@@ -76,9 +76,7 @@ RADIUS_RATE_MAX = 5.0
 
 
 @_kernel
-def _end(points, vels, spec, i, w, off, out_p, out_v, skip):
-    """A limb's end (``w``: its weights' column, ``off``: its offset's) and its velocity
-    from the keypoints; keypoint ``skip``'s velocity is left out (−1: none)."""
+def _end(points, vels, spec, i, w, off, out_p, out_v):
     for r in range(3):
         out_p[r] = spec[i, off + r]
         out_v[r] = 0.0
@@ -87,8 +85,7 @@ def _end(points, vels, spec, i, w, off, out_p, out_v, skip):
         if c != 0.0:
             for r in range(3):
                 out_p[r] += c * points[k, r]
-                if k != skip:
-                    out_v[r] += c * vels[k, r]
+                out_v[r] += c * vels[k, r]
 
 
 @_kernel
@@ -177,32 +174,25 @@ def place_limbs(points, vels, spec, obstacles, rows, work, hand_velocity):
     :func:`elbow_coupling` says; each end's coupling E (3, 3: its velocity per unit of
     the handle's) goes into the row (O_EA, O_EB) for the tick's rate row
     (:func:`.shapes.primitive_features`), and its velocity here is what the handle does
-    not explain: the elbow's measured velocity less E ``hand_velocity`` (the handle's
-    over the last tick) [m/s]; the holding wrist's, none: it is at the handle, and what
-    a tracker reports beyond the handle's motion is the hand turning on the grip as the
-    device moves it (counted as the person's own, it fed the device's last q̇ back into
-    this tick's rows: q̇ chattered at the per-tick bound, docs/operator.md)."""
+    not explain: the measured one less E ``hand_velocity`` (the handle's over the last
+    tick) [m/s]."""
     a0, b0, va0, vb0 = work[0], work[1], work[2], work[3]
     K, CA, CB = work[4:7], work[7:10], work[10:13]
     K[:, :] = 0.0
-    wrist, elbow = -1, -1
     if spec.shape[0] > 0 and spec[0, LS_ELBOW] >= 0.0 and spec[0, LS_SHOULDER] >= 0.0 and spec[0, LS_WRIST] >= 0.0:
-        wrist, elbow = int(spec[0, LS_WRIST]), int(spec[0, LS_ELBOW])
-        elbow_coupling(points[int(spec[0, LS_SHOULDER])], points[elbow], points[wrist], K)
+        elbow_coupling(points[int(spec[0, LS_SHOULDER])], points[int(spec[0, LS_ELBOW])],
+                       points[int(spec[0, LS_WRIST])], K)
     for i in range(spec.shape[0]):
+        _end(points, vels, spec, i, LS_WA, LS_OFFA, a0, va0)
+        _end(points, vels, spec, i, LS_WB, LS_OFFB, b0, vb0)
         held = spec[i, LS_HELD] > 0.0
-        skip = wrist if held else -1
-        _end(points, vels, spec, i, LS_WA, LS_OFFA, a0, va0, skip)
-        _end(points, vels, spec, i, LS_WB, LS_OFFB, b0, vb0, skip)
         if held:
             _end_coupling(spec, i, LS_WA, K, CA)
             _end_coupling(spec, i, LS_WB, K, CB)
-            if elbow >= 0:  # the elbow's part of the coupling (the wrist's velocity is left out)
-                ca, cb = spec[i, LS_WA + elbow], spec[i, LS_WB + elbow]
-                for r in range(3):
-                    for c in range(3):
-                        va0[r] -= ca * K[r, c] * hand_velocity[c]
-                        vb0[r] -= cb * K[r, c] * hand_velocity[c]
+            for r in range(3):
+                for c in range(3):
+                    va0[r] -= CA[r, c] * hand_velocity[c]
+                    vb0[r] -= CB[r, c] * hand_velocity[c]
         else:
             CA[:, :] = 0.0
             CB[:, :] = 0.0
