@@ -34,7 +34,7 @@ import vishard7_qp as v7  # noqa: E402
 from vishard7_qp import kernels as K  # noqa: E402
 from vishard7_qp.kernels import relaxation as RX  # noqa: E402
 from vishard7_qp.kernels.common import (  # noqa: E402
-    I_MOTION, P_LGAIN, P_MAXCHANGE, P_SDAMP, V_HIGH, V_LASTQD, V_LOW, V_VMAX, V_W, copy_into)
+    I_MOTION, P_LGAIN, V_HIGH, V_LASTQD, V_LOW, V_VMAX, copy_into)
 from vishard7_qp.kernels.constraints import limit_bounds  # noqa: E402
 
 LEVELS = ("safety", "smoothness", "wrist", "hand")
@@ -59,12 +59,7 @@ def _prefix(q, twist, jac, offsets, prm, V, GH, info, Lf, rho, reduced, stage, r
         ref = V[V_LASTQD] if motion else np.zeros(nv)
         GK = GH.copy()
         GK[:, nv] = math.inf
-        if stage >= 2:
-            RX._safety(GH, nfeat, GK, lb, ub, V[V_W], ref, w)
-        if stage >= 3 and motion and prm[P_MAXCHANGE] > 0.0:
-            RX._smoothness(GK, lb, ub, V[V_LASTQD], prm[P_MAXCHANGE], V[V_W], w)
-        if stage >= 4 and prm[P_SDAMP] != 0.0 and GH.shape[0] > nfeat:
-            RX._wrist(GH, nfeat, GK, lb, ub, V[V_W], ref, w)
+        RX.kept_levels(GH, nfeat, prm, V, GK, lb, ub, ref, motion, w, min(stage, 4) - 1)
         if stage >= 5:
             RX._hand(twist, jac, prm, V, GK, lb, ub, Lf, rho, motion, reduced, info, w)
     V[:, :] = keep_v

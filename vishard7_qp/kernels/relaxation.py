@@ -376,6 +376,27 @@ def _one_joint(GH, r, GK, lb, ub, ref, w):
 
 
 @_kernel
+def kept_levels(GH, nfeat, prm, V, GK, lb, ub, ref, motion, w, upto):
+    """Levels 1 to ``upto`` (≤ 3) of :func:`prioritized`, each kept in GK, lb, ub for those
+    below, w a q̇ meeting all that is kept; returns the bits of the levels that gave way.
+    (One piece for the tick and the probe that times each level, order_levels.py.)"""
+    gave = 0
+    if upto >= 1:
+        gave = GAVE_SAFETY if _safety(GH, nfeat, GK, lb, ub, V[V_W], ref, w) else 0
+        # within one motion every level keeps to the device's reach in one tick; level 1
+        # is solved again within it where its witness lies beyond (an optimum inside the
+        # reach is the optimum within it: nothing to solve again)
+        if motion and prm[P_MAXJUMP] > 0.0 and _reach(V[V_LASTQD], prm[P_MAXJUMP], lb, ub, w):
+            gave = GAVE_SAFETY if _safety(GH, nfeat, GK, lb, ub, V[V_W], ref, w) else 0
+    if (upto >= 2 and motion and prm[P_MAXCHANGE] > 0.0
+            and _smoothness(GK, lb, ub, V[V_LASTQD], prm[P_MAXCHANGE], V[V_W], w)):
+        gave |= GAVE_SMOOTH
+    if upto >= 3 and prm[P_SDAMP] != 0.0 and GH.shape[0] > nfeat and _wrist(GH, nfeat, GK, lb, ub, V[V_W], ref, w):
+        gave |= GAVE_WRIST
+    return gave
+
+
+@_kernel
 def prioritized(q, twist, jac, offsets, prm, V, GH, info, Lf, rho, code, reduced):
     """The strict priority order (:data:`PRIORITY_ORDER`) for a tick the hard problem does
     not settle: levels 1-3 as slack QPs, each kept for those below (GK: the rows with
@@ -395,16 +416,7 @@ def prioritized(q, twist, jac, offsets, prm, V, GH, info, Lf, rho, code, reduced
     ref = V[V_LASTQD] if motion else np.zeros(nv)
     GK = GH.copy()
     GK[:, nv] = math.inf
-    gave = GAVE_SAFETY if _safety(GH, nfeat, GK, lb, ub, V[V_W], ref, w) else 0
-    # within one motion every level keeps to the device's reach in one tick; level 1 is
-    # solved again within it where its witness lies beyond (an optimum inside the reach
-    # is the optimum within it: nothing to solve again)
-    if motion and prm[P_MAXJUMP] > 0.0 and _reach(V[V_LASTQD], prm[P_MAXJUMP], lb, ub, w):
-        gave = GAVE_SAFETY if _safety(GH, nfeat, GK, lb, ub, V[V_W], ref, w) else 0
-    if motion and prm[P_MAXCHANGE] > 0.0 and _smoothness(GK, lb, ub, V[V_LASTQD], prm[P_MAXCHANGE], V[V_W], w):
-        gave |= GAVE_SMOOTH
-    if prm[P_SDAMP] != 0.0 and GH.shape[0] > nfeat and _wrist(GH, nfeat, GK, lb, ub, V[V_W], ref, w):
-        gave |= GAVE_WRIST
+    gave = kept_levels(GH, nfeat, prm, V, GK, lb, ub, ref, motion, w, 3)
     if _hand(twist, jac, prm, V, GK, lb, ub, Lf, rho, motion, reduced, info, w):
         gave |= GAVE_HAND
     eq, ineq, bnd = residuals(jac, twist, GH, lb0, ub0, V[V_QDOT])
