@@ -19,8 +19,9 @@ the keypoints and their velocities by finite differences over a tick (as a track
 The command is the reference's twist plus the pose feedback (gain 20/s), the feedback
 capped at 0.5 m/s and 2 rad/s (``FEEDBACK_*``). The tracker's keypoints follow the
 motion's (:func:`follow`): no faster than 0.3 m/s (``--keypoint-speed``), but the
-holding wrist, at the handle, and the holding elbow, on a rigid arm whose swivel is
-carried along the shoulder-wrist axis and changes as the motion's swivel does.
+holding wrist, the hand's length from the handle towards the shoulder, and the holding
+elbow, on a rigid arm whose swivel is carried along the shoulder-wrist axis and changes
+as the motion's swivel does.
 Measured per run, independently of the resolver's numbers:
 
 * the clearance by coal between the URDF's shapes of links 2-4 and the limbs (capsules
@@ -432,7 +433,8 @@ def runs_markdown(stats: dict[str, Any], args: argparse.Namespace, env: dict[str
     lines = [f"# Tracked operator in 3-D: {stats['runs']} random runs (seed {args.seed})", "",
              common.environment_markdown(env), "",
              (f"Keypoints move at most {args.keypoint_speed} m/s (`--keypoint-speed`; the tracker's keypoints "
-              "follow the motion's at that speed, `follow`), but the holding wrist, at the handle, and the "
+              "follow the motion's at that speed, `follow`), but the holding wrist, the hand's length from the "
+              "handle towards the shoulder, and the "
               "holding elbow, on a rigid arm whose swivel is carried along the shoulder-wrist axis."), "",
              "| figure | value |", "|---|---|"]
     for key, value in stats.items():

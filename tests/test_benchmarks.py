@@ -256,3 +256,22 @@ def test_tracked_operator_run_whose_least_shortfall_jumped_stays_within_the_reac
     assert row["max_qdot_change"] <= v7.Config().qp.max_qdot_jump * (1.0 + 1e-9), row["max_qdot_change"]
     assert row["ticks_below_safety_feasible"] == 0
     assert row["min_clearance_coal"] > 0.02, row["min_clearance_coal"]
+
+
+def test_tracked_operator_run_that_chattered_at_the_per_tick_bound_moves_smoothly():
+    """Run 31:646 of bench_operator's random runs, a regression case: the tracker's
+    holding wrist lies on the line from the grip to the shoulder, so across it the wrist
+    moves less than the handle. Taken to translate with the handle, the wrist's drift
+    carried the last tick's q̇ into the rows where the holding forearm and link 4 move
+    together: q̇ flipped by the per-tick bound on 2,185 of the 4,000 ticks (s_w
+    alternating 0/1) and beyond it on hundreds. With the wrist's coupling
+    (kernels.limbs.wrist_coupling) it rides at the bound on a handful of ticks, never
+    beyond, and keeps d_s − 1 mm."""
+    bench_operator = _load("bench_operator")
+    row = bench_operator.run_case((31, 646))
+    assert row["exception"] is None and not row["nan"]
+    bound = v7.Config().qp.max_qdot_change
+    at_bound = sum(c >= bound * (1.0 - 1e-3) for c in row["qdot_change_tail"])
+    assert at_bound <= 50, at_bound
+    assert row["qdot_changes_over_limit"] == 0, row["qdot_changes_over_limit"]
+    assert row["min_clearance_coal"] >= v7.Config().damper.safety - 1e-3, row["min_clearance_coal"]

@@ -255,6 +255,102 @@ def test_elbow_coupling_is_the_swivel_held_elbow_derivative():
     assert checked > 100
 
 
+def _rotated_hand(s, h, w, h_new):
+    """The wrist after the grip moves from h to h_new, the shoulder s still: the hand
+    (h to w) turned by the least rotation that carries the grip-to-shoulder direction
+    along (the definition of :func:`~vishard7_qp.kernels.limbs.wrist_coupling`)."""
+    u, u2 = (s - h) / np.linalg.norm(s - h), (s - h_new) / np.linalg.norm(s - h_new)
+    axis = np.cross(u, u2)
+    sin, cos = np.linalg.norm(axis), float(u @ u2)
+    e = w - h
+    if sin < 1e-15:
+        return h_new + e
+    k = axis / sin
+    return h_new + e * cos + np.cross(k, e) * sin + k * (k @ e) * (1.0 - cos)
+
+
+def test_wrist_coupling_is_the_grip_angle_held_wrist_derivative():
+    """The holding wrist's coupling to the handle against the derivative of its
+    definition (the hand keeps its angle to the grip-shoulder line), for wrists on that
+    line (the estimate's own hand: then I − (L/r)(I − u uᵀ)) and off it; I where the
+    handle is unknown, the wrist at the grip or the grip within the hand's length of the
+    shoulder."""
+    rng = np.random.default_rng(12)
+    out = np.empty((3, 3))
+    for trial in range(200):
+        s, h = np.array((0.7, 0.0, 0.9)) + rng.uniform(-0.2, 0.2, 3), np.array((0.35, 0.05, 0.5)) + rng.uniform(
+            -0.1, 0.1, 3)
+        r = np.linalg.norm(s - h)
+        u = (s - h) / r
+        length = float(rng.uniform(0.02, 0.1))
+        w = h + length * u if trial % 2 else h + rng.uniform(-0.08, 0.08, 3)
+        KL.wrist_coupling(s, w, h, out)
+        fd = np.empty((3, 3))
+        eps = 1e-6
+        for c in range(3):
+            dh = np.zeros(3)
+            dh[c] = eps
+            fd[:, c] = (_rotated_hand(s, h, w, h + dh) - _rotated_hand(s, h, w, h - dh)) / (2 * eps)
+        np.testing.assert_allclose(out, fd, atol=1e-7)
+        if trial % 2:
+            np.testing.assert_allclose(out, np.eye(3) - length / r * (np.eye(3) - np.outer(u, u)), atol=1e-12)
+    s, h = np.array((0.7, 0.0, 0.9)), np.array((0.35, 0.05, 0.5))
+    for w, hand in ((h + 0.05, np.full(3, np.nan)), (h.copy(), h), (s + (s - h), h)):
+        KL.wrist_coupling(s, w, hand, out)
+        np.testing.assert_array_equal(out, np.eye(3))
+
+
+def test_device_moved_holding_wrist_leaves_no_drift(robot):
+    """A holding arm whose wrist and elbow move only because the device moves the handle
+    (the wrist keeping its angle to the grip-shoulder line, the elbow its swivel, the
+    shoulder still): with the handle's position and velocity known, the held limbs'
+    drift (the motion the handle does not explain) is 0, and their rate rows match d
+    after q moves ε q̇ the same way. (A coupling of I, the wrist translating with the
+    handle, leaves (L/r)(I − u uᵀ) v_h of it.)"""
+    hand_joint = robot.model.frames[robot.frame_id].parentJoint
+    body = Body(("shoulder", "elbow", "wrist"),
+                [Limb("upper_arm", 0.05, ((0, 1.0),), ((1, 1.0),), held_by=hand_joint),
+                 Limb("forearm", 0.04, ((1, 1.0),), ((2, 1.0),), trim_b=0.05, held_by=hand_joint)],
+                holding=(0, 1, 2))
+    shapes = [g for g in robot.collision_geometry.geometryObjects if g.name in ("link2_0", "link3_0", "link4_0")]
+    fs = FeatureSet(limb_pairs(shapes, body), robot.nv, robot=robot)
+    kin = robot.fork()
+    rng = np.random.default_rng(13)
+    eps, checked, drift_seen = 1e-6, 0, 0.0
+    for _ in range(60):
+        q = _random_handle_posture(robot, rng)
+        qd = rng.normal(size=7)
+        kin.update(q)
+        hand, jac = kin.position().copy(), kin.jacobian()[:3].copy()
+        shoulder = np.array([0.75, 0.05, 0.75]) + rng.uniform(-0.03, 0.03, 3)
+        wrist = hand + 0.08 * (shoulder - hand) / np.linalg.norm(shoulder - hand)
+        elbow = np.array([0.6, 0.2, 0.55]) + rng.uniform(-0.03, 0.03, 3)
+        pts = np.array([shoulder, elbow, wrist])
+        v_hand = jac @ qd
+        vel = np.zeros((3, 3))
+        vel[2] = (_rotated_hand(shoulder, hand, wrist, hand + eps * v_hand)
+                  - _rotated_hand(shoulder, hand, wrist, hand - eps * v_hand)) / (2 * eps)
+        vel[1] = (_swivel_held_elbow(shoulder, elbow, wrist, wrist + eps * vel[2])
+                  - _swivel_held_elbow(shoulder, elbow, wrist, wrist - eps * vel[2])) / (2 * eps)
+        fs.primitive.place(body, pts, vel, np.concatenate((hand, v_hand)))
+        fs.evaluate(q, None)
+        d0, rate, drift = fs.FE[:, 0].copy(), fs.FE[:, 8:].copy(), fs.feat[:, K.F_DRIFT].copy()
+        ok = d0 > 1e-3
+        np.testing.assert_allclose(drift[ok], 0.0, atol=1e-6)
+        fs.primitive.place(body, pts, vel)  # the handle unknown: the wrist taken to translate with it
+        fs.evaluate(q, None)
+        drift_seen = max(drift_seen, float(np.abs(fs.feat[ok, K.F_DRIFT]).max(initial=0.0)))
+        kin.update(q + eps * qd)
+        moved = pts.copy()
+        moved[2] = _rotated_hand(shoulder, hand, wrist, kin.position())
+        moved[1] = _swivel_held_elbow(shoulder, elbow, wrist, moved[2])
+        fs.primitive.place(body, moved, np.zeros((3, 3)), np.concatenate((kin.position(), np.zeros(3))))
+        fs.evaluate(q + eps * qd, None)
+        checked += int(ok.sum())
+        np.testing.assert_allclose(((fs.FE[:, 0] - d0) / eps)[ok], (rate @ qd)[ok], atol=5e-4)
+    assert checked > 60 and drift_seen > 1e-3
+
+
 def test_holding_arm_rows_match_finite_differences(robot):
     """The holding arm with ``holding``: the wrist translates with the handle, the elbow
     with it at the same swivel (both limbs held by the hand's joint), plus a tracked

@@ -31,7 +31,7 @@ from .pair import DistancePair, Proximity
 __all__ = ["Limb", "Body", "ArmEstimate", "LimbPair", "limb_pairs"]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-_NO_MOTION = np.zeros(3)
+_NO_HAND = np.array((np.nan, np.nan, np.nan, 0.0, 0.0, 0.0))  # (kernels.limbs.place_limbs' hand)
 
 
 @dataclass(frozen=True)
@@ -210,14 +210,15 @@ class Body:
             out.append(np.ascontiguousarray(arr))
         return out[0], out[1]
 
-    def place(self, points: np.ndarray, velocities: np.ndarray, hand_velocity: np.ndarray | None = None) -> np.ndarray:
+    def place(self, points: np.ndarray, velocities: np.ndarray, hand: np.ndarray | None = None) -> np.ndarray:
         """The capsules (:attr:`capsules`) for checked keypoints; returns them.
-        ``hand_velocity`` [m/s]: the handle's over the last tick, taken off a held end's
-        velocity (:func:`~vishard7_qp.kernels.limbs.place_limbs`; default 0)."""
+        ``hand`` (6,): the handle's position [m] (NaN: unknown) and its velocity over the
+        last tick [m/s], what a held end moves with (:func:`~vishard7_qp.kernels.limbs.place_limbs`;
+        default unknown and still)."""
         self.points[:] = points
         self.velocities[:] = velocities
         KL.place_limbs(points, velocities, self.spec, self.capsules, self._rows, self._work,
-                       _NO_MOTION if hand_velocity is None else hand_velocity)
+                       _NO_HAND if hand is None else hand)
         return self.capsules
 
     def segment(self, i: int) -> tuple[np.ndarray, np.ndarray, float]:

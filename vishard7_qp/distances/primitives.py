@@ -68,19 +68,20 @@ class PrimitiveSet:
                 self.estimate_rows[id(body)] = r
                 r += KL.estimate_block_rows(spec.shape[0])
         self._work = np.zeros((KL.WORK_ROWS, 3))
-        self._still = np.zeros(3)
+        self._still = np.array((np.nan, np.nan, np.nan, 0.0, 0.0, 0.0))  # no handle known, still
 
     def place(self, body: object, points: np.ndarray, velocities: np.ndarray,
-              hand_velocity: np.ndarray | None = None) -> bool:
+              hand: np.ndarray | None = None) -> bool:
         """Place the watched limbs of ``body`` from checked keypoints [m] and velocities
-        [m/s] (shape (k, 3)); ``hand_velocity``: the handle's over the last tick [m/s]
-        (:func:`~vishard7_qp.kernels.limbs.place_limbs`; default 0). False when no pair
+        [m/s] (shape (k, 3)); ``hand`` (6,): the handle's position [m] (NaN: unknown) and
+        its velocity over the last tick [m/s] (:func:`~vishard7_qp.kernels.limbs.place_limbs`;
+        default unknown and still). False when no pair
         of this set watches that body."""
         found = self.limbs_of(body)
         if found is None:
             return False
         place_limbs(points, velocities, found[0], self.packed, found[1], self._work,
-                    self._still if hand_velocity is None else hand_velocity)
+                    self._still if hand is None else hand)
         return True
 
     def limbs_of(self, body: object) -> tuple[np.ndarray, np.ndarray] | None:

@@ -233,6 +233,7 @@ from .ticks import (
     features,
     run_tick,
     run_tick_strict,
+    tick_hands,
     tick_table,
     T_JAC,
     T_MODEL,
@@ -268,7 +269,7 @@ __all__ = [
     "inputs_ok", "layout", "limit_bounds", "link4_state", "link_state_size", "manipulability_gradient",
     "max_abs_diff", "null_basis", "null_vector", "nullspace_solve", "pair_features", "point_jacobian",
     "preferred_velocity", "primitive_features", "prioritized", "project", "put_shoulder", "reduced_box", "reduced_problem",
-    "reduced_rows", "reduced_solve", "remember", "residuals", "return_velocity", "run_tick", "run_tick_strict", "tick_table", "T_JAC", "T_MODEL", "T_KINDS", "T_PARAMS", "T_WS", "T_LAY", "put_shoulder_strict", "shoulder_table",
+    "reduced_rows", "reduced_solve", "remember", "residuals", "return_velocity", "run_tick", "run_tick_strict", "tick_hands", "tick_table", "T_JAC", "T_MODEL", "T_KINDS", "T_PARAMS", "T_WS", "T_LAY", "put_shoulder_strict", "shoulder_table",
     "scaled_reduced_solve", "scaled_task_solve", "shape_closest", "singularity_row", "smooth_clip",
     "check_cache", "soft_solve", "structural_solve", "task_point", "task_residual", "tick", "unpack", "views", "warm_up",
 ]

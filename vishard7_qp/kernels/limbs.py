@@ -28,7 +28,7 @@ LIMB_COLS = 25
 #: Below this axis length [m] a trimmed limb collapses to a sphere at its midpoint.
 LIMB_MIN = 1e-6
 #: Rows of :func:`place_limbs`' work array.
-WORK_ROWS = 13
+WORK_ROWS = 16
 # An estimated arm's block of rows in the packed array (PACK_COLS wide; the header's
 # H_EST its first row, H_NEST how many), placed by :func:`place_estimates` in the tick:
 # row 0 the estimate (shoulder [m], its velocity [m/s], upper arm, forearm and hand
@@ -127,14 +127,48 @@ def elbow_coupling(shoulder, elbow, wrist, out):
 
 
 @_kernel
-def _end_coupling(spec, i, w, K, out):
-    """out (3, 3): Σ_k w_k K_k over the holding arm's wrist (K = I) and elbow (K = E)."""
+def wrist_coupling(shoulder, wrist, hand, out):
+    """out (3, 3): how the holding arm's wrist moves with the handle [m/m] when the
+    shoulder stays: the hand, from the grip ``hand`` to ``wrist`` (e = wrist − hand), keeps
+    its angle to the line from the grip to the shoulder (u = (shoulder − hand)/r, r its
+    length), turning with it by that line's least rotation. δu = −P δh/r (P = I − u uᵀ),
+    δw = δh + (u × δu) × e, so out = I − ((uᵀe) P − u eᵀP)/r; for a wrist on the line
+    (e = L u, the estimate's own hand: :func:`_arm_points`) I − (L/r) P, the wrist
+    moving L/r less than the handle across the line. I where the hand's position is
+    unknown (NaN), where the wrist is at the grip, or where the grip is within the hand's
+    length of the shoulder (the estimate's wrist is then at the grip)."""
+    out[:, :] = 0.0
+    for r in range(3):
+        out[r, r] = 1.0
+    if not math.isfinite(hand[0]):
+        return
+    s0, s1, s2 = shoulder[0] - hand[0], shoulder[1] - hand[1], shoulder[2] - hand[2]
+    e = (wrist[0] - hand[0], wrist[1] - hand[1], wrist[2] - hand[2])
+    dist = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
+    le = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+    if le < 1e-9 or dist <= le:
+        return
+    u = (s0 / dist, s1 / dist, s2 / dist)
+    ue = u[0] * e[0] + u[1] * e[1] + u[2] * e[2]
+    ep = (e[0] - ue * u[0], e[1] - ue * u[1], e[2] - ue * u[2])  # Pe (= Pᵀe)
+    for r in range(3):
+        for c in range(3):
+            p = (1.0 if r == c else 0.0) - u[r] * u[c]
+            out[r, c] -= (ue * p - u[r] * ep[c]) / dist
+
+
+@_kernel
+def _end_coupling(spec, i, w, KW, K, out):
+    """out (3, 3): Σ_k w_k K_k over the holding arm's wrist (K = KW, :func:`wrist_coupling`)
+    and elbow (K = E KW, ``K``)."""
     out[:, :] = 0.0
     wrist, elbow = int(spec[i, LS_WRIST]), int(spec[i, LS_ELBOW])
     if wrist >= 0:
         c = spec[i, w + wrist]
-        for r in range(3):
-            out[r, r] += c
+        if c != 0.0:
+            for r in range(3):
+                for j in range(3):
+                    out[r, j] += c * KW[r, j]
     if elbow >= 0:
         c = spec[i, w + elbow]
         if c != 0.0:
@@ -160,7 +194,7 @@ def _put_coupling(o, col, base, other, k, u0, u1, u2):
 
 
 @_kernel
-def place_limbs(points, vels, spec, obstacles, rows, work, hand_velocity):
+def place_limbs(points, vels, spec, obstacles, rows, work, hand):
     """Each limb's capsule ends and their velocities from the keypoints ``points`` (k, 3)
     [m] and their velocities ``vels`` (k, 3) [m/s], into ``obstacles[rows[i]]`` (the
     packed obstacle rows of :mod:`.shapes`: A, radius, v_A, B, v_B). A trimmed end moves
@@ -170,29 +204,41 @@ def place_limbs(points, vels, spec, obstacles, rows, work, hand_velocity):
     (WORK_ROWS, 3).
 
     A limb that moves with the robot (spec LS_HELD > 0, the joint whose link the hand
-    holds): the holding arm's wrist moves with the handle, its elbow as
-    :func:`elbow_coupling` says; each end's coupling E (3, 3: its velocity per unit of
-    the handle's) goes into the row (O_EA, O_EB) for the tick's rate row
-    (:func:`.shapes.primitive_features`), and its velocity here is what the handle does
-    not explain: the measured one less E ``hand_velocity`` (the handle's over the last
-    tick) [m/s]."""
+    holds): the holding arm's wrist moves with the handle as :func:`wrist_coupling` says
+    (KW), its elbow by :func:`elbow_coupling`'s E times that (E KW); each end's coupling
+    C (3, 3: its velocity per unit of the handle's) goes into the row (O_EA, O_EB) for
+    the tick's rate row (:func:`.shapes.primitive_features`), and its velocity here is
+    what the handle does not explain: the measured one less C v_h. ``hand`` (6,): the
+    handle's position [m] (NaN: unknown, KW = I) and v_h, its velocity over the last
+    tick [m/s] (the layout of the tick's own ``hands``)."""
     a0, b0, va0, vb0 = work[0], work[1], work[2], work[3]
-    K, CA, CB = work[4:7], work[7:10], work[10:13]
+    K, CA, CB, KW = work[4:7], work[7:10], work[10:13], work[13:16]
     K[:, :] = 0.0
-    if spec.shape[0] > 0 and spec[0, LS_ELBOW] >= 0.0 and spec[0, LS_SHOULDER] >= 0.0 and spec[0, LS_WRIST] >= 0.0:
-        elbow_coupling(points[int(spec[0, LS_SHOULDER])], points[int(spec[0, LS_ELBOW])],
-                       points[int(spec[0, LS_WRIST])], K)
+    KW[:, :] = 0.0
+    if spec.shape[0] > 0 and spec[0, LS_WRIST] >= 0.0:
+        wrist = points[int(spec[0, LS_WRIST])]
+        if spec[0, LS_SHOULDER] >= 0.0:
+            shoulder = points[int(spec[0, LS_SHOULDER])]
+            wrist_coupling(shoulder, wrist, hand, KW)
+            if spec[0, LS_ELBOW] >= 0.0:
+                elbow_coupling(shoulder, points[int(spec[0, LS_ELBOW])], wrist, CA)
+                for r in range(3):
+                    for c in range(3):
+                        K[r, c] = CA[r, 0] * KW[0, c] + CA[r, 1] * KW[1, c] + CA[r, 2] * KW[2, c]
+        else:
+            for r in range(3):
+                KW[r, r] = 1.0
     for i in range(spec.shape[0]):
         _end(points, vels, spec, i, LS_WA, LS_OFFA, a0, va0)
         _end(points, vels, spec, i, LS_WB, LS_OFFB, b0, vb0)
         held = spec[i, LS_HELD] > 0.0
         if held:
-            _end_coupling(spec, i, LS_WA, K, CA)
-            _end_coupling(spec, i, LS_WB, K, CB)
+            _end_coupling(spec, i, LS_WA, KW, K, CA)
+            _end_coupling(spec, i, LS_WB, KW, K, CB)
             for r in range(3):
                 for c in range(3):
-                    va0[r] -= CA[r, c] * hand_velocity[c]
-                    vb0[r] -= CB[r, c] * hand_velocity[c]
+                    va0[r] -= CA[r, c] * hand[3 + c]
+                    vb0[r] -= CB[r, c] * hand[3 + c]
         else:
             CA[:, :] = 0.0
             CB[:, :] = 0.0
@@ -384,15 +430,28 @@ def hand_velocity(jac6, last_qdot, has_last, out):
 
 #: The slots of :func:`put_limbs`'s table (:func:`limbs_table`).
 (LT_SPEC, LT_OBSTACLES, LT_ROWS, LT_WORK, LT_KEEP_POINTS, LT_KEEP_VELS, LT_JAC, LT_LAST_QDOT, LT_INFO,
- LT_HAND) = range(10)
+ LT_HAND, LT_LAST_HAND) = range(11)
 
 
-def limbs_table(spec, obstacles, rows, work, keep_points, keep_vels, jac6, last_qdot, info, hand) -> ArrayTable:
+def limbs_table(spec, obstacles, rows, work, keep_points, keep_vels, jac6, last_qdot, info, hand,
+                tick_hands) -> ArrayTable:
     """The arrays :func:`put_limbs` reads, as one table (slots ``LT_*``): a body's limb
     specs, the packed obstacle rows and which of them are its limbs (int64), the work
     rows of :func:`place_limbs`, the kept keypoints and velocities (k, 3), the task
-    Jacobian (6, nv), the last q̇, the tick's info and the handle's velocity (3,)."""
-    return ArrayTable((spec, obstacles, rows, work, keep_points, keep_vels, jac6, last_qdot, info, hand))
+    Jacobian (6, nv), the last q̇, the tick's info, the handle's position and velocity
+    (6,: :func:`place_limbs`' ``hand``, written here) and ``tick_hands`` (6,: the
+    tick's own, :func:`.ticks.tick_hands`; the last tick's handle position [m] read)."""
+    return ArrayTable((spec, obstacles, rows, work, keep_points, keep_vels, jac6, last_qdot, info, hand, tick_hands))
+
+
+@_kernel
+def last_hand(jac6, last_qdot, has_last, last, out):
+    """out (6,): the handle's position at the last tick [m] (``last[:3]``; NaN before
+    one) and its velocity over it (:func:`hand_velocity`) [m/s]: :func:`place_limbs`'
+    ``hand`` for keypoints given before this tick's kinematics."""
+    for r in range(3):
+        out[r] = last[r] if has_last != 0.0 else math.nan
+    hand_velocity(jac6, last_qdot, has_last, out[3:])
 
 
 @_kernel
@@ -400,16 +459,16 @@ def put_limbs(points, vels, table, limit, has_last):
     """:func:`place_limbs` after :func:`limbs_ok`, and the keypoints kept: one call per
     tick for ``Resolver.step``'s ``obstacles={"operator": ...}``, on the resolver's
     arrays of ``table`` (:func:`limbs_table`); False (nothing written) unless every entry
-    is finite and within ±limit. The handle's last velocity (:func:`hand_velocity`,
-    ``info[has_last]`` whether there was a last tick) into ``hand``. Nothing is written
-    either when ``points`` or ``vels`` is not of the kept keypoints' shape."""
+    is finite and within ±limit. The handle's last position and velocity
+    (:func:`last_hand`, ``info[has_last]`` whether there was a last tick) into ``hand``.
+    Nothing is written either when ``points`` or ``vels`` is not of the kept keypoints' shape."""
     spec, obstacles, rows = f64_matrix(table, LT_SPEC), f64_matrix(table, LT_OBSTACLES), i64_vector(table, LT_ROWS)
     work, keep_points = f64_matrix(table, LT_WORK), f64_matrix(table, LT_KEEP_POINTS)
     keep_vels, jac6 = f64_matrix(table, LT_KEEP_VELS), f64_matrix(table, LT_JAC)
     last_qdot, info, hand = f64_vector(table, LT_LAST_QDOT), f64_vector(table, LT_INFO), f64_vector(table, LT_HAND)
     if points.shape != keep_points.shape or vels.shape != keep_points.shape or not limbs_ok(points, vels, limit):
         return False
-    hand_velocity(jac6, last_qdot, info[has_last], hand)
+    last_hand(jac6, last_qdot, info[has_last], f64_vector(table, LT_LAST_HAND), hand)
     place_limbs(points, vels, spec, obstacles, rows, work, hand)
     for i in range(points.shape[0]):
         copy_into(keep_points[i], points[i])
@@ -424,12 +483,13 @@ def estimated_arms(packed):
 
 
 @_kernel
-def place_estimates(hand, hand_v, twist, packed):
+def place_estimates(hands, twist, packed):
     """Each estimated arm of one tick (its block in ``packed``, see E_SHOULDER): the
-    keypoints from the shoulder and the handle at ``hand`` [m] (the task frame's origin
-    at the tick's q) moving at the twist's linear part (:func:`estimate_arm`) and the
-    limbs placed (:func:`place_limbs`) into their obstacle rows of ``packed``;
-    ``hand_v``: the handle's velocity over the last tick [m/s] (:func:`hand_velocity`)."""
+    keypoints from the shoulder and the handle at ``hands[:3]`` [m] (the task frame's
+    origin at the tick's q) moving at the twist's linear part (:func:`estimate_arm`) and
+    the limbs placed (:func:`place_limbs`, ``hands`` its ``hand``: the handle's
+    position and its velocity over the last tick [m/s], :func:`hand_velocity`) into
+    their obstacle rows of ``packed``."""
     r = int(packed[0, H_EST])
     for _ in range(estimated_arms(packed)):
         e = packed[r]
@@ -437,9 +497,9 @@ def place_estimates(hand, hand_v, twist, packed):
         k = r + 1 + n + WORK_ROWS
         work = packed[r + 1 + n:k]  # columns 0-2: place_limbs'
         points, vels = packed[k:k + 3, 0:3], packed[k:k + 3, 3:6]
-        estimate_arm(e[E_SHOULDER:E_SHOULDER + 3], e[E_VSHOULDER:E_VSHOULDER + 3], hand, twist[:3], e[E_UPPER],
+        estimate_arm(e[E_SHOULDER:E_SHOULDER + 3], e[E_VSHOULDER:E_VSHOULDER + 3], hands[:3], twist[:3], e[E_UPPER],
                      e[E_FORE], e[E_HAND], e[E_SWIVEL], e[E_DOWN:E_DOWN + 3], e[E_HEAD:E_HEAD + 3], points, vels)
-        place_limbs(points, vels, packed[r + 1:r + 1 + n], packed, e[E_ROWS:E_ROWS + n], work[:, 0:3], hand_v)
+        place_limbs(points, vels, packed[r + 1:r + 1 + n], packed, e[E_ROWS:E_ROWS + n], work[:, 0:3], hands)
         r += estimate_block_rows(n)
 
 

@@ -490,8 +490,18 @@ def tick_table(jac6, model, kinds, params, ws, lay) -> ArrayTable:
     given), the pair kinds (int64), the pair parameters, the workspace and its layout
     (int64), and the tick's own work space (made here, :func:`place_size`: so that a
     tick allocates nothing for the chain's placements)."""
-    place = np.zeros(place_size(max(model.shape[0] - 1, 0), jac6.shape[1]))
+    nj = max(model.shape[0] - 1, 0)
+    place = np.zeros(place_size(nj, jac6.shape[1]))
+    place[12 * nj:12 * nj + 3] = np.nan  # the handle's position: none placed yet
     return ArrayTable((jac6, model, kinds, params, ws, lay, place))
+
+
+def tick_hands(table: ArrayTable) -> np.ndarray:
+    """The view (6,) of :func:`tick_table`'s work space where each tick puts the handle's
+    position at its q [m] (NaN until a tick with a chain model places it) and, with
+    estimated arms, its velocity over the last tick [m/s]."""
+    jac6, model, place = table.arrays[T_JAC], table.arrays[T_MODEL], table.arrays[T_PLACE]
+    return _place_views(place, max(model.shape[0] - 1, 0), jac6.shape[1])[2]
 
 
 @_kernel
@@ -541,7 +551,7 @@ def run_tick(q_given, twist_given, table, record):
             hand_velocity(jac6, V[V_LASTQD], info[I_HAS_LAST], hands[3:])
         placed_frame_jacobian(q, model, R, p, jac6, hands[:3])
         if estimated:  # placed from the handle at q and its last velocity
-            place_estimates(hands[:3], hands[3:], twist, packed)
+            place_estimates(hands, twist, packed)
     if kinds.shape[0] > 0:
         if packed.shape[0] == 0 or (model.shape[0] > 0 and packed[0, H_TASK_CHAIN] != 0.0):
             placed_features(q, kinds, params, offsets, FE, feat, aux, L, R, p, tmp)  # (the Jacobian's placements)
@@ -650,17 +660,19 @@ def warm_up() -> float:
     spec[0, 0], spec[0, 1], spec[0, 11] = 0.05, 1.0, 1.0
     obstacles = np.zeros((1, PACK_COLS))
     rows = np.zeros(1, dtype=np.int64)
-    work, hand = np.zeros((WORK_ROWS, 3)), np.zeros(3)
+    work, hand, hand6 = np.zeros((WORK_ROWS, 3)), np.zeros(3), np.zeros(6)
     elbow_coupling(pts[0], pts[1], pts[2], np.zeros((3, 3)))
     limbs_ok(pts, vels, 1e6)
-    place_limbs(pts, vels, spec, obstacles, rows, work, hand)
-    from .limbs import limbs_table, put_limbs_strict
+    place_limbs(pts, vels, spec, obstacles, rows, work, hand6)
+    from .limbs import last_hand, limbs_table, put_limbs_strict
 
-    table = limbs_table(spec, obstacles, rows, work, np.zeros((3, 3)), np.zeros((3, 3)), jac, V[V_LASTQD], info, hand)
+    table = limbs_table(spec, obstacles, rows, work, np.zeros((3, 3)), np.zeros((3, 3)), jac, V[V_LASTQD], info, hand6,
+                        np.zeros(6))
     for fn in (put_limbs, put_limbs_strict):
         fn(pts, vels, table.table, 1e6, 0)
     put_limbs_strict.disable_compile()
     hand_velocity(jac, q, 0.0, hand)
+    last_hand(jac, q, 0.0, hand6, np.zeros(6))
     estimate_arm(pts[0], hand, np.zeros(3), hand, 0.3, 0.27, 0.08, 0.0, np.array((0.0, 0.0, -1.0)), np.full(3, np.nan), pts,
                  vels)
     frame_position(q, np.zeros((3, PACK_COLS)), hand)

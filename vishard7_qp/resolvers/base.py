@@ -378,7 +378,10 @@ class Resolver(ABC):
         #: Per tracked body watched by compiled pairs: the table of the arrays
         #: kernels.limbs.put_limbs places its limbs with (kernels.limbs.limbs_table).
         self._body_fast: dict[str, np.ndarray] = {}
-        self._hand_velocity = np.zeros(3)  # the handle's over the last tick [m/s]
+        #: The handle's position at the last tick [m] (NaN: unknown) and its velocity
+        #: over it [m/s] (kernels.limbs.last_hand): what a held limb's end moves with.
+        self._hand_state = np.zeros(6)
+        self._tick_hands = K.tick_hands(self._tick_table)
         #: Bodies placed on every step from the shoulder and the handle (ArmEstimate), each
         #: with the first row of its block in the params (the compiled tick places it:
         #: kernels.limbs.place_estimates), or None (placed in Python, from its estimate).
@@ -393,7 +396,7 @@ class Resolver(ABC):
                 kept = self._obstacle_state.setdefault(name, (body.points.copy(), body.velocities.copy()))
                 self._body_fast[name] = KL.limbs_table(found[0], prim.packed, found[1], np.zeros((KL.WORK_ROWS, 3)),
                                                        *kept, self._jac6, self._V[K.V_LASTQD], self._info,
-                                                       self._hand_velocity).table
+                                                       self._hand_state, self._tick_hands).table
         self._hand, self._keys = np.zeros(3), (np.zeros((3, 3)), np.zeros((3, 3)))
         shoulder = [s for s in self._obstacle_slots.get("shoulder", []) if s[0] == "shoulder"]
         self._shoulder_rows = np.array([j for _, j, _ in shoulder], dtype=np.int64)
@@ -565,7 +568,7 @@ class Resolver(ABC):
                                  f"arrays of shape {body.shape} [m, m/s]") from None
             pos, vel = body.check(pos, vel, name)
         prim = self._features.primitive
-        hand = self._last_hand_velocity()
+        hand = self._last_hand()
         if prim is None or not prim.place(body, pos, vel, hand):
             body.place(pos, vel, hand)
         if kept is None:
@@ -574,11 +577,12 @@ class Resolver(ABC):
             kept[0][:] = pos
             kept[1][:] = vel
 
-    def _last_hand_velocity(self) -> np.ndarray:
-        """The handle's velocity over the last tick [m/s] (0 before one), what a held
-        limb's end moved with (:func:`~vishard7_qp.kernels.limbs.place_limbs`)."""
-        KL.hand_velocity(self._jac6, self._V[K.V_LASTQD], self._info[K.I_HAS_LAST], self._hand_velocity)
-        return self._hand_velocity
+    def _last_hand(self) -> np.ndarray:
+        """The handle's position at the last tick [m] (NaN before one, or where the tick
+        does not place it) and its velocity over it [m/s] (0 before one): what a held
+        limb's end moves with (:func:`~vishard7_qp.kernels.limbs.place_limbs`)."""
+        KL.last_hand(self._jac6, self._V[K.V_LASTQD], self._info[K.I_HAS_LAST], self._tick_hands, self._hand_state)
+        return self._hand_state
 
     def _checked_obstacle(self, name: str, value: object) -> tuple[np.ndarray, np.ndarray]:
         """(position, velocity) of ``value`` as float arrays, or InputError naming it."""
@@ -747,7 +751,9 @@ class Resolver(ABC):
                 self._kin.update(q)
                 self._hand[:] = self._kin.position()
             body.estimate.keypoints(self._hand, twist[:3], points, vels)
-            body.place(points, vels, self._last_hand_velocity())
+            hand = self._last_hand()
+            hand[:3] = self._hand  # (the estimate's handle: at this tick's q)
+            body.place(points, vels, hand)
 
     def _check(self, q: np.ndarray, twist: np.ndarray) -> None:
         """Raise InputError unless every entry of q and twist is finite and within
