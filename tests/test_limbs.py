@@ -255,6 +255,18 @@ def test_elbow_coupling_is_the_swivel_held_elbow_derivative():
     assert checked > 100
 
 
+def _holding_arm_pairs(robot, trim_b):
+    """The holding arm (both limbs held by the hand's joint, the forearm trimmed by
+    ``trim_b`` [m] at the wrist) against links 2-4: (body, its FeatureSet)."""
+    hand_joint = robot.model.frames[robot.frame_id].parentJoint
+    body = Body(("shoulder", "elbow", "wrist"),
+                [Limb("upper_arm", 0.05, ((0, 1.0),), ((1, 1.0),), held_by=hand_joint),
+                 Limb("forearm", 0.04, ((1, 1.0),), ((2, 1.0),), trim_b=trim_b, held_by=hand_joint)],
+                holding=(0, 1, 2))
+    shapes = [g for g in robot.collision_geometry.geometryObjects if g.name in ("link2_0", "link3_0", "link4_0")]
+    return body, FeatureSet(limb_pairs(shapes, body), robot.nv, robot=robot)
+
+
 def _rotated_hand(s, h, w, h_new):
     """The wrist after the grip moves from h to h_new, the shoulder s still: the hand
     (h to w) turned by the least rotation that carries the grip-to-shoulder direction
@@ -307,13 +319,7 @@ def test_device_moved_holding_wrist_leaves_no_drift(robot):
     drift (the motion the handle does not explain) is 0, and their rate rows match d
     after q moves ε q̇ the same way. (A coupling of I, the wrist translating with the
     handle, leaves (L/r)(I − u uᵀ) v_h of it.)"""
-    hand_joint = robot.model.frames[robot.frame_id].parentJoint
-    body = Body(("shoulder", "elbow", "wrist"),
-                [Limb("upper_arm", 0.05, ((0, 1.0),), ((1, 1.0),), held_by=hand_joint),
-                 Limb("forearm", 0.04, ((1, 1.0),), ((2, 1.0),), trim_b=0.05, held_by=hand_joint)],
-                holding=(0, 1, 2))
-    shapes = [g for g in robot.collision_geometry.geometryObjects if g.name in ("link2_0", "link3_0", "link4_0")]
-    fs = FeatureSet(limb_pairs(shapes, body), robot.nv, robot=robot)
+    body, fs = _holding_arm_pairs(robot, 0.05)
     kin = robot.fork()
     rng = np.random.default_rng(13)
     eps, checked, drift_seen = 1e-6, 0, 0.0
@@ -355,14 +361,8 @@ def test_holding_arm_rows_match_finite_differences(robot):
     """The holding arm with ``holding``: the wrist translates with the handle, the elbow
     with it at the same swivel (both limbs held by the hand's joint), plus a tracked
     motion of its own; the rate rows and the drift against d after q moves ε q̇."""
-    hand_joint = robot.model.frames[robot.frame_id].parentJoint
-    body = Body(("shoulder", "elbow", "wrist"),
-                [Limb("upper_arm", 0.05, ((0, 1.0),), ((1, 1.0),), held_by=hand_joint),
-                 Limb("forearm", 0.04, ((1, 1.0),), ((2, 1.0),), trim_b=0.1, held_by=hand_joint)],
-                holding=(0, 1, 2))
+    body, fs = _holding_arm_pairs(robot, 0.1)
     assert body.grips(1) and not body.grips(0)
-    shapes = [g for g in robot.collision_geometry.geometryObjects if g.name in ("link2_0", "link3_0", "link4_0")]
-    fs = FeatureSet(limb_pairs(shapes, body), robot.nv, robot=robot)
     kin = robot.fork()
     rng = np.random.default_rng(9)
     eps, checked, coupled = 1e-6, 0, 0
