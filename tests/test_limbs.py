@@ -220,6 +220,16 @@ def test_held_forearm_rows_match_finite_differences(robot):
     assert checked > 60
 
 
+def _central_jacobian(fn, x, h=1e-6):
+    """(3, 3): ∂fn/∂x at x (3,) by central differences of step h."""
+    out = np.empty((3, 3))
+    for c in range(3):
+        dx = np.zeros(3)
+        dx[c] = h
+        out[:, c] = (fn(x + dx) - fn(x - dx)) / (2 * h)
+    return out
+
+
 def _swivel_held_elbow(s, e, w, w_new):
     """The elbow after the wrist moves to w_new, the shoulder s still: both lengths kept,
     its direction off the axis carried by the axis' least rotation (the definition)."""
@@ -243,12 +253,7 @@ def test_elbow_coupling_is_the_swivel_held_elbow_derivative():
         if not 0.05 < np.linalg.norm(w - s) < 0.95 * (np.linalg.norm(e - s) + np.linalg.norm(w - e)):
             continue
         KL.elbow_coupling(s, e, w, out)
-        fd = np.empty((3, 3))
-        h = 1e-6
-        for c in range(3):
-            dw = np.zeros(3)
-            dw[c] = h
-            fd[:, c] = (_swivel_held_elbow(s, e, w, w + dw) - _swivel_held_elbow(s, e, w, w - dw)) / (2 * h)
+        fd = _central_jacobian(lambda x: _swivel_held_elbow(s, e, w, x), w)
         if np.abs(fd).max() < KL.RADIUS_RATE_MAX:  # (the bound is the coupling's, not the definition's)
             np.testing.assert_allclose(out, fd, atol=1e-6)
             checked += 1
@@ -297,12 +302,7 @@ def test_wrist_coupling_is_the_grip_angle_held_wrist_derivative():
         length = float(rng.uniform(0.02, 0.1))
         w = h + length * u if trial % 2 else h + rng.uniform(-0.08, 0.08, 3)
         KL.wrist_coupling(s, w, h, out)
-        fd = np.empty((3, 3))
-        eps = 1e-6
-        for c in range(3):
-            dh = np.zeros(3)
-            dh[c] = eps
-            fd[:, c] = (_rotated_hand(s, h, w, h + dh) - _rotated_hand(s, h, w, h - dh)) / (2 * eps)
+        fd = _central_jacobian(lambda x: _rotated_hand(s, h, w, x), h)
         np.testing.assert_allclose(out, fd, atol=1e-7)
         if trial % 2:
             np.testing.assert_allclose(out, np.eye(3) - length / r * (np.eye(3) - np.outer(u, u)), atol=1e-12)
