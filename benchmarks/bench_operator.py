@@ -434,8 +434,8 @@ def runs_markdown(stats: dict[str, Any], args: argparse.Namespace, env: dict[str
              common.environment_markdown(env), "",
              (f"Keypoints move at most {args.keypoint_speed} m/s (`--keypoint-speed`; the tracker's keypoints "
               "follow the motion's at that speed, `follow`), but the holding wrist, the hand's length from the "
-              "handle towards the shoulder, and the "
-              "holding elbow, on a rigid arm whose swivel is carried along the shoulder-wrist axis."), "",
+              "handle towards the shoulder, and the holding elbow, on a rigid arm whose swivel is carried along "
+              "the shoulder-wrist axis."), "",
              "| figure | value |", "|---|---|"]
     for key, value in stats.items():
         if key in ("statuses", "worst_runs", "exception_texts"):

@@ -274,4 +274,5 @@ def test_tracked_operator_run_that_chattered_at_the_per_tick_bound_moves_smoothl
     at_bound = sum(c >= bound * (1.0 - 1e-3) for c in row["qdot_change_tail"])
     assert at_bound <= 50, at_bound
     assert row["qdot_changes_over_limit"] == 0, row["qdot_changes_over_limit"]
-    assert row["min_clearance_coal"] >= v7.Config().damper.safety - 1e-3, row["min_clearance_coal"]
+    assert row["min_clearance_coal"] >= v7.Config().damper.safety - bench_operator.SAFETY_TOLERANCE, \
+        row["min_clearance_coal"]

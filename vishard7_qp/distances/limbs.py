@@ -31,7 +31,6 @@ from .pair import DistancePair, Proximity
 __all__ = ["Limb", "Body", "ArmEstimate", "LimbPair", "limb_pairs"]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-_NO_HAND = np.array((np.nan, np.nan, np.nan, 0.0, 0.0, 0.0))  # (kernels.limbs.place_limbs' hand)
 
 
 @dataclass(frozen=True)
@@ -218,7 +217,7 @@ class Body:
         self.points[:] = points
         self.velocities[:] = velocities
         KL.place_limbs(points, velocities, self.spec, self.capsules, self._rows, self._work,
-                       _NO_HAND if hand is None else hand)
+                       KL.NO_HAND if hand is None else hand)
         return self.capsules
 
     def segment(self, i: int) -> tuple[np.ndarray, np.ndarray, float]:

@@ -68,7 +68,6 @@ class PrimitiveSet:
                 self.estimate_rows[id(body)] = r
                 r += KL.estimate_block_rows(spec.shape[0])
         self._work = np.zeros((KL.WORK_ROWS, 3))
-        self._still = np.array((np.nan, np.nan, np.nan, 0.0, 0.0, 0.0))  # no handle known, still
 
     def place(self, body: object, points: np.ndarray, velocities: np.ndarray,
               hand: np.ndarray | None = None) -> bool:
@@ -81,7 +80,7 @@ class PrimitiveSet:
         if found is None:
             return False
         place_limbs(points, velocities, found[0], self.packed, found[1], self._work,
-                    self._still if hand is None else hand)
+                    KL.NO_HAND if hand is None else hand)
         return True
 
     def limbs_of(self, body: object) -> tuple[np.ndarray, np.ndarray] | None:

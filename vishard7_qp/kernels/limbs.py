@@ -39,6 +39,9 @@ WORK_ROWS = 16
 # and their velocities (columns 3-5), three rows
 E_SHOULDER, E_VSHOULDER, E_UPPER, E_FORE, E_HAND, E_SWIVEL, E_DOWN, E_HEAD, E_NLIMBS, E_ROWS = \
     0, 3, 6, 7, 8, 9, 10, 13, 16, 17
+#: :func:`place_limbs`' ``hand`` where the caller knows no handle: position unknown
+#: (NaN: the wrist translates with the handle) and still. Read, never written.
+NO_HAND = np.array((np.nan, np.nan, np.nan, 0.0, 0.0, 0.0))
 #: The most limbs one estimated arm's block holds.
 E_MAX_LIMBS = PACK_COLS - E_ROWS
 
@@ -215,19 +218,16 @@ def place_limbs(points, vels, spec, obstacles, rows, work, hand):
     K, CA, CB, KW = work[4:7], work[7:10], work[10:13], work[13:16]
     K[:, :] = 0.0
     KW[:, :] = 0.0
-    if spec.shape[0] > 0 and spec[0, LS_WRIST] >= 0.0:
-        wrist = points[int(spec[0, LS_WRIST])]
-        if spec[0, LS_SHOULDER] >= 0.0:
-            shoulder = points[int(spec[0, LS_SHOULDER])]
-            wrist_coupling(shoulder, wrist, hand, KW)
-            if spec[0, LS_ELBOW] >= 0.0:
-                elbow_coupling(shoulder, points[int(spec[0, LS_ELBOW])], wrist, CA)
-                for r in range(3):
-                    for c in range(3):
-                        K[r, c] = CA[r, 0] * KW[0, c] + CA[r, 1] * KW[1, c] + CA[r, 2] * KW[2, c]
-        else:
+    for r in range(3):
+        KW[r, r] = 1.0  # (without a shoulder the wrist translates with the handle)
+    if spec.shape[0] > 0 and spec[0, LS_WRIST] >= 0.0 and spec[0, LS_SHOULDER] >= 0.0:
+        shoulder, wrist = points[int(spec[0, LS_SHOULDER])], points[int(spec[0, LS_WRIST])]
+        wrist_coupling(shoulder, wrist, hand, KW)
+        if spec[0, LS_ELBOW] >= 0.0:
+            elbow_coupling(shoulder, points[int(spec[0, LS_ELBOW])], wrist, CA)
             for r in range(3):
-                KW[r, r] = 1.0
+                for c in range(3):
+                    K[r, c] = CA[r, 0] * KW[0, c] + CA[r, 1] * KW[1, c] + CA[r, 2] * KW[2, c]
     for i in range(spec.shape[0]):
         _end(points, vels, spec, i, LS_WA, LS_OFFA, a0, va0)
         _end(points, vels, spec, i, LS_WB, LS_OFFB, b0, vb0)

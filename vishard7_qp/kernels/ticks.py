@@ -492,7 +492,7 @@ def tick_table(jac6, model, kinds, params, ws, lay) -> ArrayTable:
     tick allocates nothing for the chain's placements)."""
     nj = max(model.shape[0] - 1, 0)
     place = np.zeros(place_size(nj, jac6.shape[1]))
-    place[12 * nj:12 * nj + 3] = np.nan  # the handle's position: none placed yet
+    _place_views(place, nj, jac6.shape[1])[2][:3] = np.nan  # the handle's position: none placed yet
     return ArrayTable((jac6, model, kinds, params, ws, lay, place))
 
 
