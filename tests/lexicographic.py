@@ -81,6 +81,38 @@ def priority_order(resolver, q, last, rho):
         gave |= K.GAVE_WRIST if G[r] @ w - h[r] > K.GAVE_TOL else 0
     mu = resolver.config.qp.change_weight if last is not None else 0.0
     kept = QPProblem(problem.P, problem.q, problem.A, problem.b, G, hk, lb, ub, problem.names)
-    res = _DAQP.solve(scale_task(kept, rho, mu, last))
+    scaled = scale_task(kept, rho, mu, last)
+    res = _DAQP.solve(scaled)
     qdot = res.x[:lb.size] if res.found else None
-    return G, hk, lb, ub, qdot, gave
+    return G, hk, lb, ub, qdot, gave, (None if res.found else deviation_levels(scaled, mu))
+
+
+def deviation_levels(scaled, mu):
+    """Levels 4 and 5 where no q̇ keeps the handle on its segment, on the scaled task
+    posed whole (qp.problem.scale_task: x = (q̇, s), A x = δ the deviation): level 4
+    min ½|δ|² with the kernel's ε-tail (ε(½|q̇ − q̂|²_W + ½Σ(1 − s)²|ω|²), μ the
+    least-change weight that scale_task put in P = (1 + μ)W),
+    then level 5, the scaled task's own cost, with each component of δ kept within
+    kernels.DEVIATION_TOL of level 4's. Returns (q̇, δ at level 4, δ at level 5)."""
+    A, P, q = scaled.A, scaled.P, scaled.q
+    n = P.shape[0]
+    keep = np.isfinite(scaled.h)
+    G, h = scaled.G[keep], scaled.h[keep]
+    nv = n - (2 if A.shape[0] == 6 else 1)
+    tail = np.diag(P) / (1.0 + mu)
+    norms = np.linalg.norm(A[:, nv:], axis=0) ** 2
+    tail[nv:] = np.where(norms > 1e-24, norms, 1.0)
+    ref = -q / np.diag(P)  # q̂, and 1 for each s
+    P4 = A.T @ A + K.EPS_TAIL * np.diag(tail)
+    d = np.sqrt(np.diag(P4))  # in z = d x (P4 spans six decades)
+    res = _DAQP.solve(QPProblem((P4 / d).T / d, -K.EPS_TAIL * tail * ref / d, None, None, G / d, h,
+                                scaled.lb * d, scaled.ub * d, ()))
+    assert res.found, res.status
+    x4 = res.x / d
+    delta = A @ x4
+    tol = K.DEVIATION_TOL
+    rows = np.vstack((G, A, -A))
+    bounds = np.concatenate((h, delta + tol, tol - delta))
+    res = _DAQP.solve(QPProblem(P, q, None, None, rows, bounds, scaled.lb, scaled.ub, ()))
+    assert res.found, res.status
+    return res.x[:nv], delta, A @ res.x

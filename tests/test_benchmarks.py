@@ -276,3 +276,23 @@ def test_tracked_operator_run_that_chattered_at_the_per_tick_bound_moves_smoothl
     assert row["qdot_changes_over_limit"] == 0, row["qdot_changes_over_limit"]
     assert row["min_clearance_coal"] >= v7.Config().damper.safety - bench_operator.SAFETY_TOLERANCE, \
         row["min_clearance_coal"]
+
+
+def test_tracked_operator_run_pushing_the_handle_aside_does_not_swing_the_null_space():
+    """Run 31:867 of bench_operator's random runs, a regression case: the handle is
+    commanded into the operator, the clearance rows push it aside (level 4 gives way),
+    and the least deviation, with the criteria only as its ε-weighted tail, bought the
+    last 1e-6 of deviation with a self-motion at the speed limits: joints 2-4 and 6
+    swung between ±3 rad/s at the per-tick bound on 2,386 of the 4,000 ticks, the
+    clearance steady. With level 4's optimum kept as a constraint of level 5
+    (kernels.relaxation._kept_deviation) the criteria choose within DEVIATION_TOL of the
+    least: it rides at the bound on 481, never beyond, and keeps d_s − 1 mm."""
+    bench_operator = _load("bench_operator")
+    row = bench_operator.run_case((31, 867))
+    assert row["exception"] is None and not row["nan"]
+    bound = v7.Config().qp.max_qdot_change
+    at_bound = sum(c >= bound * (1.0 - 1e-3) for c in row["qdot_change_tail"])
+    assert at_bound <= 700, at_bound
+    assert row["qdot_changes_over_limit"] == 0, row["qdot_changes_over_limit"]
+    assert row["min_clearance_coal"] >= v7.Config().damper.safety - bench_operator.SAFETY_TOLERANCE, \
+        row["min_clearance_coal"]

@@ -732,7 +732,7 @@ def test_priority_order_equals_daqp_level_by_level(robot, moving):
     from lexicographic import priority_order
 
     resolver = v7.make_resolver(robot, QP)
-    compared = worst = 0.0
+    compared = worst = aside_count = worst_aside = 0.0
     gave = set()
     for q, twist in random_ticks(robot, 27, 800, 0.3):
         twist = 0.5 * twist
@@ -746,20 +746,25 @@ def test_priority_order_equals_daqp_level_by_level(robot, moving):
         if not (out.relaxed or out.damped) or out.fallback:
             continue
         last = first.qdot if resolver._info[K.I_MOTION] else None
-        G, hk, lb, ub, qdot, bits = priority_order(resolver, q2, last, out.task_weight)
+        G, hk, lb, ub, qdot, bits, aside = priority_order(resolver, q2, last, out.task_weight)
         assert bits == _gave_way(out.detail) & 7, (out.detail, bits)
         gave.add(bits)
         # what the levels above keep holds for the q-dot the tick returns
         finite = np.isfinite(hk)
         assert (G[finite] @ out.qdot - hk[finite]).max() <= 1e-6
         assert (lb - out.qdot).max() <= 1e-6 and (out.qdot - ub).max() <= 1e-6
-        if qdot is None:
+        if qdot is None:  # the handle pushed aside: level 5 within level 4's least deviation
             assert "hand" in out.detail
+            qdot, least, kept = aside
+            assert np.abs(kept - least).max() <= K.DEVIATION_TOL * (1.0 + 1e-6)
+            worst_aside = max(worst_aside, float(np.abs(qdot - out.qdot).max()))
+            aside_count += 1
             continue
         worst = max(worst, float(np.abs(qdot - out.qdot).max()))
         compared += 1
     assert compared > 30, compared
     assert worst <= 1e-6, worst
+    assert aside_count > 5 and worst_aside <= 1e-5, (aside_count, worst_aside)
     assert len(gave) > 1, gave  # some ticks where a level above the hand gave way
 
 

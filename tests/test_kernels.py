@@ -122,9 +122,10 @@ def test_builtin_relaxed_solve_equals_daqp(robot, model, x, heading):
     assert b.detail.startswith("relaxed") and "safety" not in a.detail
     problem = builtin.last_problem
     assert (problem.G @ a.qdot - problem.h).max() <= 1e-6  # every row as built holds
-    _G, _hk, _lb, _ub, ref, _bits = priority_order(builtin, q, None, a.task_weight)
+    _G, _hk, _lb, _ub, ref, _bits, aside = priority_order(builtin, q, None, a.task_weight)
     if ref is None:  # the rows push the handle aside: by no more than they demand
         assert a.detail == "relaxed (scaled task; gave way: hand)"
+        np.testing.assert_allclose(a.qdot, aside[0], atol=1e-6)
     else:
         np.testing.assert_allclose(a.qdot, ref, atol=1e-7)
     soft = relax(daqp.last_problem, daqp.slack_weight)

@@ -193,6 +193,8 @@ from .relaxation import (
     SHORTFALL_ABS,
     SHORTFALL_REL,
     EPS,
+    EPS_TAIL,
+    DEVIATION_TOL,
     prioritized,
     scaled_task_solve,
 )
@@ -252,7 +254,7 @@ __all__ = [
     "N_PP",
     "ARM_MIN_LENGTH", "segment_point", "arm_direction", "arm_point_motion",
    "ACCEPT_TOL", "ARM_BLEND", "CODE_BAD_INPUT", "CODE_DAMPED", "CODE_DAMPED_SOFT", "CODE_GP",
-    "CODE_NEED_GENERAL", "CODE_NEED_SOFT", "CODE_RELAXED", "CODE_SINGULAR", "CODE_SOLVED", "EPS",
+    "CODE_NEED_GENERAL", "CODE_NEED_SOFT", "CODE_RELAXED", "CODE_SINGULAR", "CODE_SOLVED", "DEVIATION_TOL", "EPS", "EPS_TAIL",
     "FEAS_MARGIN", "FEAT_COLS", "FIX_TOL", "GAVE_TOL", "SHORTFALL_ABS", "SHORTFALL_REL", "F_DRIFT", "F_DU", "F_K", "GAVE_HAND", "GAVE_SAFETY", "GAVE_SMOOTH", "GAVE_WRIST", "I_ACTIVE", "I_ALPHA_ANG",
     "I_ALPHA_LIN", "I_BND", "I_CHANGE", "I_CODE", "I_CSA", "I_DROPPED", "I_EQ", "I_HARD", "I_HAS_LAST",
     "I_INEQ", "I_LAM", "I_MANIP", "I_MOTION", "I_RATEBOX", "I_RHO", "I_STILL", "LAMBDA_MIN",

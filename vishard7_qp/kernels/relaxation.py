@@ -76,6 +76,10 @@ EPS = 1e-10
 #: Weight of level 5 as the tail of the deviation's QP (:func:`_deviation_solve`), whose
 #: Hessian JᵀJ + εW is not diagonal: its condition number is about 1/EPS_TAIL.
 EPS_TAIL = 1e-6
+#: How far [m/s, rad/s per component] level 5 may move the handle's deviation off
+#: level 4's least (:func:`_kept_deviation`): the room that lets the criteria choose a
+#: smooth q̇ instead of the one that buys the last 1e-6 of deviation at a speed limit.
+DEVIATION_TOL = 1e-3
 #: A level's slack [the row's unit] above which it counts as having given way.
 GAVE_TOL = 1e-7
 #: What a level's kept optimum is widened by, so that rounding never makes it infeasible.
@@ -446,7 +450,7 @@ def _hand(twist, jac, prm, V, GK, lb, ub, Lf, rho, motion, reduced, info, w):
         ok, s_lin, s_ang = scaled_task_solve(jac, twist, V, GK, lb, ub, Lf, rho / (1.0 + mu), out)
     off = False
     if not ok:
-        ok, s_lin, s_ang = _deviation_solve(jac, twist, V, GK, lb, ub, out)
+        ok, s_lin, s_ang = _deviation_solve(jac, twist, V, GK, lb, ub, rho / (1.0 + mu), out)
         if ok:
             off = _off_segment(jac, twist, out, s_lin, s_ang) > GAVE_TOL
     copy_into(V[V_QP0], keep)
@@ -473,11 +477,13 @@ def _off_segment(jac, twist, x, s_lin, s_ang):
 
 
 @_kernel
-def _deviation_solve(jac, twist, V, GK, lb, ub, out):
+def _deviation_solve(jac, twist, V, GK, lb, ub, rho, out):
     """Level 4 where the levels above force the handle aside: min ½|J q̇ − S ω|² over
     (q̇, s ∈ [0, 1]²) under what they keep, with level 5 as its ε-weighted tail
     (ε(½|q̇ − q̇₀|²_W + ½Σ(1 − s_p)²|ω_p|²)), so the deviation is the least the rows
-    demand. Returns (solved, s_lin, s_ang); ``out`` gets q̇."""
+    demand; then level 5 with that least kept (:func:`_kept_deviation`, ρ the scale's
+    weight as in :func:`scaled_task_solve`). Returns (solved, s_lin, s_ang); ``out``
+    gets q̇."""
     m, nv = jac.shape
     parts = 2 if m == 6 else 1
     n = nv + parts
@@ -507,10 +513,54 @@ def _deviation_solve(jac, twist, V, GK, lb, ub, out):
         nc += 2
     x = np.empty(n)
     status = _scaled_qp(H, f, C, b, nc, x)
+    if _accepted(status, x, GK, lb, ub, ACCEPT_TOL):
+        _kept_deviation(jac, twist, V, GK, lb, ub, rho, x)
     copy_into(out, x[:nv])
     s_lin = min(1.0, max(0.0, x[nv]))
     s_ang = min(1.0, max(0.0, x[nv + 1])) if parts == 2 else 1.0
     return _accepted(status, out, GK, lb, ub, ACCEPT_TOL), s_lin, s_ang
+
+
+@_kernel
+def _kept_deviation(jac, twist, V, GK, lb, ub, rho, x):
+    """Level 5 under level 4's optimum kept as a constraint, as for every other level:
+    min ½|q̇ − q̇₀|²_W + ½ρΣ(1 − s_p)²|ω_p|² (the cost of :func:`scaled_task_solve`) over (q̇, s ∈ [0, 1]²) under what levels 1-3
+    keep and each component of the deviation δ = J q̇ − S ω within DEVIATION_TOL of the
+    one the deviation QP found in x (δ at the least is unique: the kept set is a box
+    about it). The deviation QP's own ε-tail alone lets a self-motion of small effect b on
+    the deviation buy it at a cost b²/ε: q̇ then sits at a speed limit and flips side
+    when b changes sign (a bang-bang at the per-tick bound, measured). x (nv + parts)
+    is replaced where this QP is solved and accepted; else left as it is."""
+    m, nv = jac.shape
+    parts = x.shape[0] - nv
+    n = nv + parts
+    H, f, C, b = _qp_arrays(n, GK.shape[0] + 2 * nv + 2 * parts + 2 * m)
+    for k in range(nv):
+        H[k, k] = V[V_W, k]
+        f[k] = -V[V_W, k] * V[V_QP0, k]
+    for p in range(parts):
+        norm = 0.0
+        for r in range(3 * p, min(m, 3 * p + 3)):
+            norm += twist[r] * twist[r]
+        H[nv + p, nv + p] = rho * norm if norm > 1e-24 else 1.0
+        f[nv + p] = -H[nv + p, nv + p]
+    nc = _put_bounds(lb, ub, C, b, _put_rows(GK, C, b, 0))
+    for p in range(parts):
+        C[nc, nv + p], b[nc] = 1.0, 0.0
+        C[nc + 1, nv + p], b[nc + 1] = -1.0, -1.0
+        nc += 2
+    for r in range(m):  # δ_r(q̇, s) = J_r q̇ − s_p ω_r within DEVIATION_TOL of δ_r(x)
+        p = r // 3 if parts == 2 else 0
+        d = -x[nv + p] * twist[r]
+        for k in range(nv):
+            d += jac[r, k] * x[k]
+            C[nc, k], C[nc + 1, k] = jac[r, k], -jac[r, k]
+        C[nc, nv + p], C[nc + 1, nv + p] = -twist[r], twist[r]
+        b[nc], b[nc + 1] = d - DEVIATION_TOL, -d - DEVIATION_TOL
+        nc += 2
+    y = np.empty(n)
+    if _accepted(_scaled_qp(H, f, C, b, nc, y), y, GK, lb, ub, ACCEPT_TOL):
+        copy_into(x, y)
 
 
 @_kernel
