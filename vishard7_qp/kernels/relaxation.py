@@ -63,7 +63,8 @@ PRIORITY_ORDER = (
      "the least-squares excess per joint"),
     ("wrist margin", "the singularity row of q6", "its least shortfall"),
     ("hand", "J q̇ = (s_v v, s_w ω) with 0 ≤ s ≤ 1: the handle moves along its command, less",
-     "the least deviation δ off that segment the levels above leave (δ = J q̇ − S ω)"),
+     "the least deviation δ off that segment the levels above leave (δ = J q̇ − S ω), kept for level 5 "
+     "to within DEVIATION_TOL per component"),
     ("criteria", "q̇₀ (C_CA, C_SA, the least-change term) in W's metric, with the scale's shortfall "
      "weighted by ρ", "—"),
 )
