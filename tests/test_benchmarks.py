@@ -267,12 +267,18 @@ def test_tracked_operator_run_that_chattered_at_the_per_tick_bound_moves_smoothl
     alternating 0/1) and beyond it on hundreds. With the wrist's coupling
     (kernels.limbs.wrist_coupling) it rides at the bound on a handful of ticks, never
     beyond, and keeps d_s − 1 mm."""
+    _assert_smooth_tracked_run(646, 50)
+
+
+def _assert_smooth_tracked_run(index, most_at_bound):
+    """Run 31:``index`` of bench_operator: no NaN or exception, at most ``most_at_bound``
+    ticks that change q̇ by the per-tick bound, none beyond it, and d_s − 1 mm kept."""
     bench_operator = _load("bench_operator")
-    row = bench_operator.run_case((31, 646))
+    row = bench_operator.run_case((31, index))
     assert row["exception"] is None and not row["nan"]
     bound = v7.Config().qp.max_qdot_change
     at_bound = sum(c >= bound * (1.0 - 1e-3) for c in row["qdot_change_tail"])
-    assert at_bound <= 50, at_bound
+    assert at_bound <= most_at_bound, at_bound
     assert row["qdot_changes_over_limit"] == 0, row["qdot_changes_over_limit"]
     assert row["min_clearance_coal"] >= v7.Config().damper.safety - bench_operator.SAFETY_TOLERANCE, \
         row["min_clearance_coal"]
@@ -287,12 +293,4 @@ def test_tracked_operator_run_pushing_the_handle_aside_does_not_swing_the_null_s
     clearance steady. With level 4's optimum kept as a constraint of level 5
     (kernels.relaxation._kept_deviation) the criteria choose within DEVIATION_TOL of the
     least: it rides at the bound on 659, never beyond, and keeps d_s − 1 mm."""
-    bench_operator = _load("bench_operator")
-    row = bench_operator.run_case((31, 867))
-    assert row["exception"] is None and not row["nan"]
-    bound = v7.Config().qp.max_qdot_change
-    at_bound = sum(c >= bound * (1.0 - 1e-3) for c in row["qdot_change_tail"])
-    assert at_bound <= 1000, at_bound
-    assert row["qdot_changes_over_limit"] == 0, row["qdot_changes_over_limit"]
-    assert row["min_clearance_coal"] >= v7.Config().damper.safety - bench_operator.SAFETY_TOLERANCE, \
-        row["min_clearance_coal"]
+    _assert_smooth_tracked_run(867, 1000)
