@@ -292,5 +292,5 @@ def test_tracked_operator_run_pushing_the_handle_aside_does_not_swing_the_null_s
     swung between ±3 rad/s at the per-tick bound on 2,386 of the 4,000 ticks, the
     clearance steady. With level 4's optimum kept as a constraint of level 5
     (kernels.relaxation._kept_deviation) the criteria choose within DEVIATION_TOL of the
-    least: it rides at the bound on 659, never beyond, and keeps d_s − 1 mm."""
+    least: it rides at the bound on 651, never beyond, and keeps d_s − 1 mm."""
     _assert_smooth_tracked_run(867, 1000)

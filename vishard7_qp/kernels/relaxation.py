@@ -80,7 +80,11 @@ EPS_TAIL = 1e-6
 #: How far [m/s, rad/s per component] level 5 may move the handle's deviation off
 #: level 4's least (:func:`_kept_deviation`): the room that lets the criteria choose a
 #: smooth q̇ instead of the one that buys the last 1e-6 of deviation at a speed limit.
-DEVIATION_TOL = 1e-3
+#: Each tick level 5 may give back up to this much of what level 4 gained; where level 4
+#: gains less per tick (braking a stretched arm within the per-tick bound), the deviation
+#: stalls where the two balance: at 1e-3 the handle stayed 21 mm/s off its command for
+#: 1,300 ticks of a bench_moving run that 1e-4 brings back onto it (docs/results.md).
+DEVIATION_TOL = 1e-4
 #: A level's slack [the row's unit] above which it counts as having given way.
 GAVE_TOL = 1e-7
 #: What a level's kept optimum is widened by, so that rounding never makes it infeasible.
