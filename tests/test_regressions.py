@@ -83,7 +83,13 @@ def test_wrist_inside_its_margin_on_a_stretched_arm_recovers_without_jumps(robot
     q6 = result.log["q"][:, 5]
     margin = np.minimum(np.abs(q6), np.abs(np.pi - q6))
     assert margin[0] < 0.05 and margin[-1] >= 0.09, (margin[0], margin[-1])  # never stuck inside it
-    assert np.all(np.diff(margin) >= -1e-9), np.diff(margin).min()  # never worse on the way
+    # never worse on the way out, and once out never back in: beyond d_s the wrist's row asks
+    # nothing (q6 may drift there, as it does by 2e-9 rad a tick once the margin is reached)
+    d_s = v7.Config().damper.singularity_safety
+    inside = margin[:-1] < d_s
+    assert np.all(np.diff(margin)[inside] >= -1e-9), np.diff(margin)[inside].min()
+    out = int(np.argmax(margin >= d_s))
+    assert margin[out:].min() >= d_s - 1e-9, margin[out:].min()
     assert result.summary["fallback_ticks"] == 0 and result.summary["max_uncommanded_linear"] <= 5e-3
 
 
