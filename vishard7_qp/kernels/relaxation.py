@@ -482,6 +482,19 @@ def _off_segment(jac, twist, x, s_lin, s_ang):
 
 
 @_kernel
+def _put_kept(GK, lb, ub, parts, C, b):
+    """What levels 1-3 keep (GK's rows with finite h, lb ≤ q̇ ≤ ub) and 0 ≤ s_p ≤ 1 for the
+    ``parts`` scale variables after q̇, into C, b from row 0; returns the next free row."""
+    nv = lb.shape[0]
+    nc = _put_bounds(lb, ub, C, b, _put_rows(GK, C, b, 0))
+    for p in range(parts):
+        C[nc, nv + p], b[nc] = 1.0, 0.0
+        C[nc + 1, nv + p], b[nc + 1] = -1.0, -1.0
+        nc += 2
+    return nc
+
+
+@_kernel
 def _deviation_solve(jac, twist, V, GK, lb, ub, rho, out):
     """Level 4 where the levels above force the handle aside: min ½|J q̇ − S ω|² over
     (q̇, s ∈ [0, 1]²) under what they keep, with level 5 as its ε-weighted tail
@@ -511,11 +524,7 @@ def _deviation_solve(jac, twist, V, GK, lb, ub, rho, out):
         else:  # no command in this part: its factor is moot, pinned at 1
             H[nv + p, nv + p] = 1.0
             f[nv + p] = -1.0
-    nc = _put_bounds(lb, ub, C, b, _put_rows(GK, C, b, 0))
-    for p in range(parts):
-        C[nc, nv + p], b[nc] = 1.0, 0.0
-        C[nc + 1, nv + p], b[nc + 1] = -1.0, -1.0
-        nc += 2
+    nc = _put_kept(GK, lb, ub, parts, C, b)
     x = np.empty(n)
     status = _scaled_qp(H, f, C, b, nc, x)
     if _accepted(status, x, GK, lb, ub, ACCEPT_TOL):
@@ -529,8 +538,8 @@ def _deviation_solve(jac, twist, V, GK, lb, ub, rho, out):
 @_kernel
 def _kept_deviation(jac, twist, V, GK, lb, ub, rho, x):
     """Level 5 under level 4's optimum kept as a constraint, as for every other level:
-    min ½|q̇ − q̇₀|²_W + ½ρΣ(1 − s_p)²|ω_p|² (the cost of :func:`scaled_task_solve`) over (q̇, s ∈ [0, 1]²) under what levels 1-3
-    keep and each component of the deviation δ = J q̇ − S ω within DEVIATION_TOL of the
+    min ½|q̇ − q̇₀|²_W + ½ρΣ(1 − s_p)²|ω_p|² (the cost of :func:`scaled_task_solve`) over
+    (q̇, s ∈ [0, 1]²) under what levels 1-3 keep and each component of the deviation δ = J q̇ − S ω within DEVIATION_TOL of the
     one the deviation QP found in x (δ at the least is unique: the kept set is a box
     about it). The deviation QP's own ε-tail alone lets a self-motion of small effect b on
     the deviation buy it at a cost b²/ε: q̇ then sits at a speed limit and flips side
@@ -549,11 +558,7 @@ def _kept_deviation(jac, twist, V, GK, lb, ub, rho, x):
             norm += twist[r] * twist[r]
         H[nv + p, nv + p] = rho * norm if norm > 1e-24 else 1.0
         f[nv + p] = -H[nv + p, nv + p]
-    nc = _put_bounds(lb, ub, C, b, _put_rows(GK, C, b, 0))
-    for p in range(parts):
-        C[nc, nv + p], b[nc] = 1.0, 0.0
-        C[nc + 1, nv + p], b[nc + 1] = -1.0, -1.0
-        nc += 2
+    nc = _put_kept(GK, lb, ub, parts, C, b)
     for r in range(m):  # δ_r(q̇, s) = J_r q̇ − s_p ω_r within DEVIATION_TOL of δ_r(x)
         p = r // 3 if parts == 2 else 0
         d = -x[nv + p] * twist[r]
