@@ -259,6 +259,23 @@ def markdown(stats: dict[str, Any], args: argparse.Namespace, env: dict[str, Any
     return "\n".join(lines) + "\n"
 
 
+def merged_runs(files: list[Path]) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """The runs of several result files of one sweep (run by chunks, ``--first``), in run
+    order, and the environment of the first; a run found twice is refused (it would count
+    twice)."""
+    rows: list[dict[str, Any]] = []
+    env: dict[str, Any] = {}
+    for path in files:
+        with gzip.open(path, "rt") as f:
+            data = json.load(f)
+        env = env or data["environment"]
+        rows += data["runs"]
+    twice = sorted(n for n, c in collections.Counter(r["name"] for r in rows).items() if c > 1)
+    if twice:
+        raise SystemExit(f"--merge: runs found in more than one file: {', '.join(twice[:5])}")
+    return sorted(rows, key=lambda r: r["name"]), env
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--runs", type=int, default=3000)
@@ -270,24 +287,33 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=common.RESULTS)
     parser.add_argument("--name", default="moving")
     parser.add_argument("--resolver", default="qp", choices=("qp", "gp", "gp-sa"), help="resolver.kind (default qp)")
+    parser.add_argument("--merge", type=Path, nargs="+", default=None, metavar="FILE",
+                        help="no runs: the figures over the runs of these .json.gz files (chunks of one sweep, "
+                             "each run once) written as --name")
     args = parser.parse_args(argv)
     config = v7.load_config(args.config) if args.config else v7.Config()
-    settings = config.to_dict()
-    settings.setdefault("resolver", {})["kind"] = args.resolver
-    jobs = [(args.seed, i, args.still, settings) for i in range(args.first, args.first + args.runs)]
-    if args.jobs > 1:
-        with ProcessPoolExecutor(args.jobs) as pool:
-            rows = list(pool.map(run_case, jobs, chunksize=4))
+    if args.merge:
+        rows, env = merged_runs(args.merge)
     else:
-        rows = [run_case(j) for j in jobs]
-    env = common.environment()
+        settings = config.to_dict()
+        settings.setdefault("resolver", {})["kind"] = args.resolver
+        jobs = [(args.seed, i, args.still, settings) for i in range(args.first, args.first + args.runs)]
+        if args.jobs > 1:
+            with ProcessPoolExecutor(args.jobs) as pool:
+                rows = list(pool.map(run_case, jobs, chunksize=4))
+        else:
+            rows = [run_case(j) for j in jobs]
+        env = common.environment()
     stats = statistics(rows, config.damper.safety)
     args.out.mkdir(parents=True, exist_ok=True)
     # gzipped: every run's tail of changes makes the file large (p99.9 is re-computable from it)
     with gzip.open(args.out / f"{args.name}.json.gz", "wt") as f:
         json.dump({"environment": env, "statistics": stats, "runs": rows}, f, default=float)
-    (args.out / f"{args.name}.md").write_text(markdown(stats, args, env))
-    print(markdown(stats, args, env))
+    text = markdown(stats, args, env)
+    if args.merge:
+        text += f"\nMerged from {', '.join(p.name for p in args.merge)} (the date is the first file's).\n"
+    (args.out / f"{args.name}.md").write_text(text)
+    print(text)
     return 0
 
 

@@ -203,6 +203,26 @@ def test_worst_moving_operator_runs_keep_clear_and_smooth(index):
     assert row["q6_crossings"] == 0
 
 
+def test_moving_merge_joins_chunks_in_run_order_and_refuses_a_run_twice(tmp_path):
+    """bench_moving --merge: the runs of chunks of one sweep, sorted by run, and the same
+    figures as over the rows themselves; a run in two files stops the merge."""
+    import gzip
+
+    bench = _load("bench_moving")
+    names = ["moving_0002_column", "moving_0000_shoulder", "moving_0001_out_of_reach"]
+    files = []
+    for i, chunk in enumerate((names[:1], names[1:])):
+        path = tmp_path / f"chunk{i}.json.gz"
+        with gzip.open(path, "wt") as f:
+            json.dump({"environment": {"chunk": i}, "runs": [{"name": n} for n in chunk]}, f)
+        files.append(path)
+    rows, env = bench.merged_runs(files)
+    assert [r["name"] for r in rows] == sorted(names)
+    assert env == {"chunk": 0}
+    with pytest.raises(SystemExit, match="moving_0002_column"):
+        bench.merged_runs(files + files[:1])
+
+
 def test_moving_table_counts_each_level_that_gave_way(bench_compare):
     levels = bench_compare._moving_levels({"solved": 10, "relaxed (scaled task; gave way: safety, hand)": 3,
                                            "damped (scaled task; gave way: hand)": 2,
