@@ -245,6 +245,7 @@ def markdown(stats: dict[str, Any], args: argparse.Namespace, env: dict[str, Any
     lines = [f"# Moving operator: {stats['runs']} random runs of {args.resolver} (seed {args.seed}"
              f"{', shoulder still' if args.still else ''})", "",
              f"{env['date_utc']}, {env['cpu']}, vishard7-qp {env['packages'].get('vishard7-qp')}", "",
+             *([f"Config: `{args.config}` over the defaults.", ""] if args.config else []),
              "| figure | value |", "|---|---|"]
     for key, value in stats.items():
         if key in ("statuses", "worst_runs"):

@@ -57,6 +57,7 @@ import json
 import math
 import sys
 import time
+import tomllib
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -274,15 +275,16 @@ def random_run(seed: int, index: int) -> tuple[v7.Vishard7, v7.Config, Meter, sc
     return drawn_run(seed, index)[0]
 
 
-def drawn_run(seed: int, index: int) -> tuple[tuple[v7.Vishard7, v7.Config, Meter, scenarios.Scenario, Any, np.ndarray],
-                                               int]:
+def drawn_run(seed: int, index: int, overrides: dict[str, dict[str, Any]] | None = None,
+              ) -> tuple[tuple[v7.Vishard7, v7.Config, Meter, scenarios.Scenario, Any, np.ndarray], int]:
     """(:func:`random_run`'s set-up, how many draws were discarded). Where the first draw
     (stream [seed, index]) has no start clear of the arms, the set-up is drawn again from
-    [seed, index, 1], [seed, index, 2], ...: a generator's miss, not the resolver's."""
+    [seed, index, 1], [seed, index, 2], ...: a generator's miss, not the resolver's.
+    ``overrides``: config sections' keys set over the tracked model's (``--config``)."""
     from vishard7_qp.scenarios import random_moving_operator
 
     robot = v7.Vishard7()
-    config = v7.Config.from_dict(TRACKED)
+    config = v7.Config.from_dict(TRACKED).with_overrides(**(overrides or {}))
     meter = Meter(robot, config.operator)
     for draw in range(START_DRAWS):
         rng = np.random.default_rng([seed, index] if draw == 0 else [seed, index, draw])
@@ -339,9 +341,10 @@ def run_case(args: tuple[int, int] | tuple[int, int, float]) -> dict[str, Any]:
 
     seed, index = args[0], args[1]
     speed = args[2] if len(args) > 2 else KEYPOINT_SPEED
+    overrides = args[3] if len(args) > 3 else None
     row: dict[str, Any] = {"index": index, "exception": None}
     try:
-        (robot, config, meter, scenario, resolver, q), row["redraws"] = drawn_run(seed, index)
+        (robot, config, meter, scenario, resolver, q), row["redraws"] = drawn_run(seed, index, overrides)
         row["name"] = scenario.name
         model, data, fid = robot.model, robot.model.createData(), robot.frame_id
         safety = config.damper.safety
@@ -436,6 +439,8 @@ def runs_markdown(stats: dict[str, Any], args: argparse.Namespace, env: dict[str
               "follow the motion's at that speed, `follow`), but the holding wrist, the hand's length from the "
               "handle towards the shoulder, and the holding elbow, on a rigid arm whose swivel is carried along "
               "the shoulder-wrist axis."), "",
+             *([f"Config set over the tracked model's (`--config`): `{env['config_overrides']}`.", ""]
+               if env.get("config_overrides") else []),
              "| figure | value |", "|---|---|"]
     for key, value in stats.items():
         if key in ("statuses", "worst_runs", "exception_texts"):
@@ -714,13 +719,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--rounds", type=int, default=4)
     parser.add_argument("--out", type=Path, default=common.RESULTS)
+    parser.add_argument("--config", type=Path, default=None,
+                        help="runs: a TOML file whose keys are set over the tracked model's config "
+                             "(e.g. [qp] shortfall_weight = 1000.0)")
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     env = common.environment()
     if args.part == "runs":
         indices = [int(v) for v in args.indices.read_text().split()] if args.indices else \
             list(range(args.first, args.first + args.runs))
-        jobs = [(args.seed, i, args.keypoint_speed) for i in indices]
+        overrides = None
+        if args.config:
+            overrides = tomllib.loads(args.config.read_text())
+            v7.Config.from_dict(TRACKED).with_overrides(**overrides)  # (refused here, by name, if wrong)
+            env["config_overrides"] = overrides
+        jobs = [(args.seed, i, args.keypoint_speed, overrides) for i in indices]
         if args.jobs > 1:
             with ProcessPoolExecutor(args.jobs) as pool:
                 rows = list(pool.map(run_case, jobs, chunksize=4))
