@@ -223,6 +223,21 @@ def test_moving_merge_joins_chunks_in_run_order_and_refuses_a_run_twice(tmp_path
         bench.merged_runs(files + files[:1])
 
 
+def test_operator_runs_take_config_keys_over_the_tracked_model():
+    """bench_operator runs --config: the file's keys over the tracked model's config (the
+    model kept), the same draw of the run; a misspelt key refused by name."""
+    from vishard7_qp.errors import ConfigError
+
+    bench = _load("bench_operator")
+    (_, base, *_), draws = bench.drawn_run(31, 3)
+    (_, over, _m, _s, resolver, _q), draws_over = bench.drawn_run(31, 3, {"qp": {"shortfall_weight": 1e3}})
+    assert base.qp.shortfall_weight == v7.Config().qp.shortfall_weight != 1e3
+    assert over.qp.shortfall_weight == 1e3 and resolver.config.qp.shortfall_weight == 1e3
+    assert over.operator == base.operator and over.operator.model == "tracked" and draws_over == draws
+    with pytest.raises(ConfigError, match="shortfal_weight"):
+        bench.drawn_run(31, 3, {"qp": {"shortfal_weight": 1e3}})
+
+
 def test_moving_table_counts_each_level_that_gave_way(bench_compare):
     levels = bench_compare._moving_levels({"solved": 10, "relaxed (scaled task; gave way: safety, hand)": 3,
                                            "damped (scaled task; gave way: hand)": 2,
