@@ -204,8 +204,8 @@ def test_worst_moving_operator_runs_keep_clear_and_smooth(index):
 
 
 def test_moving_merge_joins_chunks_in_run_order_and_refuses_a_run_twice(tmp_path):
-    """bench_moving --merge: the runs of chunks of one sweep, sorted by run, and the same
-    figures as over the rows themselves; a run in two files stops the merge."""
+    """bench_moving --merge: the runs of chunks of one sweep, sorted by run, with the first
+    file's environment; a run in two files stops the merge, naming it."""
     import gzip
 
     bench = _load("bench_moving")

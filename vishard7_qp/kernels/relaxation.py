@@ -539,12 +539,13 @@ def _deviation_solve(jac, twist, V, GK, lb, ub, rho, out):
 def _kept_deviation(jac, twist, V, GK, lb, ub, rho, x):
     """Level 5 under level 4's optimum kept as a constraint, as for every other level:
     min ½|q̇ − q̇₀|²_W + ½ρΣ(1 − s_p)²|ω_p|² (the cost of :func:`scaled_task_solve`) over
-    (q̇, s ∈ [0, 1]²) under what levels 1-3 keep and each component of the deviation δ = J q̇ − S ω within DEVIATION_TOL of the
-    one the deviation QP found in x (δ at the least is unique: the kept set is a box
-    about it). The deviation QP's own ε-tail alone lets a self-motion of small effect b on
-    the deviation buy it at a cost b²/ε: q̇ then sits at a speed limit and flips side
-    when b changes sign (a bang-bang at the per-tick bound, measured). x (nv + parts)
-    is replaced where this QP is solved and accepted; else left as it is."""
+    (q̇, s ∈ [0, 1]²) under what levels 1-3 keep and each component of the deviation
+    δ = J q̇ − S ω within DEVIATION_TOL of the one the deviation QP found in x (δ at the
+    least is unique: the kept set is a box about it). The deviation QP's own ε-tail alone
+    lets a self-motion of small effect b on the deviation buy it at a cost b²/ε: q̇ then
+    sits at a speed limit and flips side when b changes sign (a bang-bang at the per-tick
+    bound, measured). x (nv + parts) is replaced where this QP is solved and accepted;
+    else left as it is."""
     m, nv = jac.shape
     parts = x.shape[0] - nv
     n = nv + parts
