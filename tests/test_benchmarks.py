@@ -230,9 +230,9 @@ def test_operator_runs_take_config_keys_over_the_tracked_model():
 
     bench = _load("bench_operator")
     (_, base, *_), draws = bench.drawn_run(31, 3)
-    (_, over, _m, _s, resolver, _q), draws_over = bench.drawn_run(31, 3, {"qp": {"shortfall_weight": 1e3}})
-    assert base.qp.shortfall_weight == v7.Config().qp.shortfall_weight != 1e3
-    assert over.qp.shortfall_weight == 1e3 and resolver.config.qp.shortfall_weight == 1e3
+    (_, over, _m, _s, resolver, _q), draws_over = bench.drawn_run(31, 3, {"qp": {"shortfall_weight": 1e4}})
+    assert base.qp.shortfall_weight == v7.Config().qp.shortfall_weight != 1e4
+    assert over.qp.shortfall_weight == 1e4 and resolver.config.qp.shortfall_weight == 1e4
     assert over.operator == base.operator and over.operator.model == "tracked" and draws_over == draws
     with pytest.raises(ConfigError, match="shortfal_weight"):
         bench.drawn_run(31, 3, {"qp": {"shortfal_weight": 1e3}})

@@ -43,7 +43,7 @@ def test_the_config_reaches_the_kernel_parameters(qp):
     assert (prm[K.P_LGAIN], prm[K.P_RETURN], prm[K.P_MAXCHANGE]) == (10.0, 0.5, 0.05)
     assert (prm[K.P_DMIN], prm[K.P_DMAX], prm[K.P_RADIUS], prm[K.P_K_CA], prm[K.P_K_SA]) == (
         0.05, 0.15, 0.15, 20.0, -2.0)
-    assert (prm[K.P_SHORTFALL], prm[K.P_CHANGE], prm[K.P_DT]) == (1e4, 3.0, 0.001)
+    assert (prm[K.P_SHORTFALL], prm[K.P_CHANGE], prm[K.P_DT]) == (1e3, 3.0, 0.001)
 
 
 def test_damper_rows_by_hand(qp):

@@ -219,7 +219,7 @@ class QPConfig:
     #: smaller or larger weights jump or chatter there (docs/results.md, "Why the QP's
     #: weights").
     #: On a damped tick the discrete-time bound may ask for less (``task_weight``).
-    shortfall_weight: float = setting(1e4, "weight ρ of the scaled task's shortfall (1 cm/s of handle speed for 1 rad/s)")
+    shortfall_weight: float = setting(1e3, "weight ρ of the scaled task's shortfall (about 3 cm/s of handle speed for 1 rad/s)")
     #: μ of the least-change term ½μ|q̇ − q̇_last|²_W that a scaled tick adds within one
     #: motion (docs/formulation.md §6): where the task cannot be met, the shortfall's
     #: optimum may sit at one vertex of the rows and bounds one tick and a far one the
