@@ -30,10 +30,11 @@ def test_the_stored_cases_are_the_sweeps_own():
             break
 
 
-def _run_case(robot, name: str):
-    """The default qp run of the stored sweep case ``name`` (tests/fixtures/sweep_cases.json)."""
+def _run_case(robot, name: str, **qp):
+    """The default qp run of the stored sweep case ``name`` (tests/fixtures/sweep_cases.json),
+    with the ``[qp]`` keys ``qp`` changed."""
     scenario, q0 = cases.load(name)
-    config = v7.Config()
+    config = v7.Config().with_overrides(qp=qp) if qp else v7.Config()
     return v7.simulate(robot, v7.make_resolver(robot, config, kind="qp"), scenario, config=config, q0=q0)
 
 
@@ -93,18 +94,31 @@ def test_wrist_inside_its_margin_on_a_stretched_arm_recovers_without_jumps(robot
     assert result.summary["fallback_ticks"] == 0 and result.summary["max_uncommanded_linear"] <= 5e-3
 
 
-@pytest.mark.parametrize("name", ["random_0401_free", "random_5951_outside_limit"])
-def test_the_handle_leaves_its_command_only_while_the_per_tick_bound_brakes_it(robot, name):
+@pytest.mark.parametrize(("name", "qp"), [("random_0401_free", {"shortfall_weight": 1e4}),
+                                          ("random_5951_outside_limit", {})])
+def test_the_handle_leaves_its_command_only_while_the_per_tick_bound_brakes_it(robot, name, qp):
     """Sweep cases of seed 31 where the handle ran furthest off its command (71 and
     59 mm/s, 2026-12-21): the per-tick bound (level 2) leaves no q̇ on the command's
     segment while q̇ brakes, and the hand (level 4) gives way below it. Wherever q̇ = 0
     met every level above the hand — the rows, the bounds and the per-tick bound — the
     segment was reachable (s = 0 is on it), and the strict order must keep the handle on
-    it exactly; the per-tick change stays within its bound throughout."""
-    result = _run_case(robot, name)
+    it exactly; the per-tick change stays within its bound throughout. random_0401 brakes
+    only at the shortfall weight of that date, 1e4 (at the default 1e3 it stays on its
+    command: the next test); the order's guarantee does not depend on the weight."""
+    result = _run_case(robot, name, **qp)
     s = result.summary
     assert s["max_uncommanded_linear"] > 1e-3  # the case still brakes off its command
     assert s["max_uncommanded_linear_rest_reachable"] <= 1e-6, s["max_uncommanded_linear_rest_reachable"]
     assert s["max_uncommanded_angular_rest_reachable"] <= 1e-5, s["max_uncommanded_angular_rest_reachable"]
     assert s["max_qdot_change"] <= 0.05 * (1.0 + 1e-9)
     assert s["fallback_ticks"] == 0 and s["non_finite_ticks"] == 0
+
+
+def test_at_the_default_shortfall_weight_random_0401_stays_on_its_command(robot):
+    """At ρ = 1e4 the null space of random_0401 rode the per-tick bound to buy a little
+    more s, and braking out of it took the handle 71 mm/s off its command; at the default
+    1e3 (docs/results.md, "Why the QP's weights") it does not ride it."""
+    s = _run_case(robot, "random_0401_free").summary
+    assert s["max_uncommanded_linear"] <= 1e-6 and s["max_uncommanded_angular"] <= 1e-5, (
+        s["max_uncommanded_linear"], s["max_uncommanded_angular"])
+    assert s["max_qdot_change"] <= 0.05 * (1.0 + 1e-9) and s["non_finite_ticks"] == 0
