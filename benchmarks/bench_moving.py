@@ -260,21 +260,23 @@ def markdown(stats: dict[str, Any], args: argparse.Namespace, env: dict[str, Any
     return "\n".join(lines) + "\n"
 
 
-def merged_runs(files: list[Path]) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+def merged_runs(files: list[Path], key: str = "name") -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """The runs of several result files of one sweep (run by chunks, ``--first``), in run
-    order, and the environment of the first; a run found twice is refused (it would count
-    twice)."""
+    order (by the runs' ``key``), and the environment of the first; a run found twice is
+    refused (it would count twice), and so are files run with different config overrides."""
     rows: list[dict[str, Any]] = []
     env: dict[str, Any] = {}
     for path in files:
         with gzip.open(path, "rt") as f:
             data = json.load(f)
+        if env and data["environment"].get("config_overrides") != env.get("config_overrides"):
+            raise SystemExit(f"--merge: {path.name} was run with other config overrides than {files[0].name}")
         env = env or data["environment"]
         rows += data["runs"]
-    twice = sorted(n for n, c in collections.Counter(r["name"] for r in rows).items() if c > 1)
+    twice = sorted(str(n) for n, c in collections.Counter(r[key] for r in rows).items() if c > 1)
     if twice:
         raise SystemExit(f"--merge: runs found in more than one file: {', '.join(twice[:5])}")
-    return sorted(rows, key=lambda r: r["name"]), env
+    return sorted(rows, key=lambda r: r[key]), env
 
 
 def main(argv: list[str] | None = None) -> int:

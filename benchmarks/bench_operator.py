@@ -66,7 +66,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import common  # noqa: E402
-from bench_moving import no_safe_velocity, run_basics  # noqa: E402  (the same LP, the same figures)
+from bench_moving import merged_runs, no_safe_velocity, run_basics  # noqa: E402  (the same LP, figures, merge)
 
 import vishard7_qp as v7  # noqa: E402
 from vishard7_qp import scenarios  # noqa: E402
@@ -705,6 +705,23 @@ def cost(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
     return out, "\n".join(lines) + "\n"
 
 
+def tracked_runs(args: argparse.Namespace, env: dict[str, Any]) -> list[dict[str, Any]]:
+    """The random runs of ``--indices`` or ``--first``/``--runs``, with ``--config``'s keys
+    over the tracked model's config (recorded in ``env``)."""
+    indices = [int(v) for v in args.indices.read_text().split()] if args.indices else \
+        list(range(args.first, args.first + args.runs))
+    overrides = None
+    if args.config:
+        overrides = tomllib.loads(args.config.read_text())
+        v7.Config.from_dict(TRACKED).with_overrides(**overrides)  # (refused here, by name, if wrong)
+        env["config_overrides"] = overrides
+    jobs = [(args.seed, i, args.keypoint_speed, overrides) for i in indices]
+    if args.jobs > 1:
+        with ProcessPoolExecutor(args.jobs) as pool:
+            return list(pool.map(run_case, jobs, chunksize=4))
+    return [run_case(j) for j in jobs]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("part", choices=("runs", "table", "cost", "elbow"))
@@ -722,27 +739,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--config", type=Path, default=None,
                         help="runs: a TOML file whose keys are set over the tracked model's config "
                              "(e.g. [qp] shortfall_weight = 1000.0)")
+    parser.add_argument("--merge", type=Path, nargs="+", default=None, metavar="FILE",
+                        help="runs: no runs, the figures over the runs of these .json.gz files (chunks of one "
+                             "seed run with --first, each run once) written as --name")
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     env = common.environment()
     if args.part == "runs":
-        indices = [int(v) for v in args.indices.read_text().split()] if args.indices else \
-            list(range(args.first, args.first + args.runs))
-        overrides = None
-        if args.config:
-            overrides = tomllib.loads(args.config.read_text())
-            v7.Config.from_dict(TRACKED).with_overrides(**overrides)  # (refused here, by name, if wrong)
-            env["config_overrides"] = overrides
-        jobs = [(args.seed, i, args.keypoint_speed, overrides) for i in indices]
-        if args.jobs > 1:
-            with ProcessPoolExecutor(args.jobs) as pool:
-                rows = list(pool.map(run_case, jobs, chunksize=4))
-        else:
-            rows = [run_case(j) for j in jobs]
+        rows, env = merged_runs(args.merge, key="index") if args.merge else (tracked_runs(args, env), env)
         stats = statistics(rows, v7.Config().damper.safety)
         with gzip.open(args.out / f"{args.name}.json.gz", "wt") as f:
             json.dump({"environment": env, "statistics": stats, "runs": rows}, f, default=float)
         text = runs_markdown(stats, args, env)
+        if args.merge:
+            text += f"\nMerged from {', '.join(p.name for p in args.merge)} (the date is the first file's).\n"
         (args.out / f"{args.name}.md").write_text(text)
         print(text)
         return 0

@@ -223,6 +223,45 @@ def test_moving_merge_joins_chunks_in_run_order_and_refuses_a_run_twice(tmp_path
         bench.merged_runs(files + files[:1])
 
 
+def test_merge_refuses_chunks_run_with_other_config_overrides(tmp_path):
+    import gzip
+
+    bench = _load("bench_moving")
+    files = []
+    for i, overrides in enumerate(({"qp": {"shortfall_weight": 1e4}}, None)):
+        path = tmp_path / f"chunk{i}.json.gz"
+        with gzip.open(path, "wt") as f:
+            json.dump({"environment": {"config_overrides": overrides}, "runs": [{"index": i}]}, f)
+        files.append(path)
+    with pytest.raises(SystemExit, match="chunk1.json.gz was run with other config overrides"):
+        bench.merged_runs(files, key="index")
+    assert [r["index"] for r in bench.merged_runs(files[1:], key="index")[0]] == [1]  # one file alone
+
+
+@pytest.mark.slow
+def test_operator_runs_merged_from_chunks_are_those_of_one_run(tmp_path):
+    """bench_operator runs --merge: runs 0 and 1 run as two chunks (--first) and merged give
+    the figures of one run of both."""
+    import gzip
+
+    bench = _load("bench_operator")
+    common = ["runs", "--seed", "31", "--jobs", "1", "--out", str(tmp_path)]
+    bench.main([*common, "--runs", "2", "--name", "whole"])
+    for first in (1, 0):
+        bench.main([*common, "--first", str(first), "--runs", "1", "--name", f"chunk{first}"])
+    bench.main([*common, "--merge", str(tmp_path / "chunk1.json.gz"), str(tmp_path / "chunk0.json.gz"),
+                "--name", "merged"])
+
+    def figures(name):
+        with gzip.open(tmp_path / f"{name}.json.gz", "rt") as f:
+            return json.load(f)
+
+    whole, merged = figures("whole"), figures("merged")
+    assert merged["statistics"] == whole["statistics"] and merged["statistics"]["runs"] == 2
+    assert [r["index"] for r in merged["runs"]] == [0, 1]
+    assert "Merged from chunk1.json.gz, chunk0.json.gz" in (tmp_path / "merged.md").read_text()
+
+
 def test_operator_runs_take_config_keys_over_the_tracked_model():
     """bench_operator runs --config: the file's keys over the tracked model's config (the
     model kept), the same draw of the run; a misspelt key refused by name."""
