@@ -213,11 +213,11 @@ class QPConfig:
     #: (docs/results.md, "Why the QP's weights").
     slack_weight: float = setting(400.0, "weight ρ of the soft task's slack (tasks without a 1-D null space; 1/0.05²)")
     #: ρ of the scaled task (docs/formulation.md §6), ½ρ((1 − s_v)²|v|² + (1 − s_w)²|w|²)
-    #: against ½|q̇ − q̇₀|²_W: 1 cm/s of handle speed is worth 1 rad/s of joint speed, so
+    #: against ½|q̇ − q̇₀|²_W: 1/√ρ ≈ 3 cm/s of handle speed is worth 1 rad/s of joint speed, so
     #: that the command is shortened about as far as the rows and bounds demand and the
     #: scaled q̇ stays near the exact one where the hard task stops being feasible; much
-    #: smaller or larger weights jump or chatter there (docs/results.md, "Why the QP's
-    #: weights").
+    #: smaller weights jump there, and at 1e4 the null space rode the per-tick bound to buy a
+    #: little more s (docs/results.md, "Why the QP's weights").
     #: On a damped tick the discrete-time bound may ask for less (``task_weight``).
     shortfall_weight: float = setting(1e3, "weight ρ of the scaled task's shortfall (about 3 cm/s of handle speed for 1 rad/s)")
     #: μ of the least-change term ½μ|q̇ − q̇_last|²_W that a scaled tick adds within one
