@@ -32,6 +32,7 @@ import gzip
 import json
 import math
 import sys
+import tomllib
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -260,23 +261,35 @@ def markdown(stats: dict[str, Any], args: argparse.Namespace, env: dict[str, Any
     return "\n".join(lines) + "\n"
 
 
+#: What a result file's environment records of how its runs were made; chunks merged must agree on each
+RUN_SETTINGS = ("seed", "config_overrides", "resolver", "still", "keypoint_speed")
+
+
 def merged_runs(files: list[Path], key: str = "name") -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """The runs of several result files of one sweep (run by chunks, ``--first``), in run
     order (by the runs' ``key``), and the environment of the first; a run found twice is
-    refused (it would count twice), and so are files run with different config overrides."""
+    refused (it would count twice), and so are files whose runs were made otherwise
+    (:data:`RUN_SETTINGS`: another seed, other config overrides, ...)."""
     rows: list[dict[str, Any]] = []
     env: dict[str, Any] = {}
     for path in files:
         with gzip.open(path, "rt") as f:
             data = json.load(f)
-        if env and data["environment"].get("config_overrides") != env.get("config_overrides"):
-            raise SystemExit(f"--merge: {path.name} was run with other config overrides than {files[0].name}")
+        other = [k for k in RUN_SETTINGS if env and data["environment"].get(k) != env.get(k)]
+        if other:
+            raise SystemExit(f"--merge: {path.name} was run with another {', '.join(other)} "
+                             f"than {files[0].name}")
         env = env or data["environment"]
         rows += data["runs"]
     twice = sorted(str(n) for n, c in collections.Counter(r[key] for r in rows).items() if c > 1)
     if twice:
         raise SystemExit(f"--merge: runs found in more than one file: {', '.join(twice[:5])}")
     return sorted(rows, key=lambda r: r[key]), env
+
+
+def merge_note(files: list[Path]) -> str:
+    """The line a merged result's markdown ends with."""
+    return f"\nMerged from {', '.join(p.name for p in files)} (the date is the first file's).\n"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -307,6 +320,11 @@ def main(argv: list[str] | None = None) -> int:
         else:
             rows = [run_case(j) for j in jobs]
         env = common.environment()
+        env.update(seed=args.seed, resolver=args.resolver, still=args.still)
+        if args.config:
+            env["config_overrides"] = tomllib.loads(args.config.read_text())
+    if "seed" in env:  # (a merge names the seed its files were run with)
+        args.seed, args.resolver, args.still = env["seed"], env["resolver"], env["still"]
     stats = statistics(rows, config.damper.safety)
     args.out.mkdir(parents=True, exist_ok=True)
     # gzipped: every run's tail of changes makes the file large (p99.9 is re-computable from it)
@@ -314,7 +332,7 @@ def main(argv: list[str] | None = None) -> int:
         json.dump({"environment": env, "statistics": stats, "runs": rows}, f, default=float)
     text = markdown(stats, args, env)
     if args.merge:
-        text += f"\nMerged from {', '.join(p.name for p in args.merge)} (the date is the first file's).\n"
+        text += merge_note(args.merge)
     (args.out / f"{args.name}.md").write_text(text)
     print(text)
     return 0

@@ -66,7 +66,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import common  # noqa: E402
-from bench_moving import merged_runs, no_safe_velocity, run_basics  # noqa: E402  (the same LP, figures, merge)
+from bench_moving import merge_note, merged_runs, no_safe_velocity, run_basics  # noqa: E402  (the same LP, figures, merge)
 
 import vishard7_qp as v7  # noqa: E402
 from vishard7_qp import scenarios  # noqa: E402
@@ -715,6 +715,7 @@ def tracked_runs(args: argparse.Namespace, env: dict[str, Any]) -> list[dict[str
         overrides = tomllib.loads(args.config.read_text())
         v7.Config.from_dict(TRACKED).with_overrides(**overrides)  # (refused here, by name, if wrong)
         env["config_overrides"] = overrides
+    env.update(seed=args.seed, keypoint_speed=args.keypoint_speed)
     jobs = [(args.seed, i, args.keypoint_speed, overrides) for i in indices]
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs) as pool:
@@ -747,12 +748,14 @@ def main(argv: list[str] | None = None) -> int:
     env = common.environment()
     if args.part == "runs":
         rows, env = merged_runs(args.merge, key="index") if args.merge else (tracked_runs(args, env), env)
+        args.seed = env.get("seed", args.seed)  # (a merge names the seed its files were run with)
+        args.keypoint_speed = env.get("keypoint_speed", args.keypoint_speed)
         stats = statistics(rows, v7.Config().damper.safety)
         with gzip.open(args.out / f"{args.name}.json.gz", "wt") as f:
             json.dump({"environment": env, "statistics": stats, "runs": rows}, f, default=float)
         text = runs_markdown(stats, args, env)
         if args.merge:
-            text += f"\nMerged from {', '.join(p.name for p in args.merge)} (the date is the first file's).\n"
+                text += merge_note(args.merge)
         (args.out / f"{args.name}.md").write_text(text)
         print(text)
         return 0

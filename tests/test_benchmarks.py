@@ -223,17 +223,21 @@ def test_moving_merge_joins_chunks_in_run_order_and_refuses_a_run_twice(tmp_path
         bench.merged_runs(files + files[:1])
 
 
-def test_merge_refuses_chunks_run_with_other_config_overrides(tmp_path):
+@pytest.mark.parametrize("setting, values", [("config_overrides", ({"qp": {"shortfall_weight": 1e4}}, None)),
+                                             ("seed", (31, 30)), ("keypoint_speed", (0.3, float("inf")))])
+def test_merge_refuses_chunks_whose_runs_were_made_otherwise(tmp_path, setting, values):
+    """Chunks of another seed, other config overrides or another keypoint speed are other
+    runs under the same indices: the merge stops and names the setting."""
     import gzip
 
     bench = _load("bench_moving")
     files = []
-    for i, overrides in enumerate(({"qp": {"shortfall_weight": 1e4}}, None)):
+    for i, value in enumerate(values):
         path = tmp_path / f"chunk{i}.json.gz"
         with gzip.open(path, "wt") as f:
-            json.dump({"environment": {"config_overrides": overrides}, "runs": [{"index": i}]}, f)
+            json.dump({"environment": {setting: value}, "runs": [{"index": i}]}, f)
         files.append(path)
-    with pytest.raises(SystemExit, match="chunk1.json.gz was run with other config overrides"):
+    with pytest.raises(SystemExit, match=f"chunk1.json.gz was run with another {setting} than chunk0"):
         bench.merged_runs(files, key="index")
     assert [r["index"] for r in bench.merged_runs(files[1:], key="index")[0]] == [1]  # one file alone
 
@@ -260,6 +264,10 @@ def test_operator_runs_merged_from_chunks_are_those_of_one_run(tmp_path):
     assert merged["statistics"] == whole["statistics"] and merged["statistics"]["runs"] == 2
     assert [r["index"] for r in merged["runs"]] == [0, 1]
     assert "Merged from chunk1.json.gz, chunk0.json.gz" in (tmp_path / "merged.md").read_text()
+    # the merge names the chunks' seed, not its own --seed's default
+    bench.main(["runs", "--out", str(tmp_path), "--merge", str(tmp_path / "chunk0.json.gz"),
+                "--name", "alone"])
+    assert "(seed 31)" in (tmp_path / "alone.md").read_text()
 
 
 def test_operator_runs_take_config_keys_over_the_tracked_model():
