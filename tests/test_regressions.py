@@ -34,7 +34,7 @@ def _run_case(robot, name: str, **qp):
     """The default qp run of the stored sweep case ``name`` (tests/fixtures/sweep_cases.json),
     with the ``[qp]`` keys ``qp`` changed."""
     scenario, q0 = cases.load(name)
-    config = v7.Config().with_overrides(qp=qp) if qp else v7.Config()
+    config = v7.Config().with_overrides(qp=qp)
     return v7.simulate(robot, v7.make_resolver(robot, config, kind="qp"), scenario, config=config, q0=q0)
 
 
