@@ -310,6 +310,8 @@ def main(argv: list[str] | None = None) -> int:
     config = v7.load_config(args.config) if args.config else v7.Config()
     if args.merge:
         rows, env = merged_runs(args.merge)
+        for setting in ("seed", "resolver", "still"):  # (the markdown names how the chunks were run)
+            setattr(args, setting, env.get(setting, getattr(args, setting)))
     else:
         settings = config.to_dict()
         settings.setdefault("resolver", {})["kind"] = args.resolver
@@ -323,8 +325,6 @@ def main(argv: list[str] | None = None) -> int:
         env.update(seed=args.seed, resolver=args.resolver, still=args.still)
         if args.config:
             env["config_overrides"] = tomllib.loads(args.config.read_text())
-    if "seed" in env:  # (a merge names the seed its files were run with)
-        args.seed, args.resolver, args.still = env["seed"], env["resolver"], env["still"]
     stats = statistics(rows, config.damper.safety)
     args.out.mkdir(parents=True, exist_ok=True)
     # gzipped: every run's tail of changes makes the file large (p99.9 is re-computable from it)

@@ -755,7 +755,7 @@ def main(argv: list[str] | None = None) -> int:
             json.dump({"environment": env, "statistics": stats, "runs": rows}, f, default=float)
         text = runs_markdown(stats, args, env)
         if args.merge:
-                text += merge_note(args.merge)
+            text += merge_note(args.merge)
         (args.out / f"{args.name}.md").write_text(text)
         print(text)
         return 0
