@@ -246,7 +246,8 @@ def markdown(stats: dict[str, Any], args: argparse.Namespace, env: dict[str, Any
     lines = [f"# Moving operator: {stats['runs']} random runs of {args.resolver} (seed {args.seed}"
              f"{', shoulder still' if args.still else ''})", "",
              f"{env['date_utc']}, {env['cpu']}, vishard7-qp {env['packages'].get('vishard7-qp')}", "",
-             *([f"Config: `{args.config}` over the defaults.", ""] if args.config else []),
+             *([f"Config set over the defaults (`--config`): `{env['config_overrides']}`.", ""]
+               if env.get("config_overrides") else []),
              "| figure | value |", "|---|---|"]
     for key, value in stats.items():
         if key in ("statuses", "worst_runs"):
@@ -312,6 +313,11 @@ def main(argv: list[str] | None = None) -> int:
         rows, env = merged_runs(args.merge)
         for setting in ("seed", "resolver", "still"):  # (the markdown names how the chunks were run)
             setattr(args, setting, env.get(setting, getattr(args, setting)))
+        if env.get("config_overrides"):  # the chunks' own config (their d_s for the figures)
+            if args.config and tomllib.loads(args.config.read_text()) != env["config_overrides"]:
+                raise SystemExit(f"--config: {args.config} is not the config the merged chunks were run with "
+                                 f"({env['config_overrides']}); leave it out")
+            config = v7.Config.from_dict(env["config_overrides"])
     else:
         settings = config.to_dict()
         settings.setdefault("resolver", {})["kind"] = args.resolver

@@ -242,6 +242,27 @@ def test_merge_refuses_chunks_whose_runs_were_made_otherwise(tmp_path, setting, 
     assert [r["index"] for r in bench.merged_runs(files[1:], key="index")[0]] == [1]  # one file alone
 
 
+def test_a_moving_merge_takes_the_chunks_config(tmp_path):
+    """bench_moving --merge: the markdown names the config overrides the chunks were run
+    with (not a --config of the merge's own), and a --config other than theirs is refused."""
+    import argparse
+    import gzip
+
+    bench = _load("bench_moving")
+    overrides = {"damper": {"safety": 0.06}}
+    env = {"date_utc": "2026-12-25", "cpu": "cpu", "packages": {}, "config_overrides": overrides}
+    path = tmp_path / "chunk0.json.gz"
+    with gzip.open(path, "wt") as f:
+        json.dump({"environment": env, "runs": [{"name": "moving_0000_column"}]}, f)
+    other = tmp_path / "other.toml"
+    other.write_text("[damper]\nsafety = 0.07\n")
+    with pytest.raises(SystemExit, match="--config: .*other.toml is not the config the merged chunks were run with"):
+        bench.main(["--merge", str(path), "--config", str(other), "--out", str(tmp_path)])
+    args = argparse.Namespace(resolver="qp", seed=1, still=False, config=None)
+    text = bench.markdown({"runs": 1, "statuses": {}, "worst_runs": []}, args, env)
+    assert "Config set over the defaults (`--config`): `{'damper': {'safety': 0.06}}`" in text
+
+
 @pytest.mark.slow
 def test_operator_runs_merged_from_chunks_are_those_of_one_run(tmp_path):
     """bench_operator runs --merge: runs 0 and 1 run as two chunks (--first) and merged give
