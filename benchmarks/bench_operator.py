@@ -750,7 +750,9 @@ def main(argv: list[str] | None = None) -> int:
         rows, env = merged_runs(args.merge, key="index") if args.merge else (tracked_runs(args, env), env)
         args.seed = env.get("seed", args.seed)  # (a merge names the seed its files were run with)
         args.keypoint_speed = env.get("keypoint_speed", args.keypoint_speed)
-        stats = statistics(rows, v7.Config().damper.safety)
+        # the runs' own d_s: the tracked model's config with the overrides they were run with
+        safety = v7.Config.from_dict(TRACKED).with_overrides(**env.get("config_overrides", {})).damper.safety
+        stats = statistics(rows, safety)
         with gzip.open(args.out / f"{args.name}.json.gz", "wt") as f:
             json.dump({"environment": env, "statistics": stats, "runs": rows}, f, default=float)
         text = runs_markdown(stats, args, env)

@@ -263,6 +263,32 @@ def test_a_moving_merge_takes_the_chunks_config(tmp_path):
     assert "Config set over the defaults (`--config`): `{'damper': {'safety': 0.06}}`" in text
 
 
+def test_an_operator_merge_counts_below_the_chunks_own_safety_distance(tmp_path):
+    """bench_operator runs --merge: "runs below d_s − 1 mm" is counted against the d_s of the
+    config the chunks were run with (their recorded overrides), not the default's."""
+    import gzip
+
+    bench = _load("bench_operator")
+    with gzip.open(BENCH / "results/operator/runs_seed31_0000_0300.json.gz", "rt") as f:
+        data = json.load(f)
+    row = dict(data["runs"][0], min_clearance_coal=0.055)  # above the default d_s − 1 mm, below 0.06's
+    figures = {}
+    for label, overrides in (("default", None), ("d_s 0.06", {"damper": {"safety": 0.06}})):
+        env = {k: v for k, v in data["environment"].items() if k != "config_overrides"}
+        if overrides:
+            env["config_overrides"] = overrides
+        files = []
+        for i in range(2):
+            path = tmp_path / f"{label}{i}.json.gz"
+            with gzip.open(path, "wt") as f:
+                json.dump({"environment": env, "runs": [dict(row, index=i)]}, f)
+            files.append(str(path))
+        bench.main(["runs", "--merge", *files, "--out", str(tmp_path), "--name", "merged"])
+        with gzip.open(tmp_path / "merged.json.gz", "rt") as f:
+            figures[label] = json.load(f)["statistics"]["runs_below_safety"]
+    assert figures == {"default": 0, "d_s 0.06": 2}
+
+
 @pytest.mark.slow
 def test_operator_runs_merged_from_chunks_are_those_of_one_run(tmp_path):
     """bench_operator runs --merge: runs 0 and 1 run as two chunks (--first) and merged give
