@@ -222,6 +222,39 @@ def test_panda_sphere_on_the_path_keeps_its_clearance_by_coal(panda):
     assert worst >= SAFETY - 1e-3, worst
 
 
+def test_a_sphere_centred_in_a_link_sphere_gets_the_shapes_own_axis_as_its_normal(panda):
+    """A sphere against a sphere is computed in the world (no shape frame): where the
+    obstacle's centre is the link sphere's, the distance is −(r + r_o) and the normal,
+    from the obstacle to the link, −R_g e_z with R_g the shape's placement (pinocchio's
+    oMg), as on the general path; the link's witness pg − r n."""
+    robot, pairs, q0, _ = panda
+    prim = primitive_set(robot, pairs)
+    gm = robot.geometry_model
+    sphere = gm.getGeometryId("sphere")
+    nv, k = robot.nv, len(pairs)
+    kin = robot.fork()
+    kin.update(q0)
+    _, shapes, _ = S.unpack(prim.packed)
+    checked = 0
+    for j, pr in enumerate(pairs):
+        if int(shapes[j, S.S_KIND]) != S.SHAPE_SPHERE:
+            continue
+        cp = gm.collisionPairs[pr.pair_index]
+        link = cp.first if cp.second == pr.obstacle_id else cp.second
+        placement = kin.geometry_data.oMg[link]
+        prim.move(sphere, placement.translation.copy(), np.zeros(3))
+        FE, feat = np.zeros((k, 1 + 2 * nv)), np.zeros((k, K.FEAT_COLS))
+        S.primitive_features(q0, prim.packed, FE, feat, np.zeros((k, 4)), np.zeros(K.link_state_size(nv)))
+        r, r_o = shapes[j, S.S_DIM], float(gm.geometryObjects[sphere].geometry.radius)
+        normal = -placement.rotation[:, 2]
+        np.testing.assert_allclose(FE[j, 0], -(r + r_o), atol=1e-12)
+        np.testing.assert_allclose(feat[j, 6:9], normal, atol=1e-12)
+        np.testing.assert_allclose(feat[j, 0:3], placement.translation - r * normal, atol=1e-12)
+        np.testing.assert_allclose(feat[j, 3:6], placement.translation + r_o * normal, atol=1e-12)
+        checked += 1
+    assert checked >= 10
+
+
 def test_the_broad_phase_skips_only_pairs_whose_damper_row_cannot_bind(panda):
     """Random postures, sphere positions and sphere velocities: every pair the broad
     phase skips has d ≥ d_max (C_CA = 0) and a true damper row that no q̇ within the

@@ -384,6 +384,34 @@ def _put_closest(c, w, n, c0, c1, c2, w0, w1, w2, n0, n1, n2):
 
 
 @_kernel
+def _sphere_sphere(shapes, j, obstacles, o, R, joint, pg, rad, feat, i, x):
+    """Pair j's features where its shape is a sphere (centre pg [m] in the world) and its
+    obstacle a sphere (a point of radius ``rad``), in the world, without the shape's frame
+    (~150 flops less than the general path; the Panda's capsule links, each a cylinder
+    and two spheres: 22 of its 33 pairs): d = |pg − o| − r − rad, the normal from the
+    obstacle to the link, the witness points along it and the drift −nᵀv_o into feat[i];
+    x gets the link's witness. Where the centres meet, the normal is the general path's,
+    −R_g e_z (R_g = R_joint Rs)."""
+    g0, g1, g2 = pg[0] - obstacles[o, O_POS], pg[1] - obstacles[o, O_POS + 1], pg[2] - obstacles[o, O_POS + 2]
+    rho = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+    radius = shapes[j, S_DIM]
+    drift = 0.0
+    for r in range(3):
+        if rho > 1e-12:
+            nr = (g0 if r == 0 else (g1 if r == 1 else g2)) / rho
+        else:
+            nr = -(R[joint, r, 0] * shapes[j, S_ROT + 2] + R[joint, r, 1] * shapes[j, S_ROT + 5]
+                   + R[joint, r, 2] * shapes[j, S_ROT + 8])
+        x[r] = pg[r] - radius * nr
+        feat[i, r] = x[r]
+        feat[i, 3 + r] = obstacles[o, O_POS + r] + rad * nr
+        feat[i, 6 + r] = nr
+        drift -= nr * obstacles[o, O_VEL + r]
+    feat[i, F_DRIFT] = drift
+    return rho - radius - rad
+
+
+@_kernel
 def primitive_features(q, packed, FE, feat, aux, L):
     """Every pair's feature of one tick (one feature per pair): FE[r] = (d, nᵀJ_p,
     nᵀJ_p) (a world obstacle has J_o = 0), feat[r] = (witness on the link, witness on
@@ -481,50 +509,60 @@ def placed_primitive_features(q, packed, R, p, FE, feat, aux, L, tmp):
                         FE[i, 1:] = 0.0
                         aux[pair0 + j, 3] = i
                         continue
-        # the obstacle's ends in the shape's frame: Rgᵀ (end − pg) = Rsᵀ R_jointᵀ (end − pg)
-        for e in range(2):
-            col = O_POS if e == 0 else O_END
-            for r in range(3):
-                x[r] = R[joint, 0, r] * (obstacles[o, col] - pg[0]) + R[joint, 1, r] * (obstacles[o, col + 1] - pg[1]) \
-                    + R[joint, 2, r] * (obstacles[o, col + 2] - pg[2])
-            out = ea if e == 0 else eb
-            for r in range(3):
-                out[r] = shapes[j, S_ROT + r] * x[0] + shapes[j, S_ROT + 3 + r] * x[1] + shapes[j, S_ROT + 6 + r] * x[2]
-        # segment_closest's cases called here, where they are cheap (~100 ns less a pair
-        # than through segment_closest: measured on VISHARD7's boxes): a point obstacle
-        # (a sphere), a box the segment stays outside of, then the iteration
-        kind, dim = int(shapes[j, S_KIND]), shapes[j, S_DIM:S_DIM + 3]
-        e0, e1, e2 = eb[0] - ea[0], eb[1] - ea[1], eb[2] - ea[2]
-        if e0 * e0 + e1 * e1 + e2 * e2 < 1e-24:
-            d, w0, w1, w2, n0, n1, n2 = _closest(kind, dim[0], dim[1], dim[2], ea[0], ea[1], ea[2])
-            _put_closest(c, w, n, ea[0], ea[1], ea[2], w0, w1, w2, n0, n1, n2)
-            t = 0.0
+        kind = int(shapes[j, S_KIND])
+        t = 0.0
+        if kind == SHAPE_SPHERE and held == 0 and obstacles[o, O_END] == obstacles[o, O_POS] \
+                and obstacles[o, O_END + 1] == obstacles[o, O_POS + 1] \
+                and obstacles[o, O_END + 2] == obstacles[o, O_POS + 2]:
+            d = _sphere_sphere(shapes, j, obstacles, o, R, joint, pg, rad, feat, i, x)
         else:
-            found = False
-            if kind == SHAPE_BOX:
-                d, t, found = _segment_box(dim, ea, eb, c, w, n)
-            if not found:  # (the iteration alone: _segment_box has been tried)
-                d, t = _segment_iterate(kind, dim, ea, eb, c, w, n)
-        d -= rad
-        # to the world (v_world = R_joint Rs v): witness on the link x, normal from the obstacle to the link
-        for r in range(3):
-            sw = shapes[j, S_ROT + 3 * r] * w[0] + shapes[j, S_ROT + 3 * r + 1] * w[1] + \
-                shapes[j, S_ROT + 3 * r + 2] * w[2]
-            sn = shapes[j, S_ROT + 3 * r] * n[0] + shapes[j, S_ROT + 3 * r + 1] * n[1] + \
-                shapes[j, S_ROT + 3 * r + 2] * n[2]
-            c[r], nn[r] = sw, sn  # (c is free now)
-        drift = 0.0
-        for r in range(3):
-            xr = pg[r] + R[joint, r, 0] * c[0] + R[joint, r, 1] * c[1] + R[joint, r, 2] * c[2]
-            nr = -(R[joint, r, 0] * nn[0] + R[joint, r, 1] * nn[1] + R[joint, r, 2] * nn[2])
-            x[r] = xr
-            axis = (1.0 - t) * obstacles[o, O_POS + r] + t * obstacles[o, O_END + r]
-            vr = (1.0 - t) * obstacles[o, O_VEL + r] + t * obstacles[o, O_VEND + r]
-            feat[i, r] = xr
-            feat[i, 3 + r] = axis + rad * nr
-            feat[i, 6 + r] = nr
-            drift -= nr * vr
-        feat[i, F_DRIFT] = drift
+            # the obstacle's ends in the shape's frame: Rgᵀ (end − pg) = Rsᵀ R_jointᵀ (end − pg)
+            for e in range(2):
+                col = O_POS if e == 0 else O_END
+                for r in range(3):
+                    x[r] = R[joint, 0, r] * (obstacles[o, col] - pg[0]) \
+                        + R[joint, 1, r] * (obstacles[o, col + 1] - pg[1]) \
+                        + R[joint, 2, r] * (obstacles[o, col + 2] - pg[2])
+                out = ea if e == 0 else eb
+                for r in range(3):
+                    out[r] = shapes[j, S_ROT + r] * x[0] + shapes[j, S_ROT + 3 + r] * x[1] \
+                        + shapes[j, S_ROT + 6 + r] * x[2]
+            # segment_closest's cases called here, where they are cheap (~100 ns less a pair
+            # than through segment_closest: measured on VISHARD7's boxes): a point obstacle
+            # (a sphere), a box the segment stays outside of, then the iteration
+            dim = shapes[j, S_DIM:S_DIM + 3]
+            e0, e1, e2 = eb[0] - ea[0], eb[1] - ea[1], eb[2] - ea[2]
+            if e0 * e0 + e1 * e1 + e2 * e2 < 1e-24:
+                d, w0, w1, w2, n0, n1, n2 = _closest(kind, dim[0], dim[1], dim[2], ea[0], ea[1], ea[2])
+                _put_closest(c, w, n, ea[0], ea[1], ea[2], w0, w1, w2, n0, n1, n2)
+                t = 0.0
+            else:
+                found = False
+                if kind == SHAPE_BOX:
+                    d, t, found = _segment_box(dim, ea, eb, c, w, n)
+                if not found:  # (the iteration alone: _segment_box has been tried)
+                    d, t = _segment_iterate(kind, dim, ea, eb, c, w, n)
+            d -= rad
+            # to the world (v_world = R_joint Rs v): witness on the link x, normal from the obstacle
+            # to the link
+            for r in range(3):
+                sw = shapes[j, S_ROT + 3 * r] * w[0] + shapes[j, S_ROT + 3 * r + 1] * w[1] + \
+                    shapes[j, S_ROT + 3 * r + 2] * w[2]
+                sn = shapes[j, S_ROT + 3 * r] * n[0] + shapes[j, S_ROT + 3 * r + 1] * n[1] + \
+                    shapes[j, S_ROT + 3 * r + 2] * n[2]
+                c[r], nn[r] = sw, sn  # (c is free now)
+            drift = 0.0
+            for r in range(3):
+                xr = pg[r] + R[joint, r, 0] * c[0] + R[joint, r, 1] * c[1] + R[joint, r, 2] * c[2]
+                nr = -(R[joint, r, 0] * nn[0] + R[joint, r, 1] * nn[1] + R[joint, r, 2] * nn[2])
+                x[r] = xr
+                axis = (1.0 - t) * obstacles[o, O_POS + r] + t * obstacles[o, O_END + r]
+                vr = (1.0 - t) * obstacles[o, O_VEL + r] + t * obstacles[o, O_VEND + r]
+                feat[i, r] = xr
+                feat[i, 3 + r] = axis + rad * nr
+                feat[i, 6 + r] = nr
+                drift -= nr * vr
+            feat[i, F_DRIFT] = drift
         FE[i, 0] = d
         aux[pair0 + j, 3] = i
         if held == 0 and gain > 0.0 and d >= d_max:
