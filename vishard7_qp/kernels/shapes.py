@@ -398,7 +398,7 @@ def _sphere_sphere(shapes, j, obstacles, o, R, joint, pg, rad, feat, i, x):
     drift = 0.0
     for r in range(3):
         if rho > 1e-12:
-            nr = (g0 if r == 0 else (g1 if r == 1 else g2)) / rho
+            nr = (g0, g1, g2)[r] / rho
         else:
             nr = -(R[joint, r, 0] * shapes[j, S_ROT + 2] + R[joint, r, 1] * shapes[j, S_ROT + 5]
                    + R[joint, r, 2] * shapes[j, S_ROT + 8])
@@ -535,7 +535,6 @@ def placed_primitive_features(q, packed, R, p, FE, feat, aux, L, tmp):
             if e0 * e0 + e1 * e1 + e2 * e2 < 1e-24:
                 d, w0, w1, w2, n0, n1, n2 = _closest(kind, dim[0], dim[1], dim[2], ea[0], ea[1], ea[2])
                 _put_closest(c, w, n, ea[0], ea[1], ea[2], w0, w1, w2, n0, n1, n2)
-                t = 0.0
             else:
                 found = False
                 if kind == SHAPE_BOX:
