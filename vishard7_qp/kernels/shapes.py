@@ -182,6 +182,48 @@ def point_jacobian(chain, R, p, joint, x, out):
 
 
 @_kernel
+def joint_screws(chain, R, p, S):
+    """S (nj, 6): per joint k of the chain at its placements R, p, the (A_k, C_k) with
+    which a unit normal n at a world point x of a link that joint k moves has the rate
+    row entry nᵀ(∂x/∂q̇_k) = A_k·(x × n) + C_k·n: for a revolute joint A_k = a_k and
+    C_k = o_k × a_k (nᵀ(a_k × (x − o_k)) = a_k·(x × n) − a_k·(o_k × n), a triple
+    product's cyclic swap), for a prismatic one A_k = 0 and C_k = a_k (a_k its world
+    axis, o_k its frame's origin). Once a tick for every pair of the chain
+    (:func:`_normal_row`; :func:`point_jacobian` recomputed a_k for each pair)."""
+    for k in range(1, chain.shape[0]):
+        bx, by, bz = chain[k, C_AXIS], chain[k, C_AXIS + 1], chain[k, C_AXIS + 2]
+        a0 = R[k, 0, 0] * bx + R[k, 0, 1] * by + R[k, 0, 2] * bz
+        a1 = R[k, 1, 0] * bx + R[k, 1, 1] * by + R[k, 1, 2] * bz
+        a2 = R[k, 2, 0] * bx + R[k, 2, 1] * by + R[k, 2, 2] * bz
+        if int(chain[k, C_KIND]) == JOINT_REVOLUTE:
+            o0, o1, o2 = p[k, 0], p[k, 1], p[k, 2]
+            S[k, 0], S[k, 1], S[k, 2] = a0, a1, a2
+            S[k, 3], S[k, 4], S[k, 5] = o1 * a2 - o2 * a1, o2 * a0 - o0 * a2, o0 * a1 - o1 * a0
+        else:
+            S[k, 0], S[k, 1], S[k, 2] = 0.0, 0.0, 0.0
+            S[k, 3], S[k, 4], S[k, 5] = a0, a1, a2
+
+
+@_kernel
+def _normal_row(chain, S, joint, x, n0, n1, n2, FE, i, nv):
+    """FE[i, 1:1 + nv] = FE[i, 1 + nv:1 + 2nv] = nᵀJ_x, the rate row of the unit normal
+    (n0, n1, n2) at the world point x (3,) of the link ``joint`` moves, from the chain's
+    screws S (:func:`joint_screws`): 6 products a joint where nᵀ(point_jacobian) took
+    ~20 (the same row, to rounding: a_k·(x × n) − a_k·(o_k × n) where it was
+    nᵀ(a_k × (x − o_k)))."""
+    m0, m1, m2 = x[1] * n2 - x[2] * n1, x[2] * n0 - x[0] * n2, x[0] * n1 - x[1] * n0
+    for k in range(nv):
+        FE[i, 1 + k] = 0.0
+    k = joint
+    while k > 0:
+        v = int(chain[k, C_IDX])
+        FE[i, 1 + v] += S[k, 0] * m0 + S[k, 1] * m1 + S[k, 2] * m2 + S[k, 3] * n0 + S[k, 4] * n1 + S[k, 5] * n2
+        k = int(chain[k, C_PARENT])
+    for k in range(nv):
+        FE[i, 1 + nv + k] = FE[i, 1 + k]
+
+
+@_kernel
 def shape_closest(kind, dim, c, w, n):
     """Signed distance from the point c to a shape in the shape's own frame (sphere of
     radius dim[0]; capsule and cylinder of radius dim[0] and half length dim[1] along
@@ -448,8 +490,9 @@ def primitive_features(q, packed, FE, feat, aux, L):
 
 @_kernel
 def primitive_work_size(nv):
-    """Floats of work space of :func:`placed_primitive_features` for nv joints."""
-    return 6 * nv + 24
+    """Floats of work space of :func:`placed_primitive_features` for nv joints (the
+    chain's screws for nv + 1 joint rows among them)."""
+    return 12 * nv + 30
 
 
 @_kernel
@@ -462,10 +505,12 @@ def placed_primitive_features(q, packed, R, p, FE, feat, aux, L, tmp):
     chain, shapes, obstacles = unpack(packed)
     gain, safety, d_max = packed[0, H_GAIN], packed[0, H_SAFETY], packed[0, H_DMAX]
     row0, pair0 = int(packed[0, H_ROW0]), int(packed[0, H_PAIR0])
-    jps = tmp[:6 * nv].reshape((6, nv))
-    jp, jh = jps[:3], jps[3:]  # the witness point's Jacobian; the holding joint origin's (once per tick)
+    jh = tmp[3 * nv:6 * nv].reshape((3, nv))  # the holding joint origin's Jacobian (once per tick)
     jh_joint = -1
     work = tmp[6 * nv:6 * nv + 24].reshape((8, 3))
+    screws = tmp[6 * nv + 24:6 * nv + 24 + 6 * chain.shape[0]].reshape((chain.shape[0], 6))
+    if shapes.shape[0] > 0:
+        joint_screws(chain, R, p, screws)
     c, w, n, x, pg, nn, ea, eb = work[0], work[1], work[2], work[3], work[4], work[5], work[6], work[7]
     for j in range(shapes.shape[0]):
         i = row0 + j
@@ -570,11 +615,7 @@ def placed_primitive_features(q, packed, R, p, FE, feat, aux, L, tmp):
             if gain * (d - safety) - max(va, vb) >= shapes[j, S_SPEED]:
                 FE[i, 1:] = 0.0
                 continue
-        point_jacobian(chain, R, p, joint, x, jp)
-        for k in range(nv):
-            s = feat[i, 6] * jp[0, k] + feat[i, 7] * jp[1, k] + feat[i, 8] * jp[2, k]
-            FE[i, 1 + k] = s
-            FE[i, 1 + nv + k] = s
+        _normal_row(chain, screws, joint, x, feat[i, 6], feat[i, 7], feat[i, 8], FE, i, nv)
         if held > 0:  # the rate row's obstacle part: − nᵀ E J_o, E = (1 − t) E_A + t E_B: (Eᵀ n)ᵀ J_o
             for r in range(3):
                 v = 0.0
