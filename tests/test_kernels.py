@@ -346,3 +346,31 @@ def test_an_array_table_alone_keeps_its_arrays_alive():
     del table, churn
     gc.collect()
     assert alive() is None  # and nothing leaks once the table goes
+
+
+def test_the_kernels_run_as_pure_python_under_numba_disable_jit_with_the_same_qdot():
+    """NUMBA_DISABLE_JIT=1 (numba's switch for stepping through kernels in a debugger or
+    measuring their coverage): the package imports and a resolver steps in pure Python,
+    the tables read back by a registry of their arrays, and q̇ is the compiled tick's bit
+    for bit (the same IEEE operations in the same order) — on the paper's man-machine
+    scenario and with the tracked operator's primitive pairs."""
+    code = (
+        "import numpy as np, vishard7_qp as v7\n"
+        "robot = v7.Vishard7()\n"
+        "for cfg, name in (({}, 'man_machine_yaw'), ({'operator': {'model': 'tracked', 'arms': 2}}, 'operator_lean_in')):\n"
+        "    config = v7.Config.from_dict(cfg)\n"
+        "    sc = v7.scenarios.get(name)\n"
+        "    r = v7.simulate(robot, v7.make_resolver(robot, config), sc, config=config, duration=0.15)\n"
+        "    np.save(name + '.npy', r.log['qdot'])\n")
+    import os
+    import tempfile
+    with tempfile.TemporaryDirectory() as folder:
+        for jit in ("0", "1"):
+            env = dict(os.environ, NUMBA_DISABLE_JIT=jit)
+            run = subprocess.run([sys.executable, "-c", code.replace("name + '.npy'", f"name + '{jit}.npy'")],
+                                 capture_output=True, text=True, env=env, cwd=folder, timeout=600)
+            assert run.returncode == 0, run.stderr
+        for name in ("man_machine_yaw", "operator_lean_in"):
+            compiled, python = (np.load(os.path.join(folder, f"{name}{j}.npy")) for j in "01")
+            assert compiled.shape == python.shape and compiled.shape[0] >= 100
+            assert np.array_equal(compiled, python), name

@@ -506,4 +506,4 @@ def place_estimates(hands, twist, packed):
 #: :func:`put_limbs` by a dispatcher that compiles nothing after
 #: :func:`~vishard7_qp.kernels.warm_up`: keypoints of another type (a list, read-only,
 #: strided, ints) raise TypeError at once, and ``Resolver.step`` checks and copies them.
-put_limbs_strict = _kernel(put_limbs.py_func)
+put_limbs_strict = _kernel(getattr(put_limbs, "py_func", put_limbs))

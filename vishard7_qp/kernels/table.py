@@ -17,10 +17,11 @@ per table), or the tick works on the old one.
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Sequence
 
 import numpy as np
-from numba import carray, njit, types
+from numba import carray, config, njit, types
 from numba.extending import intrinsic
 
 #: int64 entries per array in a table: address, rows, columns (1 for a vector).
@@ -66,6 +67,20 @@ def i64_vector(table, slot):
     return carray(_i64_at(table[k]), (table[k + 1],))
 
 
+if config.DISABLE_JIT:  # (NUMBA_DISABLE_JIT=1, for debugging and coverage: no pointers in Python)
+    #: The arrays of every live table, by address (what the pure-Python readers return).
+    _BY_ADDRESS: weakref.WeakValueDictionary = weakref.WeakValueDictionary()
+
+    def f64_vector(table, slot):  # noqa: F811 (the compiled readers' pure-Python twins)
+        return _BY_ADDRESS[int(table[SLOT * slot])].reshape(-1)
+
+    def f64_matrix(table, slot):  # noqa: F811
+        k = SLOT * slot
+        return _BY_ADDRESS[int(table[k])].reshape((int(table[k + 1]), int(table[k + 2])))
+
+    i64_vector = f64_vector
+
+
 class _Keeper:
     """The owner of a table's int64 buffer and of the arrays it lists: the table is a
     view of it (its ``base``), so the table alone keeps them alive."""
@@ -101,6 +116,9 @@ class ArrayTable:
             rows.append((a.ctypes.data, a.shape[0], a.shape[1] if a.ndim == 2 else 1))
         #: The arrays listed.
         self.arrays = tuple(arrays)
+        if config.DISABLE_JIT:
+            for a in self.arrays:
+                _BY_ADDRESS[a.ctypes.data] = a
         buffer = np.array(rows, dtype=np.int64).reshape(-1) if rows else np.zeros(0, dtype=np.int64)
         #: (SLOT × len(arrays),) int64: per array its address, rows and columns; its
         #: ``base`` holds the arrays.

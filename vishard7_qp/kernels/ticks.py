@@ -348,7 +348,7 @@ def put_shoulder(pos, vel, table, limit):
 #: :func:`put_shoulder` by a dispatcher that compiles nothing after :func:`warm_up`: a
 #: shoulder of another type (a list, read-only, strided, ints, 2-D) raises TypeError at
 #: once, and ``Resolver.step`` checks and converts it in Python.
-put_shoulder_strict = _kernel(put_shoulder.py_func)
+put_shoulder_strict = _kernel(getattr(put_shoulder, "py_func", put_shoulder))
 
 
 @_kernel
@@ -574,14 +574,18 @@ def run_tick(q_given, twist_given, table, record):
 #: dtype, a list) raises TypeError at once instead of compiling a version of the tick in
 #: the middle of a control loop; the resolvers then check and copy them
 #: (:meth:`~vishard7_qp.resolvers.base.Resolver.step`).
-run_tick_strict = _kernel(run_tick.py_func)
+run_tick_strict = _kernel(getattr(run_tick, "py_func", run_tick))
 
 
 def warm_up() -> float:
     """Compile (or load from numba's cache) every kernel once; returns the time [s]."""
     import time
 
+    from numba import config
+
     t0 = time.perf_counter()
+    if config.DISABLE_JIT:  # (NUMBA_DISABLE_JIT=1: pure Python, nothing to compile)
+        return 0.0
     check_cache()
     nv = 7
     kinds = np.array([PAIR_COLUMN, PAIR_ARM, PAIR_POINT, PAIR_ARM_POINT], dtype=np.int64)
