@@ -12,6 +12,13 @@ from numba import njit
 #: Compiled once and cached on disk; IEEE arithmetic (a division by zero gives inf or
 #: NaN, which the callers' checks catch, instead of raising inside the control loop).
 _kernel = njit(cache=True, error_model="numpy", nogil=True)
+#: The same, for small helpers that take arrays and run many times a tick (per pair, per
+#: limb, per feature row) or once inside the tick: inlined into each caller by numba
+#: (``inline="always"``: in numba's IR, before LLVM), so that a call does not pass each
+#: array as a structure and count its references (40-90 ns a call here, measured; LLVM
+#: inlined only some of them by itself). q̇ is bit-identical either way; compiling takes
+#: as long (warm_up 158 s from an empty cache, both ways).
+_inline = njit(cache=True, error_model="numpy", nogil=True, inline="always")
 
 #: The stamp, in numba's cache folder, of the kernel sources the cached code was built from.
 CACHE_STAMP = "vishard7_qp-kernels.sha256"

@@ -10,11 +10,11 @@ from __future__ import annotations
 import math
 
 
-from .common import F_DRIFT, V_LASTQD, _kernel
+from .common import _inline, F_DRIFT, V_LASTQD
 
 # --- rows of the QP (docs/formulation.md §5) ------------------------------------------
 
-@_kernel
+@_inline
 def damper_rows(FE, feat, gain, safety, recover, GH, start):
     """The velocity dampers (Faverjon and Tournassoud) per feature into
     GH[start:start + K]: ḋ = nᵀ(J_p − J_o) q̇ + ḋ_o ≥ −min(gain (d − d_s), ...) as
@@ -34,7 +34,7 @@ def damper_rows(FE, feat, gain, safety, recover, GH, start):
             GH[r, nv] = math.inf
 
 
-@_kernel
+@_inline
 def singularity_row(q, joint, influence, safety, xi, GH, r):
     """−ṁ ≤ ξ (m − m_s)/(m_inf − m_s), m = |q_j − nearest of 0, π| (kept on its side)."""
     nv = GH.shape[1] - 1
@@ -47,7 +47,7 @@ def singularity_row(q, joint, influence, safety, xi, GH, r):
     GH[r, nv] = xi * (margin - safety) / (influence - safety)
 
 
-@_kernel
+@_inline
 def limit_bounds(q, low, high, vmax, gain, lb, ub):
     """lb = max(−v, min(0, −gain (q − low))), ub = min(v, max(0, gain (high − q)))."""
     for k in range(q.shape[0]):
@@ -55,7 +55,7 @@ def limit_bounds(q, low, high, vmax, gain, lb, ub):
         ub[k] = min(vmax[k], max(gain * (high[k] - q[k]), 0.0))
 
 
-@_kernel
+@_inline
 def return_velocity(q, low, high, gain, rate, out):
     """The pull back into range of joints outside it into ``out``; False (and ``out``
     zero) when every joint is within its range."""
@@ -69,7 +69,7 @@ def return_velocity(q, low, high, gain, rate, out):
     return any_out
 
 
-@_kernel
+@_inline
 def _rate_box(V, c, lb, ub):
     """The per-tick bound: lb, ub narrowed to within c of the last tick's q̇."""
     for k in range(lb.shape[0]):

@@ -12,6 +12,7 @@ import math
 import numpy as np
 
 from .common import (
+    _inline,
     P_DMAX,
     P_DMIN,
     P_ESCAPE,
@@ -30,7 +31,7 @@ from .projection import _cholesky, _column_solve
 
 # --- criteria (paper eqs. 16-22) -------------------------------------------------
 
-@_kernel
+@_inline
 def collision_weight(d, d_min, d_max):
     """C_CA(d) (paper eq. 21)."""
     if d >= d_max:

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from .common import _kernel, copy_into
+from .common import _inline, _kernel, copy_into
 from .table import ArrayTable, f64_matrix, f64_vector, i64_vector
 from .shapes import H_EST, H_NEST, O_ATTACH, O_EA, O_EB, O_END, O_POS, O_RADIUS, O_VEL, O_VEND, PACK_COLS
 
@@ -78,7 +78,7 @@ def estimate_block(estimate, spec: np.ndarray, rows: np.ndarray) -> np.ndarray:
 RADIUS_RATE_MAX = 5.0
 
 
-@_kernel
+@_inline
 def _end(points, vels, spec, i, w, off, out_p, out_v):
     for r in range(3):
         out_p[r] = spec[i, off + r]
@@ -160,7 +160,7 @@ def wrist_coupling(shoulder, wrist, hand, out):
             out[r, c] -= (ue * p - u[r] * ep[c]) / dist
 
 
-@_kernel
+@_inline
 def _end_coupling(spec, i, w, KW, K, out):
     """out (3, 3): Σ_k w_k K_k over the holding arm's wrist (K = KW, :func:`wrist_coupling`)
     and elbow (K = E KW, ``K``)."""
@@ -180,7 +180,7 @@ def _end_coupling(spec, i, w, KW, K, out):
                     out[r, j] += c * K[r, j]
 
 
-@_kernel
+@_inline
 def _put_coupling(o, col, base, other, k, u0, u1, u2):
     """o[col:col + 9] (row-major): a trimmed end's coupling to the handle, base + k P
     (other − base), P = I − u uᵀ: end A (base C_A0, other C_B0, k = trimA/|B0 − A0|) or

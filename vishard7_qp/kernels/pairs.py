@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 
 from .common import (
+    _inline,
     copy_into,
     F_DRIFT,
     F_DU,
@@ -76,7 +77,7 @@ def link4_state(q, l2, l3, l4h, out):
     out[9] = l3 * c23
 
 
-@_kernel
+@_inline
 def _body_row(L, px, py, nx, ny, row):
     """nᵀ J_p of the link-4 material point p into ``row`` (nv,): v_p = v_P4 + θ̇ ẑ × (p − P4)."""
     spin = ny * (px - L[0]) - nx * (py - L[1])
@@ -86,7 +87,7 @@ def _body_row(L, px, py, nx, ny, row):
     row[3] = spin
 
 
-@_kernel
+@_inline
 def _obstacle_rate(L, mx, my, nv, FE, i):
     """rate row = link row − mᵀ J_P5 (the obstacle point moves with the handle)."""
     r5x, r5y = L[2] - L[0], L[3] - L[1]
@@ -124,7 +125,7 @@ def _box_point(x, y, lox, loy, hix, hiy):
     return -best, bnx, bny, x + bnx * best, y + bny * best
 
 
-@_kernel
+@_inline
 def _link_closest(L, length, w, x, y):
     """Closest point of link 4's box (length × 2w from P4 along u) to (x, y)."""
     ux, uy = L[4], L[5]
@@ -174,7 +175,7 @@ def _segments_apart(ax, ay, bx, by, cx, cy, dx, dy, gap):
     return not (s1 * s2 < 0.0 and s3 * s4 < 0.0)
 
 
-@_kernel
+@_inline
 def _put(feat, FE, i, d, px, py, ox, oy, nx, ny):
     FE[i, 0] = d
     feat[i, 0] = px
@@ -188,7 +189,7 @@ def _put(feat, FE, i, d, px, py, ox, oy, nx, ny):
     feat[i, 9] = 0.0
 
 
-@_kernel
+@_inline
 def _corners(L, length, w):
     """Link 4's box corners ((x, y) x 4): P4 ∓ w v, then P5 ± w v (v ⟂ u)."""
     ux, uy = L[4], L[5]
@@ -292,7 +293,7 @@ def arm_ends(r, start, end):
     return a, da, b, db
 
 
-@_kernel
+@_inline
 def _arm_feature(feat, FE, i, px, py, xx, xy, u, du, extra, ra, fx, fy):
     dx, dy = px - xx, py - xy
     dist = math.sqrt(dx * dx + dy * dy)
@@ -313,7 +314,7 @@ def arm_point_motion(nx, ny, ex, ey, k, du):
     return (1.0 - k) * nx + (k - du) * en * ex, (1.0 - k) * ny + (k - du) * en * ey
 
 
-@_kernel
+@_inline
 def _arm_rates(L, FE, feat, i, ex, ey, r, vx, vy):
     """The rate row and the obstacle's own rate of feature i on the arm: the obstacle
     point X = P_EE + u(r) e (e the unit vector to the shoulder P_op, r = |P_op − P_EE|)

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from .common import ACCEPT_TOL, _kernel
+from .common import ACCEPT_TOL, _inline, _kernel
 
 #: Smallest DLS factor λ that is applied (see :func:`damping`).
 LAMBDA_MIN = 1e-4
@@ -26,7 +26,7 @@ RHO_MIN = 0.01
 
 # --- task projection (paper eqs. 1, 19) ------------------------------------------
 
-@_kernel
+@_inline
 def _cholesky(A, Lf):
     """Lower Cholesky factor of A into Lf; False if A is not positive definite."""
     n = A.shape[0]
@@ -48,7 +48,7 @@ def _cholesky(A, Lf):
     return True
 
 
-@_kernel
+@_inline
 def _chol_solve(Lf, b, x):
     n = b.shape[0]
     for i in range(n):
@@ -63,7 +63,7 @@ def _chol_solve(Lf, b, x):
         x[i] = s / Lf[i, i]
 
 
-@_kernel
+@_inline
 def _task_step(jac, y, qdot0, w_inv, out):
     """out = q̇₀ + W⁻¹Jᵀ y: the last step of :func:`project` and :func:`task_point`."""
     m, nv = jac.shape
@@ -74,7 +74,7 @@ def _task_step(jac, y, qdot0, w_inv, out):
         out[k] = qdot0[k] + w_inv[k] * s
 
 
-@_kernel
+@_inline
 def _column_solve(L, jac, i, rhs, y):
     """y = (L Lᵀ)⁻¹ J[:, i] (L a Cholesky factor, ``rhs`` work space of m floats)."""
     for r in range(jac.shape[0]):
@@ -82,7 +82,7 @@ def _column_solve(L, jac, i, rhs, y):
     _chol_solve(L, rhs, y)
 
 
-@_kernel
+@_inline
 def _gram(jac, w, out):
     """out = J diag(w) Jᵀ (m x m)."""
     m, nv = jac.shape
@@ -95,7 +95,7 @@ def _gram(jac, w, out):
             out[j, i] = s
 
 
-@_kernel
+@_inline
 def _inverse_trace(Lf, X):
     """tr (L Lᵀ)⁻¹ = |L⁻¹|²_F; X (m x m): work space, its lower triangle left holding
     L⁻¹. Row by row (a row's entries are independent, so their divisions overlap), then

@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from .common import F_DRIFT, _kernel
+from .common import F_DRIFT, _inline, _kernel
 
 SHAPE_SPHERE, SHAPE_CAPSULE, SHAPE_CYLINDER, SHAPE_BOX = 0, 1, 2, 3
 JOINT_REVOLUTE, JOINT_PRISMATIC = 0, 1
@@ -204,7 +204,7 @@ def joint_screws(chain, R, p, S):
             S[k, 3], S[k, 4], S[k, 5] = a0, a1, a2
 
 
-@_kernel
+@_inline
 def _normal_row(chain, S, joint, x, n0, n1, n2, FE, i, nv):
     """FE[i, 1:1 + nv] = FE[i, 1 + nv:1 + 2nv] = nᵀJ_x, the rate row of the unit normal
     (n0, n1, n2) at the world point x (3,) of the link ``joint`` moves, from the chain's
@@ -291,7 +291,7 @@ def _box_slope(h0, h1, h2, e0, e1, e2, x0, x1, x2):
     return e0 * (x0 - min(max(x0, -h0), h0)) + e1 * (x1 - min(max(x1, -h1), h1)) + e2 * (x2 - min(max(x2, -h2), h2))
 
 
-@_kernel
+@_inline
 def _segment_box(dim, a, b, c, w, n):
     """:func:`segment_closest` for a box the segment a-b stays outside of, in closed form:
     the squared distance f²(t) of c(t) = a + t (b − a) is a convex quadratic between the
@@ -417,7 +417,7 @@ def _segment_iterate(kind, dim, a, b, c, w, n):
     return d, t
 
 
-@_kernel
+@_inline
 def _put_closest(c, w, n, c0, c1, c2, w0, w1, w2, n0, n1, n2):
     """c, w, n (3,) of :func:`segment_closest` from scalars."""
     c[0], c[1], c[2] = c0, c1, c2
@@ -425,7 +425,7 @@ def _put_closest(c, w, n, c0, c1, c2, w0, w1, w2, n0, n1, n2):
     n[0], n[1], n[2] = n0, n1, n2
 
 
-@_kernel
+@_inline
 def _sphere_sphere(shapes, j, obstacles, o, R, joint, pg, rad, feat, i, x):
     """Pair j's features where its shape is a sphere (centre pg [m] in the world) and its
     obstacle a sphere (a point of radius ``rad``), in the world, without the shape's frame

@@ -13,6 +13,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .common import (
+    _inline,
     ACCEPT_TOL,
     N_PP,
     PP_SHOULDER_VX,
@@ -172,7 +173,7 @@ def tick(qp, q, twist, jac, FE, feat, offsets, prm, V, GH, c_ca, info, Lf, scrat
     _qp_tick(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, lam, scratch)
 
 
-@_kernel
+@_inline
 def availability(qp, prm, V, GH, row):
     """V[V_AVAIL]: the share a_k ∈ [0, 1] of its speed limit joint k may use both ways
     under the QP's limit bounds (V_LB, V_UB) and the wrist margin's row (GH[row], when
@@ -191,7 +192,7 @@ def availability(qp, prm, V, GH, row):
         a[joint] = min(a[joint], max(0.0, GH[row, nv] / V[V_VMAX, joint]))
 
 
-@_kernel
+@_inline
 def remember(q, V, info):
     """The step's q and q̇ kept for the next (the per-tick bound, the change of q̇):
     info[I_CHANGE] = max |q̇ − previous q̇| (NaN after a reset)."""
@@ -351,7 +352,7 @@ def put_shoulder(pos, vel, table, limit):
 put_shoulder_strict = _kernel(getattr(put_shoulder, "py_func", put_shoulder))
 
 
-@_kernel
+@_inline
 def max_abs_diff(a, b):
     """max |a − b| (the per-tick change of q̇)."""
     m = 0.0
