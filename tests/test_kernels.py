@@ -353,7 +353,8 @@ def test_the_kernels_run_as_pure_python_under_numba_disable_jit_with_the_same_qd
     measuring their coverage): the package imports and a resolver steps in pure Python,
     the tables read back by a registry of their arrays, and q̇ is the compiled tick's bit
     for bit (the same IEEE operations in the same order) — on the paper's man-machine
-    scenario and with the tracked operator's primitive pairs."""
+    scenario and with the tracked operator's primitive pairs; and a step given lists and
+    tuples, which the strict entry points refuse (TypeError) for Python to convert."""
     code = (
         "import numpy as np, vishard7_qp as v7\n"
         "robot = v7.Vishard7()\n"
@@ -361,16 +362,21 @@ def test_the_kernels_run_as_pure_python_under_numba_disable_jit_with_the_same_qd
         "    config = v7.Config.from_dict(cfg)\n"
         "    sc = v7.scenarios.get(name)\n"
         "    r = v7.simulate(robot, v7.make_resolver(robot, config), sc, config=config, duration=0.15)\n"
-        "    np.save(name + '.npy', r.log['qdot'])\n")
+        "    np.save(name + '.npy', r.log['qdot'])\n"
+        "res = v7.make_resolver(robot, v7.Config())\n"  # (lists and tuples: the strict tick refuses, Python converts)
+        "out = res.step(list(robot.posture_from_handle((0.3, 0.0), -1.5)), [0.01, 0, 0, 0, 0, 0.1],\n"
+        "               obstacles={'shoulder': ((0.7, 0.05), (0.0, -0.1))})\n"
+        "np.save('lists.npy', out.qdot)\n")
     import os
     import tempfile
     with tempfile.TemporaryDirectory() as folder:
         for jit in ("0", "1"):
             env = dict(os.environ, NUMBA_DISABLE_JIT=jit)
-            run = subprocess.run([sys.executable, "-c", code.replace("name + '.npy'", f"name + '{jit}.npy'")],
+            run = subprocess.run([sys.executable, "-c", code.replace("name + '.npy'", f"name + '{jit}.npy'")
+                                  .replace("'lists.npy'", f"'lists{jit}.npy'")],
                                  capture_output=True, text=True, env=env, cwd=folder, timeout=600)
             assert run.returncode == 0, run.stderr
-        for name in ("man_machine_yaw", "operator_lean_in"):
+        for name in ("man_machine_yaw", "operator_lean_in", "lists"):
             compiled, python = (np.load(os.path.join(folder, f"{name}{j}.npy")) for j in "01")
-            assert compiled.shape == python.shape and compiled.shape[0] >= 100
+            assert compiled.shape == python.shape and (compiled.shape[0] >= 100 or name == "lists")
             assert np.array_equal(compiled, python), name

@@ -7,7 +7,8 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
-from numba import njit
+import numpy as np
+from numba import config, njit
 
 #: Compiled once and cached on disk; IEEE arithmetic (a division by zero gives inf or
 #: NaN, which the callers' checks catch, instead of raising inside the control loop).
@@ -19,6 +20,25 @@ _kernel = njit(cache=True, error_model="numpy", nogil=True)
 #: inlined only some of them by itself). q̇ is bit-identical either way; compiling takes
 #: as long (warm_up 158 s from an empty cache, both ways).
 _inline = njit(cache=True, error_model="numpy", nogil=True, inline="always")
+
+def strict_twin(kernel, ndim: int):
+    """A dispatcher of ``kernel`` that compiles nothing after ``warm_up`` (which disables
+    it): arguments of another type than those it was warmed up with raise TypeError at
+    once, and the caller checks and converts them in Python. Under NUMBA_DISABLE_JIT=1
+    (pure Python) the same refusal: TypeError unless its first two arguments are
+    writable C-contiguous float64 arrays of ``ndim`` dimensions."""
+    if not config.DISABLE_JIT:
+        return _kernel(kernel.py_func)
+
+    def strict(a, b, *rest):
+        for x in (a, b):
+            if not (type(x) is np.ndarray and x.dtype == np.float64 and x.ndim == ndim and x.flags.c_contiguous
+                    and x.flags.writeable):
+                raise TypeError(f"{kernel.__name__}: no compiled version for {type(x).__name__}")
+        return kernel(a, b, *rest)
+
+    return strict
+
 
 #: The stamp, in numba's cache folder, of the kernel sources the cached code was built from.
 CACHE_STAMP = "vishard7_qp-kernels.sha256"

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from .common import _inline, _kernel, copy_into
+from .common import _inline, _kernel, copy_into, strict_twin
 from .table import ArrayTable, f64_matrix, f64_vector, i64_vector
 from .shapes import H_EST, H_NEST, O_ATTACH, O_EA, O_EB, O_END, O_POS, O_RADIUS, O_VEL, O_VEND, PACK_COLS
 
@@ -506,4 +506,4 @@ def place_estimates(hands, twist, packed):
 #: :func:`put_limbs` by a dispatcher that compiles nothing after
 #: :func:`~vishard7_qp.kernels.warm_up`: keypoints of another type (a list, read-only,
 #: strided, ints) raise TypeError at once, and ``Resolver.step`` checks and copies them.
-put_limbs_strict = _kernel(getattr(put_limbs, "py_func", put_limbs))
+put_limbs_strict = strict_twin(put_limbs, 2)

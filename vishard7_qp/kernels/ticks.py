@@ -14,6 +14,7 @@ import numpy as np
 
 from .common import (
     _inline,
+    strict_twin,
     ACCEPT_TOL,
     N_PP,
     PP_SHOULDER_VX,
@@ -349,7 +350,7 @@ def put_shoulder(pos, vel, table, limit):
 #: :func:`put_shoulder` by a dispatcher that compiles nothing after :func:`warm_up`: a
 #: shoulder of another type (a list, read-only, strided, ints, 2-D) raises TypeError at
 #: once, and ``Resolver.step`` checks and converts it in Python.
-put_shoulder_strict = _kernel(getattr(put_shoulder, "py_func", put_shoulder))
+put_shoulder_strict = strict_twin(put_shoulder, 1)
 
 
 @_inline
@@ -575,7 +576,7 @@ def run_tick(q_given, twist_given, table, record):
 #: dtype, a list) raises TypeError at once instead of compiling a version of the tick in
 #: the middle of a control loop; the resolvers then check and copy them
 #: (:meth:`~vishard7_qp.resolvers.base.Resolver.step`).
-run_tick_strict = _kernel(getattr(run_tick, "py_func", run_tick))
+run_tick_strict = strict_twin(run_tick, 1)
 
 
 def warm_up() -> float:
