@@ -380,3 +380,61 @@ def test_the_kernels_run_as_pure_python_under_numba_disable_jit_with_the_same_qd
             compiled, python = (np.load(os.path.join(folder, f"{name}{j}.npy")) for j in "01")
             assert compiled.shape == python.shape and (compiled.shape[0] >= 100 or name == "lists")
             assert np.array_equal(compiled, python), name
+
+
+def test_the_soft_problem_of_a_damped_tick_without_null_space_meets_the_rows_and_is_the_soft_optimum():
+    """kernels.relaxation._soft (a damped tick of an arm with no null space to move in: a
+    6-joint arm's pose task, where the damped q̇ breaks a row): the soft task's optimum,
+    min ½|q̇ − q̇₀|²_W + ½ρ|Jq̇ − ω|² under the rows and the bounds, first within the
+    per-tick bound, then, where that cannot be met, within the limit bounds and the reach
+    alone (info[I_DROPPED] says the smoothness level gave way). Checked against quadprog
+    on the same QP; the rows hold. (Neither the hard sweep, the moving runs nor the QP,
+    safety, faithfulness, regression and damping tests reach this path: measured with
+    NUMBA_DISABLE_JIT=1 and coverage.)"""
+    from vishard7_qp.config import Config
+    from vishard7_qp.kernels import relaxation as RX
+    from vishard7_qp.qp.backends import make_backend
+
+    rng = np.random.default_rng(4)
+    nv = 6
+    jac = rng.normal(size=(6, nv))
+    jac[5] = jac[4] + 1e-3 * rng.normal(size=nv)  # nearly singular: a damped tick
+    twist = np.array([0.05, -0.02, 0.01, 0.0, 0.2, 0.2])
+    q = np.zeros(nv)
+    prm, V, info = np.zeros(K.N_PRM), np.zeros((K.NV_ROWS, nv)), np.zeros(K.N_INFO)
+    prm[K.P_SOFT], prm[K.P_LGAIN], prm[K.P_MAXJUMP] = 1.0, 10.0, 0.5
+    V[K.V_W] = rng.uniform(0.5, 2.0, nv)
+    V[K.V_LOW], V[K.V_HIGH], V[K.V_VMAX] = -3.0, 3.0, 2.0
+    V[K.V_QP0] = rng.normal(scale=0.1, size=nv)
+    GH = np.zeros((2, nv + 1))
+    GH[0, :nv], GH[0, nv] = rng.normal(size=nv), 0.02  # a clearance row
+    GH[1, :nv], GH[1, nv] = 0.0, np.inf  # a row not watched this tick
+    quadprog = make_backend("quadprog", Config().qp)
+    rho = 50.0
+    for rate_box, c in ((True, 0.05), (True, 1e-4), (False, 0.0)):
+        last = rng.normal(scale=0.05, size=nv)
+        V[K.V_LASTQD] = last
+        K.limit_bounds(q, V[K.V_LOW], V[K.V_HIGH], V[K.V_VMAX], prm[K.P_LGAIN], V[K.V_LB], V[K.V_UB])
+        limit_lb, limit_ub = V[K.V_LB].copy(), V[K.V_UB].copy()
+        if rate_box:  # the per-tick box about the last q̇, as the tick builds it
+            V[K.V_LB], V[K.V_UB] = np.maximum(limit_lb, last - c), np.minimum(limit_ub, last + c)
+        info[:] = 0.0
+        info[K.I_RATEBOX] = 1.0 if rate_box else 0.0
+        info[K.I_CODE] = K.CODE_NEED_SOFT
+        # a box so tight (1e-4 about the last q̇) that the clearance row cannot be met in it
+        GH[0, nv] = 0.02 if c != 1e-4 else float(GH[0, :nv] @ last) - 0.01
+        RX._soft(q, twist, jac, prm, V, GH, info, rho, K.CODE_DAMPED_SOFT)
+        assert info[K.I_CODE] == K.CODE_DAMPED_SOFT
+        qd = V[K.V_QDOT].copy()
+        lb, ub = V[K.V_LB], V[K.V_UB]
+        if c == 1e-4:  # the box's QP was infeasible: solved again within the limits and the reach
+            assert info[K.I_DROPPED] == RX.GAVE_SMOOTH
+            lb, ub = np.maximum(limit_lb, last - 0.5), np.minimum(limit_ub, last + 0.5)
+        W = V[K.V_W]
+        P = np.diag(W) + rho * jac.T @ jac
+        f = -W * V[K.V_QP0] - rho * jac.T @ twist
+        ref = quadprog.solve(QPProblem(P, f, None, None, GH[:1, :nv], GH[:1, nv], lb, ub, ("row",)))
+        assert ref.found
+        assert GH[0, :nv] @ qd <= GH[0, nv] + 1e-9
+        assert np.all(qd >= lb - 1e-9) and np.all(qd <= ub + 1e-9)
+        assert np.allclose(qd, ref.x, atol=1e-7), (rate_box, c, qd - ref.x)
