@@ -367,7 +367,6 @@ def test_the_kernels_run_as_pure_python_under_numba_disable_jit_with_the_same_qd
         "out = res.step(list(robot.posture_from_handle((0.3, 0.0), -1.5)), [0.01, 0, 0, 0, 0, 0.1],\n"
         "               obstacles={'shoulder': ((0.7, 0.05), (0.0, -0.1))})\n"
         "np.save('lists.npy', out.qdot)\n")
-    import os
     import tempfile
     with tempfile.TemporaryDirectory() as folder:
         for jit in ("0", "1"):
@@ -393,7 +392,6 @@ def test_the_soft_problem_of_a_damped_tick_without_null_space_meets_the_rows_and
     NUMBA_DISABLE_JIT=1 and coverage.)"""
     from vishard7_qp.config import Config
     from vishard7_qp.kernels import relaxation as RX
-    from vishard7_qp.qp.backends import make_backend
 
     rng = np.random.default_rng(4)
     nv = 6

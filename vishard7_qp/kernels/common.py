@@ -21,6 +21,7 @@ _kernel = njit(cache=True, error_model="numpy", nogil=True)
 #: as long (warm_up 158 s from an empty cache, both ways).
 _inline = njit(cache=True, error_model="numpy", nogil=True, inline="always")
 
+
 def strict_twin(kernel, ndim: int):
     """A dispatcher of ``kernel`` that compiles nothing after ``warm_up`` (which disables
     it): arguments of another type than those it was warmed up with raise TypeError at

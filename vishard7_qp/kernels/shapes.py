@@ -492,7 +492,7 @@ def primitive_features(q, packed, FE, feat, aux, L):
 def primitive_work_size(nv):
     """Floats of work space of :func:`placed_primitive_features` for nv joints (the
     chain's screws for nv + 1 joint rows among them)."""
-    return 12 * nv + 30
+    return 9 * nv + 30
 
 
 @_kernel
@@ -505,10 +505,10 @@ def placed_primitive_features(q, packed, R, p, FE, feat, aux, L, tmp):
     chain, shapes, obstacles = unpack(packed)
     gain, safety, d_max = packed[0, H_GAIN], packed[0, H_SAFETY], packed[0, H_DMAX]
     row0, pair0 = int(packed[0, H_ROW0]), int(packed[0, H_PAIR0])
-    jh = tmp[3 * nv:6 * nv].reshape((3, nv))  # the holding joint origin's Jacobian (once per tick)
+    jh = tmp[:3 * nv].reshape((3, nv))  # the holding joint origin's Jacobian (once per tick)
     jh_joint = -1
-    work = tmp[6 * nv:6 * nv + 24].reshape((8, 3))
-    screws = tmp[6 * nv + 24:6 * nv + 24 + 6 * chain.shape[0]].reshape((chain.shape[0], 6))
+    work = tmp[3 * nv:3 * nv + 24].reshape((8, 3))
+    screws = tmp[3 * nv + 24:3 * nv + 24 + 6 * chain.shape[0]].reshape((chain.shape[0], 6))
     if shapes.shape[0] > 0:
         joint_screws(chain, R, p, screws)
     c, w, n, x, pg, nn, ea, eb = work[0], work[1], work[2], work[3], work[4], work[5], work[6], work[7]

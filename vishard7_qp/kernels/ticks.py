@@ -11,6 +11,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+from numba import config
 
 from .common import (
     _inline,
@@ -582,8 +583,6 @@ run_tick_strict = strict_twin(run_tick, 1)
 def warm_up() -> float:
     """Compile (or load from numba's cache) every kernel once; returns the time [s]."""
     import time
-
-    from numba import config
 
     t0 = time.perf_counter()
     if config.DISABLE_JIT:  # (NUMBA_DISABLE_JIT=1: pure Python, nothing to compile)
