@@ -148,6 +148,34 @@ def test_limb_pairs_equal_coal_on_vishard7(robot):
     assert apart > 500
 
 
+def test_holding_arm_pairs_equal_coal_on_vishard7(robot):
+    """The holding arm's limbs (held by the hand's joint: their rate rows take the
+    holding joint's Jacobian) against links 2-4, two limbs a link shape: each pair's
+    distance is coal's (the pairs of one shape share its world placement in the kernel;
+    the holding joint's origin must not take its place)."""
+    body, fs = _holding_arm_pairs(robot, 0.1)
+    shapes = fs.primitive.packed[1 + int(fs.primitive.packed[0, 0]):, S.S_PLACE][:len(fs.pairs)]
+    assert len(set(shapes)) < len(fs.pairs)  # (pairs share a shape's placement)
+    kin = robot.fork()
+    rng = np.random.default_rng(13)
+    apart = 0
+    for _ in range(80):
+        q = _random_handle_posture(robot, rng)
+        kin.update(q)
+        wrist = kin.position() + (0.06, 0.0, 0.02)
+        pts = np.array([[0.75, 0.05, 0.75], [0.6, 0.2, 0.55], wrist]) + rng.uniform(-0.1, 0.1, (3, 3))
+        vel = rng.normal(size=(3, 3)) * 0.1
+        assert fs.primitive.place(body, pts, vel)
+        body.place(pts, vel)
+        fs.evaluate(q, kin)
+        for j, pair in enumerate(fs.pairs):
+            want = pair.compute(kin)
+            if want.distance > 1e-3:
+                apart += 1
+                assert fs.FE[j, 0] == pytest.approx(want.distance, abs=3e-6), pair.name
+    assert apart > 200
+
+
 def test_limb_rows_match_finite_differences(robot):
     """ḋ = nᵀ J_p q̇ + drift: the link row against d(q + ε q̇), the drift against the limb's
     keypoints moved ε v (the velocity at the witness point of the limb's axis)."""

@@ -38,8 +38,11 @@ H_TASK_CHAIN = 10
 C_PARENT, C_KIND, C_IDX, C_AXIS, C_ROT, C_POS = 0, 1, 2, 3, 6, 15
 # columns of a pair's row (the link shape's joint, kind, sizes, placement in the joint
 # frame (rotation row-major, translation), obstacle row, and the largest speed [m/s] a
-# point of the shape can have within the joints' speed limits, inf where not bounded)
-S_JOINT, S_KIND, S_DIM, S_ROT, S_POS, S_OBST, S_SPEED, S_EXTENT = 0, 1, 2, 5, 14, 17, 18, 19
+# point of the shape can have within the joints' speed limits, inf where not bounded,
+# its bounding sphere's radius about ps [m], and 1 + the index of the first pair with
+# this joint and placement (pairs of one link shape share its world placement in a
+# tick; 0: none shared))
+S_JOINT, S_KIND, S_DIM, S_ROT, S_POS, S_OBST, S_SPEED, S_EXTENT, S_PLACE = 0, 1, 2, 5, 14, 17, 18, 19, 20
 # columns of an obstacle's row: end A [m], radius [m], velocity of A [m/s], end B [m],
 # velocity of B [m/s] (a sphere: B = A); then, for a limb that moves with the robot
 # (the arm whose hand holds the handle), the joint whose link the hand holds (0: none)
@@ -453,6 +456,21 @@ def _sphere_sphere(shapes, j, obstacles, o, R, joint, pg, rad, feat, i, x):
     return rho - radius - rad
 
 
+@_inline
+def _shape_rotation(R, joint, shapes, j):
+    """Pair j's link shape's world rotation Rg = R_joint Rs (Rs row-major at S_ROT), as
+    9 scalars row by row."""
+    s0, s1, s2 = shapes[j, S_ROT], shapes[j, S_ROT + 1], shapes[j, S_ROT + 2]
+    s3, s4, s5 = shapes[j, S_ROT + 3], shapes[j, S_ROT + 4], shapes[j, S_ROT + 5]
+    s6, s7, s8 = shapes[j, S_ROT + 6], shapes[j, S_ROT + 7], shapes[j, S_ROT + 8]
+    a0, a1, a2 = R[joint, 0, 0], R[joint, 0, 1], R[joint, 0, 2]
+    b0, b1, b2 = R[joint, 1, 0], R[joint, 1, 1], R[joint, 1, 2]
+    c0, c1, c2 = R[joint, 2, 0], R[joint, 2, 1], R[joint, 2, 2]
+    return (a0 * s0 + a1 * s3 + a2 * s6, a0 * s1 + a1 * s4 + a2 * s7, a0 * s2 + a1 * s5 + a2 * s8,
+            b0 * s0 + b1 * s3 + b2 * s6, b0 * s1 + b1 * s4 + b2 * s7, b0 * s2 + b1 * s5 + b2 * s8,
+            c0 * s0 + c1 * s3 + c2 * s6, c0 * s1 + c1 * s4 + c2 * s7, c0 * s2 + c1 * s5 + c2 * s8)
+
+
 @_kernel
 def primitive_features(q, packed, FE, feat, aux, L):
     """Every pair's feature of one tick (one feature per pair): FE[r] = (d, nᵀJ_p,
@@ -509,6 +527,8 @@ def placed_primitive_features(q, packed, R, p, FE, feat, aux, L, tmp):
     jh_joint = -1
     work = tmp[3 * nv:3 * nv + 24].reshape((8, 3))
     screws = tmp[3 * nv + 24:3 * nv + 24 + 6 * chain.shape[0]].reshape((chain.shape[0], 6))
+    placed, turned = 0, False  # the S_PLACE whose pg is in pg; whether g00 .. g22 are its Rg yet
+    g00 = g01 = g02 = g10 = g11 = g12 = g20 = g21 = g22 = 0.0  # (scalars: no array for the compiler to alias)
     if shapes.shape[0] > 0:
         joint_screws(chain, R, p, screws)
     c, w, n, x, pg, nn, ea, eb = work[0], work[1], work[2], work[3], work[4], work[5], work[6], work[7]
@@ -516,10 +536,14 @@ def placed_primitive_features(q, packed, R, p, FE, feat, aux, L, tmp):
         i = row0 + j
         joint = int(shapes[j, S_JOINT])
         o = int(shapes[j, S_OBST])
-        # the shape's world placement: Rg = R_joint Rs (row by row), pg = p_joint + R_joint ps
-        for r in range(3):
-            pg[r] = p[joint, r] + R[joint, r, 0] * shapes[j, S_POS] + R[joint, r, 1] * shapes[j, S_POS + 1] + \
-                R[joint, r, 2] * shapes[j, S_POS + 2]
+        # the shape's world placement pg = p_joint + R_joint ps (and, where the general
+        # path needs it, Rg = R_joint Rs): once for the pairs that share it (S_PLACE)
+        place = int(shapes[j, S_PLACE])
+        if place == 0 or place != placed:
+            for r in range(3):
+                pg[r] = p[joint, r] + R[joint, r, 0] * shapes[j, S_POS] + R[joint, r, 1] * shapes[j, S_POS + 1] + \
+                    R[joint, r, 2] * shapes[j, S_POS + 2]
+            placed, turned = place, False
         held = int(obstacles[o, O_ATTACH])
         rad = obstacles[o, O_RADIUS]
         if gain > 0.0 and held == 0:  # the bound first: the axis to the shape's bounding sphere
@@ -561,17 +585,17 @@ def placed_primitive_features(q, packed, R, p, FE, feat, aux, L, tmp):
                 and obstacles[o, O_END + 2] == obstacles[o, O_POS + 2]:
             d = _sphere_sphere(shapes, j, obstacles, o, R, joint, pg, rad, feat, i, x)
         else:
-            # the obstacle's ends in the shape's frame: Rgᵀ (end − pg) = Rsᵀ R_jointᵀ (end − pg)
+            if not turned:  # Rg = R_joint Rs
+                g00, g01, g02, g10, g11, g12, g20, g21, g22 = _shape_rotation(R, joint, shapes, j)
+                turned = place != 0
+            # the obstacle's ends in the shape's frame: Rgᵀ (end − pg)
             for e in range(2):
                 col = O_POS if e == 0 else O_END
-                for r in range(3):
-                    x[r] = R[joint, 0, r] * (obstacles[o, col] - pg[0]) \
-                        + R[joint, 1, r] * (obstacles[o, col + 1] - pg[1]) \
-                        + R[joint, 2, r] * (obstacles[o, col + 2] - pg[2])
+                x0, x1, x2 = obstacles[o, col] - pg[0], obstacles[o, col + 1] - pg[1], obstacles[o, col + 2] - pg[2]
                 out = ea if e == 0 else eb
-                for r in range(3):
-                    out[r] = shapes[j, S_ROT + r] * x[0] + shapes[j, S_ROT + 3 + r] * x[1] \
-                        + shapes[j, S_ROT + 6 + r] * x[2]
+                out[0] = g00 * x0 + g10 * x1 + g20 * x2
+                out[1] = g01 * x0 + g11 * x1 + g21 * x2
+                out[2] = g02 * x0 + g12 * x1 + g22 * x2
             # segment_closest's cases called here, where they are cheap (~100 ns less a pair
             # than through segment_closest: measured on VISHARD7's boxes): a point obstacle
             # (a sphere), a box the segment stays outside of, then the iteration
@@ -587,19 +611,17 @@ def placed_primitive_features(q, packed, R, p, FE, feat, aux, L, tmp):
                 if not found:  # (the iteration alone: _segment_box has been tried)
                     d, t = _segment_iterate(kind, dim, ea, eb, c, w, n)
             d -= rad
-            # to the world (v_world = R_joint Rs v): witness on the link x, normal from the obstacle
-            # to the link
-            for r in range(3):
-                sw = shapes[j, S_ROT + 3 * r] * w[0] + shapes[j, S_ROT + 3 * r + 1] * w[1] + \
-                    shapes[j, S_ROT + 3 * r + 2] * w[2]
-                sn = shapes[j, S_ROT + 3 * r] * n[0] + shapes[j, S_ROT + 3 * r + 1] * n[1] + \
-                    shapes[j, S_ROT + 3 * r + 2] * n[2]
-                c[r], nn[r] = sw, sn  # (c is free now)
+            # to the world (v_world = Rg v): witness on the link x, normal from the obstacle to the link
+            w0, w1, w2, n0, n1, n2 = w[0], w[1], w[2], n[0], n[1], n[2]
+            x[0] = pg[0] + g00 * w0 + g01 * w1 + g02 * w2
+            x[1] = pg[1] + g10 * w0 + g11 * w1 + g12 * w2
+            x[2] = pg[2] + g20 * w0 + g21 * w1 + g22 * w2
+            nn[0] = -(g00 * n0 + g01 * n1 + g02 * n2)
+            nn[1] = -(g10 * n0 + g11 * n1 + g12 * n2)
+            nn[2] = -(g20 * n0 + g21 * n1 + g22 * n2)
             drift = 0.0
             for r in range(3):
-                xr = pg[r] + R[joint, r, 0] * c[0] + R[joint, r, 1] * c[1] + R[joint, r, 2] * c[2]
-                nr = -(R[joint, r, 0] * nn[0] + R[joint, r, 1] * nn[1] + R[joint, r, 2] * nn[2])
-                x[r] = xr
+                xr, nr = x[r], nn[r]
                 axis = (1.0 - t) * obstacles[o, O_POS + r] + t * obstacles[o, O_END + r]
                 vr = (1.0 - t) * obstacles[o, O_VEL + r] + t * obstacles[o, O_VEND + r]
                 feat[i, r] = xr
@@ -625,8 +647,8 @@ def placed_primitive_features(q, packed, R, p, FE, feat, aux, L, tmp):
                 nn[r] = v
             if held != jh_joint:  # the holding joint's origin: the wrist translates with it
                 for r in range(3):
-                    pg[r] = p[held, r]
-                point_jacobian(chain, R, p, held, pg, jh)
+                    ea[r] = p[held, r]  # (ea is free now; pg is kept for the next pair on this shape)
+                point_jacobian(chain, R, p, held, ea, jh)
                 jh_joint = held
             for k in range(nv):
                 FE[i, 1 + nv + k] -= nn[0] * jh[0, k] + nn[1] * jh[1, k] + nn[2] * jh[2, k]
