@@ -213,17 +213,20 @@ def _normal_row(chain, S, joint, x, n0, n1, n2, FE, i, nv):
     (n0, n1, n2) at the world point x (3,) of the link ``joint`` moves, from the chain's
     screws S (:func:`joint_screws`): 6 products a joint where nᵀ(point_jacobian) took
     ~20 (the same row, to rounding: a_k·(x × n) − a_k·(o_k × n) where it was
-    nᵀ(a_k × (x − o_k)))."""
+    nᵀ(a_k × (x − o_k))). Each joint of the chain has its own velocity (one coordinate
+    a joint, :func:`~vishard7_qp.robot.pack_chain`): its entry is written once, in both
+    halves, with no read back."""
     m0, m1, m2 = x[1] * n2 - x[2] * n1, x[2] * n0 - x[0] * n2, x[0] * n1 - x[1] * n0
     for k in range(nv):
         FE[i, 1 + k] = 0.0
+        FE[i, 1 + nv + k] = 0.0
     k = joint
     while k > 0:
         v = int(chain[k, C_IDX])
-        FE[i, 1 + v] += S[k, 0] * m0 + S[k, 1] * m1 + S[k, 2] * m2 + S[k, 3] * n0 + S[k, 4] * n1 + S[k, 5] * n2
+        e = S[k, 0] * m0 + S[k, 1] * m1 + S[k, 2] * m2 + S[k, 3] * n0 + S[k, 4] * n1 + S[k, 5] * n2
+        FE[i, 1 + v] = e
+        FE[i, 1 + nv + v] = e
         k = int(chain[k, C_PARENT])
-    for k in range(nv):
-        FE[i, 1 + nv + k] = FE[i, 1 + k]
 
 
 @_kernel
