@@ -154,8 +154,8 @@ def test_holding_arm_pairs_equal_coal_on_vishard7(robot):
     distance is coal's (the pairs of one shape share its world placement in the kernel;
     the holding joint's origin must not take its place)."""
     body, fs = _holding_arm_pairs(robot, 0.1)
-    shapes = fs.primitive.packed[1 + int(fs.primitive.packed[0, 0]):, S.S_PLACE][:len(fs.pairs)]
-    assert len(set(shapes)) < len(fs.pairs)  # (pairs share a shape's placement)
+    places = fs.primitive.packed[1 + int(fs.primitive.packed[0, 0]):, S.S_PLACE][:len(fs.pairs)]
+    assert len(set(places)) < len(fs.pairs)  # (pairs share a shape's placement)
     kin = robot.fork()
     rng = np.random.default_rng(13)
     apart = 0

@@ -191,6 +191,7 @@ def primitive_set(robot, pairs: Sequence, row0: int = 0, pair0: int = 0) -> Prim
     obstacle_index: dict[object, int] = {}
     obstacles: list[np.ndarray] = []
     limb_rows: dict[int, tuple[object, dict[int, int]]] = {}
+    placements: dict[tuple, int] = {}
     for j, pr in enumerate(pairs):
         if isinstance(pr, LimbPair):
             link, key = pr.shape, ("limb", id(pr.body), pr.limb)
@@ -213,13 +214,8 @@ def primitive_set(robot, pairs: Sequence, row0: int = 0, pair0: int = 0) -> Prim
         shapes[j, S.S_SPEED] = _speed_bound(
             chain, v_max, link.parentJoint,
             float(np.linalg.norm(link.placement.translation)) + _extent(shape[0], shape[1]))
-        for i in range(j):  # the first earlier pair on the same shape's placement (its world one is shared)
-            if shapes[i, S.S_JOINT] == shapes[j, S.S_JOINT] and \
-                    np.array_equal(shapes[i, S.S_ROT:S.S_POS + 3], shapes[j, S.S_ROT:S.S_POS + 3]):
-                shapes[j, S.S_PLACE] = shapes[i, S.S_PLACE]
-                break
-        else:
-            shapes[j, S.S_PLACE] = j + 1
+        # 1 + the first pair on this joint and placement (the pairs that share it share its world one)
+        shapes[j, S.S_PLACE] = placements.setdefault((link.parentJoint, tuple(shapes[j, S.S_ROT:S.S_POS + 3])), j + 1)
         if key not in obstacle_index:
             obstacle_index[key] = len(obstacles)
             row = np.zeros(S.PACK_COLS)

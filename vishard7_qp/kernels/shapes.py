@@ -62,6 +62,15 @@ def unpack(packed):
     return packed[1:1 + nj], packed[1 + nj:1 + nj + npairs], packed[1 + nj + npairs:1 + nj + npairs + nobs]
 
 
+@_inline
+def _row_times_packed(R, k, r, table, row, col):
+    """Row r of R[k] M, M the rotation packed row-major in ``table[row, col:col + 9]``
+    (a joint's own placement, C_ROT; a link shape's in its joint's frame, S_ROT)."""
+    return (R[k, r, 0] * table[row, col] + R[k, r, 1] * table[row, col + 3] + R[k, r, 2] * table[row, col + 6],
+            R[k, r, 0] * table[row, col + 1] + R[k, r, 1] * table[row, col + 4] + R[k, r, 2] * table[row, col + 7],
+            R[k, r, 0] * table[row, col + 2] + R[k, r, 1] * table[row, col + 5] + R[k, r, 2] * table[row, col + 8])
+
+
 @_kernel
 def chain_placements(q, chain, R, p):
     """Forward kinematics: R[i], p[i] the world placement of joint i's frame (i = 0 the
@@ -86,12 +95,7 @@ def chain_placements(q, chain, R, p):
             x00, x01, x02, x10, x11, x12, x20, x21, x22 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
         for r in range(3):
             # row r of A = R_par M_R, and of the position p_par + R_par M_p
-            a0 = R[par, r, 0] * chain[i, C_ROT] + R[par, r, 1] * chain[i, C_ROT + 3] + \
-                R[par, r, 2] * chain[i, C_ROT + 6]
-            a1 = R[par, r, 0] * chain[i, C_ROT + 1] + R[par, r, 1] * chain[i, C_ROT + 4] + \
-                R[par, r, 2] * chain[i, C_ROT + 7]
-            a2 = R[par, r, 0] * chain[i, C_ROT + 2] + R[par, r, 1] * chain[i, C_ROT + 5] + \
-                R[par, r, 2] * chain[i, C_ROT + 8]
+            a0, a1, a2 = _row_times_packed(R, par, r, chain, i, C_ROT)
             pr = p[par, r] + R[par, r, 0] * chain[i, C_POS] + R[par, r, 1] * chain[i, C_POS + 1] + \
                 R[par, r, 2] * chain[i, C_POS + 2]
             R[i, r, 0] = a0 * x00 + a1 * x10 + a2 * x20
@@ -459,21 +463,6 @@ def _sphere_sphere(shapes, j, obstacles, o, R, joint, pg, rad, feat, i, x):
     return rho - radius - rad
 
 
-@_inline
-def _shape_rotation(R, joint, shapes, j):
-    """Pair j's link shape's world rotation Rg = R_joint Rs (Rs row-major at S_ROT), as
-    9 scalars row by row."""
-    s0, s1, s2 = shapes[j, S_ROT], shapes[j, S_ROT + 1], shapes[j, S_ROT + 2]
-    s3, s4, s5 = shapes[j, S_ROT + 3], shapes[j, S_ROT + 4], shapes[j, S_ROT + 5]
-    s6, s7, s8 = shapes[j, S_ROT + 6], shapes[j, S_ROT + 7], shapes[j, S_ROT + 8]
-    a0, a1, a2 = R[joint, 0, 0], R[joint, 0, 1], R[joint, 0, 2]
-    b0, b1, b2 = R[joint, 1, 0], R[joint, 1, 1], R[joint, 1, 2]
-    c0, c1, c2 = R[joint, 2, 0], R[joint, 2, 1], R[joint, 2, 2]
-    return (a0 * s0 + a1 * s3 + a2 * s6, a0 * s1 + a1 * s4 + a2 * s7, a0 * s2 + a1 * s5 + a2 * s8,
-            b0 * s0 + b1 * s3 + b2 * s6, b0 * s1 + b1 * s4 + b2 * s7, b0 * s2 + b1 * s5 + b2 * s8,
-            c0 * s0 + c1 * s3 + c2 * s6, c0 * s1 + c1 * s4 + c2 * s7, c0 * s2 + c1 * s5 + c2 * s8)
-
-
 @_kernel
 def primitive_features(q, packed, FE, feat, aux, L):
     """Every pair's feature of one tick (one feature per pair): FE[r] = (d, nᵀJ_p,
@@ -588,8 +577,10 @@ def placed_primitive_features(q, packed, R, p, FE, feat, aux, L, tmp):
                 and obstacles[o, O_END + 2] == obstacles[o, O_POS + 2]:
             d = _sphere_sphere(shapes, j, obstacles, o, R, joint, pg, rad, feat, i, x)
         else:
-            if not turned:  # Rg = R_joint Rs
-                g00, g01, g02, g10, g11, g12, g20, g21, g22 = _shape_rotation(R, joint, shapes, j)
+            if not turned:  # Rg = R_joint Rs, row by row
+                g00, g01, g02 = _row_times_packed(R, joint, 0, shapes, j, S_ROT)
+                g10, g11, g12 = _row_times_packed(R, joint, 1, shapes, j, S_ROT)
+                g20, g21, g22 = _row_times_packed(R, joint, 2, shapes, j, S_ROT)
                 turned = place != 0
             # the obstacle's ends in the shape's frame: Rgᵀ (end − pg)
             for e in range(2):
