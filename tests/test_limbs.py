@@ -116,6 +116,38 @@ def test_the_box_closed_form_finds_the_least_distance_on_parallel_and_grazing_se
     assert found > 300 and met > 20
 
 
+def test_the_box_closed_form_takes_a_flat_stretchs_least_point_every_time():
+    """A segment parallel to two of a box's faces (a vertical torso beside a yawing link)
+    is at its least distance over a whole stretch of t: _segment_box reports the
+    stretch's first point, every time (the witness must not flicker between the
+    stretch's ends from one tick to the next on rounding alone: it did on 4 % of such
+    pairs when the slope was evaluated at a point recomputed from t)."""
+    rng = np.random.default_rng(41)
+    c, w, n = np.empty(3), np.empty(3), np.empty(3)
+    checked = 0
+    for _ in range(400):
+        dim = rng.uniform(0.01, 0.2, 3)
+        k = int(rng.integers(3))  # the axis the segment runs along
+        a = rng.uniform(-0.35, 0.35, 3)
+        others = [i for i in range(3) if i != k]
+        if np.all(np.abs(a[others]) <= dim[others]):
+            continue  # (it would run through the box)
+        a[k] = rng.uniform(dim[k], 0.5) * rng.choice((-1.0, 1.0))
+        b = a.copy()
+        b[k] = -a[k] * rng.uniform(0.5, 2.0)  # across the box's slab along k, parallel to the other two
+        lo, hi = sorted(((dim[k] - a[k]) / (b[k] - a[k]), (-dim[k] - a[k]) / (b[k] - a[k])))
+        if not (1e-6 < lo < hi < 1.0 - 1e-6):
+            continue
+        d, t, ok = S._segment_box(dim, a, b, c, w, n)
+        assert ok
+        # the least distance is the other axes' alone, over all of [lo, hi]
+        outside = np.maximum(np.abs(a[others]) - dim[others], 0.0)
+        assert d == pytest.approx(np.hypot(*outside), abs=1e-12)
+        assert t == pytest.approx(lo, abs=1e-12)  # the stretch's first point, not another of it
+        checked += 1
+    assert checked > 150
+
+
 def test_segment_inside_a_box_reports_its_depth():
     dim = np.array((0.1, 0.05, 0.02))
     c, w, n = np.empty(3), np.empty(3), np.empty(3)

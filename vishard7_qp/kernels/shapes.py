@@ -294,55 +294,90 @@ def _closest(kind, h0, h1, h2, c0, c1, c2):
     return d, w0, w1, w2, n0 / d, n1 / d, n2 / d
 
 
-@_kernel
-def _box_slope(h0, h1, h2, e0, e1, e2, x0, x1, x2):
-    """Half the slope of the squared distance to the box of half sizes (h0, h1, h2) at
-    the point (x0, x1, x2) as it moves along (e0, e1, e2): Σ_k e_k (x_k − clamp(x_k, ±h_k))."""
-    return e0 * (x0 - min(max(x0, -h0), h0)) + e1 * (x1 - min(max(x1, -h1), h1)) + e2 * (x2 - min(max(x2, -h2), h2))
+@_inline
+def _slab(h, a, e):
+    """The interval [l, u] of t where |a + t e| <= h, one coordinate of a segment against
+    a box's slab of half size h (one reciprocal; (0, 0) where the axis' weight e² in
+    :func:`_box_slope` is 0, e = 0 or so small that e² underflows: no slab end of
+    inf there to make 0 · inf a NaN)."""
+    if e * e == 0.0:
+        return 0.0, 0.0
+    inv = 1.0 / e
+    l, u = (-h - a) * inv, (h - a) * inv
+    return (l, u) if e > 0.0 else (u, l)
+
+
+@_inline
+def _in_slab(t, w, l, u, a, h):
+    """Whether the point at t of a segment lies within one axis' slab (:func:`_slab`): t in
+    [l, u] where the segment moves along the axis (w = e² ≠ 0), |a| <= h where it does not."""
+    return l <= t <= u if w != 0.0 else abs(a) <= h
+
+
+@_inline
+def _box_slope(t, w0, l0, u0, w1, l1, u1, w2, l2, u2):
+    """Half the slope in t of the squared distance of a + t e to a box, from each axis'
+    weight w_k = e_k² and slab [l_k, u_k] (:func:`_slab`): Σ_k w_k (t − clamp(t, l_k, u_k))
+    (= Σ_k e_k (x_k − clamp(x_k, ±h_k)) at x = a + t e). Exactly 0 for an axis at either
+    end of its slab, and for an axis the segment does not move along."""
+    return w0 * (t - min(max(t, l0), u0)) + w1 * (t - min(max(t, l1), u1)) + w2 * (t - min(max(t, l2), u2))
 
 
 @_inline
 def _segment_box(dim, a, b, c, w, n):
     """:func:`segment_closest` for a box the segment a-b stays outside of, in closed form:
     the squared distance f²(t) of c(t) = a + t (b − a) is a convex quadratic between the
-    (at most six) values of t where a coordinate crosses a face's plane, so its slope is
-    piecewise linear and non-decreasing; its zero lies between the last of those points
-    (or 0) where the slope is negative and the first (or 1) where it is positive, and
-    on that piece it is found by one linear interpolation, exact to rounding (a flat
-    stretch, the segment parallel to a face: its least breakpoint). Returns (distance,
-    t, True), or (0, 0, False) where an end is inside or on the box, or the segment
-    meets it (the signed depth inside: the caller's iteration). On scalars: a chain
-    of dependent loads and stores through the arrays costs more here than the
+    (at most six) values of t where a coordinate crosses a face's plane (the ends of the
+    axes' slabs, :func:`_slab`), so its slope is piecewise linear and non-decreasing; its
+    zero lies between the last of those points (or 0) where the slope is negative and
+    the first (or 1) where it is positive, and on that piece it is found by one linear
+    interpolation, exact to rounding. A flat stretch (the segment parallel to a face):
+    its least point, every time (the slope is evaluated on the slabs' own ends, where
+    it is exactly 0, not at a point recomputed from t, whose rounding made it the
+    stretch's far end or a point inside it in 4 % of a torso's parallel pairs). Returns
+    (distance, t, True), or (0, 0, False) where an end is inside or on the box, or the
+    segment meets it (the signed depth inside: the caller's iteration). On scalars: a
+    chain of dependent loads and stores through the arrays costs more here than the
     arithmetic."""
     h0, h1, h2 = dim[0], dim[1], dim[2]
     a0, a1, a2, b0, b1, b2 = a[0], a[1], a[2], b[0], b[1], b[2]
     if (abs(a0) <= h0 and abs(a1) <= h1 and abs(a2) <= h2) or (abs(b0) <= h0 and abs(b1) <= h1 and abs(b2) <= h2):
         return 0.0, 0.0, False
     e0, e1, e2 = b0 - a0, b1 - a1, b2 - a2
-    lo, slo = 0.0, _box_slope(h0, h1, h2, e0, e1, e2, a0, a1, a2)
+    l0, u0 = _slab(h0, a0, e0)
+    l1, u1 = _slab(h1, a1, e1)
+    l2, u2 = _slab(h2, a2, e2)
+    w0, w1, w2 = e0 * e0, e1 * e1, e2 * e2
+    lo, slo = 0.0, _box_slope(0.0, w0, l0, u0, w1, l1, u1, w2, l2, u2)
     if slo >= 0.0:  # moving away from a: a is nearest
         t, c0, c1, c2 = 0.0, a0, a1, a2
     else:
-        hi, shi = 1.0, _box_slope(h0, h1, h2, e0, e1, e2, b0, b1, b2)
+        hi, shi = 1.0, _box_slope(1.0, w0, l0, u0, w1, l1, u1, w2, l2, u2)
         if shi <= 0.0:  # still approaching at b
             t, c0, c1, c2 = 1.0, b0, b1, b2
         else:
             zero = 2.0  # the least breakpoint where the slope is 0
-            for k in range(6):  # the faces' planes: −h0, +h0, −h1, ...
+            for k in range(6):  # the slabs' ends: l0, u0, l1, ...
                 ek = e0 if k < 2 else (e1 if k < 4 else e2)
                 if ek == 0.0:
                     continue
-                hk = h0 if k < 2 else (h1 if k < 4 else h2)
-                ak = a0 if k < 2 else (a1 if k < 4 else a2)
-                tk = ((hk if k % 2 == 1 else -hk) - ak) / ek
+                if k < 2:
+                    tk = l0 if k == 0 else u0
+                elif k < 4:
+                    tk = l1 if k == 2 else u1
+                else:
+                    tk = l2 if k == 4 else u2
                 if lo < tk < hi:
-                    sk = _box_slope(h0, h1, h2, e0, e1, e2, a0 + tk * e0, a1 + tk * e1, a2 + tk * e2)
+                    sk = _box_slope(tk, w0, l0, u0, w1, l1, u1, w2, l2, u2)
                     if sk < 0.0:
                         lo, slo = tk, sk
                     elif sk > 0.0:
                         hi, shi = tk, sk
                     else:
                         zero = min(zero, tk)
+            if zero < 2.0 and _in_slab(zero, w0, l0, u0, a0, h0) and _in_slab(zero, w1, l1, u1, a1, h1) \
+                    and _in_slab(zero, w2, l2, u2, a2, h2):
+                return 0.0, 0.0, False  # a flat stretch within every slab: the segment runs through the box
             t = zero if zero < 2.0 else lo - slo * (hi - lo) / (shi - slo)
             c0, c1, c2 = a0 + t * e0, a1 + t * e1, a2 + t * e2
     d, w0, w1, w2, n0, n1, n2 = _closest(SHAPE_BOX, h0, h1, h2, c0, c1, c2)
