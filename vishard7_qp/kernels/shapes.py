@@ -308,6 +308,15 @@ def _slab(h, a, e):
 
 
 @_inline
+def _end_slope(h0, h1, h2, e0, e1, e2, x0, x1, x2):
+    """Half the slope of the squared distance to the box of half sizes (h0, h1, h2) at a
+    segment's end (x0, x1, x2) as it moves along (e0, e1, e2): Σ_k e_k (x_k − clamp(x_k,
+    ±h_k)) (:func:`_box_slope` at t = 0 or 1, from the given point itself: no slab, no
+    division, for the ends that settle most pairs)."""
+    return e0 * (x0 - min(max(x0, -h0), h0)) + e1 * (x1 - min(max(x1, -h1), h1)) + e2 * (x2 - min(max(x2, -h2), h2))
+
+
+@_inline
 def _in_slab(t, w, l, u, a, h):
     """Whether the point at t of a segment lies within one axis' slab (:func:`_slab`): t in
     [l, u] where the segment moves along the axis (w = e² ≠ 0), |a| <= h where it does not."""
@@ -344,18 +353,18 @@ def _segment_box(dim, a, b, c, w, n):
     if (abs(a0) <= h0 and abs(a1) <= h1 and abs(a2) <= h2) or (abs(b0) <= h0 and abs(b1) <= h1 and abs(b2) <= h2):
         return 0.0, 0.0, False
     e0, e1, e2 = b0 - a0, b1 - a1, b2 - a2
-    l0, u0 = _slab(h0, a0, e0)
-    l1, u1 = _slab(h1, a1, e1)
-    l2, u2 = _slab(h2, a2, e2)
-    w0, w1, w2 = e0 * e0, e1 * e1, e2 * e2
-    lo, slo = 0.0, _box_slope(0.0, w0, l0, u0, w1, l1, u1, w2, l2, u2)
+    lo, slo = 0.0, _end_slope(h0, h1, h2, e0, e1, e2, a0, a1, a2)
     if slo >= 0.0:  # moving away from a: a is nearest
         t, c0, c1, c2 = 0.0, a0, a1, a2
     else:
-        hi, shi = 1.0, _box_slope(1.0, w0, l0, u0, w1, l1, u1, w2, l2, u2)
+        hi, shi = 1.0, _end_slope(h0, h1, h2, e0, e1, e2, b0, b1, b2)
         if shi <= 0.0:  # still approaching at b
             t, c0, c1, c2 = 1.0, b0, b1, b2
         else:
+            l0, u0 = _slab(h0, a0, e0)
+            l1, u1 = _slab(h1, a1, e1)
+            l2, u2 = _slab(h2, a2, e2)
+            w0, w1, w2 = e0 * e0, e1 * e1, e2 * e2
             zero = 2.0  # the least breakpoint where the slope is 0
             for k in range(6):  # the slabs' ends: l0, u0, l1, ...
                 ek = e0 if k < 2 else (e1 if k < 4 else e2)
