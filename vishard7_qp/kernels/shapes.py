@@ -366,16 +366,9 @@ def _segment_box(dim, a, b, c, w, n):
             l2, u2 = _slab(h2, a2, e2)
             w0, w1, w2 = e0 * e0, e1 * e1, e2 * e2
             zero = 2.0  # the least breakpoint where the slope is 0
-            for k in range(6):  # the slabs' ends: l0, u0, l1, ...
-                ek = e0 if k < 2 else (e1 if k < 4 else e2)
-                if ek == 0.0:
-                    continue
-                if k < 2:
-                    tk = l0 if k == 0 else u0
-                elif k < 4:
-                    tk = l1 if k == 2 else u1
-                else:
-                    tk = l2 if k == 4 else u2
+            # the slabs' ends (an axis the segment does not move along has (0, 0): never
+            # inside (lo, hi), lo >= 0)
+            for tk in (l0, u0, l1, u1, l2, u2):
                 if lo < tk < hi:
                     sk = _box_slope(tk, w0, l0, u0, w1, l1, u1, w2, l2, u2)
                     if sk < 0.0:
