@@ -175,7 +175,6 @@ from .projection import (
 )
 from .active_set import FEAS_MARGIN, das_work_size, dual_active_set, soft_solve
 from .reduced import (
-    scaled_reduced_solve,
     null_basis,
     reduced_rows,
     reduced_problem,
@@ -272,6 +271,6 @@ __all__ = [
     "max_abs_diff", "null_basis", "null_vector", "nullspace_solve", "pair_features", "point_jacobian",
     "preferred_velocity", "primitive_features", "prioritized", "project", "put_shoulder", "reduced_box", "reduced_problem",
     "reduced_rows", "reduced_solve", "remember", "residuals", "return_velocity", "run_tick", "run_tick_strict", "tick_hands", "tick_table", "T_JAC", "T_MODEL", "T_KINDS", "T_PARAMS", "T_WS", "T_LAY", "put_shoulder_strict", "shoulder_table",
-    "scaled_reduced_solve", "scaled_task_solve", "shape_closest", "singularity_row", "smooth_clip",
+    "scaled_task_solve", "shape_closest", "singularity_row", "smooth_clip",
     "check_cache", "soft_solve", "structural_solve", "task_point", "task_residual", "tick", "unpack", "views", "warm_up",
 ]

@@ -1,6 +1,7 @@
 """The QP reduced to the null space of the task: q̇ = q̇_gp + N t, t ∈ R^k, a problem in k
 variables with no equality (solved here by :mod:`.active_set` for k > 1, handed to the
-general backends as it is), and its scaled form.
+general backends as it is). Its scaled form is the priority order's levels 4-5
+(:func:`.relaxation.scaled_task_solve`, on :func:`null_basis`).
 
 Python side: :mod:`vishard7_qp.qp.problem`, :mod:`vishard7_qp.qp.backends`.
 """
@@ -11,76 +12,9 @@ import math
 
 import numpy as np
 
-from .common import ACCEPT_TOL, V_GP, V_LB, V_QP0, V_UB, V_W, V_WINV, _kernel, copy_into
-from .projection import _column_solve, residuals, task_point
+from .common import V_GP, V_LB, V_UB, V_W, V_WINV, _kernel, copy_into
+from .projection import _column_solve
 from .active_set import _scaled_qp, das_work_size, dual_active_set
-
-@_kernel
-def scaled_reduced_solve(jac, twist, V, GH, lb, ub, Lf, rho, out):
-    """The scaled task (docs/formulation.md §6) for a null space of k > 1 dimensions:
-    J q̇ = S ω with S scaling the linear part (and the angular part, for a pose task)
-    by s ∈ [0, 1]; every such q̇ is c₀ + A s + N t (c₀ the task-only optimum for ω = 0,
-    A's columns the optimum's change per unit of each scale, N a W-orthonormal basis of
-    the null space), and the cost ½|q̇ − q̇₀|²_W + ½ρ Σ (1 − s_i)²|ω_i|² is
-    ½|c₀ − q̇₀ + A s|²_W + ½|t|² + ½ρ Σ (1 − s_i)²|ω_i|² (c₀ − q̇₀ and A are
-    W-orthogonal to N): a QP in (s, t) with the rows, the bounds and 0 ≤ s ≤ 1, by
-    :func:`dual_active_set`. Standing still (s = 0) is in it whenever it meets every row
-    and bound. Returns (solved, s_lin, s_ang); ``out`` gets q̇."""
-    m, nv = jac.shape
-    k = nv - m
-    parts = 2 if m == 6 else 1
-    n = parts + k
-    N = np.empty((nv, k))
-    null_basis(jac, V[V_WINV], V[V_W], Lf, N)
-    c0 = np.empty(nv)
-    zero = np.zeros(m)
-    task_point(jac, zero, V[V_QP0], V[V_WINV], Lf, 1.0, 1.0, c0)
-    A = np.zeros((nv, parts))
-    norms = np.zeros(parts)
-    part = np.zeros(m)
-    col = np.empty(nv)
-    still = np.zeros(nv)
-    for p in range(parts):  # a_p = W⁻¹JᵀM ω_p: the task-only optimum's change per unit of s_p
-        for i in range(m):
-            inside = parts == 1 or ((i < 3) if p == 0 else (i >= 3))
-            part[i] = twist[i] if inside else 0.0
-            if inside:
-                norms[p] += twist[i] * twist[i]
-        task_point(jac, part, still, V[V_WINV], Lf, 1.0, 1.0, col)
-        for c in range(nv):
-            A[c, p] = col[c]
-    # H = [AᵀWA + diag(ρ|ω_i|²), 0; 0, I], f = [Aᵀ W (c₀ − q̇₀) − ρ|ω_i|², 0]
-    H = np.zeros((n, n))
-    f = np.zeros(n)
-    for a in range(parts):
-        for b in range(parts):
-            s = 0.0
-            for c in range(nv):
-                s += A[c, a] * V[V_W, c] * A[c, b]
-            H[a, b] = s
-        H[a, a] += rho * norms[a] + 1e-12
-        s = 0.0
-        for c in range(nv):
-            s += A[c, a] * V[V_W, c] * (c0[c] - V[V_QP0, c])
-        f[a] = s - rho * norms[a]
-    for j in range(k):
-        H[parts + j, parts + j] = 1.0
-    # q̇(x) = c₀ + B x, B = [A N]: the rows and bounds in x, and 0 ≤ s ≤ 1
-    B = np.empty((nv, n))
-    for c in range(nv):
-        for a in range(parts):
-            B[c, a] = A[c, a]
-        for j in range(k):
-            B[c, parts + j] = N[c, j]
-    x = np.zeros(n)
-    status = _affine_qp(H, f, c0, B, GH, lb, ub, parts, x, out, False)
-    ok = status == 0
-    for c in range(nv):
-        ok = ok and math.isfinite(out[c])
-    if ok:
-        _g, ineq, bnd = residuals(jac, twist, GH, lb, ub, out)
-        ok = ineq <= ACCEPT_TOL and bnd <= ACCEPT_TOL
-    return ok, x[0], (x[1] if parts == 2 else 1.0)
 
 
 @_kernel

@@ -48,7 +48,7 @@ from .common import (
 from .constraints import limit_bounds
 from .projection import _gram, residuals, scaled_task_points
 from .active_set import _put_bounds, _put_rows, _scaled_qp, _task_block, soft_solve
-from .reduced import _affine_qp, scaled_reduced_solve
+from .reduced import _affine_qp, null_basis
 
 #: The strict priority order, highest first: (level, what it keeps, how it gives way).
 #: No level relaxes what a level above it met; bit i of info[I_DROPPED] is set when level
@@ -437,8 +437,8 @@ def prioritized(q, twist, jac, offsets, prm, V, GH, info, Lf, rho, code, reduced
 @_kernel
 def _hand(twist, jac, prm, V, GK, lb, ub, Lf, rho, motion, reduced, info, w):
     """Levels 4-5 under what levels 1-3 keep (GK, lb, ub): the scaled task with the
-    least-change term within a motion (:func:`scaled_task_solve`, or
-    :func:`scaled_reduced_solve` for a null space of k > 1); where no q̇ keeps the handle
+    least-change term within a motion (:func:`scaled_task_solve`, on V[V_N] or, where
+    ``reduced``, a basis of a null space of k > 1); where no q̇ keeps the handle
     on its segment, the least deviation (:func:`_deviation_solve`); else the witness w.
     q̇ into V[V_QDOT], s into info; returns whether the handle left its segment."""
     nv = V.shape[1]
@@ -450,9 +450,11 @@ def _hand(twist, jac, prm, V, GK, lb, ub, Lf, rho, motion, reduced, info, w):
         V[V_QP0, k] = (keep[k] + mu * V[V_LASTQD, k]) / (1.0 + mu)
     out = np.empty(nv)
     if reduced:
-        ok, s_lin, s_ang = scaled_reduced_solve(jac, twist, V, GK, lb, ub, Lf, rho / (1.0 + mu), out)
+        N = np.empty((nv, nv - jac.shape[0]))
+        null_basis(jac, V[V_WINV], V[V_W], Lf, N)
     else:
-        ok, s_lin, s_ang = scaled_task_solve(jac, twist, V, GK, lb, ub, Lf, rho / (1.0 + mu), out)
+        N = V[V_N].reshape((nv, 1))
+    ok, s_lin, s_ang = scaled_task_solve(jac, twist, V, GK, lb, ub, Lf, rho / (1.0 + mu), out, N)
     off = False
     if not ok:
         ok, s_lin, s_ang = _deviation_solve(jac, twist, V, GK, lb, ub, rho / (1.0 + mu), out)
@@ -575,22 +577,22 @@ def _kept_deviation(jac, twist, V, GK, lb, ub, rho, x):
 
 
 @_kernel
-def scaled_task_solve(jac, twist, V, GH, lb, ub, Lf, rho, out):
-    """Levels 4-5 for a one-dimensional null space: the task scaled, never turned,
-    J q̇ = (s_v v, s_w w), s ∈ [0, 1] (a position task has s_v only), under G q̇ ≤ h and
-    lb ≤ q̇ ≤ ub, min ½|q̇ − q̇₀|²_W + ½ρ((1 − s_v)²|v|² + (1 − s_w)²|w|²). Every such q̇ is
-    c₀ + s_v a + s_w b + t n (J n = 0, c₀ = q̇₀ − W⁻¹JᵀMJq̇₀, a = W⁻¹JᵀM(v, 0),
-    b = W⁻¹JᵀM(0, w), M = (JW⁻¹Jᵀ)⁻¹): a QP in (s_v, s_w, t). The residual, (1 − s_v) v
-    and (1 − s_w) w, lies along the command. ρ|v|² is the weight of the soft task it
-    replaces (≤ 1/λ² on damped ticks: it shortens the motion as damped least squares
-    does, without turning it). V[V_N] must hold n, Lf the factor of JW⁻¹Jᵀ. Returns
+def scaled_task_solve(jac, twist, V, GH, lb, ub, Lf, rho, out, N):
+    """Levels 4-5: the task scaled, never turned, J q̇ = (s_v v, s_w w), s ∈ [0, 1] (a
+    position task has s_v only), under G q̇ ≤ h and lb ≤ q̇ ≤ ub, min ½|q̇ − q̇₀|²_W +
+    ½ρ((1 − s_v)²|v|² + (1 − s_w)²|w|²). Every such q̇ is c₀ + s_v a + s_w b + N t
+    (N (nv, k): a basis of the null space of J, V[V_N] for k = 1; c₀ = q̇₀ − W⁻¹JᵀMJq̇₀,
+    a = W⁻¹JᵀM(v, 0), b = W⁻¹JᵀM(0, w), M = (JW⁻¹Jᵀ)⁻¹, Lf the factor of JW⁻¹Jᵀ): a QP in
+    (s_v, s_w, t). The residual, (1 − s_v) v and (1 − s_w) w, lies along the command.
+    ρ|v|² is the weight of the soft task it replaces (≤ 1/λ² on damped ticks: it
+    shortens the motion as damped least squares does, without turning it). Returns
     (solved, s_v, s_w); ``out`` gets q̇."""
     m, nv = jac.shape
     parts = 2 if m == 6 else 1
-    nx = parts + 1
-    qd0, w, w_inv, n = V[V_QP0], V[V_W], V[V_WINV], V[V_N]
+    nx = parts + N.shape[1]
+    qd0, w, w_inv = V[V_QP0], V[V_W], V[V_WINV]
     buf = np.zeros(2 * nx * nv + nv + 2 + nx * nx + 2 * nx + 6 * m)  # (one allocation for all below)
-    B = buf[:nx * nv].reshape((nx, nv))  # columns of q̇ per variable: a, b, n
+    B = buf[:nx * nv].reshape((nx, nv))  # rows of q̇ per variable: a, b, N's columns
     a = nx * nv
     Bt = buf[a:a + nx * nv].reshape((nv, nx))  # (B's transpose, filled below)
     a += nx * nv
@@ -604,7 +606,9 @@ def scaled_task_solve(jac, twist, V, GH, lb, ub, Lf, rho, out):
     for p in range(parts):
         for i in range(3 * p, min(m, 3 * p + 3)):
             norms[p] += twist[i] * twist[i]
-    copy_into(B[parts], n)
+    for j in range(N.shape[1]):
+        for k in range(nv):
+            B[parts + j, k] = N[k, j]
     _gram(B, w, H)  # BᵀWB: the cost's Hessian in (s_v, s_w, t)
     for i in range(nx):
         s = 0.0
