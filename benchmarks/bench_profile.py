@@ -8,6 +8,9 @@ the Panda: ``panda_past_sphere``), each piece of ``step`` is timed alone, in loo
 
 * ``step``: the whole call, as a control loop makes it;
 * ``step_into``: the same tick writing q̇ into the caller's array, no ``StepResult``;
+* ``step, obstacle moved``: ``step`` with a moving obstacle's state given every tick
+  (``obstacles=``: VISHARD7's operator shoulder, the Panda's sphere), as a loop that
+  tracks one does;
 * ``python in``: ``step`` minus the rest: the thread guard, the calls down to the
   compiled tick, its clock (q and the twist go to it as they are);
 * ``compiled tick``: ``kernels.run_tick_strict`` alone as ``step`` calls it (the
@@ -66,7 +69,10 @@ def _loop_us(fn, n: int) -> float:
 
 
 def profile(robot: v7.Robot, config: v7.Config, qs: np.ndarray, ws: np.ndarray, ticks: int, rounds: int,
-            pairs=None) -> dict[str, float]:
+            pairs=None, moving: tuple[str, np.ndarray] = ("shoulder", np.array((0.7, 0.0)))) -> dict[str, float]:
+    """The pieces' times [µs]; ``moving``: the obstacle the ``step, obstacle moved`` loop
+    moves (name, start position [m]: it drifts by 1 µm a tick at 1 mm/s, and is put back
+    after the loop)."""
     resolver = v7.make_resolver(robot, config, pairs=pairs)
     n = min(ticks, qs.shape[0])
     idx = np.linspace(0, qs.shape[0] - 1, n).astype(int)
@@ -77,13 +83,21 @@ def profile(robot: v7.Robot, config: v7.Config, qs: np.ndarray, ws: np.ndarray, 
     table = resolver._tick_table.table
     jmodel, J6 = resolver._jmodel, np.zeros((6, robot.nv))
     FE, feat, aux, L = fs.FE, fs.feat, fs.aux, fs.link4
-    names = ("step", "step_into", "compiled tick", "jacobian", "distances", "result", "pinocchio jacobian")
+    names = ("step", "step_into", "step, obstacle moved", "compiled tick", "jacobian", "distances", "result",
+             "pinocchio jacobian")
     rows: dict[str, list[float]] = {k: [] for k in names}
 
     def step(i):
         resolver.step(qs[i], ws[i])
 
     qdot = np.empty(robot.nv)
+    moved, start = moving
+    drift = np.zeros_like(start)
+    drift[0] = 1e-6
+    states = [(start + k * drift, drift * 1e3) for k in range(n)]
+
+    def step_moved(i):
+        resolver.step(qs[i], ws[i], {moved: states[i]})
 
     def step_into(i):
         resolver.step_into(qs[i], ws[i], qdot)
@@ -109,10 +123,12 @@ def profile(robot: v7.Robot, config: v7.Config, qs: np.ndarray, ws: np.ndarray, 
         resolver._result(None, 0.0, v7.Status.SOLVED, "solved (nullspace)", 0.0, 0.0, 0.0, 0.0, (), record)
 
     for _ in range(rounds):
-        for name, fn in (("step", step), ("step_into", step_into), ("compiled tick", tick), ("jacobian", jac), ("distances", distances),
-                         ("result", result), ("pinocchio jacobian", pinocchio_jacobian)):
+        for name, fn in (("step", step), ("step_into", step_into), ("compiled tick", tick), ("jacobian", jac),
+                         ("distances", distances), ("result", result), ("pinocchio jacobian", pinocchio_jacobian),
+                         ("step, obstacle moved", step_moved)):
             resolver.reset()
             rows[name].append(_loop_us(fn, n))
+        resolver.step(qs[0], ws[0], {moved: (start, np.zeros_like(start))})
     out = {k: float(np.median(v)) for k, v in rows.items()}
     out["python in"] = out["step"] - out["compiled tick"] - out["result"]
     out["ticks"] = n
@@ -128,11 +144,14 @@ def markdown(payload: dict[str, Any]) -> str:
              "and copies them). The Jacobian and the distances are inside the compiled "
              "tick (timed alone through their own calls, each with a call's overhead); pinocchio's "
              "Jacobian, which the tick no longer needs, for comparison.", "",
-             "| arm | step | step_into | python in | compiled tick | of it: jacobian | of it: distances | result "
-             "| pinocchio jacobian |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "`step, obstacle moved`: `step` with a moving obstacle's state given every tick (VISHARD7: the "
+             "operator's shoulder; the Panda: its sphere).", "",
+             "| arm | step | step_into | step, obstacle moved | python in | compiled tick | of it: jacobian "
+             "| of it: distances | result | pinocchio jacobian |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for arm, r in payload["arms"].items():
-        lines.append(f"| {arm} | {r['step']:.2f} | {r['step_into']:.2f} | {r['python in']:.2f} | "
+        lines.append(f"| {arm} | {r['step']:.2f} | {r['step_into']:.2f} | {r['step, obstacle moved']:.2f} | "
+                     f"{r['python in']:.2f} | "
                      f"{r['compiled tick']:.2f} | "
                      f"{r['jacobian']:.2f} | {r['distances']:.2f} | {r['result']:.2f} | "
                      f"{r['pinocchio jacobian']:.2f} |")
@@ -156,7 +175,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     panda_config = v7.load_config(v7.examples_dir() / "panda.toml")
     arm = build_arm(panda_config.robot)
     pq, pw = _states(arm.robot, panda_config, [v7.scenarios.get("panda_past_sphere")], arm.pairs, arm.q0)
-    arms[f"Panda ({len(arm.pairs)} pairs)"] = profile(arm.robot, panda_config, pq, pw, args.ticks, args.rounds, arm.pairs)
+    sphere = np.array(panda_config.robot.spheres[0][:3], dtype=float)
+    arms[f"Panda ({len(arm.pairs)} pairs)"] = profile(arm.robot, panda_config, pq, pw, args.ticks, args.rounds,
+                                                      arm.pairs, ("sphere", sphere))
     payload = {"arms": arms, "environment": common.environment()}
     common.write_outputs(args.out, "profile", payload, markdown(payload))
     return 0

@@ -209,6 +209,37 @@ def test_a_moving_sphere_gives_the_same_steps_as_coal(panda, monkeypatch):
     assert min(a.distances) < 0.12  # the sphere came close
 
 
+def test_a_moving_spheres_compiled_fast_path_is_the_checked_path(panda):
+    """A sphere moved through obstacles= as float64 arrays takes the compiled fast path
+    (kernels.put_point: its obstacle row written once for the 33 pairs), as lists the
+    checked one: the same q̇ bit for bit on every tick and the same kept state; a
+    non-finite entry on the fast path is refused by name and changes nothing."""
+    robot, pairs, q0, _ = panda
+    config = v7.Config()
+    fast = v7.make_resolver(robot, config, kind="qp", pairs=pairs)
+    checked = v7.make_resolver(robot, config, kind="qp", pairs=pairs)
+    start = np.array((0.05, 0.20, 0.80))
+    velocity = np.array((0.0, -0.3, 0.05))
+    q, dt = q0.copy(), config.simulation.dt
+    twist = np.array((0.0, 0.05, 0.0, 0.0, 0.0, 0.1))
+    for k in range(400):
+        centre = start + k * dt * velocity
+        a = fast.step(q, twist, {"sphere": (centre, velocity)})
+        b = checked.step(q, twist, {"sphere": (centre.tolist(), velocity.tolist())})
+        assert np.array_equal(a.qdot, b.qdot) and a.detail == b.detail, k
+        q = q + dt * a.qdot
+    assert "sphere" in fast._point_fast  # (the fast path was bound and taken)
+    for r in (fast, checked):
+        np.testing.assert_array_equal(r.obstacles["sphere"][0], centre)
+        np.testing.assert_array_equal(r.obstacles["sphere"][1], velocity)
+    assert min(a.distances) < 0.12  # the sphere came close
+    with pytest.raises(v7.InputError, match="sphere"):
+        fast.step(q, twist, {"sphere": (np.array((0.0, np.nan, 0.8)), velocity)})
+    np.testing.assert_array_equal(fast.obstacles["sphere"][0], centre)
+    again = fast.step(q, twist)
+    assert np.array_equal(again.qdot, checked.step(q, twist).qdot)
+
+
 def test_panda_sphere_on_the_path_keeps_its_clearance_by_coal(panda):
     """The hard task runs into a sphere on the hand's path: the compiled closed form
     keeps d_s, measured by coal on the logged postures."""

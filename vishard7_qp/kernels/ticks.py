@@ -109,8 +109,8 @@ from .common import (
     V_WORK,
     _kernel,
 )
-from .shapes import (H_TASK_CHAIN, L_Q, PACK_COLS, chain_placements, placed_frame_jacobian, placed_primitive_features,
-                     primitive_work_size)
+from .shapes import (H_TASK_CHAIN, L_Q, O_END, O_POS, O_VEL, O_VEND, PACK_COLS, chain_placements,
+                     placed_frame_jacobian, placed_primitive_features, primitive_work_size)
 from .limbs import E_SHOULDER, E_VSHOULDER, estimated_arms, hand_velocity, place_estimates
 from .pairs import pair_features
 from .criteria import preferred_velocity
@@ -352,6 +352,44 @@ def put_shoulder(pos, vel, table, limit):
 #: shoulder of another type (a list, read-only, strided, ints, 2-D) raises TypeError at
 #: once, and ``Resolver.step`` checks and converts it in Python.
 put_shoulder_strict = strict_twin(put_shoulder, 1)
+
+
+#: The slots of :func:`put_point`'s table (:func:`point_table`).
+PT_PACKED, PT_ROWS, PT_KEEP_POS, PT_KEEP_VEL = range(4)
+
+
+def point_table(packed, rows, keep_pos, keep_vel) -> ArrayTable:
+    """The arrays :func:`put_point` writes, as one table (slots ``PT_*``): the primitive
+    pairs' packed block, the rows of it that hold the obstacle (int64) and its kept state
+    (position, velocity: 3 entries each)."""
+    return ArrayTable((packed, rows, keep_pos, keep_vel))
+
+
+@_kernel
+def put_point(pos, vel, table, limit):
+    """A world sphere's centre [m] and velocity [m/s] (3 entries each) into the arrays of
+    ``table`` (:func:`point_table`): both ends of its obstacle rows (a point: O_POS = O_END,
+    O_VEL = O_VEND) and the kept state, once however many pairs watch it; False (nothing
+    written) unless both have 3 entries, every one finite and within ±limit."""
+    packed, rows = f64_matrix(table, PT_PACKED), i64_vector(table, PT_ROWS)
+    keep_pos, keep_vel = f64_vector(table, PT_KEEP_POS), f64_vector(table, PT_KEEP_VEL)
+    if pos.shape[0] != 3 or vel.shape[0] != 3:
+        return False
+    for k in range(3):
+        if not (abs(pos[k]) <= limit and abs(vel[k]) <= limit):
+            return False
+    for i in range(rows.shape[0]):
+        for k in range(3):
+            packed[rows[i], O_POS + k] = packed[rows[i], O_END + k] = pos[k]
+            packed[rows[i], O_VEL + k] = packed[rows[i], O_VEND + k] = vel[k]
+    copy_into(keep_pos, pos)
+    copy_into(keep_vel, vel)
+    return True
+
+
+#: :func:`put_point` by a dispatcher that compiles nothing after :func:`warm_up` (as
+#: :data:`put_shoulder_strict`).
+put_point_strict = strict_twin(put_point, 1)
 
 
 @_inline
@@ -629,6 +667,10 @@ def warm_up() -> float:
     put_shoulder(np.zeros(2), np.zeros(2), table, 1e6)
     put_shoulder_strict(np.zeros(2), np.zeros(2), table, 1e6)
     put_shoulder_strict.disable_compile()
+    table = point_table(np.zeros((2, PACK_COLS)), one, np.zeros(3), np.zeros(3)).table
+    put_point(np.zeros(3), np.zeros(3), table, 1e6)
+    put_point_strict(np.zeros(3), np.zeros(3), table, 1e6)
+    put_point_strict.disable_compile()
     remember(q, V, info)
     for qp in (1.0, 0.0):
         lay = layout([10, 8], nv, 19)

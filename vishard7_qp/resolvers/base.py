@@ -224,6 +224,7 @@ _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _run_tick, _run_tick_strict = K.run_tick, K.run_tick_strict
 _put_limbs_strict = KL.put_limbs_strict
 _put_shoulder_strict = K.put_shoulder_strict
+_put_point_strict = K.put_point_strict
 _HAS_LAST = int(K.I_HAS_LAST)
 
 
@@ -375,6 +376,13 @@ class Resolver(ABC):
         self._obstacle_sizes = {name: ((2, 3) if slots[0][0] == "shoulder" else (3,))
                                 for name, slots in self._obstacle_slots.items() if slots[0][0] != "body"}
         self._coal_moves: dict[int, np.ndarray] = {}
+        #: per obstacle name, what :meth:`_apply_obstacle` writes: (the pairs whose
+        #: shoulder columns, the coal pairs, the distinct obstacle geometries)
+        self._obstacle_targets = {
+            name: (tuple(j for how, j, _ in slots if how == "shoulder"),
+                   tuple(j for how, j, _ in slots if how == "coal"),
+                   tuple(dict.fromkeys(g for how, _, g in slots if how == "coal")))
+            for name, slots in self._obstacle_slots.items()}
         #: Per tracked body watched by compiled pairs: the table of the arrays
         #: kernels.limbs.put_limbs places its limbs with (kernels.limbs.limbs_table).
         self._body_fast: dict[str, np.ndarray] = {}
@@ -413,6 +421,11 @@ class Resolver(ABC):
                 self._place_body(name, self._bodies[name], state)
             elif name in self._obstacle_slots:
                 self._apply_obstacle(name, *state)
+        #: Per world sphere whose pairs are all compiled, once a state is kept: the table
+        #: of its compiled fast path (kernels.put_point)
+        self._point_fast: dict[str, np.ndarray] = {}
+        for name in getattr(self, "_obstacle_state", {}):
+            self._bind_point(name)
         if old_V is not None:
             self._V[:] = old_V
             self._prm[:] = old_prm
@@ -492,6 +505,14 @@ class Resolver(ABC):
                         continue
                 except TypeError:  # not float64 C arrays (a list, read-only, strided, ints): checked below
                     pass
+            point = self._point_fast.get(name)
+            if point is not None and type(value) is tuple and len(value) == 2:
+                pos, vel = value  # the hot path of a moving sphere: one compiled call checks and writes
+                try:
+                    if _put_point_strict(pos, vel, point, MAX_INPUT):
+                        continue
+                except TypeError:  # not float64 C vectors: checked below
+                    pass
             slots = self._obstacle_slots.get(name)
             if name == "shoulder" and self._shoulder_fast and type(value) is tuple and len(value) == 2:
                 pos, vel = value  # the hot path: one compiled call checks shapes and entries, writes
@@ -543,6 +564,20 @@ class Resolver(ABC):
         self._obstacle_state[name] = (pos.copy(), vel.copy())
         if name == "shoulder":
             self._bind_shoulder()
+        self._bind_point(name)
+
+    def _bind_point(self, name: str) -> None:
+        """The table of a world sphere's fast path (kernels.put_point): its rows of the
+        compiled primitives and its kept state; none where a pair of it is not compiled,
+        the name also moves a shoulder, or no state is kept yet."""
+        fs, kept = self._features, self._obstacle_state.get(name)
+        shoulder, _pairs, geometries = self._obstacle_targets.get(name, ((), (), ()))
+        if kept is None or shoulder or not geometries or not fs.compiled or fs.primitive is None \
+                or kept[0].shape != (3,):
+            self._point_fast.pop(name, None)
+            return
+        rows = np.array([fs.primitive.obstacle_rows[g] for g in geometries], dtype=np.int64)
+        self._point_fast[name] = K.point_table(fs.primitive.packed, rows, *kept).table
 
     def _bind_shoulder(self) -> None:
         """The table of the shoulder's fast path (kernels.put_shoulder): this
@@ -600,15 +635,25 @@ class Resolver(ABC):
         return pos.copy(), vel.copy()
 
     def _apply_obstacle(self, name: str, pos: np.ndarray, vel: np.ndarray) -> None:
-        for how, j, slot in self._obstacle_slots[name]:
-            if how == "shoulder":  # the kernel's pair parameters: P_op (x, y) and its velocity
-                self._params[j, K.PP_SHOULDER_X:K.PP_SHOULDER_Y + 1] = pos[:2]
-                self._params[j, K.PP_SHOULDER_VX:K.PP_SHOULDER_VY + 1] = vel[:2]
-            else:
-                self._coal_moves[slot] = pos.copy()
-                self._features.obstacle_velocity[j] = vel.copy()
-                if self._features.primitive is not None:
-                    self._features.primitive.move(slot, pos, vel)
+        """Write a checked obstacle state where the pairs read it: VISHARD7's arm pairs'
+        shoulder columns; for a coal obstacle, once however many pairs watch it (the
+        Panda's sphere: 33), its placement, its row of the compiled primitives and, where
+        the pairs are computed in Python, its velocity for each of them."""
+        shoulder, pairs, geometries = self._obstacle_targets[name]
+        for j in shoulder:  # the kernel's pair parameters: P_op (x, y) and its velocity
+            self._params[j, K.PP_SHOULDER_X:K.PP_SHOULDER_Y + 1] = pos[:2]
+            self._params[j, K.PP_SHOULDER_VX:K.PP_SHOULDER_VY + 1] = vel[:2]
+        if not geometries:
+            return
+        fs = self._features
+        pos, vel = pos.copy(), vel.copy()  # (one copy each, shared: they are only read)
+        for slot in geometries:
+            self._coal_moves[slot] = pos
+            if fs.primitive is not None:
+                fs.primitive.move(slot, pos, vel)
+        if not fs.compiled:  # (the compiled pairs read the primitives' rows)
+            for j in pairs:
+                fs.obstacle_velocity[j] = vel
 
     @property
     def pair_names(self) -> tuple[str, ...]:
