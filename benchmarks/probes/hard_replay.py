@@ -79,14 +79,12 @@ def replay(r: v7.Resolver, step, before: np.ndarray, q, twist, obstacles, out, r
         v.V[K.V_LASTQ], v.V[K.V_LASTQD] = last[K.V_LASTQ], last[K.V_LASTQD]
 
     code = K.CODE_DAMPED_SOFT if out.status is v7.Status.DAMPED else K.CODE_RELAXED
-    reduced = r.robot.nv > twist_in.shape[0] + 1
     alone = _least(repeats, as_found, lambda: K.prioritized(
-        v.q, v.twist, r._jac6[:twist_in.shape[0]], v.offsets, v.prm, v.V, v.GH, v.info, v.Lf, v.info[K.I_RHO], code,
-        reduced))
+        v.q, v.twist, r._jac6[:twist_in.shape[0]], v.offsets, v.prm, v.V, v.GH, v.info, v.Lf, v.info[K.I_RHO], code))
     same = np.array_equal(v.V[K.V_QDOT], out.qdot)
     if states is not None:
         as_found()
-        states.append((r, ws.copy(), code, reduced))
+        states.append((r, ws.copy(), code))
     ws[:] = after
     return tick * 1e6, whole * 1e6, alone * 1e6 if same else np.nan
 
@@ -96,7 +94,7 @@ def collect(robot: v7.Vishard7, config: v7.Config, cases: int, seed: int, repeat
     """Every hard tick of the sweep: its least replay time [µs], the whole step's, the priority order's
     alone (NaN where its q̇ did not come out as the step's), its status and gave-way bits.
     ``states``: where to append each hard tick's (resolver, workspace as prioritized found
-    it, code, reduced) for a closer look."""
+    it, code) for a closer look."""
     rows = []
     levels = [level for level, _k, _g in K.PRIORITY_ORDER[:4]]
     for scenario, q0 in bench_tick.hard_sweep(robot, config, cases, seed):

@@ -41,7 +41,7 @@ LEVELS = ("safety", "smoothness", "wrist", "hand")
 
 
 @njit(cache=False)
-def _prefix(q, twist, jac, offsets, prm, V, GH, info, Lf, rho, reduced, stage, reps):
+def _prefix(q, twist, jac, offsets, prm, V, GH, info, Lf, rho, stage, reps):
     """prioritized's levels up to ``stage`` (1: the set-up alone, 5: through the hand),
     ``reps`` times from the same state (V and info restored each time)."""
     nv = V.shape[1]
@@ -61,7 +61,7 @@ def _prefix(q, twist, jac, offsets, prm, V, GH, info, Lf, rho, reduced, stage, r
         GK[:, nv] = math.inf
         RX.kept_levels(GH, nfeat, prm, V, GK, lb, ub, ref, motion, w, min(stage, 4) - 1)
         if stage >= 5:
-            RX._hand(twist, jac, prm, V, GK, lb, ub, Lf, rho, motion, reduced, info, w)
+            RX._hand(twist, jac, prm, V, GK, lb, ub, Lf, rho, motion, info, w)
     V[:, :] = keep_v
     info[:] = keep_info
 
@@ -85,10 +85,10 @@ def main() -> int:
     states = _States()
     hard_replay.collect(robot, config, args.cases, args.seed, 1, states)
     us = np.zeros((len(states), 5))
-    for i, (r, ws, _code, reduced, jac6) in enumerate(states):
+    for i, (r, ws, _code, jac6) in enumerate(states):
         v = K.views(ws, r._lay)
         call = (v.q, v.twist, jac6[:v.twist.shape[0]], v.offsets, v.prm, v.V, v.GH, v.info, v.Lf,
-                v.info[K.I_RHO], reduced)
+                v.info[K.I_RHO])
         for stage in range(1, 6):
             _prefix(*call, stage, 1)
             best = math.inf

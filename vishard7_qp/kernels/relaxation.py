@@ -406,7 +406,7 @@ def kept_levels(GH, nfeat, prm, V, GK, lb, ub, ref, motion, w, upto):
 
 
 @_kernel
-def prioritized(q, twist, jac, offsets, prm, V, GH, info, Lf, rho, code, reduced):
+def prioritized(q, twist, jac, offsets, prm, V, GH, info, Lf, rho, code):
     """The strict priority order (:data:`PRIORITY_ORDER`) for a tick the hard problem does
     not settle: levels 1-3 as slack QPs, each kept for those below (GK: the rows with
     their kept h, +inf for a row no level has reached; lb/ub: the kept bounds; w: a q̇
@@ -426,7 +426,7 @@ def prioritized(q, twist, jac, offsets, prm, V, GH, info, Lf, rho, code, reduced
     GK = GH.copy()
     GK[:, nv] = math.inf
     gave = kept_levels(GH, nfeat, prm, V, GK, lb, ub, ref, motion, w, 3)
-    if _hand(twist, jac, prm, V, GK, lb, ub, Lf, rho, motion, reduced, info, w):
+    if _hand(twist, jac, prm, V, GK, lb, ub, Lf, rho, motion, info, w):
         gave |= GAVE_HAND
     eq, ineq, bnd = residuals(jac, twist, GH, lb0, ub0, V[V_QDOT])
     info[I_EQ], info[I_INEQ], info[I_BND] = eq, ineq, bnd
@@ -435,10 +435,10 @@ def prioritized(q, twist, jac, offsets, prm, V, GH, info, Lf, rho, code, reduced
 
 
 @_kernel
-def _hand(twist, jac, prm, V, GK, lb, ub, Lf, rho, motion, reduced, info, w):
+def _hand(twist, jac, prm, V, GK, lb, ub, Lf, rho, motion, info, w):
     """Levels 4-5 under what levels 1-3 keep (GK, lb, ub): the scaled task with the
-    least-change term within a motion (:func:`scaled_task_solve`, on V[V_N] or, where
-    ``reduced``, a basis of a null space of k > 1); where no q̇ keeps the handle
+    least-change term within a motion (:func:`scaled_task_solve`, on V[V_N] for a null
+    space of one dimension, on :func:`null_basis` for k > 1); where no q̇ keeps the handle
     on its segment, the least deviation (:func:`_deviation_solve`); else the witness w.
     q̇ into V[V_QDOT], s into info; returns whether the handle left its segment."""
     nv = V.shape[1]
@@ -449,7 +449,7 @@ def _hand(twist, jac, prm, V, GK, lb, ub, Lf, rho, motion, reduced, info, w):
     for k in range(nv):
         V[V_QP0, k] = (keep[k] + mu * V[V_LASTQD, k]) / (1.0 + mu)
     out = np.empty(nv)
-    if reduced:
+    if nv - jac.shape[0] > 1:
         N = np.empty((nv, nv - jac.shape[0]))
         null_basis(jac, V[V_WINV], V[V_W], Lf, N)
     else:

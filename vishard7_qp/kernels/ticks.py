@@ -278,8 +278,8 @@ def _qp_tick(q, twist, jac, FE, feat, offsets, prm, V, GH, info, Lf, lam, scratc
     if prm[P_SOFT] == 0.0:  # another relaxed solver was configured: the caller's soft task
         info[I_CODE] = CODE_NEED_SOFT
         return
-    prioritized(q, twist, jac, offsets, prm, V, GH, info, Lf, rho, CODE_DAMPED_SOFT if lam != 0.0 else CODE_RELAXED,
-                False)
+    prioritized(q, twist, jac, offsets, prm, V, GH, info, Lf, rho,
+                CODE_DAMPED_SOFT if lam != 0.0 else CODE_RELAXED)
 
 
 @_kernel
@@ -301,8 +301,8 @@ def _reduced_tick(q, twist, jac, offsets, prm, V, GH, info, Lf, lam):
                 return
     rho = min(info[I_RHO], prm[P_SHORTFALL])
     info[I_RHO] = rho
-    prioritized(q, twist, jac, offsets, prm, V, GH, info, Lf, rho, CODE_DAMPED_SOFT if lam != 0.0 else CODE_RELAXED,
-                True)
+    prioritized(q, twist, jac, offsets, prm, V, GH, info, Lf, rho,
+                CODE_DAMPED_SOFT if lam != 0.0 else CODE_RELAXED)
 
 
 #: The slots of :func:`put_shoulder`'s table (:func:`shoulder_table`).
