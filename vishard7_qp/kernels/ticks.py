@@ -329,11 +329,8 @@ def put_shoulder(pos, vel, table, limit):
     keep_pos, keep_vel = f64_vector(table, ST_KEEP_POS), f64_vector(table, ST_KEEP_VEL)
     n = pos.shape[0]
     if vel.shape[0] != n or keep_pos.shape[0] != n or keep_vel.shape[0] != n or n < 2 or n > 3 \
-            or (est_rows.shape[0] > 0 and n != 3):
+            or (est_rows.shape[0] > 0 and n != 3) or not inputs_ok(pos, vel, limit):
         return False
-    for k in range(n):
-        if not (abs(pos[k]) <= limit and abs(vel[k]) <= limit):
-            return False
     for i in range(rows.shape[0]):
         params[rows[i], PP_SHOULDER_X] = pos[0]
         params[rows[i], PP_SHOULDER_Y] = pos[1]
@@ -373,11 +370,8 @@ def put_point(pos, vel, table, limit):
     written) unless both have 3 entries, every one finite and within ±limit."""
     packed, rows = f64_matrix(table, PT_PACKED), i64_vector(table, PT_ROWS)
     keep_pos, keep_vel = f64_vector(table, PT_KEEP_POS), f64_vector(table, PT_KEEP_VEL)
-    if pos.shape[0] != 3 or vel.shape[0] != 3:
+    if pos.shape[0] != 3 or vel.shape[0] != 3 or not inputs_ok(pos, vel, limit):
         return False
-    for k in range(3):
-        if not (abs(pos[k]) <= limit and abs(vel[k]) <= limit):
-            return False
     for i in range(rows.shape[0]):
         for k in range(3):
             packed[rows[i], O_POS + k] = packed[rows[i], O_END + k] = pos[k]
